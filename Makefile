@@ -1,0 +1,34 @@
+# Two entry points, each doing its own set-up on a fresh machine:
+#   make demo   - create .venv, install everything, run the main job on the embedded default
+#   make test   - create .venv, install everything, run ruff, mypy and pytest
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml Makefile
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	# The CPU build of torch from the local wheel (see DESIGN: an open range pulls CUDA).
+	$(BIN)/pip install --quiet "torch==2.13.0"
+	$(BIN)/pip install --quiet -e ".[train,dev]"
+	# Scenario protos: the official wheel, without its unresolvable pins.
+	$(BIN)/pip install --quiet --no-deps "waymo-open-dataset-tf-2-12-0==1.6.7"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/womd-prep job=demo
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+	$(BIN)/pytest
+
+bench: $(STAMP)
+	$(BIN)/python bench/read.py
+
+clean:
+	rm -rf $(VENV)

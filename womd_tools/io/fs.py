@@ -1,0 +1,61 @@
+"""One way to name files: a local path or a ``pyarrow.fs`` URI (``gs://``, ``s3://``, ...).
+
+Everything that opens a file goes through :func:`resolve`, so a test with a local
+``pyarrow.fs`` filesystem exercises the same code path as a bucket.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.fs as pafs
+
+from womd_tools.errors import InputError
+
+PathLike = str | os.PathLike[str]
+
+
+def resolve(
+    path: PathLike, filesystem: pafs.FileSystem | None = None
+) -> tuple[pafs.FileSystem, str]:
+    """Returns the filesystem and the path within it.
+
+    Args:
+        path: a local path, or a URI with a scheme that ``pyarrow.fs`` knows.
+        filesystem: when given, ``path`` is taken as a path inside it, as is.
+    """
+    text = os.fspath(path)
+    if filesystem is not None:
+        return filesystem, text
+    if "://" in text:
+        try:
+            fs, inner = pafs.FileSystem.from_uri(text)
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as err:
+            raise InputError(f"{text}: not a filesystem URI pyarrow can open: {err}") from err
+        return fs, inner
+    return pafs.LocalFileSystem(), str(Path(text).absolute())
+
+
+def open_input_file(path: PathLike, filesystem: pafs.FileSystem | None = None) -> pa.NativeFile:
+    """Opens a file for random-access reading; raises :class:`InputError` if it cannot."""
+    fs, inner = resolve(path, filesystem)
+    info = fs.get_file_info(inner)
+    if info.type == pafs.FileType.NotFound:
+        raise InputError(f"{os.fspath(path)}: no such file")
+    if info.type != pafs.FileType.File:
+        raise InputError(f"{os.fspath(path)}: not a regular file ({info.type.name})")
+    try:
+        return fs.open_input_file(inner)
+    except OSError as err:
+        raise InputError(f"{os.fspath(path)}: cannot open for reading: {err}") from err
+
+
+def open_output_stream(path: PathLike, filesystem: pafs.FileSystem | None = None) -> pa.NativeFile:
+    """Opens a file for writing, creating parent directories on local filesystems."""
+    fs, inner = resolve(path, filesystem)
+    parent = inner.rsplit("/", 1)[0]
+    if parent and parent != inner:
+        fs.create_dir(parent, recursive=True)
+    return fs.open_output_stream(inner)

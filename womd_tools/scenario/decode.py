@@ -1,0 +1,305 @@
+"""Factories: Scenario protos (bytes or messages) to the typed :class:`Scenario`.
+
+Nothing downstream of these factories touches a raw proto. The scalar fields and the small
+repeated ones go through the upb protobuf API; the big repeated sub-messages (track states,
+polyline points) go through :mod:`womd_tools.scenario.wire`, which reads their bytes with
+numpy and falls back to the API for any element whose layout it does not recognise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from womd_tools.errors import DecodeError, ValidationError
+from womd_tools.scenario import wire
+from womd_tools.scenario.enums import MPH_TO_MPS
+from womd_tools.scenario.protos import scenario_pb2
+from womd_tools.scenario.types import (
+    Lanes,
+    MapFeatures,
+    Polylines,
+    Ragged,
+    Scenario,
+    SignalStates,
+    StopSigns,
+    Tracks,
+)
+from womd_tools.scenario.validate import validate_scenario
+
+
+@dataclass(frozen=True, slots=True)
+class Source:
+    """Where a record came from, for error messages and provenance."""
+
+    path: str = "<bytes>"
+    record_index: int = 0
+    offset: int = 0
+
+    def error(self, kind: type[DecodeError | ValidationError], problem: str) -> Exception:
+        return kind(self.path, self.record_index, self.offset, problem)
+
+
+_STATE_CHANNELS = (
+    ("center_x", 2, "<f8"),
+    ("center_y", 3, "<f8"),
+    ("center_z", 4, "<f8"),
+    ("length", 5, "<f4"),
+    ("width", 6, "<f4"),
+    ("height", 7, "<f4"),
+    ("heading", 8, "<f4"),
+    ("velocity_x", 9, "<f4"),
+    ("velocity_y", 10, "<f4"),
+    ("valid", 11, "u1"),
+)
+_TRACK_STATES_FIELD = 3
+_STATE_LAYOUTS = (
+    wire.Layout(_TRACK_STATES_FIELD, _STATE_CHANNELS),
+    # Invalid steps in real WOMD carry only center_z and valid=false.
+    wire.Layout(_TRACK_STATES_FIELD, (_STATE_CHANNELS[2], _STATE_CHANNELS[9])),
+)
+# Our Tracks field names, in _STATE_CHANNELS order.
+_TRACK_FIELDS = ("x", "y", "z", "length", "width", "height", "heading", "vx", "vy", "valid")
+_POINT_MEMBERS = (("x", 1, "<f8"), ("y", 2, "<f8"), ("z", 3, "<f8"))
+
+
+def scenario_from_bytes(data: bytes, source: Source | None = None) -> Scenario:
+    """Parses and decodes one serialized ``waymo.open_dataset.Scenario``.
+
+    Raises:
+        DecodeError: the bytes are not a parseable Scenario.
+        ValidationError: they parse, but the content breaks an invariant.
+    """
+    source = source or Source()
+    message_type = scenario_pb2().Scenario
+    try:
+        message = message_type.FromString(data)
+    except Exception as err:  # protobuf raises its own DecodeError type
+        raise source.error(DecodeError, f"not a Scenario proto: {err}") from err
+    return scenario_from_proto(message, source)
+
+
+def scenario_from_proto(message: Any, source: Source | None = None) -> Scenario:
+    """Decodes a parsed Scenario message and validates the result."""
+    source = source or Source()
+    if not message.scenario_id and not message.tracks:
+        raise source.error(ValidationError, "not a Scenario: no scenario_id and no tracks")
+    timestamps = np.asarray(message.timestamps_seconds, dtype=np.float64)
+    scenario = Scenario(
+        scenario_id=message.scenario_id,
+        timestamps_s=timestamps,
+        current_index=int(message.current_time_index),
+        sdc_index=int(message.sdc_track_index),
+        tracks=tracks_from_proto(message.tracks, timestamps.shape[0], source),
+        map=map_from_proto(message.map_features),
+        signals=signals_from_proto(message.dynamic_map_states, timestamps.shape[0]),
+        tracks_to_predict=np.asarray(
+            [p.track_index for p in message.tracks_to_predict], dtype=np.int64
+        ),
+        prediction_difficulty=np.asarray(
+            [p.difficulty for p in message.tracks_to_predict], dtype=np.int8
+        ),
+        objects_of_interest=np.asarray(message.objects_of_interest, dtype=np.int64),
+        extras={"layout": "scenario", "source": source.path, "record": str(source.record_index)},
+    )
+    validate_scenario(scenario, source)
+    return scenario
+
+
+def tracks_from_proto(tracks: Any, num_steps: int, source: Source) -> Tracks:
+    """All tracks' states as ``(A, T)`` arrays, read from wire bytes where the layout allows."""
+    num_tracks = len(tracks)
+    buffers: list[bytes] = []
+    firsts = np.full(num_tracks, -1, dtype=np.int64)
+    base = 0
+    for i, track in enumerate(tracks):
+        if len(track.states) != num_steps:
+            raise source.error(
+                ValidationError,
+                f"track {i} (id {track.id}) has {len(track.states)} states "
+                f"but the scenario has {num_steps} timestamps",
+            )
+        buf = track.SerializeToString()
+        first = wire.find_field(buf, _TRACK_STATES_FIELD)
+        if first >= 0:
+            firsts[i] = first + base
+        buffers.append(buf)
+        base += len(buf)
+
+    columns = {
+        name: np.zeros(num_tracks * num_steps, dtype=np.float64 if fmt == "<f8" else np.float32)
+        for name, _, fmt in _STATE_CHANNELS
+    }
+    buf = b"".join(buffers)
+    starts = wire.chain_starts(buf, firsts, num_steps).reshape(-1)
+    which = wire.gather(buf, starts, _STATE_LAYOUTS, columns)
+    exact = wire.exact_prefix(which, np.arange(0, num_tracks * num_steps + 1, max(num_steps, 1)))
+    # Whatever the fast path did not decode exactly is read through the protobuf API.
+    for flat in np.flatnonzero(~exact).tolist():
+        state = tracks[flat // num_steps].states[flat % num_steps]
+        for name, _, _ in _STATE_CHANNELS:
+            columns[name][flat] = getattr(state, name)
+
+    arrays = {
+        ours: columns[theirs].reshape(num_tracks, num_steps)
+        for ours, (theirs, _, _) in zip(_TRACK_FIELDS, _STATE_CHANNELS, strict=True)
+    }
+    arrays["valid"] = arrays["valid"] != 0
+    return Tracks(
+        ids=np.asarray([t.id for t in tracks], dtype=np.int64),
+        types=np.asarray([t.object_type for t in tracks], dtype=np.int8),
+        **arrays,
+    )
+
+
+def points_from_protos(messages: list[Any], field_number: int, attribute: str) -> Ragged:
+    """The ``MapPoint`` lists in field ``field_number`` of each message, as ``(P, 3)``."""
+    layout = wire.Layout(field_number, _POINT_MEMBERS)
+    counts = np.asarray([len(getattr(m, attribute)) for m in messages], dtype=np.int64)
+    offsets = np.zeros(len(messages) + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    buffers: list[bytes] = []
+    firsts = np.full(len(messages), -1, dtype=np.int64)
+    base = 0
+    for i, message in enumerate(messages):
+        buf = message.SerializeToString()
+        first = wire.find_field(buf, field_number) if counts[i] else -1
+        if first >= 0:
+            firsts[i] = first + base
+        buffers.append(buf)
+        base += len(buf)
+    # Points are consecutive; while each is exactly the 29-byte layout, point j of a list
+    # starts at first + 29 j. exact_prefix() accepts a point only if all before it matched.
+    owner = np.repeat(np.arange(len(messages)), counts)
+    within = np.arange(offsets[-1]) - offsets[owner]
+    starts = np.where(firsts[owner] >= 0, firsts[owner] + layout.element_size * within, -1)
+    columns = {name: np.zeros(int(offsets[-1]), dtype=np.float64) for name in ("x", "y", "z")}
+    which = wire.gather(b"".join(buffers), starts, (layout,), columns)
+    values = np.stack([columns["x"], columns["y"], columns["z"]], axis=1)
+    for flat in np.flatnonzero(~wire.exact_prefix(which, offsets)).tolist():
+        point = getattr(messages[owner[flat]], attribute)[int(within[flat])]
+        values[flat] = (point.x, point.y, point.z)
+    return Ragged(values=values, offsets=offsets)
+
+
+def _flat(lists: list[Any], width: int = 0) -> Ragged:
+    """Ragged int64 lists from repeated fields (``width`` 0) or lists of row tuples."""
+    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    offsets = np.zeros(len(lists) + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    values = [v for x in lists for v in x]
+    shape = (-1, width) if width else (-1,)
+    return Ragged(values=np.asarray(values, dtype=np.int64).reshape(shape), offsets=offsets)
+
+
+def _neighbors(items: Any) -> list[tuple[int, ...]]:
+    return [
+        (n.feature_id, n.self_start_index, n.self_end_index, n.neighbor_start_index,
+         n.neighbor_end_index)
+        for n in items
+    ]  # fmt: skip
+
+
+def _boundaries(items: Any) -> list[tuple[int, ...]]:
+    return [
+        (b.lane_start_index, b.lane_end_index, b.boundary_feature_id, b.boundary_type)
+        for b in items
+    ]
+
+
+def _polylines(ids: list[int], messages: list[Any], field_number: int, attr: str) -> Polylines:
+    types = [getattr(m, "type", 0) for m in messages]
+    return Polylines(
+        ids=np.asarray(ids, dtype=np.int64),
+        types=np.asarray(types, dtype=np.int8),
+        points=points_from_protos(messages, field_number, attr),
+    )
+
+
+# Field numbers of the point list inside each map feature message (map.proto).
+_LANE_POLYLINE, _LINE_POLYLINE, _POLYGON = 8, 2, 1
+_POLYGON_KINDS = ("crosswalk", "speed_bump", "driveway")
+
+
+def map_from_proto(features: Any) -> MapFeatures:
+    """Groups map features by kind; a kind this code does not know is counted and skipped."""
+    by_kind: dict[str, tuple[list[int], list[Any]]] = {
+        kind: ([], []) for kind in ("lane", "road_line", "road_edge", "stop_sign", *_POLYGON_KINDS)
+    }
+    num_unknown = 0
+    for feature in features:
+        kind = feature.WhichOneof("feature_data")
+        if kind not in by_kind:
+            num_unknown += 1
+            continue
+        ids, messages = by_kind[kind]
+        ids.append(feature.id)
+        messages.append(getattr(feature, kind))
+
+    lane_ids, lanes = by_kind["lane"]
+    sign_ids, signs = by_kind["stop_sign"]
+    polygons = {kind: _polylines(*by_kind[kind], _POLYGON, "polygon") for kind in _POLYGON_KINDS}
+    return MapFeatures(
+        lanes=Lanes(
+            ids=np.asarray(lane_ids, dtype=np.int64),
+            types=np.asarray([m.type for m in lanes], dtype=np.int8),
+            speed_limit_mps=np.asarray(
+                [m.speed_limit_mph * MPH_TO_MPS for m in lanes], dtype=np.float32
+            ),
+            interpolating=np.asarray([m.interpolating for m in lanes], dtype=bool),
+            polylines=points_from_protos(lanes, _LANE_POLYLINE, "polyline"),
+            entry_lanes=_flat([m.entry_lanes for m in lanes]),
+            exit_lanes=_flat([m.exit_lanes for m in lanes]),
+            left_neighbors=_flat([_neighbors(m.left_neighbors) for m in lanes], 5),
+            right_neighbors=_flat([_neighbors(m.right_neighbors) for m in lanes], 5),
+            left_boundaries=_flat([_boundaries(m.left_boundaries) for m in lanes], 4),
+            right_boundaries=_flat([_boundaries(m.right_boundaries) for m in lanes], 4),
+        ),
+        road_lines=_polylines(*by_kind["road_line"], _LINE_POLYLINE, "polyline"),
+        road_edges=_polylines(*by_kind["road_edge"], _LINE_POLYLINE, "polyline"),
+        stop_signs=StopSigns(
+            ids=np.asarray(sign_ids, dtype=np.int64),
+            positions=np.asarray(
+                [(m.position.x, m.position.y, m.position.z) for m in signs], dtype=np.float64
+            ).reshape(-1, 3),
+            lanes=_flat([m.lane for m in signs]),
+        ),
+        crosswalks=polygons["crosswalk"],
+        speed_bumps=polygons["speed_bump"],
+        driveways=polygons["driveway"],
+        num_unknown=num_unknown,
+    )
+
+
+def signals_from_proto(dynamic_map_states: Any, num_steps: int) -> SignalStates:
+    """Signal states on the union of lanes seen at any step, ``(T, L)``.
+
+    A lane's stop point is taken from its first report (it does not move between steps).
+    """
+    steps: list[int] = []
+    lanes: list[int] = []
+    states: list[int] = []
+    first_report: dict[int, Any] = {}
+    for t, frame in enumerate(dynamic_map_states):
+        for lane_state in frame.lane_states:
+            lane = lane_state.lane
+            steps.append(t)
+            lanes.append(lane)
+            states.append(lane_state.state)
+            if lane not in first_report:
+                first_report[lane] = lane_state
+    num_frames = max(num_steps, len(dynamic_map_states))
+    lane_ids, column = np.unique(np.asarray(lanes, dtype=np.int64), return_inverse=True)
+    state_grid = np.zeros((num_frames, lane_ids.shape[0]), dtype=np.int8)
+    observed = np.zeros((num_frames, lane_ids.shape[0]), dtype=bool)
+    state_grid[steps, column] = states
+    observed[steps, column] = True
+    stop_points = np.asarray(
+        [(p.x, p.y, p.z) for p in (first_report[lane].stop_point for lane in lane_ids.tolist())],
+        dtype=np.float64,
+    ).reshape(-1, 3)
+    return SignalStates(
+        lane_ids=lane_ids, states=state_grid, stop_points=stop_points, observed=observed
+    )
