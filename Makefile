@@ -5,6 +5,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+SAMPLES ?= $(or $(WOMD_SAMPLES_DIR),../shared/womd_samples)
 
 .PHONY: demo test lint bench clean
 
@@ -19,7 +20,7 @@ $(STAMP): pyproject.toml Makefile
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/womd-prep job=demo
+	$(BIN)/womd-prep inspect $(SAMPLES)/motion_data_one_scenario.tfrecord $(SAMPLES)/motion_data_one_example.tfrecord
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -92,7 +92,7 @@ def scenario_from_proto(message: Any, source: Source | None = None) -> Scenario:
         timestamps_s=timestamps,
         current_index=int(message.current_time_index),
         sdc_index=int(message.sdc_track_index),
-        tracks=tracks_from_proto(message.tracks, timestamps.shape[0], source),
+        tracks=tracks_from_proto(message.tracks, timestamps.shape[0], source, message.scenario_id),
         map=map_from_proto(message.map_features),
         signals=signals_from_proto(message.dynamic_map_states, timestamps.shape[0]),
         tracks_to_predict=np.asarray(
@@ -108,7 +108,7 @@ def scenario_from_proto(message: Any, source: Source | None = None) -> Scenario:
     return scenario
 
 
-def tracks_from_proto(tracks: Any, num_steps: int, source: Source) -> Tracks:
+def tracks_from_proto(tracks: Any, num_steps: int, source: Source, scenario_id: str = "") -> Tracks:
     """All tracks' states as ``(A, T)`` arrays, read from wire bytes where the layout allows."""
     num_tracks = len(tracks)
     buffers: list[bytes] = []
@@ -118,7 +118,8 @@ def tracks_from_proto(tracks: Any, num_steps: int, source: Source) -> Tracks:
         if len(track.states) != num_steps:
             raise source.error(
                 ValidationError,
-                f"track {i} (id {track.id}) has {len(track.states)} states "
+                f"scenario {scenario_id!r}: track {i} (id {track.id}) has "
+                f"{len(track.states)} states "
                 f"but the scenario has {num_steps} timestamps",
             )
         buf = track.SerializeToString()

@@ -1,0 +1,45 @@
+"""Shared fixtures. The real WOMD samples are found through one setting:
+
+``WOMD_SAMPLES_DIR`` (default ``../shared/womd_samples`` beside the repository). Where they
+are missing, tests that need them are skipped locally and fail under CI (``CI`` set).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLES_DIR = Path(os.environ.get("WOMD_SAMPLES_DIR", REPO.parent / "shared" / "womd_samples"))
+SCENARIO_FILE = "motion_data_one_scenario.tfrecord"
+EXAMPLE_FILE = "motion_data_one_example.tfrecord"
+
+
+def _sample(name: str) -> Path:
+    path = SAMPLES_DIR / name
+    if not path.is_file():
+        message = f"real WOMD sample {path} is missing; set WOMD_SAMPLES_DIR"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+    return path
+
+
+@pytest.fixture(scope="session")
+def scenario_path() -> Path:
+    return _sample(SCENARIO_FILE)
+
+
+@pytest.fixture(scope="session")
+def example_path() -> Path:
+    return _sample(EXAMPLE_FILE)
+
+
+@pytest.fixture(scope="session")
+def scenario_bytes(scenario_path: Path) -> bytes:
+    from womd_tools.io import TFRecordReader
+
+    (record,) = TFRecordReader(scenario_path)
+    return record.data

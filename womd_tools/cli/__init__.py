@@ -1,0 +1,1 @@
+"""The ``womd-prep`` command line."""

@@ -1,0 +1,48 @@
+"""``womd-prep``: one scheme for every command.
+
+``womd-prep VERB [ARGS]`` where a verb reads naturally (``inspect PATH...``), and Hydra
+overrides (``key=value``) for every setting of the configurable commands. Exit status: 0 on
+success, 1 when input data had errors, 2 on a usage error.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+
+from womd_tools.cli import inspect_cmd
+from womd_tools.errors import WomdError
+
+USAGE = """\
+usage: womd-prep COMMAND [ARGS...]
+
+commands:
+  inspect PATH... [--json] [--layout auto|scenario|tf_example]
+        per file and record: scenario id, steps, tracks by type, map features by kind,
+        signal frames and CRC status; --json prints one JSON document for machines.
+
+Paths may be local or pyarrow.fs URIs (gs://, s3://). See README.md for the full manual.
+"""
+
+Command = Callable[[Sequence[str]], int]
+COMMANDS: dict[str, Command] = {"inspect": inspect_cmd.main}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(USAGE, end="")
+        return 0 if args else 2
+    command = COMMANDS.get(args[0])
+    if command is None:
+        print(f"womd-prep: unknown command {args[0]!r}\n\n{USAGE}", end="", file=sys.stderr)
+        return 2
+    try:
+        return command(args[1:])
+    except WomdError as err:
+        print(f"womd-prep {args[0]}: error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
