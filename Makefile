@@ -21,6 +21,7 @@ $(STAMP): pyproject.toml Makefile
 
 demo: $(STAMP)
 	$(BIN)/womd-prep inspect $(SAMPLES)/motion_data_one_scenario.tfrecord $(SAMPLES)/motion_data_one_example.tfrecord
+	WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample
 
 test: $(STAMP)
 	$(BIN)/ruff check .
@@ -30,6 +31,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/read.py
+	$(BIN)/python bench/prep.py
 
 clean:
 	rm -rf $(VENV)

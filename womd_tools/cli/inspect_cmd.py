@@ -43,7 +43,7 @@ def summarize(record: ScenarioRecord) -> dict[str, Any]:
 
 
 def inspect_file(path: str, layout: str) -> dict[str, Any]:
-    records = [summarize(r) for r in read_scenarios(path, layout=layout)]  # type: ignore[arg-type]
+    records = [summarize(r) for r in read_scenarios(path, layout=layout)]
     return {
         "path": path,
         "records": records,

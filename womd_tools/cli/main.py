@@ -10,16 +10,23 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 
-from womd_tools.cli import inspect_cmd
+from womd_tools.cli import inspect_cmd, stage_cmd
 from womd_tools.errors import WomdError
 
 USAGE = """\
 usage: womd-prep COMMAND [ARGS...]
+       womd-prep [job=NAME] [stage=NAME] key=value...
 
 commands:
   inspect PATH... [--json] [--layout auto|scenario|tf_example]
         per file and record: scenario id, steps, tracks by type, map features by kind,
         signal frames and CRC status; --json prints one JSON document for machines.
+  job=NAME key=value...
+        run the chain of stages that jobs/NAME.yaml names, with overrides.
+  stage=windows input=PATH... out=DIR key=value...
+        run one stage: TFRecords -> hive-partitioned Parquet windows. Settings and their
+        defaults: conf/prep.yaml (executor=sequential|process, executor.workers=N, force=true,
+        windows.stride=10, split.fractions={train:0.8,test:0.2}, ...).
 
 Paths may be local or pyarrow.fs URIs (gs://, s3://). See README.md for the full manual.
 """
@@ -34,13 +41,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(USAGE, end="")
         return 0 if args else 2
     command = COMMANDS.get(args[0])
+    if command is None and "=" in args[0]:
+        command, args = stage_cmd.main, ["stage", *args]
     if command is None:
         print(f"womd-prep: unknown command {args[0]!r}\n\n{USAGE}", end="", file=sys.stderr)
         return 2
     try:
         return command(args[1:])
     except WomdError as err:
-        print(f"womd-prep {args[0]}: error: {err}", file=sys.stderr)
+        print(f"womd-prep: error: {err}", file=sys.stderr)
         return 1
 
 

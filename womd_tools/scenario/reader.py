@@ -57,7 +57,7 @@ def decode_record(
 def read_scenarios(
     path: PathLike,
     *,
-    layout: LayoutName = "auto",
+    layout: LayoutName | str = "auto",
     filesystem: pafs.FileSystem | None = None,
     max_record_bytes: int = DEFAULT_MAX_RECORD_BYTES,
 ) -> Iterator[ScenarioRecord]:
@@ -70,7 +70,9 @@ def read_scenarios(
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
     reader = TFRecordReader(path, filesystem=filesystem, max_record_bytes=max_record_bytes)
-    chosen: Literal["scenario", "tf_example"] | None = None if layout == "auto" else layout
+    chosen: Literal["scenario", "tf_example"] | None = (
+        None if layout == "auto" else "tf_example" if layout == "tf_example" else "scenario"
+    )
     for item in reader.scan():
         if isinstance(item, FramingError):
             yield ScenarioRecord(reader.path, item.record_index, item.offset, 0, error=item)

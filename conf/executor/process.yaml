@@ -1,0 +1,2 @@
+kind: process
+workers: 2

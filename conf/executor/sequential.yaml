@@ -1,0 +1,2 @@
+kind: sequential
+workers: 1

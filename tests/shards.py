@@ -1,0 +1,29 @@
+"""Input shards for job tests, made from the real sample record with distinct scenario ids."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from womd_tools.io import TFRecordWriter
+from womd_tools.scenario.protos import scenario_pb2
+
+
+def write_shards(
+    folder: Path, scenario_bytes: bytes, num_shards: int, per_shard: int, corrupt: int = 0
+) -> list[Path]:
+    """``num_shards`` files of ``per_shard`` scenarios; the first ``corrupt`` records of
+    shard 0 are replaced by bytes that are not a Scenario."""
+    message = scenario_pb2().Scenario.FromString(scenario_bytes)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for shard in range(num_shards):
+        path = folder / f"training.tfrecord-{shard:05d}-of-{num_shards:05d}"
+        with TFRecordWriter(path) as writer:
+            for i in range(per_shard):
+                if shard == 0 and i < corrupt:
+                    writer.write(b"\x08\x01not a scenario")
+                    continue
+                message.scenario_id = f"{shard:03d}{i:03d}synthetic-id"
+                writer.write(message.SerializeToString())
+        paths.append(path)
+    return paths

@@ -1,0 +1,27 @@
+"""``womd-prep [job=NAME] [stage=NAME] key=value...``: run a stage job."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+from womd_tools.jobs.config import compose
+from womd_tools.jobs.runner import run_job
+
+
+def main(overrides: Sequence[str]) -> int:
+    settings = compose(list(overrides))
+    summaries = run_job(settings)
+    failed = False
+    for summary in summaries:
+        print(summary.line())
+        if summary.error_share > settings.max_error_share:
+            print(
+                f"{summary.stage}: {summary.bad_records} of {summary.records} records bad, "
+                f"above max_error_share={settings.max_error_share}; see "
+                f"{settings.out}/quarantine/{summary.stage}/",
+                file=sys.stderr,
+            )
+            failed = True
+    print(f"output: {settings.out}")
+    return 1 if failed else 0

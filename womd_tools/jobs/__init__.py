@@ -1,0 +1,1 @@
+"""Stage jobs: configuration, manifest, lock, executors and the runner."""

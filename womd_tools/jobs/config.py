@@ -1,0 +1,184 @@
+"""Composing ``conf/prep.yaml`` with Hydra overrides into typed, validated settings.
+
+``conf/`` and ``jobs/`` are resolved from the package location (the repository root for
+the editable install the README sets up), never from the current directory.
+``WOMD_CONF_DIR`` / ``WOMD_JOBS_DIR`` point elsewhere.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from womd_tools.errors import InputError, WomdError
+from womd_tools.scenario.enums import ObjectType
+from womd_tools.scenario.reader import LAYOUTS
+from womd_tools.tables.schemas import SCHEMA_VERSION
+from womd_tools.windows.extract import WindowConfig
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+STAGES = ("windows",)
+
+
+class ConfigError(WomdError):
+    """An override or setting is invalid; raised before any work starts."""
+
+
+def conf_dir() -> Path:
+    return Path(os.environ.get("WOMD_CONF_DIR", REPO_ROOT / "conf"))
+
+
+def jobs_dir() -> Path:
+    return Path(os.environ.get("WOMD_JOBS_DIR", REPO_ROOT / "jobs"))
+
+
+@dataclass(frozen=True, slots=True)
+class ParquetSettings:
+    compression: str = "zstd"
+    compression_level: int = 3
+    row_group_size: int = 256
+
+
+@dataclass(frozen=True, slots=True)
+class PrepSettings:
+    stages: tuple[str, ...]
+    inputs: tuple[str, ...]
+    out: Path
+    layout: str
+    force: bool
+    max_error_share: float
+    max_record_bytes: int
+    progress: bool
+    executor: str
+    workers: int
+    windows: WindowConfig
+    split_fractions: dict[str, float]
+    parquet: ParquetSettings
+
+    def __post_init__(self) -> None:
+        if unknown := [s for s in self.stages if s not in STAGES]:
+            raise ConfigError(f"stage {unknown[0]!r} is not one of {STAGES}")
+        if self.layout not in LAYOUTS:
+            raise ConfigError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
+        if self.executor not in ("sequential", "process"):
+            raise ConfigError(f"executor.kind {self.executor!r} is not sequential or process")
+        if self.workers < 1:
+            raise ConfigError(f"executor.workers must be at least 1, got {self.workers}")
+        if not 0.0 <= self.max_error_share <= 1.0:
+            raise ConfigError(f"max_error_share must be in [0, 1], got {self.max_error_share}")
+        fractions = list(self.split_fractions.values())
+        if not fractions or min(fractions) < 0 or abs(sum(fractions) - 1.0) > 1e-9:
+            raise ConfigError(f"split.fractions must be >= 0 and sum to 1, got {fractions}")
+
+    def config_hash(self, stage: str) -> str:
+        """What the stage's output content depends on; not where it runs or how it is shown."""
+        relevant = {
+            "stage": stage,
+            "schema_version": SCHEMA_VERSION,
+            "layout": self.layout,
+            "windows": asdict(self.windows),
+            "split": self.split_fractions,
+        }
+        text = json.dumps(relevant, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _job_overrides(overrides: list[str]) -> list[str]:
+    """Expands ``job=NAME`` into the overrides that ``jobs/NAME.yaml`` lists (user's win)."""
+    from omegaconf import OmegaConf
+
+    names = [o.split("=", 1)[1] for o in overrides if o.startswith("job=")]
+    rest = [o for o in overrides if not o.startswith("job=")]
+    if not names:
+        return rest
+    if len(names) > 1:
+        raise ConfigError("give job= once")
+    path = jobs_dir() / f"{names[0]}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in jobs_dir().glob("*.yaml"))
+        raise ConfigError(f"no job {names[0]!r} (looked for {path}); known jobs: {known}")
+    job = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+    if not isinstance(job, dict) or not isinstance(job.get("overrides", []), list):
+        raise ConfigError(f"{path}: a job file holds 'stages' and a list of 'overrides'")
+    stages = job.get("stages", ["windows"])
+    job_overrides = [str(o) for o in job.get("overrides", [])]
+    return [f"+stages=[{','.join(stages)}]", *job_overrides, *rest]
+
+
+def compose(overrides: list[str]) -> PrepSettings:
+    """Composes the config; every problem is one :class:`ConfigError` line."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    expanded = _job_overrides(overrides)
+    try:
+        with initialize_config_dir(str(conf_dir()), version_base=None):
+            cfg = hydra_compose("prep", overrides=expanded)
+        raw: Any = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+    except (HydraException, OmegaConfBaseException) as err:
+        first = str(err).strip().splitlines()[0]
+        raise ConfigError(f"invalid configuration: {first}") from err
+    return _settings(raw)
+
+
+def _settings(raw: dict[str, Any]) -> PrepSettings:
+    inputs = raw["input"] if isinstance(raw["input"], list) else [raw["input"]]
+    w = raw["windows"]
+    try:
+        types = tuple(ObjectType[str(t).upper()] for t in w["agent_types"])
+    except KeyError as err:
+        raise ConfigError(f"windows.agent_types: unknown type {err}") from err
+    try:
+        windows = WindowConfig(
+            history_steps=int(w["history_steps"]),
+            future_steps=int(w["future_steps"]),
+            stride=int(w["stride"]),
+            num_agents=int(w["num_agents"]),
+            agent_types=types,
+            max_distance_m=float(w["max_distance_m"]),
+        )
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
+    return PrepSettings(
+        stages=tuple(raw.get("stages") or [raw["stage"]]),
+        inputs=tuple(str(i) for i in inputs),
+        out=Path(str(raw["out"])),
+        layout=str(raw["layout"]),
+        force=bool(raw["force"]),
+        max_error_share=float(raw["max_error_share"]),
+        max_record_bytes=int(raw["max_record_bytes"]),
+        progress=bool(raw["progress"]),
+        executor=str(raw["executor"]["kind"]),
+        workers=int(raw["executor"]["workers"]),
+        windows=windows,
+        split_fractions={str(k): float(v) for k, v in raw["split"]["fractions"].items()},
+        parquet=ParquetSettings(**raw["parquet"]),
+    )
+
+
+def expand_inputs(specs: tuple[str, ...]) -> list[str]:
+    """Files named by paths, directories (their ``*tfrecord*`` files) and globs, sorted."""
+    files: list[str] = []
+    for spec in specs:
+        path = Path(spec)
+        if path.is_dir():
+            matched = sorted(str(p) for p in path.iterdir() if "tfrecord" in p.name and p.is_file())
+        elif any(c in spec for c in "*?["):
+            matched = sorted(glob.glob(spec))  # noqa: PTH207 (absolute patterns too)
+        else:
+            matched = [spec] if path.exists() else []
+        if not matched:
+            raise InputError(f"input {spec}: no such file, or it matches no TFRecord files")
+        files += matched
+    empty = [f for f in files if Path(f).stat().st_size == 0]
+    if empty:
+        raise InputError(f"input {empty[0]} is empty (0 bytes)")
+    return sorted(dict.fromkeys(str(Path(f)) for f in files))

@@ -1,0 +1,78 @@
+"""One job per output folder: an exclusive lock file, taken over only from a dead owner."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import time
+from pathlib import Path
+from types import TracebackType
+
+from womd_tools.errors import InputError
+
+LOCK_NAME = "_lock"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class OutputLock:
+    """``with OutputLock(out): ...`` holds ``<out>/_lock`` for the duration."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / LOCK_NAME
+        self._held = False
+
+    def __enter__(self) -> OutputLock:
+        owner = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.time()}
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                if not self._stale():
+                    raise self._locked_error() from None
+                self.path.unlink(missing_ok=True)
+                continue
+            with os.fdopen(fd, "w") as f:
+                json.dump(owner, f)
+            self._held = True
+            return self
+        raise self._locked_error()
+
+    def _holder(self) -> dict[str, object]:
+        try:
+            holder: dict[str, object] = json.loads(self.path.read_text())
+        except (OSError, ValueError):
+            return {}
+        return holder
+
+    def _stale(self) -> bool:
+        holder = self._holder()
+        pid = holder.get("pid")
+        same_host = holder.get("host") == socket.gethostname()
+        return same_host and isinstance(pid, int) and not _alive(pid)
+
+    def _locked_error(self) -> InputError:
+        holder = self._holder()
+        return InputError(
+            f"{self.path.parent}: another job holds the output (pid {holder.get('pid', '?')} "
+            f"on {holder.get('host', '?')}); if none is running, delete {self.path}"
+        )
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._held:
+            self.path.unlink(missing_ok=True)
+            self._held = False

@@ -1,0 +1,96 @@
+"""The manifest: one JSON entry per completed shard, written last and atomically.
+
+A shard is done exactly when its entry exists and matches the input's identity and the
+job's config hash; anything else (no entry, a changed input) means it is redone.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import crc32c
+
+from womd_tools import __version__
+from womd_tools.errors import InputError
+from womd_tools.io.atomic import write_bytes_atomically
+
+MANIFEST_DIR = "_manifest"
+
+
+@dataclass(frozen=True, slots=True)
+class InputIdentity:
+    path: str
+    size: int
+    mtime_ns: int
+
+    @classmethod
+    def of(cls, path: str) -> InputIdentity:
+        stat = Path(path).stat()
+        return cls(path=path, size=stat.st_size, mtime_ns=stat.st_mtime_ns)
+
+
+def file_checksum(path: str, chunk: int = 8 << 20) -> str:
+    """CRC32C of the whole file, hex."""
+    value = 0
+    with Path(path).open("rb") as f:
+        while block := f.read(chunk):
+            value = crc32c.crc32c(block, value)
+    return f"{value:08x}"
+
+
+@dataclass(frozen=True, slots=True)
+class ShardEntry:
+    stage: str
+    shard: str
+    input: InputIdentity
+    input_crc32c: str
+    config_hash: str
+    code_version: str
+    outputs: dict[str, int]  # relative output path -> rows
+    records: int
+    bad_records: int
+    windows: int
+    duration_s: float
+
+    def to_json(self) -> bytes:
+        return json.dumps(asdict(self), indent=1, sort_keys=True).encode()
+
+    @classmethod
+    def from_json(cls, data: bytes, where: Path) -> ShardEntry:
+        try:
+            raw: dict[str, Any] = json.loads(data)
+            raw["input"] = InputIdentity(**raw["input"])
+            return cls(**raw)
+        except (ValueError, TypeError, KeyError) as err:
+            raise InputError(
+                f"{where}: manifest entry is corrupt ({err}); delete it to redo its shard"
+            ) from err
+
+
+def entry_path(out: Path, stage: str, shard: str) -> Path:
+    return out / MANIFEST_DIR / stage / f"{shard}.json"
+
+
+def read_entries(out: Path, stage: str) -> dict[str, ShardEntry]:
+    folder = out / MANIFEST_DIR / stage
+    if not folder.is_dir():
+        return {}
+    return {
+        p.stem: ShardEntry.from_json(p.read_bytes(), p)
+        for p in sorted(folder.glob("*.json"))
+        if not p.name.startswith(".")
+    }
+
+
+def write_entry(out: Path, entry: ShardEntry) -> None:
+    write_bytes_atomically(entry_path(out, entry.stage, entry.shard), entry.to_json())
+
+
+def forget_entry(out: Path, stage: str, shard: str) -> None:
+    entry_path(out, stage, shard).unlink(missing_ok=True)
+
+
+CODE_VERSION = f"womd_tools {__version__}"

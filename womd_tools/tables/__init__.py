@@ -1,0 +1,1 @@
+"""Parquet tables: one explicit ``pyarrow`` schema per table, and their writers."""
