@@ -27,8 +27,18 @@ SAMPLES = Path(
     os.environ.get("WOMD_SAMPLES_DIR", Path(__file__).parents[2] / "shared/womd_samples")
 )
 
-_STATE_FIELDS = ("center_x", "center_y", "center_z", "length", "width", "height", "heading",
-                 "velocity_x", "velocity_y", "valid")  # fmt: skip
+_STATE_FIELDS = (
+    "center_x",
+    "center_y",
+    "center_z",
+    "length",
+    "width",
+    "height",
+    "heading",
+    "velocity_x",
+    "velocity_y",
+    "valid",
+)
 
 
 def naive_extract(message) -> None:
@@ -109,8 +119,10 @@ def main() -> None:
     parse_ms = 1e3 / rates["framing + parse"]
     decode_ms = 1e3 / rates["framing + parse + decode to arrays"] - parse_ms
     naive_ms = 1e3 / rates["framing + parse + naive per-element extraction"] - parse_ms
-    print(f"extraction only: arrays {decode_ms:.2f} ms, naive {naive_ms:.2f} ms, "
-          f"speed-up {naive_ms / decode_ms:.1f}x")  # fmt: skip
+    print(
+        f"extraction only: arrays {decode_ms:.2f} ms, naive {naive_ms:.2f} ms, "
+        f"speed-up {naive_ms / decode_ms:.1f}x"
+    )
 
 
 if __name__ == "__main__":

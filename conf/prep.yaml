@@ -4,7 +4,7 @@ defaults:
   - executor: sequential
   - _self_
 
-stage: windows        # the stage to run; a job (job=NAME, jobs/NAME.yaml) names a chain
+stage: windows        # windows | maps | cache | card; a job (jobs/NAME.yaml) names a chain
 input: ???            # a file, directory, glob or list of them; local paths or URIs
 out: ???              # output root; tables go under <out>/<table>/split=<split>/
 layout: auto          # auto | scenario | tf_example
@@ -21,9 +21,32 @@ windows:
   agent_types: [vehicle, pedestrian, cyclist]
   max_distance_m: 100.0
 
+maps:
+  routes:
+    length_m: 100.0          # routes stretch this far ahead of the agent
+    spacing_m: 1.0           # waypoint spacing
+    max_routes: 4            # R routes per agent (own lanes, then left/right neighbours)
+    max_start_lanes: 2       # lanes the agent's pose may match (overlaps at junctions)
+    vehicle_distance_m: 3.0  # pose-to-lane tolerance for vehicles
+    cyclist_distance_m: 4.0
+    heading_tolerance_rad: 0.7853981633974483
+    max_expansions: 256      # bound on the lane-graph walk per start lane
+  max_crosswalks: 3          # C crosswalks per agent
+  crosswalk_points: 16       # Q points per resampled crosswalk polygon
+  crosswalk_distance_m: 40.0
+  crosswalk_behind_m: 5.0
+  lane_change_horizon_m: 50.0
+  stop_point_radius_m: 2.0
+  irl_min_speed_mps: 3.0             # IRL drops windows where the AV is slower
+  irl_keep_no_lane_change_share: 0.5 # ...and keeps this share of those without lane change
+
 split:
   # Fractions by a deterministic hash of the scenario id, in this order.
   fractions: {train: 0.8, test: 0.2}
+
+card:
+  dataset: dataset        # the card is <dir>/<dataset>/<dataset>.md with its PNGs
+  dir: ${out}/data_cards
 
 parquet:
   compression: zstd

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 
-from womd_tools.cli import inspect_cmd, stage_cmd
+from womd_tools.cli import inspect_cmd, render_cmd, stage_cmd
 from womd_tools.errors import WomdError
 
 USAGE = """\
@@ -21,10 +21,13 @@ commands:
   inspect PATH... [--json] [--layout auto|scenario|tf_example]
         per file and record: scenario id, steps, tracks by type, map features by kind,
         signal frames and CRC status; --json prints one JSON document for machines.
+  render input=PATH window=SCENARIO_ID:INDEX out=FILE.png [key=value...]
+        draw one window: map, agents (boxes, history, future), routes, AV reference route.
   job=NAME key=value...
         run the chain of stages that jobs/NAME.yaml names, with overrides.
-  stage=windows input=PATH... out=DIR key=value...
-        run one stage: TFRecords -> hive-partitioned Parquet windows. Settings and their
+  stage=windows|maps|cache|card input=PATH... out=DIR key=value...
+        run one stage (windows: 7 s windows; maps: routes, crosswalks, filters; cache:
+        AV-centric .npy arrays; card: data card with histograms). Settings and their
         defaults: conf/prep.yaml (executor=sequential|process, executor.workers=N, force=true,
         windows.stride=10, split.fractions={train:0.8,test:0.2}, ...).
 
@@ -32,7 +35,7 @@ Paths may be local or pyarrow.fs URIs (gs://, s3://). See README.md for the full
 """
 
 Command = Callable[[Sequence[str]], int]
-COMMANDS: dict[str, Command] = {"inspect": inspect_cmd.main}
+COMMANDS: dict[str, Command] = {"inspect": inspect_cmd.main, "render": render_cmd.main}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -16,13 +16,15 @@ from pathlib import Path
 from typing import Any
 
 from womd_tools.errors import InputError, WomdError
+from womd_tools.maps.context import MapConfig
+from womd_tools.maps.routes import RouteConfig
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.reader import LAYOUTS
 from womd_tools.tables.schemas import SCHEMA_VERSION
 from womd_tools.windows.extract import WindowConfig
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-STAGES = ("windows",)
+STAGES = ("windows", "maps", "cache", "card")
 
 
 class ConfigError(WomdError):
@@ -57,8 +59,11 @@ class PrepSettings:
     executor: str
     workers: int
     windows: WindowConfig
+    maps: MapConfig
     split_fractions: dict[str, float]
     parquet: ParquetSettings
+    dataset: str = "dataset"
+    card_dir: Path = Path("data_cards")
 
     def __post_init__(self) -> None:
         if unknown := [s for s in self.stages if s not in STAGES]:
@@ -77,13 +82,17 @@ class PrepSettings:
 
     def config_hash(self, stage: str) -> str:
         """What the stage's output content depends on; not where it runs or how it is shown."""
-        relevant = {
+        relevant: dict[str, object] = {
             "stage": stage,
             "schema_version": SCHEMA_VERSION,
             "layout": self.layout,
             "windows": asdict(self.windows),
             "split": self.split_fractions,
         }
+        if stage != "windows":
+            relevant["maps"] = asdict(self.maps)
+        if stage == "cache":
+            relevant["cache_layout"] = "1"
         text = json.dumps(relevant, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -145,7 +154,10 @@ def _settings(raw: dict[str, Any]) -> PrepSettings:
             agent_types=types,
             max_distance_m=float(w["max_distance_m"]),
         )
-    except ValueError as err:
+        m = dict(raw["maps"])
+        routes = RouteConfig(**m.pop("routes"))
+        maps = MapConfig(routes=routes, **m)
+    except (ValueError, TypeError) as err:
         raise ConfigError(str(err)) from err
     return PrepSettings(
         stages=tuple(raw.get("stages") or [raw["stage"]]),
@@ -159,9 +171,18 @@ def _settings(raw: dict[str, Any]) -> PrepSettings:
         executor=str(raw["executor"]["kind"]),
         workers=int(raw["executor"]["workers"]),
         windows=windows,
+        maps=maps,
         split_fractions={str(k): float(v) for k, v in raw["split"]["fractions"].items()},
         parquet=ParquetSettings(**raw["parquet"]),
+        dataset=_safe_name(str(raw["card"]["dataset"])),
+        card_dir=Path(str(raw["card"]["dir"])),
     )
+
+
+def _safe_name(name: str) -> str:
+    if not name or not all(c.isalnum() or c in "._-" for c in name) or name.startswith("."):
+        raise ConfigError(f"card.dataset {name!r}: use letters, digits, '.', '_' and '-'")
+    return name
 
 
 def expand_inputs(specs: tuple[str, ...]) -> list[str]:

@@ -1,5 +1,6 @@
-"""The unit of work: one input shard through one stage, outputs renamed into place, then
-its manifest entry. Runs in whichever process the executor picks; reads nothing global."""
+"""The unit of work: one input shard through the scenario stages (``windows``, ``maps``) in
+one pass, outputs renamed into place, then one manifest entry per stage. Runs in whichever
+process the executor picks; reads nothing global."""
 
 from __future__ import annotations
 
@@ -21,16 +22,19 @@ from womd_tools.jobs.manifest import (
     forget_entry,
     write_entry,
 )
+from womd_tools.maps.context import map_context
 from womd_tools.scenario.reader import read_scenarios
 from womd_tools.tables.schemas import (
     QUARANTINE_SCHEMA,
     SPLIT_COLUMN,
+    maps_schema,
     windows_schema,
     with_metadata,
 )
-from womd_tools.tables.window_table import split_of, windows_table
+from womd_tools.tables.window_table import maps_table, split_of, windows_table
 from womd_tools.windows.extract import windows_from_scenario
 
+SCENARIO_STAGES = ("windows", "maps")  # stages that read TFRecords; their table = their name
 QUARANTINE_TABLE = "quarantine"
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 
@@ -41,9 +45,13 @@ def shard_key(path: str) -> str:
     return name or "shard"
 
 
+def split_output(stage: str, split: str, shard: str) -> str:
+    return f"{stage}/{SPLIT_COLUMN}={split}/{shard}.parquet"
+
+
 @dataclass(frozen=True, slots=True)
 class ShardTask:
-    stage: str
+    stages: tuple[str, ...]  # scenario stages to produce for this shard
     input: InputIdentity
     shard: str
     settings: PrepSettings
@@ -51,22 +59,23 @@ class ShardTask:
 
 @dataclass(frozen=True, slots=True)
 class ShardResult:
-    entry: ShardEntry
+    entries: tuple[ShardEntry, ...]
+
+
+def _schema(stage: str, s: PrepSettings) -> pa.Schema:
+    schema = windows_schema(s.windows) if stage == "windows" else maps_schema(s.windows, s.maps)
+    return schema
 
 
 def run_shard(task: ShardTask) -> ShardResult:
     """Processes one shard; a crash at any point leaves it to be redone, never half-visible."""
-    if task.stage != "windows":
-        raise ValueError(f"unknown stage {task.stage!r}")
     started = time.perf_counter()
-    s = task.settings
-    out = s.out
-    forget_entry(out, task.stage, task.shard)  # from here on the shard counts as not done
-    config_hash = s.config_hash(task.stage)
-    schema = with_metadata(
-        windows_schema(s.windows), config_hash=config_hash, source=task.input.path
-    )
-    by_split: dict[str, list[pa.Table]] = {name: [] for name in s.split_fractions}
+    s, out = task.settings, task.settings.out
+    for stage in task.stages:
+        forget_entry(out, stage, task.shard)  # from here on the shard counts as not done
+    tables: dict[str, dict[str, list[pa.Table]]] = {
+        stage: {name: [] for name in s.split_fractions} for stage in task.stages
+    }
     bad: list[dict[str, object]] = []
     records = 0
     for record in read_scenarios(
@@ -87,46 +96,54 @@ def run_shard(task: ShardTask) -> ShardResult:
             continue
         scenario = record.scenario
         assert scenario is not None
+        split = split_of(scenario.scenario_id, s.split_fractions)
         windows = windows_from_scenario(scenario, s.windows)
-        table = windows_table(scenario, windows, s.windows, task.input.path, record.record_index)
-        by_split[split_of(scenario.scenario_id, s.split_fractions)].append(table)
+        if "windows" in tables:
+            tables["windows"][split].append(
+                windows_table(scenario, windows, s.windows, task.input.path, record.record_index)
+            )
+        if "maps" in tables:
+            context = map_context(scenario, windows, s.maps)
+            tables["maps"][split].append(maps_table(scenario, windows, context, s.windows, s.maps))
 
-    outputs: dict[str, int] = {}
-    for split, tables in by_split.items():
-        relative = f"{task.stage}/{SPLIT_COLUMN}={split}/{task.shard}.parquet"
-        final = out / relative
-        if not tables:
-            final.unlink(missing_ok=True)  # left by an earlier run with other content
-            continue
-        table = pa.concat_tables(tables).cast(schema)
-        _write(final, table, s)
-        outputs[relative] = table.num_rows
-    quarantine_relative = f"{QUARANTINE_TABLE}/{task.stage}/{task.shard}.parquet"
+    quarantine = f"{QUARANTINE_TABLE}/{task.shard}.parquet"
     if bad:
-        table = pa.Table.from_pylist(bad, schema=with_metadata(
-            QUARANTINE_SCHEMA, config_hash=config_hash, source=task.input.path
-        ))  # fmt: skip
-        _write(out / quarantine_relative, table, s)
-        outputs[quarantine_relative] = table.num_rows
+        schema = with_metadata(QUARANTINE_SCHEMA, config_hash="", source=task.input.path)
+        _write(out / quarantine, pa.Table.from_pylist(bad, schema=schema), s)
     else:
-        (out / quarantine_relative).unlink(missing_ok=True)
-    faults.checkpoint("before_manifest")
-    entry = ShardEntry(
-        stage=task.stage,
-        shard=task.shard,
-        input=task.input,
-        input_crc32c=file_checksum(task.input.path),
-        config_hash=config_hash,
-        code_version=CODE_VERSION,
-        outputs=outputs,
-        records=records,
-        bad_records=len(bad),
-        windows=sum(n for k, n in outputs.items() if not k.startswith(QUARANTINE_TABLE)),
-        duration_s=round(time.perf_counter() - started, 3),
-    )
-    write_entry(out, entry)
-    faults.checkpoint("after_manifest")
-    return ShardResult(entry)
+        (out / quarantine).unlink(missing_ok=True)
+    checksum = file_checksum(task.input.path)
+    entries = []
+    for stage, by_split in tables.items():
+        config_hash = s.config_hash(stage)
+        schema = with_metadata(_schema(stage, s), config_hash=config_hash, source=task.input.path)
+        outputs: dict[str, int] = {}
+        for split, parts in by_split.items():
+            relative = split_output(stage, split, task.shard)
+            if not parts:
+                (out / relative).unlink(missing_ok=True)  # left by an earlier run
+                continue
+            table = pa.concat_tables(parts).cast(schema)
+            _write(out / relative, table, s)
+            outputs[relative] = table.num_rows
+        faults.checkpoint("before_manifest")
+        entry = ShardEntry(
+            stage=stage,
+            shard=task.shard,
+            input=task.input,
+            input_crc32c=checksum,
+            config_hash=config_hash,
+            code_version=CODE_VERSION,
+            outputs=outputs,
+            records=records,
+            bad_records=len(bad),
+            windows=sum(outputs.values()),
+            duration_s=round(time.perf_counter() - started, 3),
+        )
+        write_entry(out, entry)
+        entries.append(entry)
+        faults.checkpoint("after_manifest")
+    return ShardResult(tuple(entries))
 
 
 def _write(final: Path, table: pa.Table, s: PrepSettings) -> None:

@@ -197,10 +197,15 @@ def _flat(lists: list[Any], width: int = 0) -> Ragged:
 
 def _neighbors(items: Any) -> list[tuple[int, ...]]:
     return [
-        (n.feature_id, n.self_start_index, n.self_end_index, n.neighbor_start_index,
-         n.neighbor_end_index)
+        (
+            n.feature_id,
+            n.self_start_index,
+            n.self_end_index,
+            n.neighbor_start_index,
+            n.neighbor_end_index,
+        )
         for n in items
-    ]  # fmt: skip
+    ]
 
 
 def _boundaries(items: Any) -> list[tuple[int, ...]]:

@@ -217,6 +217,8 @@ def _signals(features: _Features) -> SignalStates:
     stop_points = np.zeros((lane_ids.shape[0], 3), dtype=np.float64)
     stop_points[column[::-1]] = xyz[step[::-1], slot[::-1]]  # first report wins
     return SignalStates(
-        lane_ids=lane_ids.astype(np.int64), states=states, stop_points=stop_points,
+        lane_ids=lane_ids.astype(np.int64),
+        states=states,
+        stop_points=stop_points,
         observed=observed,
-    )  # fmt: skip
+    )

@@ -79,9 +79,16 @@ def _map_problems(s: Scenario) -> list[str]:
         if np.any(points.lengths == 0):
             problems.append(f"a {kind} has no points")
     all_ids = np.concatenate(
-        [m.lanes.ids, m.road_lines.ids, m.road_edges.ids, m.stop_signs.ids,
-         m.crosswalks.ids, m.speed_bumps.ids, m.driveways.ids]
-    )  # fmt: skip
+        [
+            m.lanes.ids,
+            m.road_lines.ids,
+            m.road_edges.ids,
+            m.stop_signs.ids,
+            m.crosswalks.ids,
+            m.speed_bumps.ids,
+            m.driveways.ids,
+        ]
+    )
     duplicate = _first_duplicate(all_ids)
     if duplicate is not None:
         problems.append(f"duplicate map feature id {duplicate}")
@@ -121,8 +128,11 @@ def _neighbor_range_problems(lanes: Lanes) -> list[str]:
 def dangling_lane_links(lanes: Lanes) -> int:
     """Entry, exit and neighbour ids that name no lane in this map."""
     links = np.concatenate(
-        [lanes.entry_lanes.values, lanes.exit_lanes.values,
-         lanes.left_neighbors.values[:, NeighborField.FEATURE_ID],
-         lanes.right_neighbors.values[:, NeighborField.FEATURE_ID]]
-    )  # fmt: skip
+        [
+            lanes.entry_lanes.values,
+            lanes.exit_lanes.values,
+            lanes.left_neighbors.values[:, NeighborField.FEATURE_ID],
+            lanes.right_neighbors.values[:, NeighborField.FEATURE_ID],
+        ]
+    )
     return int(np.count_nonzero(~np.isin(links, lanes.ids)))

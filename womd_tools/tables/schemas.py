@@ -7,8 +7,10 @@ settings; schema metadata carries the schema version, the config hash and the so
 
 from __future__ import annotations
 
+import numpy as np
 import pyarrow as pa
 
+from womd_tools.maps.context import WAYPOINT_CHANNELS, MapConfig
 from womd_tools.windows.extract import STATE_CHANNELS, WindowConfig
 
 SCHEMA_VERSION = "1"
@@ -54,6 +56,57 @@ def windows_schema(cfg: WindowConfig) -> pa.Schema:
     fields += [
         pa.field("signal_lane_id", pa.list_(pa.int64()), nullable=False),
         pa.field("signal_state", pa.list_(pa.int8()), nullable=False),
+    ]
+    return pa.schema(fields)
+
+
+_ARROW_TYPES = {
+    "float64": pa.float64(),
+    "float32": pa.float32(),
+    "int8": pa.int8(),
+    "int64": pa.int64(),
+    "bool": pa.bool_(),
+}
+
+
+def arrow_type(dtype: type) -> pa.DataType:
+    return _ARROW_TYPES[np.dtype(dtype).name]
+
+
+def nested(value_type: pa.DataType, *sizes: int) -> pa.DataType:
+    """Fixed-size lists nested outermost first: ``nested(t, S, R, P)`` is ``[S][R][P]``."""
+    for size in reversed(sizes):
+        value_type = pa.list_(value_type, size)
+    return value_type
+
+
+def maps_schema(windows: WindowConfig, maps: MapConfig) -> pa.Schema:
+    """One row per window (joins ``windows`` on scenario_id, window_index): per slot routes
+    ``[S][R][P]`` with waypoint channels, crosswalks ``[S][C][Q]``, AV options and filters."""
+    s, r, p = windows.num_slots, maps.routes.max_routes, maps.routes.num_points
+    c, q = maps.max_crosswalks, maps.crosswalk_points
+    fields = [
+        pa.field("scenario_id", pa.string(), nullable=False),
+        pa.field("window_index", pa.int16(), nullable=False),
+        pa.field("av_mean_speed_mps", pa.float32()),
+        pa.field("av_reference_route", pa.int8(), nullable=False),
+        pa.field("can_change_left", pa.bool_(), nullable=False),
+        pa.field("can_change_right", pa.bool_(), nullable=False),
+        pa.field("lane_change_possible", pa.bool_(), nullable=False),
+        pa.field("irl_eligible", pa.bool_(), nullable=False),
+        pa.field("route_count", nested(pa.int8(), s), nullable=False),
+        pa.field("no_route_reason", nested(pa.int8(), s), nullable=False),
+        pa.field("route_start_kind", nested(pa.int8(), s, r), nullable=False),
+    ]
+    fields += [
+        pa.field(f"route_{name}", nested(arrow_type(dtype), s, r, p), nullable=False)
+        for name, dtype in WAYPOINT_CHANNELS.items()
+    ]
+    fields += [
+        pa.field("crosswalk_count", nested(pa.int8(), s), nullable=False),
+        pa.field("crosswalk_id", nested(pa.int64(), s, c), nullable=False),
+        pa.field("crosswalk_x", nested(pa.float64(), s, c, q), nullable=False),
+        pa.field("crosswalk_y", nested(pa.float64(), s, c, q), nullable=False),
     ]
     return pa.schema(fields)
 

@@ -7,9 +7,10 @@ import hashlib
 import numpy as np
 import pyarrow as pa
 
+from womd_tools.maps.context import WAYPOINT_CHANNELS, MapConfig, MapContext
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.types import Scenario
-from womd_tools.tables.schemas import windows_schema
+from womd_tools.tables.schemas import maps_schema, windows_schema
 from womd_tools.windows.extract import STATE_CHANNELS, WindowConfig, Windows
 
 
@@ -72,8 +73,9 @@ def windows_table(
             leaf = schema.field(f"{part}_{channel}").type.value_type.value_type
             columns[f"{part}_{channel}"] = _fixed(states[channel], leaf)
         columns[f"{part}_valid"] = _fixed(valid, pa.bool_())
-    columns["signal_lane_id"] = pa.array([lanes[row].tolist() for row in observed],
-                                         pa.list_(pa.int64()))  # fmt: skip
+    columns["signal_lane_id"] = pa.array(
+        [lanes[row].tolist() for row in observed], pa.list_(pa.int64())
+    )
     columns["signal_state"] = pa.array(
         [
             scenario.signals.states[step][row].tolist()
@@ -81,4 +83,35 @@ def windows_table(
         ],
         pa.list_(pa.int8()),
     )
+    return pa.table([columns[f.name] for f in schema], schema=schema)
+
+
+def maps_table(
+    scenario: Scenario, windows: Windows, context: MapContext, cfg: WindowConfig, maps: MapConfig
+) -> pa.Table:
+    """One row per window, cast to :func:`maps_schema`."""
+    schema = maps_schema(cfg, maps)
+    w = windows.num_windows
+    columns: dict[str, pa.Array] = {
+        "scenario_id": pa.array([scenario.scenario_id] * w, pa.string()),
+        "window_index": pa.array(windows.window_index, pa.int16()),
+        "av_mean_speed_mps": pa.array(windows.av_mean_speed_mps, from_pandas=True),
+        "av_reference_route": pa.array(context.av_reference_route, pa.int8()),
+        "can_change_left": pa.array(context.can_change_left),
+        "can_change_right": pa.array(context.can_change_right),
+        "lane_change_possible": pa.array(context.lane_change_possible),
+        "irl_eligible": pa.array(context.irl_eligible),
+        "route_count": _fixed(context.route_count, pa.int8()),
+        "no_route_reason": _fixed(context.no_route_reason, pa.int8()),
+        "route_start_kind": _fixed(context.route_start_kind, pa.int8()),
+        "crosswalk_count": _fixed(context.crosswalk_count, pa.int8()),
+        "crosswalk_id": _fixed(context.crosswalk_id, pa.int64()),
+        "crosswalk_x": _fixed(context.crosswalk_xy[..., 0], pa.float64()),
+        "crosswalk_y": _fixed(context.crosswalk_xy[..., 1], pa.float64()),
+    }
+    for name in WAYPOINT_CHANNELS:
+        leaf = schema.field(f"route_{name}").type
+        while pa.types.is_fixed_size_list(leaf):
+            leaf = leaf.value_type
+        columns[f"route_{name}"] = _fixed(context.waypoints[name], leaf)
     return pa.table([columns[f.name] for f in schema], schema=schema)

@@ -16,8 +16,12 @@ def test_inspect_json_reports_the_sample_readme_facts(scenario_path, capsys):
     assert record["scenario_id"] == "637f20cafde22ff8"
     assert record["tracks"] == 83
     assert record["tracks_by_type"] == {
-        "unset": 0, "vehicle": 70, "pedestrian": 10, "cyclist": 3, "other": 0
-    }  # fmt: skip
+        "unset": 0,
+        "vehicle": 70,
+        "pedestrian": 10,
+        "cyclist": 3,
+        "other": 0,
+    }
     assert (record["sdc_index"], record["steps"], record["map_features"]) == (82, 91, 301)
     assert record["signal_frames"] == 91
 

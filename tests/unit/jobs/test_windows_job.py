@@ -38,8 +38,16 @@ def run(input_path: Path | str, out: Path, *extra: str) -> int:
 
 
 def run_subprocess(input_path: Path, out: Path, *extra: str, env: dict[str, str] | None = None):
-    args = [sys.executable, "-m", "womd_tools.cli.main", "stage=windows", f"input={input_path}",
-            f"out={out}", "progress=false", *extra]  # fmt: skip
+    args = [
+        sys.executable,
+        "-m",
+        "womd_tools.cli.main",
+        "stage=windows",
+        f"input={input_path}",
+        f"out={out}",
+        "progress=false",
+        *extra,
+    ]
     return subprocess.run(args, capture_output=True, text=True, env={**os.environ, **(env or {})})
 
 
@@ -85,9 +93,9 @@ def test_two_workers_give_identical_contents(reference, shards, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "crash", ["record:5", "parquet_row_group:3", "before_rename:2", "before_manifest:2",
-              "after_manifest:3"],
-)  # fmt: skip
+    "crash",
+    ["record:5", "parquet_row_group:3", "before_rename:2", "before_manifest:2", "after_manifest:3"],
+)
 def test_killed_job_resumes_to_exactly_the_uninterrupted_contents(
     reference, shards, tmp_path, crash
 ):

@@ -22,8 +22,18 @@ def scenario(scenario_bytes):
 
 def naive_states(message) -> dict[str, np.ndarray]:
     """Per-element extraction through the protobuf API: the reference for the fast path."""
-    names = ("center_x", "center_y", "center_z", "length", "width", "height", "heading",
-             "velocity_x", "velocity_y", "valid")  # fmt: skip
+    names = (
+        "center_x",
+        "center_y",
+        "center_z",
+        "length",
+        "width",
+        "height",
+        "heading",
+        "velocity_x",
+        "velocity_y",
+        "valid",
+    )
     table = np.array([[[getattr(s, n) for n in names] for s in t.states] for t in message.tracks])
     return dict(zip(names, np.moveaxis(table, -1, 0), strict=True))
 
@@ -35,12 +45,22 @@ def test_golden_counts_on_real_sample(scenario):
     assert scenario.sdc_index == 82
     assert scenario.tracks.num_tracks == 83
     assert scenario.tracks.count_by_type() == {
-        "unset": 0, "vehicle": 70, "pedestrian": 10, "cyclist": 3, "other": 0
-    }  # fmt: skip
+        "unset": 0,
+        "vehicle": 70,
+        "pedestrian": 10,
+        "cyclist": 3,
+        "other": 0,
+    }
     assert scenario.map.count_by_kind() == {
-        "lane": 199, "road_line": 59, "road_edge": 28, "stop_sign": 8, "crosswalk": 4,
-        "speed_bump": 3, "driveway": 0, "unknown": 0,
-    }  # fmt: skip
+        "lane": 199,
+        "road_line": 59,
+        "road_edge": 28,
+        "stop_sign": 8,
+        "crosswalk": 4,
+        "speed_bump": 3,
+        "driveway": 0,
+        "unknown": 0,
+    }
     assert scenario.signals.num_frames == 91
     assert scenario.tracks_to_predict.tolist() == [72, 43, 42]
     assert scenario.tracks.types[scenario.sdc_index] == ObjectType.VEHICLE
@@ -66,8 +86,9 @@ def test_golden_values_on_real_sample(scenario):
     signals = scenario.signals
     assert signals.lane_ids.tolist()[:3] == [431, 432, 443]
     assert signals.states[0, 2] == SignalState.STOP
-    np.testing.assert_allclose(signals.stop_points[0], [-7811.1817935320987, -6717.7573872755256,
-                                                        -185.15017390612329])  # fmt: skip
+    np.testing.assert_allclose(
+        signals.stop_points[0], [-7811.1817935320987, -6717.7573872755256, -185.15017390612329]
+    )
     stop_sign = int(np.flatnonzero(scenario.map.stop_signs.ids == 594)[0])
     assert scenario.map.stop_signs.lanes[stop_sign].tolist() == [213, 212, 211, 210]
 
@@ -75,9 +96,18 @@ def test_golden_values_on_real_sample(scenario):
 def test_fast_path_equals_protobuf_api(scenario, proto):
     reference = naive_states(proto)
     t = scenario.tracks
-    ours = {"center_x": t.x, "center_y": t.y, "center_z": t.z, "length": t.length,
-            "width": t.width, "height": t.height, "heading": t.heading, "velocity_x": t.vx,
-            "velocity_y": t.vy, "valid": t.valid}  # fmt: skip
+    ours = {
+        "center_x": t.x,
+        "center_y": t.y,
+        "center_z": t.z,
+        "length": t.length,
+        "width": t.width,
+        "height": t.height,
+        "heading": t.heading,
+        "velocity_x": t.vx,
+        "velocity_y": t.vy,
+        "valid": t.valid,
+    }
     for name, values in ours.items():
         np.testing.assert_array_equal(values, reference[name].astype(values.dtype), err_msg=name)
     lanes = [f.lane for f in proto.map_features if f.HasField("lane")]

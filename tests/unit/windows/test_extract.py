@@ -61,8 +61,12 @@ def test_padding_when_few_agents_are_near(scenario):
     assert (w.history["x"][:, 1:] == 0).all()
 
 
-@given(num_steps=st.integers(1, 400), th=st.integers(1, 30), tf=st.integers(1, 80),
-       stride=st.integers(1, 20))  # fmt: skip
+@given(
+    num_steps=st.integers(1, 400),
+    th=st.integers(1, 30),
+    tf=st.integers(1, 80),
+    stride=st.integers(1, 20),
+)
 def test_current_steps_keep_history_and_future_inside(num_steps, th, tf, stride):
     steps = WindowConfig(history_steps=th, future_steps=tf, stride=stride).current_steps(num_steps)
     assert all(t - th + 1 >= 0 and t + tf <= num_steps - 1 for t in steps.tolist())

@@ -1,0 +1,132 @@
+"""The cache stage: per shard, its windows and maps Parquet rows to AV-centric ``.npy``.
+
+Output: ``<out>/cache/<config_hash>/split=<split>/<shard>/<array>.npy`` plus ``index.parquet``
+(scenario id and window index per row) and ``<out>/cache/<config_hash>/layout.json``
+naming every array's shape, dtype and channels. A shard folder is written under a hidden
+name and renamed into place whole; its manifest entry comes last.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from womd_tools.cache.build import build_arrays
+from womd_tools.cache.layout import cache_layout
+from womd_tools.errors import InputError
+from womd_tools.io.atomic import temporary_name, write_bytes_atomically
+from womd_tools.jobs import faults
+from womd_tools.jobs.config import PrepSettings
+from womd_tools.jobs.executors import run_tasks
+from womd_tools.jobs.manifest import (
+    CODE_VERSION,
+    InputIdentity,
+    ShardEntry,
+    forget_entry,
+    read_entries,
+    write_entry,
+)
+from womd_tools.jobs.shard import split_output
+
+CACHE_TABLE = "cache"
+
+
+def cache_root(settings: PrepSettings) -> Path:
+    return settings.out / CACHE_TABLE / settings.config_hash("cache")
+
+
+@dataclass(frozen=True, slots=True)
+class CacheTask:
+    shard: str
+    input: InputIdentity
+    upstream: str  # digest of the windows and maps entries the arrays come from
+    settings: PrepSettings
+
+
+def _upstream_digest(entries: list[ShardEntry]) -> str:
+    text = json.dumps([asdict(e) | {"duration_s": 0} for e in entries], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def run_cache_shard(task: CacheTask) -> ShardEntry:
+    started = time.perf_counter()
+    s = task.settings
+    forget_entry(s.out, "cache", task.shard)
+    root = cache_root(s)
+    outputs: dict[str, int] = {}
+    for split in s.split_fractions:
+        final = root / f"split={split}" / task.shard
+        windows_file = s.out / split_output("windows", split, task.shard)
+        maps_file = s.out / split_output("maps", split, task.shard)
+        if not windows_file.exists():
+            shutil.rmtree(final, ignore_errors=True)
+            continue
+        windows, maps = pq.read_table(windows_file), pq.read_table(maps_file)
+        arrays = build_arrays(windows, maps, s.windows, s.maps)
+        tmp = temporary_name(final)
+        tmp.mkdir(parents=True)
+        for name, array in arrays.items():
+            np.save(tmp / f"{name}.npy", array, allow_pickle=False)
+            faults.checkpoint("cache_array")
+        pq.write_table(windows.select(["scenario_id", "window_index"]), tmp / "index.parquet")
+        shutil.rmtree(final, ignore_errors=True)
+        tmp.rename(final)
+        outputs[final.relative_to(s.out).as_posix()] = windows.num_rows
+    entry = ShardEntry(
+        stage="cache",
+        shard=task.shard,
+        input=task.input,
+        input_crc32c=task.upstream,
+        config_hash=s.config_hash("cache"),
+        code_version=CODE_VERSION,
+        outputs=outputs,
+        records=0,
+        bad_records=0,
+        windows=sum(outputs.values()),
+        duration_s=round(time.perf_counter() - started, 3),
+    )
+    write_entry(s.out, entry)
+    return entry
+
+
+def write_layout(settings: PrepSettings) -> None:
+    layout = {
+        "config_hash": settings.config_hash("cache"),
+        "frame": "AV at the current step: x forward, y left; headings relative to the AV",
+        "arrays": [asdict(spec) for spec in cache_layout(settings.windows, settings.maps)],
+    }
+    root = cache_root(settings)
+    root.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomically(root / "layout.json", json.dumps(layout, indent=1).encode())
+
+
+def cache_tasks(settings: PrepSettings, shards: list[str]) -> tuple[list[CacheTask], int]:
+    upstream = {stage: read_entries(settings.out, stage) for stage in ("windows", "maps")}
+    done = read_entries(settings.out, "cache")
+    tasks, skipped = [], 0
+    for shard in shards:
+        parts = [upstream[stage].get(shard) for stage in ("windows", "maps")]
+        if any(p is None for p in parts):
+            raise InputError(
+                f"cache: shard {shard} has no finished windows and maps stages; run "
+                "stage=windows and stage=maps first (or a job that chains them)"
+            )
+        digest = _upstream_digest([p for p in parts if p is not None])
+        previous = done.get(shard)
+        if not settings.force and previous is not None and previous.input_crc32c == digest:
+            skipped += 1
+            continue
+        tasks.append(CacheTask(shard, parts[0].input, digest, settings))  # type: ignore[union-attr]
+    return tasks, skipped
+
+
+def cache_results(settings: PrepSettings, tasks: list[CacheTask]) -> list[ShardEntry]:
+    write_layout(settings)
+    return list(run_tasks(run_cache_shard, tasks, settings.executor, settings.workers))

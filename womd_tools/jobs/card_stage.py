@@ -1,0 +1,204 @@
+"""The card stage: a data card (markdown + PNG histograms) from the Parquet tables.
+
+Everything is computed with polars from what the tables hold; the schema tables are
+generated from the ``pyarrow`` schemas. The wording lives in ``data_cards/template.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+import polars as pl
+import pyarrow as pa
+
+from womd_tools.jobs.config import REPO_ROOT, PrepSettings
+from womd_tools.jobs.manifest import CODE_VERSION, read_entries
+from womd_tools.maps.routes import NoRouteReason
+from womd_tools.tables.schemas import QUARANTINE_SCHEMA, maps_schema, windows_schema
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+TEMPLATE = REPO_ROOT / "data_cards" / "template.md"
+
+
+def _scan(out: Path, table: str) -> pl.LazyFrame:
+    return pl.scan_parquet(f"{out}/{table}/**/*.parquet", hive_partitioning=True)
+
+
+def schema_markdown(name: str, schema: pa.Schema) -> str:
+    rows = [f"### `{name}`", "", "| column | type | nullable |", "|---|---|---|"]
+    rows += [f"| `{f.name}` | `{f.type}` | {'yes' if f.nullable else 'no'} |" for f in schema]
+    return "\n".join(rows)
+
+
+def _bar(
+    path: Path, labels: Sequence[str], values: Sequence[float], title: str, ylabel: str
+) -> None:
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.bar(labels, values, color="#3b6ea8")
+    ax.set_title(title)
+    ax.set_ylabel(ylabel)
+    for i, v in enumerate(values):
+        ax.annotate(f"{v:g}", (i, v), ha="center", va="bottom", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _histogram(path: Path, values: list[float], title: str, xlabel: str) -> None:
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    ax.hist(finite, bins=30, color="#3b6ea8")
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("windows")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_card(settings: PrepSettings) -> Path:
+    """Writes ``<card_dir>/<dataset>.md`` and its PNGs; returns the markdown path."""
+    out = settings.out
+    folder = settings.card_dir / settings.dataset
+    folder.mkdir(parents=True, exist_ok=True)
+    windows = (
+        _scan(out, "windows")
+        .select(
+            "split",
+            "scenario_id",
+            "av_mean_speed_mps",
+            "num_vehicles",
+            "num_pedestrians",
+            "num_cyclists",
+        )
+        .collect()
+    )
+    maps = (
+        _scan(out, "maps")
+        .select(
+            "av_mean_speed_mps",
+            "lane_change_possible",
+            "irl_eligible",
+            "can_change_left",
+            "can_change_right",
+            "route_count",
+            "no_route_reason",
+        )
+        .collect()
+    )
+    entries = read_entries(out, "windows")
+    split_rows = "\n".join(
+        f"| windows in `{r['split']}` ({r['scenarios']} scenarios) | {r['windows']} |"
+        for r in windows.group_by("split")
+        .agg(pl.len().alias("windows"), pl.col("scenario_id").n_unique().alias("scenarios"))
+        .sort("split")
+        .iter_rows(named=True)
+    )
+
+    m = settings.maps
+    total = maps.height
+    fast = maps.filter(pl.col("av_mean_speed_mps") >= m.irl_min_speed_mps)
+    eligible = int(maps.get_column("irl_eligible").sum())
+    funnel = [
+        ("windows in", total),
+        (f"AV mean speed ≥ {m.irl_min_speed_mps} m/s", fast.height),
+        ("lane change possible or sampled (irl_eligible)", eligible),
+    ]
+    funnel_table = "| step | windows | dropped |\n|---|---:|---:|\n" + "\n".join(
+        f"| {name} | {n} | {(funnel[i - 1][1] - n) if i else 0} |"
+        for i, (name, n) in enumerate(funnel)
+    )
+    _bar(
+        folder / "funnel.png",
+        ["in", "speed", "irl"],
+        [n for _, n in funnel],
+        "IRL filter funnel",
+        "windows",
+    )
+    _histogram(
+        folder / "av_speed.png",
+        windows.get_column("av_mean_speed_mps").to_list(),
+        "AV mean speed (future)",
+        "m/s",
+    )
+    _bar(
+        folder / "agents_by_type.png",
+        ["vehicle", "pedestrian", "cyclist"],
+        [
+            int(windows.get_column(f"num_{t}").sum())
+            for t in ("vehicles", "pedestrians", "cyclists")
+        ],
+        "agents by type (AV excluded)",
+        "agents in windows",
+    )
+    counts = maps.select(
+        pl.col("route_count").arr.explode(), pl.col("no_route_reason").arr.explode()
+    ).filter(pl.col("no_route_reason") != NoRouteReason.PADDING)
+    per_agent = counts.group_by("route_count").len().sort("route_count")
+    _bar(
+        folder / "routes_per_agent.png",
+        [str(v) for v in per_agent.get_column("route_count")],
+        per_agent.get_column("len").to_list(),
+        "routes per agent",
+        "agents",
+    )
+    left, right = maps.get_column("can_change_left"), maps.get_column("can_change_right")
+    options = [
+        int((~left & ~right).sum()),
+        int((left & ~right).sum()),
+        int((~left & right).sum()),
+        int((left & right).sum()),
+    ]
+    _bar(
+        folder / "lane_change.png",
+        ["none", "left", "right", "both"],
+        options,
+        "AV lane-change availability",
+        "windows",
+    )
+
+    w, routes = settings.windows, settings.maps.routes
+    text = TEMPLATE.read_text().format(
+        dataset=settings.dataset,
+        out=out,
+        code_version=CODE_VERSION,
+        windows_hash=settings.config_hash("windows"),
+        maps_hash=settings.config_hash("maps"),
+        num_shards=len(entries),
+        records=sum(e.records for e in entries.values()),
+        bad_records=sum(e.bad_records for e in entries.values()),
+        split_rows=split_rows,
+        history_steps=w.history_steps,
+        future_steps=w.future_steps,
+        stride=w.stride,
+        num_agents=w.num_agents,
+        agent_types=", ".join(t.name.lower() for t in w.agent_types),
+        max_distance_m=w.max_distance_m,
+        vehicle_distance_m=routes.vehicle_distance_m,
+        cyclist_distance_m=routes.cyclist_distance_m,
+        heading_tolerance_deg=math.degrees(routes.heading_tolerance_rad),
+        max_routes=routes.max_routes,
+        length_m=routes.length_m,
+        spacing_m=routes.spacing_m,
+        max_crosswalks=m.max_crosswalks,
+        crosswalk_distance_m=m.crosswalk_distance_m,
+        lane_change_horizon_m=m.lane_change_horizon_m,
+        irl_min_speed_mps=m.irl_min_speed_mps,
+        keep_share_pct=100 * m.irl_keep_no_lane_change_share,
+        funnel_table=funnel_table,
+        schemas="\n\n".join(
+            [
+                schema_markdown("windows", windows_schema(w)),
+                schema_markdown("maps", maps_schema(w, m)),
+                schema_markdown("quarantine", QUARANTINE_SCHEMA),
+            ]
+        ),
+    )
+    card = folder / f"{settings.dataset}.md"
+    card.write_text(text)
+    return card

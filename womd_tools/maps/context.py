@@ -1,0 +1,272 @@
+"""Map context of every window of a scenario: per agent routes and crosswalks, the AV's
+reference route and its lane-change options, and the IRL filter flags.
+
+The AV reference route is the one, among the AV's own-lane routes, that its logged future
+follows most closely (mean distance of the valid future positions to the route): the
+navigation route a route planner would hand over. Only that choice uses the logged future;
+speeds and lateral offsets of the future never reach planning inputs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from womd_tools.maps.crosswalks import crosswalks_ahead, resample_polygon
+from womd_tools.maps.lane_graph import LaneGraph, lane_graph
+from womd_tools.maps.routes import (
+    NoRouteReason,
+    RouteBatch,
+    RouteConfig,
+    RoutePlan,
+    StartKind,
+    match_lanes,
+    plan_routes,
+    resample,
+)
+from womd_tools.scenario.types import Scenario
+from womd_tools.windows.extract import Windows
+
+
+@dataclass(frozen=True, slots=True)
+class MapConfig:
+    routes: RouteConfig = field(default_factory=RouteConfig)
+    max_crosswalks: int = 3
+    crosswalk_points: int = 16
+    crosswalk_distance_m: float = 40.0
+    crosswalk_behind_m: float = 5.0
+    lane_change_horizon_m: float = 50.0
+    stop_point_radius_m: float = 2.0
+    irl_min_speed_mps: float = 3.0
+    irl_keep_no_lane_change_share: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.irl_keep_no_lane_change_share <= 1.0:
+            raise ValueError("maps.irl_keep_no_lane_change_share must be in [0, 1]")
+
+
+# Waypoint channels and their numpy types, in table order.
+WAYPOINT_CHANNELS: dict[str, type] = {
+    "x": np.float64,
+    "y": np.float64,
+    "heading": np.float32,
+    "curvature": np.float32,
+    "speed_limit_mps": np.float32,
+    "lane_type": np.int8,
+    "signal_state": np.int8,
+    "stop_sign": np.bool_,
+    "stop_point": np.bool_,
+    "left_boundary": np.int8,
+    "right_boundary": np.int8,
+    "lane_id": np.int64,
+    "valid": np.bool_,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class MapContext:
+    """``W`` windows, ``S`` slots, ``R`` routes, ``P`` waypoints, ``C`` crosswalks, ``Q``."""
+
+    route_count: np.ndarray  # (W, S) int8
+    no_route_reason: np.ndarray  # (W, S) int8 NoRouteReason
+    route_start_kind: np.ndarray  # (W, S, R) int8 StartKind, -1 padding
+    waypoints: dict[str, np.ndarray]  # channel -> (W, S, R, P)
+    crosswalk_count: np.ndarray  # (W, S) int8
+    crosswalk_id: np.ndarray  # (W, S, C) int64, -1 padding
+    crosswalk_xy: np.ndarray  # (W, S, C, Q, 2) float64
+    av_reference_route: np.ndarray  # (W,) int8, -1 when the AV has no route
+    can_change_left: np.ndarray  # (W,) bool
+    can_change_right: np.ndarray  # (W,) bool
+    irl_eligible: np.ndarray  # (W,) bool
+
+    @property
+    def lane_change_possible(self) -> np.ndarray:
+        both: np.ndarray = self.can_change_left | self.can_change_right
+        return both
+
+
+def keep_share_hash(scenario_id: str, window_index: int) -> float:
+    """A deterministic number in [0, 1) per window, for sampling shares reproducibly."""
+    digest = hashlib.sha256(f"{scenario_id}/{window_index}".encode()).digest()
+    return int.from_bytes(digest[:8], "big") / 2**64
+
+
+def _stop_positions(scenario: Scenario, graph: LaneGraph, step: int) -> dict[int, list[np.ndarray]]:
+    """Stop points per lane position: signal stop points seen at ``step`` and stop signs."""
+    out: dict[int, list[np.ndarray]] = {}
+    signals = scenario.signals
+    for j in np.flatnonzero(signals.observed[step]).tolist():
+        lane = graph.index_of.get(int(signals.lane_ids[j]))
+        if lane is not None:
+            out.setdefault(lane, []).append(signals.stop_points[j, :2])
+    signs = scenario.map.stop_signs
+    for k in range(len(signs.ids)):
+        for lane_id in signs.lanes[k].tolist():
+            lane = graph.index_of.get(int(lane_id))
+            if lane is not None:
+                out.setdefault(lane, []).append(signs.positions[k, :2])
+    return out
+
+
+def _signal_by_lane(scenario: Scenario, graph: LaneGraph, step: int) -> np.ndarray:
+    """``(F,)`` int8 signal state of every lane at ``step`` (UNKNOWN where none)."""
+    states = np.zeros(graph.num_lanes, dtype=np.int8)
+    signals = scenario.signals
+    for j in np.flatnonzero(signals.observed[step]).tolist():
+        lane = graph.index_of.get(int(signals.lane_ids[j]))
+        if lane is not None:
+            states[lane] = signals.states[step, j]
+    return states
+
+
+def _stop_point_flags(
+    graph: LaneGraph,
+    plans: list[RoutePlan],
+    batch: RouteBatch,
+    stops_per_window: list[dict[int, list[np.ndarray]]],
+    windows_of: np.ndarray,
+    radius: float,
+) -> np.ndarray:
+    """``(n, P)``: the waypoint nearest each stop point of the route's lanes (within radius)."""
+    flags = np.zeros(batch.valid.shape, dtype=bool)
+    lane = graph.owner[batch.point]
+    for r, plan in enumerate(plans):
+        stops = stops_per_window[windows_of[r]]
+        for position in set(plan.lanes) & stops.keys():
+            for stop in stops[position]:
+                d = np.hypot(*(batch.xy[r] - stop).T)
+                d[(lane[r] != position) | ~batch.valid[r]] = np.inf
+                k = int(np.argmin(d))
+                if d[k] <= radius:
+                    flags[r, k] = True
+    return flags
+
+
+def _reference_route(
+    batch: RouteBatch, rows: list[int], kinds: list[StartKind], future_xy: np.ndarray
+) -> int:
+    """Index into ``rows`` of the own-lane route closest to the logged future, or -1."""
+    best, best_cost = -1, np.inf
+    for j, (row, kind) in enumerate(zip(rows, kinds, strict=True)):
+        if kind != StartKind.OWN_LANE or future_xy.shape[0] == 0:
+            continue
+        pts = batch.xy[row][batch.valid[row]]
+        d = np.hypot(
+            future_xy[:, None, 0] - pts[None, :, 0], future_xy[:, None, 1] - pts[None, :, 1]
+        )
+        cost = float(d.min(axis=1).mean())
+        if cost < best_cost:
+            best, best_cost = j, cost
+    return best
+
+
+def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapContext:
+    """Routes, crosswalks and flags for every window of ``scenario``."""
+    graph = lane_graph(scenario)
+    w, s = windows.ids.shape
+    r, p = cfg.routes.max_routes, cfg.routes.num_points
+    c, q = cfg.max_crosswalks, cfg.crosswalk_points
+    out: dict[str, np.ndarray] = {
+        "route_count": np.zeros((w, s), np.int8),
+        "no_route_reason": np.full((w, s), NoRouteReason.PADDING, np.int8),
+        "route_start_kind": np.full((w, s, r), -1, np.int8),
+        "crosswalk_count": np.zeros((w, s), np.int8),
+        "crosswalk_id": np.full((w, s, c), -1, np.int64),
+        "crosswalk_xy": np.zeros((w, s, c, q, 2), np.float64),
+        "av_reference_route": np.full(w, -1, np.int8),
+        "can_change_left": np.zeros(w, bool),
+        "can_change_right": np.zeros(w, bool),
+        "irl_eligible": np.zeros(w, bool),
+    }
+    crosswalks = scenario.map.crosswalks
+    polygons = [
+        resample_polygon(crosswalks.points[i][:, :2], q) for i in range(len(crosswalks.ids))
+    ]
+    plans: list[RoutePlan] = []
+    where: list[tuple[int, int, int]] = []  # (window, slot, route) of each plan
+    signals: list[np.ndarray] = []
+    stops: list[dict[int, list[np.ndarray]]] = []
+    for k in range(w):
+        step = int(windows.current_step[k])
+        signals.append(_signal_by_lane(scenario, graph, step))
+        stops.append(_stop_positions(scenario, graph, step))
+        slots = np.flatnonzero(windows.slot_valid[k])
+        xy = np.stack(
+            [windows.history["x"][k, slots, -1], windows.history["y"][k, slots, -1]], axis=1
+        )
+        heading = windows.history["heading"][k, slots, -1].astype(np.float64)
+        matches = match_lanes(graph, xy, heading, windows.types[k, slots], cfg.routes)
+        for slot, agent_xy, agent_heading, (starts, reason) in zip(
+            slots.tolist(), xy, heading.tolist(), matches, strict=True
+        ):
+            agent_plans = plan_routes(graph, starts, cfg.routes)
+            out["no_route_reason"][k, slot] = reason
+            out["route_count"][k, slot] = len(agent_plans)
+            for j, plan in enumerate(agent_plans):
+                out["route_start_kind"][k, slot, j] = plan.start_kind
+                plans.append(plan)
+                where.append((k, slot, j))
+            ahead = crosswalks_ahead(
+                crosswalks,
+                agent_xy,
+                agent_heading,
+                max_count=c,
+                distance_m=cfg.crosswalk_distance_m,
+                behind_m=cfg.crosswalk_behind_m,
+            )
+            out["crosswalk_count"][k, slot] = len(ahead)
+            for j, index in enumerate(ahead):
+                out["crosswalk_id"][k, slot, j] = crosswalks.ids[index]
+                out["crosswalk_xy"][k, slot, j] = polygons[index]
+
+    batch = resample(graph, plans, cfg.routes)
+    at = tuple(np.asarray(where, dtype=np.int64).reshape(-1, 3).T)
+    windows_of = at[0] if where else np.zeros(0, np.int64)
+    lane = graph.owner[batch.point]  # (n, P)
+    signal = np.stack(signals)[windows_of[:, None], lane] if where else lane.astype(np.int8)
+    values = {
+        "x": batch.xy[..., 0],
+        "y": batch.xy[..., 1],
+        "heading": batch.heading,
+        "curvature": batch.curvature,
+        "speed_limit_mps": graph.speed_limit_mps[lane],
+        "lane_type": graph.types[lane],
+        "signal_state": signal,
+        "stop_sign": graph.stop_sign[lane],
+        "stop_point": _stop_point_flags(
+            graph, plans, batch, stops, windows_of, cfg.stop_point_radius_m
+        ),
+        "left_boundary": graph.left_boundary[batch.point],
+        "right_boundary": graph.right_boundary[batch.point],
+        "lane_id": graph.ids[lane],
+        "valid": batch.valid,
+    }
+    waypoints: dict[str, np.ndarray] = {}
+    for name, dtype in WAYPOINT_CHANNELS.items():
+        grid: np.ndarray = np.zeros((w, s, r, p), dtype=dtype)
+        if where:
+            grid[at] = values[name]
+        waypoints[name] = grid
+
+    within_horizon = np.arange(p) * cfg.routes.spacing_m <= cfg.lane_change_horizon_m
+    for k in range(w):
+        rows = [i for i, (wk, slot, _) in enumerate(where) if wk == k and slot == 0]
+        valid = windows.future_valid[k, 0]
+        future_xy = np.stack(
+            [windows.future["x"][k, 0][valid], windows.future["y"][k, 0][valid]], axis=1
+        )
+        ref = _reference_route(batch, rows, [plans[i].start_kind for i in rows], future_xy)
+        out["av_reference_route"][k] = ref
+        if ref >= 0:
+            points = batch.point[rows[ref]][batch.valid[rows[ref]] & within_horizon]
+            out["can_change_left"][k] = bool(graph.has_left[points].any())
+            out["can_change_right"][k] = bool(graph.has_right[points].any())
+        fast = windows.av_mean_speed_mps[k] >= cfg.irl_min_speed_mps
+        options = out["can_change_left"][k] or out["can_change_right"][k]
+        sampled = keep_share_hash(scenario.scenario_id, int(windows.window_index[k])) < (
+            cfg.irl_keep_no_lane_change_share
+        )
+        out["irl_eligible"][k] = bool(fast and (options or sampled))
+    return MapContext(waypoints=waypoints, **out)

@@ -1,0 +1,147 @@
+"""The lane graph of one scenario as flat index arrays, built once and shared by all windows.
+
+Lanes are addressed by position ``0..F-1`` and their points by a flat index over all lanes
+(``offsets`` per lane). Per point the graph precomputes what routes look up per waypoint:
+heading, arc length, boundary types and whether a neighbour lane lies beside it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from womd_tools.scenario.enums import BoundaryField, NeighborField
+from womd_tools.scenario.types import Ragged, Scenario
+
+
+@dataclass(frozen=True, slots=True)
+class LaneGraph:
+    ids: np.ndarray  # (F,) int64 lane ids
+    types: np.ndarray  # (F,) int8 LaneType
+    speed_limit_mps: np.ndarray  # (F,) float32
+    index_of: dict[int, int]  # lane id -> position
+    offsets: np.ndarray  # (F + 1,) first flat point of each lane
+    points: np.ndarray  # (P, 2) float64
+    heading: np.ndarray  # (P,) direction of the segment leaving each point (last: previous)
+    arc: np.ndarray  # (P,) arc length from the start of the point's lane
+    owner: np.ndarray  # (P,) int32 lane position of each point
+    left_boundary: np.ndarray  # (P,) int8 RoadLineType of the left boundary, 0 none
+    right_boundary: np.ndarray  # (P,) int8
+    has_left: np.ndarray  # (P,) bool, a left neighbour lane lies beside the point
+    has_right: np.ndarray  # (P,) bool
+    exits: list[list[int]]  # exit lane positions per lane (dangling ids dropped)
+    left: list[np.ndarray]  # per lane, NeighborField rows, FEATURE_ID as a position
+    right: list[np.ndarray]
+    stop_sign: np.ndarray  # (F,) bool, a stop sign controls the lane
+
+    @property
+    def num_lanes(self) -> int:
+        return int(self.offsets.shape[0] - 1)
+
+    def length(self, lane: int) -> float:
+        last = int(self.offsets[lane + 1]) - 1
+        return float(self.arc[last]) if last >= self.offsets[lane] else 0.0
+
+
+def _per_point(
+    table: Ragged,
+    offsets: np.ndarray,
+    size: int,
+    column: int,
+    start: int,
+    end: int,
+    fill: np.ndarray,
+) -> np.ndarray:
+    """Paints ``rows[column]`` over the point ranges ``[rows[start], rows[end]]`` of each lane."""
+    out = np.zeros(size, dtype=fill.dtype)
+    owner = np.repeat(np.arange(len(table)), table.lengths)
+    rows = table.values
+    lengths = np.diff(offsets)[owner]
+    first = np.clip(rows[:, start], 0, np.maximum(lengths - 1, 0))
+    last = np.clip(rows[:, end], 0, np.maximum(lengths - 1, 0))
+    for k in range(rows.shape[0]):  # a handful of rows per lane
+        base = offsets[owner[k]]
+        out[base + first[k] : base + last[k] + 1] = fill[k]
+    return out
+
+
+def _neighbours(table: Ragged, index_of: dict[int, int]) -> list[np.ndarray]:
+    rows = table.values.copy()
+    known = np.isin(rows[:, NeighborField.FEATURE_ID], np.fromiter(index_of, np.int64))
+    rows[known, NeighborField.FEATURE_ID] = [
+        index_of[int(i)] for i in rows[known, NeighborField.FEATURE_ID]
+    ]
+    return [
+        rows[a:b][known[a:b]] for a, b in zip(table.offsets[:-1], table.offsets[1:], strict=True)
+    ]
+
+
+def lane_graph(scenario: Scenario) -> LaneGraph:
+    lanes = scenario.map.lanes
+    index_of = {int(i): k for k, i in enumerate(lanes.ids.tolist())}
+    offsets = lanes.polylines.offsets
+    points = lanes.polylines.values[:, :2]
+    size = points.shape[0]
+    owner = np.repeat(np.arange(len(lanes.ids), dtype=np.int32), lanes.polylines.lengths)
+    same_lane = np.zeros(size, dtype=bool)
+    same_lane[:-1] = owner[1:] == owner[:-1]  # point i and i + 1 belong to one lane
+    step = np.zeros(size)
+    step[:-1] = np.hypot(*(points[1:] - points[:-1]).T)
+    step[~same_lane] = 0.0
+    arc = np.zeros(size)
+    arc[1:] = np.cumsum(step[:-1])
+    arc -= arc[offsets[:-1]][owner]
+    delta = np.zeros_like(points)
+    delta[:-1] = points[1:] - points[:-1]
+    heading = np.arctan2(delta[:, 1], delta[:, 0])
+    last = np.flatnonzero(~same_lane & np.r_[False, same_lane[:-1]])  # last of a multi-point lane
+    heading[last] = heading[last - 1]
+    heading[np.flatnonzero(~same_lane & ~np.r_[False, same_lane[:-1]])] = 0.0  # one-point lanes
+    boundary = {
+        side: _per_point(
+            getattr(lanes, f"{side}_boundaries"),
+            offsets,
+            size,
+            BoundaryField.TYPE,
+            BoundaryField.LANE_START,
+            BoundaryField.LANE_END,
+            getattr(lanes, f"{side}_boundaries").values[:, BoundaryField.TYPE].astype(np.int8),
+        )
+        for side in ("left", "right")
+    }
+    beside = {
+        side: _per_point(
+            table,
+            offsets,
+            size,
+            NeighborField.FEATURE_ID,
+            NeighborField.SELF_START,
+            NeighborField.SELF_END,
+            np.ones(table.values.shape[0], dtype=bool),
+        )
+        for side, table in (("left", lanes.left_neighbors), ("right", lanes.right_neighbors))
+    }
+    stop_sign = np.isin(lanes.ids, scenario.map.stop_signs.lanes.values)
+    return LaneGraph(
+        ids=lanes.ids,
+        types=lanes.types,
+        speed_limit_mps=lanes.speed_limit_mps,
+        index_of=index_of,
+        offsets=offsets,
+        points=points,
+        heading=heading,
+        arc=arc,
+        owner=owner,
+        left_boundary=boundary["left"],
+        right_boundary=boundary["right"],
+        has_left=beside["left"],
+        has_right=beside["right"],
+        exits=[
+            [index_of[int(e)] for e in lanes.exit_lanes[k] if int(e) in index_of]
+            for k in range(len(lanes.ids))
+        ],
+        left=_neighbours(lanes.left_neighbors, index_of),
+        right=_neighbours(lanes.right_neighbors, index_of),
+        stop_sign=stop_sign,
+    )

@@ -1,0 +1,248 @@
+"""Routes for one agent: match its pose to lanes, follow exit lanes, resample at 1 m.
+
+Matching takes the lanes that have a point within the distance tolerance of the agent whose
+direction there is within the heading tolerance; the nearest ``max_start_lanes`` of them
+start routes, and so do their left and right neighbours at the matched point (where a lane
+change is possible). From each start, a depth-first walk over exit lanes collects lane
+sequences until they reach ``length_m`` beyond the start point or end; no lane appears twice
+in one route and the walk expands at most ``max_expansions`` lanes, so it always ends.
+Pedestrians get no routes (their map context is crosswalks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from womd_tools.maps.lane_graph import LaneGraph
+from womd_tools.scenario.enums import LaneType, NeighborField, ObjectType
+
+
+class NoRouteReason(IntEnum):
+    HAS_ROUTES = 0
+    PADDING = 1  # no agent in the slot
+    PEDESTRIAN = 2
+    NO_LANE_NEAR = 3  # no lane of a usable type within the distance tolerance
+    NO_LANE_ALIGNED = 4  # lanes near, none within the heading tolerance
+
+
+class StartKind(IntEnum):
+    OWN_LANE = 0
+    LEFT_NEIGHBOUR = 1
+    RIGHT_NEIGHBOUR = 2
+
+
+@dataclass(frozen=True, slots=True)
+class RouteConfig:
+    length_m: float = 100.0
+    spacing_m: float = 1.0
+    max_routes: int = 4
+    max_start_lanes: int = 2
+    vehicle_distance_m: float = 3.0
+    cyclist_distance_m: float = 4.0
+    heading_tolerance_rad: float = np.pi / 4
+    max_expansions: int = 256
+
+    def __post_init__(self) -> None:
+        if not (self.length_m > 0 and self.spacing_m > 0 and self.max_routes >= 1):
+            raise ValueError("maps: length_m, spacing_m and max_routes must be positive")
+
+    @property
+    def num_points(self) -> int:
+        return round(self.length_m / self.spacing_m)
+
+
+@dataclass(frozen=True, slots=True)
+class RoutePlan:
+    """A candidate route before resampling: lane positions and where it starts."""
+
+    lanes: tuple[int, ...]  # lane positions in the graph, in driving order
+    start_index: int  # point index in the first lane
+    start_kind: StartKind
+
+
+@dataclass(frozen=True, slots=True)
+class RouteBatch:
+    """``n`` routes resampled at once; rows follow the plans given to :func:`resample`."""
+
+    xy: np.ndarray  # (n, P, 2) float64 waypoints
+    heading: np.ndarray  # (n, P) float64
+    curvature: np.ndarray  # (n, P) float64 1/m
+    point: np.ndarray  # (n, P) int64 flat graph point at or before each waypoint
+    valid: np.ndarray  # (n, P) bool, False past the end of the lanes
+
+
+_USABLE = {
+    ObjectType.VEHICLE: (LaneType.UNDEFINED, LaneType.FREEWAY, LaneType.SURFACE_STREET),
+    ObjectType.CYCLIST: (LaneType.UNDEFINED, LaneType.SURFACE_STREET, LaneType.BIKE_LANE),
+}
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    wrapped: np.ndarray = (angle + np.pi) % (2 * np.pi) - np.pi
+    return wrapped
+
+
+def match_lanes(
+    graph: LaneGraph, xy: np.ndarray, heading: np.ndarray, types: np.ndarray, cfg: RouteConfig
+) -> list[tuple[list[tuple[int, int]], NoRouteReason]]:
+    """Per agent (``xy`` ``(n, 2)``, ``heading``/``types`` ``(n,)``): start lanes
+    ``(lane, point index)`` nearest first, or why there are none."""
+    distance = np.hypot(
+        graph.points[None, :, 0] - xy[:, None, 0], graph.points[None, :, 1] - xy[:, None, 1]
+    )  # (n, P)
+    aligned_heading = np.abs(_wrap(graph.heading[None, :] - heading[:, None])) <= (
+        cfg.heading_tolerance_rad
+    )
+    results: list[tuple[list[tuple[int, int]], NoRouteReason]] = []
+    for k, agent_type in enumerate(types.tolist()):
+        if agent_type == ObjectType.PEDESTRIAN:
+            results.append(([], NoRouteReason.PEDESTRIAN))
+            continue
+        usable_types = _USABLE.get(ObjectType(agent_type), _USABLE[ObjectType.VEHICLE])
+        tolerance = (
+            cfg.cyclist_distance_m if agent_type == ObjectType.CYCLIST else cfg.vehicle_distance_m
+        )
+        usable = np.isin(graph.types, np.asarray(usable_types, dtype=np.int8))[graph.owner]
+        near = usable & (distance[k] <= tolerance)
+        if not near.any():
+            results.append(([], NoRouteReason.NO_LANE_NEAR))
+            continue
+        candidates = np.flatnonzero(near & aligned_heading[k])
+        if candidates.size == 0:
+            results.append(([], NoRouteReason.NO_LANE_ALIGNED))
+            continue
+        order = candidates[np.argsort(distance[k, candidates], kind="stable")]
+        starts: list[tuple[int, int]] = []
+        for point in order.tolist():
+            lane = int(graph.owner[point])
+            if all(lane != taken for taken, _ in starts):
+                starts.append((lane, point - int(graph.offsets[lane])))
+            if len(starts) == cfg.max_start_lanes:
+                break
+        results.append((starts, NoRouteReason.HAS_ROUTES))
+    return results
+
+
+def _neighbour_start(rows: np.ndarray, index: int) -> tuple[int, int] | None:
+    for row in rows:
+        if row[NeighborField.SELF_START] <= index <= row[NeighborField.SELF_END]:
+            offset = index - int(row[NeighborField.SELF_START])
+            at = min(
+                int(row[NeighborField.NEIGHBOR_START]) + offset,
+                int(row[NeighborField.NEIGHBOR_END]),
+            )
+            return int(row[NeighborField.FEATURE_ID]), at
+    return None
+
+
+def lane_sequences(graph: LaneGraph, lane: int, index: int, cfg: RouteConfig) -> list[list[int]]:
+    """Lane sequences from ``lane`` (at point ``index``) reaching ``length_m`` or a dead end."""
+    sequences: list[list[int]] = []
+    expansions = 0
+    start_arc = float(graph.arc[graph.offsets[lane] + index])
+    stack: list[tuple[list[int], float]] = [([lane], graph.length(lane) - start_arc)]
+    while stack and len(sequences) < cfg.max_routes:
+        path, covered = stack.pop()
+        expansions += 1
+        exits = [e for e in graph.exits[path[-1]] if e not in path]
+        if covered >= cfg.length_m or not exits or expansions >= cfg.max_expansions:
+            sequences.append(path)
+            continue
+        for nxt in reversed(exits):  # the first exit is explored first
+            stack.append(([*path, nxt], covered + graph.length(nxt)))
+    return sequences
+
+
+def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> RouteBatch:
+    """Waypoints every ``spacing_m`` from each plan's start along its lanes, all at once.
+
+    Consecutive lanes share their junction point, so each lane after the first starts at
+    its second point. All routes are laid end to end on one axis (route ``r`` occupies
+    ``[r * span, r * span + length]``) so one ``searchsorted`` finds every waypoint's segment.
+    """
+    n, p = len(plans), cfg.num_points
+    pieces, owners = [], []
+    for r, plan in enumerate(plans):
+        for k, lane in enumerate(plan.lanes):
+            first, end = int(graph.offsets[lane]), int(graph.offsets[lane + 1])
+            first += plan.start_index if k == 0 else min(1, end - first - 1)
+            pieces.append(np.arange(first, end))
+            owners.append(np.full(end - first, r))
+    if n == 0:
+        empty = np.zeros((0, p))
+        return RouteBatch(np.zeros((0, p, 2)), empty, empty, empty.astype(np.int64), empty > 0)
+    flat = np.concatenate(pieces)
+    route = np.concatenate(owners)
+    xy = graph.points[flat]
+    step = np.hypot(*np.diff(xy, axis=0).T)
+    step[route[1:] != route[:-1]] = 0.0
+    arc = np.concatenate([[0.0], np.cumsum(step)])
+    first_of_route = np.searchsorted(route, np.arange(n))
+    arc -= arc[first_of_route][route]
+    length = np.zeros(n)
+    np.maximum.at(length, route, arc)
+    span = cfg.length_m + float(length.max()) + 1.0
+    key = route * span + arc  # increasing along the concatenation
+    s = np.arange(p) * cfg.spacing_m
+    query = (np.arange(n)[:, None] * span + s[None, :]).reshape(-1)
+    last_of_route = np.r_[first_of_route[1:], route.shape[0]] - 1
+    rows = np.repeat(np.arange(n), p)
+    seg = np.clip(
+        np.searchsorted(key, query, side="right") - 1, first_of_route[rows], last_of_route[rows]
+    )
+    nxt = np.minimum(seg + 1, last_of_route[rows])
+    gap = key[nxt] - key[seg]
+    t = np.where(gap > 0, (query - key[seg]) / np.where(gap > 0, gap, 1.0), 0.0).clip(0, 1)
+    points = xy[seg] + t[:, None] * (xy[nxt] - xy[seg])
+    valid = (s[None, :] <= length[:, None] + 1e-9).reshape(-1)
+    sx, sy = points[:, 0].reshape(n, p), points[:, 1].reshape(n, p)
+    heading = np.arctan2(np.gradient(sy, axis=1), np.gradient(sx, axis=1))
+    count = valid.reshape(n, p).sum(axis=1)
+    # Past the end (and on routes too short for a direction) keep the last known heading.
+    lane_heading = graph.heading[flat[first_of_route]]
+    last_valid = np.maximum(count - 2, 0)
+    held = np.where(count >= 2, heading[np.arange(n), last_valid], lane_heading)
+    beyond = np.arange(p)[None, :] >= np.maximum(count - 1, 0)[:, None]
+    heading = np.where(beyond, held[:, None], heading)
+    curvature = np.diff(np.unwrap(heading, axis=1), axis=1, append=heading[:, -1:]) / cfg.spacing_m
+    return RouteBatch(
+        xy=np.stack([sx, sy], axis=-1),
+        heading=heading,
+        curvature=curvature,
+        point=flat[seg].reshape(n, p),
+        valid=valid.reshape(n, p),
+    )
+
+
+def plan_routes(
+    graph: LaneGraph, starts: list[tuple[int, int]], cfg: RouteConfig
+) -> list[RoutePlan]:
+    """Up to ``max_routes`` distinct plans: own lanes first, then left and right neighbours,
+    taken round-robin so that neighbour lanes are not crowded out by branching."""
+    if not starts:
+        return []
+    heads: list[tuple[int, int, StartKind]] = [(lane, i, StartKind.OWN_LANE) for lane, i in starts]
+    own_lane, own_index = starts[0]
+    for kind, rows in (
+        (StartKind.LEFT_NEIGHBOUR, graph.left[own_lane]),
+        (StartKind.RIGHT_NEIGHBOUR, graph.right[own_lane]),
+    ):
+        found = _neighbour_start(rows, own_index)
+        if found is not None:
+            heads.append((*found, kind))
+    branches = [(i, kind, lane_sequences(graph, lane, i, cfg)) for lane, i, kind in heads]
+    plans: list[RoutePlan] = []
+    taken: set[tuple[int, ...]] = set()
+    depth = 0
+    while len(plans) < cfg.max_routes and any(depth < len(b[2]) for b in branches):
+        for index, kind, sequences in branches:
+            if depth < len(sequences) and len(plans) < cfg.max_routes:
+                key = tuple(sequences[depth])
+                if key not in taken:  # a second own lane may be a neighbour lane too
+                    taken.add(key)
+                    plans.append(RoutePlan(key, index, kind))
+        depth += 1
+    return plans
