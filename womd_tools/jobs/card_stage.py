@@ -14,6 +14,8 @@ import matplotlib
 import polars as pl
 import pyarrow as pa
 
+from womd_tools.cache.layout import ArraySpec, cache_layout
+from womd_tools.io.atomic import write_bytes_atomically
 from womd_tools.jobs.config import REPO_ROOT, PrepSettings
 from womd_tools.jobs.manifest import CODE_VERSION, read_entries
 from womd_tools.maps.routes import NoRouteReason
@@ -32,6 +34,16 @@ def _scan(out: Path, table: str) -> pl.LazyFrame:
 def schema_markdown(name: str, schema: pa.Schema) -> str:
     rows = [f"### `{name}`", "", "| column | type | nullable |", "|---|---|---|"]
     rows += [f"| `{f.name}` | `{f.type}` | {'yes' if f.nullable else 'no'} |" for f in schema]
+    return "\n".join(rows)
+
+
+def cache_layout_markdown(specs: list[ArraySpec]) -> str:
+    """The cache arrays as a table: name, per-window shape, dtype, channels."""
+    rows = ["| array | shape per window | dtype | channels | note |", "|---|---|---|---|---|"]
+    for spec in specs:
+        shape = "(" + ", ".join(str(n) for n in spec.shape) + ")"
+        channels = ", ".join(spec.channels)
+        rows.append(f"| `{spec.name}` | {shape} | `{spec.dtype}` | {channels} | {spec.doc} |")
     return "\n".join(rows)
 
 
@@ -62,7 +74,8 @@ def _histogram(path: Path, values: list[float], title: str, xlabel: str) -> None
 
 
 def write_card(settings: PrepSettings) -> Path:
-    """Writes ``<card_dir>/<dataset>.md`` and its PNGs; returns the markdown path."""
+    """Writes ``<card_dir>/<dataset>.md`` and its PNGs (in ``<card_dir>/<dataset>/``);
+    returns the markdown path."""
     out = settings.out
     folder = settings.card_dir / settings.dataset
     folder.mkdir(parents=True, exist_ok=True)
@@ -191,6 +204,7 @@ def write_card(settings: PrepSettings) -> Path:
         irl_min_speed_mps=m.irl_min_speed_mps,
         keep_share_pct=100 * m.irl_keep_no_lane_change_share,
         funnel_table=funnel_table,
+        cache_layout=cache_layout_markdown(cache_layout(w, m)),
         schemas="\n\n".join(
             [
                 schema_markdown("windows", windows_schema(w)),
@@ -199,6 +213,6 @@ def write_card(settings: PrepSettings) -> Path:
             ]
         ),
     )
-    card = folder / f"{settings.dataset}.md"
-    card.write_text(text)
+    card = settings.card_dir / f"{settings.dataset}.md"
+    write_bytes_atomically(card, text.encode())
     return card
