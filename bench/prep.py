@@ -1,21 +1,30 @@
-"""Prep benchmark: read + decode rate beside the windows stage on one and two workers.
+"""Prep benchmark: the stage jobs beside the read + decode rate, and bytes per window.
 
 Run on demand::
 
     .venv/bin/python bench/prep.py [--shards 4] [--per-shard 25]
 
-Builds shards from the real sample record (distinct scenario ids), then in one run: the
-read + decode scenario rate, the windows stage (read + decode + windows + Parquet) on one
-worker and on two, and bytes per window on disk.
+Builds shards from the real sample record (distinct scenario ids), then in one run:
+
+- read + decode, one core (the floor every stage stands on);
+- the windows stage alone, one core (sequential executor);
+- the full prep (windows + maps + cache), one core and on a process pool of two;
+- bytes per window: windows and maps Parquet, the cache's ``.npy`` arrays, and the same
+  cache arrays as one uncompressed ``.npz`` per window (what research code commonly writes).
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -26,6 +35,47 @@ from womd_tools.jobs.config import compose
 from womd_tools.jobs.runner import run_job
 from womd_tools.scenario.reader import read_scenarios
 
+FULL_PREP = "+stages=[windows,maps,cache]"
+
+
+def _run(inputs: Path, out: Path, *extra: str) -> tuple[int, float]:
+    settings = compose([f"input={inputs}", f"out={out}", "progress=false", *extra])
+    start = time.perf_counter()
+    summaries = run_job(settings)
+    return summaries[0].windows, time.perf_counter() - start
+
+
+def _bytes(folder: Path, pattern: str) -> int:
+    return sum(p.stat().st_size for p in folder.rglob(pattern))
+
+
+def _npz_bytes_per_window(cache: Path) -> float:
+    """Each window's cache arrays as one uncompressed ``.npz`` (``np.savez``), averaged."""
+    total, count = 0, 0
+    for shard in (p for p in cache.glob("*/split=*/*") if p.is_dir()):
+        arrays = {p.stem: np.load(p) for p in shard.glob("*.npy")}
+        for i in range(len(arrays["av_pose"])):
+            buffer = io.BytesIO()
+            np.savez(buffer, **{name: a[i] for name, a in arrays.items()})
+            total += buffer.tell()
+            count += 1
+    return total / count
+
+
+def _single_scenario_parquet_bytes(out: Path, table: str) -> float:
+    """Bytes per window when a file holds one scenario's windows only, so that no
+    cross-scenario repetition flatters zstd; the file's fixed footer (schema and metadata,
+    the same for any row count) is subtracted."""
+    first = next((out / table).rglob("*.parquet"))
+    rows = pq.read_table(first)
+    one = rows.filter(pa.compute.equal(rows["scenario_id"], rows["scenario_id"][0]))
+    sizes = []
+    for part in (one.slice(0, 0), one):
+        buffer = pa.BufferOutputStream()
+        pq.write_table(part, buffer, compression="zstd", compression_level=3)
+        sizes.append(buffer.getvalue().size)
+    return (sizes[1] - sizes[0]) / one.num_rows
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
@@ -34,42 +84,43 @@ def main() -> None:
     args = parser.parse_args()
     (sample,) = TFRecordReader(SAMPLES / "motion_data_one_scenario.tfrecord")
     with tempfile.TemporaryDirectory() as tmp:
-        inputs = Path(tmp) / "in"
-        files = write_shards(inputs, sample.data, args.shards, args.per_shard)
+        root = Path(tmp)
+        files = write_shards(root / "in", sample.data, args.shards, args.per_shard)
         total = args.shards * args.per_shard
 
         start = time.perf_counter()
         decoded = sum(1 for f in files for r in read_scenarios(f) if r.scenario is not None)
         decode_rate = decoded / (time.perf_counter() - start)
 
-        rates = {}
-        sizes = {}
-        for workers in (1, 2):
-            out = Path(tmp) / f"out{workers}"
-            settings = compose(
-                [
-                    f"input={inputs}",
-                    f"out={out}",
-                    "progress=false",
-                    "executor=process",
-                    f"executor.workers={workers}",
-                ]
-            )
-            start = time.perf_counter()
-            (summary,) = run_job(settings)
-            rates[workers] = summary.windows / (time.perf_counter() - start)
-            on_disk = sum(p.stat().st_size for p in (out / "windows").rglob("*.parquet"))
-            sizes[workers] = on_disk / summary.windows
-        windows_per_scenario = summary.windows / total
+        rows: list[tuple[str, int, float]] = []
+        rows.append(("windows stage, one core", *_run(root / "in", root / "w1")))
+        rows.append(("full prep, one core", *_run(root / "in", root / "f1", FULL_PREP)))
+        full = root / "f2"
+        pool = ("executor=process", "executor.workers=2")
+        rows.append(("full prep, 2 workers", *_run(root / "in", full, FULL_PREP, *pool)))
+
+        windows = rows[-1][1]
+        sizes = {
+            "windows Parquet (zstd)": _bytes(full / "windows", "*.parquet") / windows,
+            "maps Parquet (zstd)": _bytes(full / "maps", "*.parquet") / windows,
+            "windows + maps Parquet, one scenario alone": sum(
+                _single_scenario_parquet_bytes(full, t) for t in ("windows", "maps")
+            ),
+            "cache (.npy, memory-mappable)": _bytes(full / "cache", "*.npy") / windows,
+            "cache arrays as one .npz per window": _npz_bytes_per_window(full / "cache"),
+        }
+
+    per_scenario = rows[0][1] / total
     print(f"{total} scenarios of the real sample in {args.shards} shards; one run")
-    print(f"read + decode:            {decode_rate:8.1f} scenarios/s (one core)")
-    for workers, rate in rates.items():
-        scen = rate / windows_per_scenario
+    print(f"{'read + decode, one core':46s} {decode_rate * per_scenario:8.1f} windows/s")
+    for name, count, seconds in rows:
+        rate = count / seconds
         print(
-            f"windows stage, {workers} worker: {rate:8.1f} windows/s = {scen:6.1f} scenarios/s "
-            f"({100 * scen / decode_rate:.0f} % of read + decode)"
+            f"{name:46s} {rate:8.1f} windows/s "
+            f"({100 * rate / (decode_rate * per_scenario):3.0f} % of read + decode)"
         )
-    print(f"bytes per window on disk (Parquet, zstd): {sizes[1]:.0f}")
+    for name, size in sizes.items():
+        print(f"bytes per window, {name:46s} {size:10.0f}")
 
 
 if __name__ == "__main__":
