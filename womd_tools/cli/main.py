@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 
-from womd_tools.cli import inspect_cmd, render_cmd, stage_cmd
+from womd_tools.cli import inspect_cmd, render_cmd, stage_cmd, synth_cmd
 from womd_tools.errors import WomdError
 
 USAGE = """\
@@ -21,8 +21,11 @@ commands:
   inspect PATH... [--json] [--layout auto|scenario|tf_example]
         per file and record: scenario id, steps, tracks by type, map features by kind,
         signal frames and CRC status; --json prints one JSON document for machines.
-  render input=PATH window=SCENARIO_ID:INDEX out=FILE.png [key=value...]
+  render input=PATH window=SCENARIO_ID[:INDEX] out=FILE.png [key=value...]
         draw one window: map, agents (boxes, history, future), routes, AV reference route.
+  synth out=DIR num_scenarios=N duration_s=20 seed=S [key=value...]
+        write a synthetic world: TFRecord shards of Scenario protos with reactive traffic
+        and an AV driven by a planted cost (settings: conf/synth.yaml).
   job=NAME key=value...
         run the chain of stages that jobs/NAME.yaml names, with overrides.
   stage=windows|maps|cache|card input=PATH... out=DIR key=value...
@@ -35,7 +38,11 @@ Paths may be local or pyarrow.fs URIs (gs://, s3://). See README.md for the full
 """
 
 Command = Callable[[Sequence[str]], int]
-COMMANDS: dict[str, Command] = {"inspect": inspect_cmd.main, "render": render_cmd.main}
+COMMANDS: dict[str, Command] = {
+    "inspect": inspect_cmd.main,
+    "render": render_cmd.main,
+    "synth": synth_cmd.main,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

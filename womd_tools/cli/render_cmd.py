@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from womd_tools.errors import InputError
-from womd_tools.jobs.config import ConfigError, compose
+from womd_tools.jobs.config import ConfigError, compose, expand_inputs
 from womd_tools.maps.context import map_context
 from womd_tools.scenario.reader import read_scenarios
 
@@ -28,7 +28,7 @@ def main(argv: Sequence[str]) -> int:
         raise ConfigError(f"window={args['window']}: expected SCENARIO_ID[:WINDOW_INDEX]")
     image = Path(args["out"])
     settings = compose([*rest, f"out={image.parent.absolute()}"])
-    for path in settings.inputs:
+    for path in expand_inputs(settings.inputs):
         for record in read_scenarios(path, layout=settings.layout):
             scenario = record.scenario
             if scenario is None or scenario.scenario_id != scenario_id:

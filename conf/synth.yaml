@@ -1,0 +1,47 @@
+# womd-prep synth: a synthetic WOMD world (TFRecord shards of Scenario protos).
+# `womd-prep synth out=DIR num_scenarios=N duration_s=20 seed=S [key=value...]`
+defaults:
+  - executor: sequential
+  - _self_
+
+out: ???
+num_scenarios: 16
+duration_s: 20.0           # 20 s: 199 steps, current index 0 (training_20s); 9.1 s: 91 steps, current 10
+seed: 0
+scenarios_per_shard: 8
+layouts: [straight, curved, intersection, merge]   # scenario i uses layouts[i % len]
+force: false
+progress: true
+
+replan_s: 1.0              # the AV replans this often
+temperature: 1.0           # choice noise: P ~ exp(-w.f / temperature); 0 = always the cheapest
+weights:                   # the planted linear cost over the paper's seven features
+  travel_efficiency: 3.0
+  max_acceleration: 1.0
+  max_jerk: 1.0
+  max_lateral_acceleration: 2.0
+  headway: 2.0
+  lateral_distance: 0.5
+  safety: 1.0
+
+proposals:                 # the Frenet behaviour generator the planner uses too
+  num_speeds: 10
+  horizon_s: 5.0
+  dt: 0.1
+  min_speed_mps: 0.0
+
+traffic:
+  vehicle_spacing_m: 35.0      # mean gap between vehicles placed along a lane at the start
+  spawn_rate_per_s: 0.12       # arrivals per entry lane
+  pedestrian_rate_per_s: 0.08  # per crosswalk
+  cyclists: 1
+  view_radius_m: 90.0          # agents farther from the AV are not observed (invalid)
+  occlusion_share: 0.15        # agents that drop out of view once for 0.3-1.5 s
+
+rules:
+  gap_s: 3.0              # yielding vehicles wait while priority traffic is due this much sooner
+  amber_decel: 3.0
+  crosswalk_radius_m: 3.5
+  politeness: 0.3
+  change_threshold: 0.4
+  safe_decel: 3.0

@@ -1,0 +1,1 @@
+"""Behaviour generation and cost features shared by the synthetic world and the planner."""

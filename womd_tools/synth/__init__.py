@@ -1,0 +1,1 @@
+"""The synthetic WOMD world: roads, reactive traffic, an AV with a planted cost."""

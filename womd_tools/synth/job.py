@@ -1,0 +1,218 @@
+"""``womd-prep synth``: a synthetic world as TFRecord shards of Scenario protos.
+
+Writes ``<out>/synthetic.tfrecord-SSSSS-of-NNNNN`` (each written under a temporary name and
+renamed when complete), ``<out>/av_decisions.parquet`` (every AV decision: the features of
+all proposals, which one was drawn and its probability: ground truth for cost learning) and
+``<out>/world.json`` (settings, seed, format version, planted weights, shards), last. The
+same settings and seed give the same bytes. A rerun with the same settings finds
+``world.json`` and does nothing; other settings on the same ``out`` are refused unless
+``force=true``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.behaviour.frenet import ProposalConfig
+from womd_tools.errors import InputError
+from womd_tools.io import TFRecordWriter
+from womd_tools.io.atomic import temporary_name, write_bytes_atomically
+from womd_tools.jobs.config import ConfigError, conf_dir
+from womd_tools.jobs.executors import run_tasks
+from womd_tools.synth.proto import scenario_message
+from womd_tools.synth.roads import LAYOUTS
+from womd_tools.synth.traffic import Rules
+from womd_tools.synth.world import WorldConfig, simulate
+
+FORMAT_VERSION = 1
+WORLD_FILE = "world.json"
+DECISIONS_FILE = "av_decisions.parquet"
+
+
+@dataclass(frozen=True)
+class SynthSettings:
+    out: Path
+    num_scenarios: int
+    seed: int
+    scenarios_per_shard: int
+    world: WorldConfig
+    force: bool
+    progress: bool
+    executor: str
+    workers: int
+
+    @property
+    def num_shards(self) -> int:
+        return -(-self.num_scenarios // self.scenarios_per_shard)
+
+    def description(self) -> dict[str, Any]:
+        """What the bytes depend on (not where or how fast they are made)."""
+        return {
+            "num_scenarios": self.num_scenarios,
+            "seed": self.seed,
+            "scenarios_per_shard": self.scenarios_per_shard,
+            "world": asdict(self.world),
+        }
+
+
+def compose_synth(overrides: list[str]) -> SynthSettings:
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        with initialize_config_dir(str(conf_dir()), version_base=None):
+            cfg = compose("synth", overrides=overrides)
+        raw: Any = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+    except (HydraException, OmegaConfBaseException) as err:
+        first = str(err).strip().splitlines()[0]
+        raise ConfigError(f"invalid configuration: {first}") from err
+    layouts = tuple(str(x) for x in raw["layouts"])
+    if not layouts or set(layouts) - set(LAYOUTS):
+        raise ConfigError(f"layouts must be a non-empty list of {LAYOUTS}, got {list(layouts)}")
+    if int(raw["num_scenarios"]) < 1 or int(raw["scenarios_per_shard"]) < 1:
+        raise ConfigError("num_scenarios and scenarios_per_shard must be at least 1")
+    traffic = raw["traffic"]
+    try:
+        world = WorldConfig(
+            duration_s=float(raw["duration_s"]),
+            layouts=layouts,
+            replan_s=float(raw["replan_s"]),
+            weights={str(k): float(v) for k, v in raw["weights"].items()},
+            temperature=float(raw["temperature"]),
+            vehicle_spacing_m=float(traffic["vehicle_spacing_m"]),
+            spawn_rate_per_s=float(traffic["spawn_rate_per_s"]),
+            pedestrian_rate_per_s=float(traffic["pedestrian_rate_per_s"]),
+            cyclists=int(traffic["cyclists"]),
+            view_radius_m=float(traffic["view_radius_m"]),
+            occlusion_share=float(traffic["occlusion_share"]),
+            proposals=ProposalConfig(**raw["proposals"]),
+            rules=Rules(**raw["rules"]),
+        )
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"synth: {err}") from err
+    return SynthSettings(
+        out=Path(str(raw["out"])),
+        num_scenarios=int(raw["num_scenarios"]),
+        seed=int(raw["seed"]),
+        scenarios_per_shard=int(raw["scenarios_per_shard"]),
+        world=world,
+        force=bool(raw["force"]),
+        progress=bool(raw["progress"]),
+        executor=str(raw["executor"]["kind"]),
+        workers=int(raw["executor"]["workers"]),
+    )
+
+
+def scenario_id(seed: int, index: int) -> str:
+    """16 hex digits, like WOMD's ids, fixed by seed and index."""
+    return hashlib.sha256(f"womd-synth/{seed}/{index}".encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    path: Path
+    indices: tuple[int, ...]
+    seed: int
+    world: WorldConfig
+
+
+def write_shard(job: ShardJob) -> tuple[Path, list[dict[str, Any]]]:
+    """Simulates the shard's scenarios and writes them; returns the shard's AV decisions."""
+    rows = []
+    tmp = temporary_name(job.path)
+    with TFRecordWriter(tmp) as writer:
+        for index in job.indices:
+            layout = job.world.layouts[index % len(job.world.layouts)]
+            sid = scenario_id(job.seed, index)
+            recording = simulate(index, sid, layout, job.seed, job.world)
+            frame_rng = np.random.default_rng([job.seed, index, 1])
+            writer.write(scenario_message(recording, frame_rng).SerializeToString())
+            for decision in recording.decisions:
+                rows.append({"scenario_id": sid, "layout": layout, **decision})
+    tmp.rename(job.path)
+    return job.path, rows
+
+
+def _decisions_table(rows: list[dict[str, Any]]) -> pa.Table:
+    schema = pa.schema(
+        [
+            ("scenario_id", pa.string()),
+            ("layout", pa.string()),
+            ("step", pa.int16()),
+            ("choice", pa.int16()),
+            ("target_speed", pa.float32()),
+            ("lateral", pa.int8()),
+            ("probability", pa.float32()),
+            ("features", pa.list_(pa.list_(pa.float32(), len(FEATURE_NAMES)))),
+            ("valid", pa.list_(pa.bool_())),
+        ],
+        metadata={"feature_names": json.dumps(FEATURE_NAMES)},
+    )
+    return pa.Table.from_pylist(rows, schema=schema)
+
+
+def run_synth(settings: SynthSettings) -> Path:
+    out = settings.out
+    out.mkdir(parents=True, exist_ok=True)
+    world_file = out / WORLD_FILE
+    description = settings.description()
+    if world_file.exists() and not settings.force:
+        previous = json.loads(world_file.read_text())
+        if previous.get("settings") == json.loads(json.dumps(description)):
+            return world_file
+        raise InputError(
+            f"{out}: holds a synthetic world made with other settings; use another out= "
+            "or force=true to replace it"
+        )
+    world_file.unlink(missing_ok=True)
+    n = settings.num_shards
+    jobs = [
+        ShardJob(
+            out / f"synthetic.tfrecord-{k:05d}-of-{n:05d}",
+            tuple(range(k * settings.scenarios_per_shard,
+                        min((k + 1) * settings.scenarios_per_shard, settings.num_scenarios))),
+            settings.seed,
+            settings.world,
+        )  # fmt: skip
+        for k in range(n)
+    ]
+    for stale in out.glob("synthetic.tfrecord-*"):
+        if stale not in {j.path for j in jobs}:
+            stale.unlink()
+    results: dict[Path, list[dict[str, Any]]] = {}
+    bar = tqdm(total=n, desc="synth", unit="shard", disable=not settings.progress, file=sys.stderr)
+    with bar:
+        for path, rows in run_tasks(write_shard, jobs, settings.executor, settings.workers):
+            results[path] = rows
+            bar.update(1)
+    # Process pools finish in any order; the decisions table follows shard order.
+    ordered = [row for job in jobs for row in results[job.path]]
+    sink = pa.BufferOutputStream()
+    pq.write_table(_decisions_table(ordered), sink, compression="zstd")
+    write_bytes_atomically(out / DECISIONS_FILE, sink.getvalue().to_pybytes())
+    world = {
+        "format_version": FORMAT_VERSION,
+        "generator": "womd_tools.synth",
+        "settings": description,
+        "planted_weights": dict(settings.world.weights),
+        "feature_names": list(FEATURE_NAMES),
+        "choice_rule": "P(proposal) = exp(-w.f / temperature) / Z over valid proposals",
+        "shards": [{"file": j.path.name, "scenarios": len(j.indices)} for j in jobs],
+        "num_steps": settings.world.num_steps,
+        "current_index": settings.world.current_index,
+    }
+    write_bytes_atomically(world_file, json.dumps(world, indent=1).encode())
+    return world_file

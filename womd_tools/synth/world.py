@@ -1,0 +1,515 @@
+"""One synthetic scenario: a road, reactive traffic, pedestrians, and an AV that chooses its
+behaviour by the max-ent rule from a planted linear cost.
+
+The AV replans every ``replan_s``: it builds Frenet proposals along its route (target speeds
+x keep/left/right, :mod:`womd_tools.behaviour.frenet`), rolls the traffic forward under each
+proposal at once (the traffic reacts to it), computes the paper's seven features of each
+proposal against that reacting traffic (:mod:`womd_tools.behaviour.features`), and draws one
+with probability proportional to ``exp(-w.f / temperature)``. Red and amber signals ahead of
+it enter the features as a stopped obstacle at the stop line, so the planted safety and
+headway weights make it stop for them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cache
+
+import numpy as np
+
+from womd_tools.behaviour.features import FEATURE_NAMES, Traffic, features, maxent_probabilities
+from womd_tools.behaviour.frenet import Paths, ProposalConfig, generate
+from womd_tools.scenario.enums import ObjectType, SignalState
+from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
+from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State, step, take_drivers
+
+DT = 0.1
+ROLLOUT_RADIUS_M = 120.0  # agents farther from the AV cannot reach it within the horizon
+PLANTED_WEIGHTS = {
+    "travel_efficiency": 3.0,
+    "max_acceleration": 1.0,
+    "max_jerk": 1.0,
+    "max_lateral_acceleration": 2.0,
+    "headway": 2.0,
+    "lateral_distance": 0.5,
+    "safety": 1.0,
+}
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    duration_s: float = 20.0
+    layouts: tuple[str, ...] = ("straight", "curved", "intersection", "merge")
+    replan_s: float = 1.0
+    weights: dict[str, float] = field(default_factory=lambda: dict(PLANTED_WEIGHTS))
+    temperature: float = 1.0  # the choice noise: 0 picks the cheapest proposal
+    vehicle_spacing_m: float = 35.0  # mean distance between vehicles placed along a lane
+    spawn_rate_per_s: float = 0.12  # arrivals per entry lane
+    pedestrian_rate_per_s: float = 0.08  # per crosswalk
+    cyclists: int = 1
+    view_radius_m: float = 90.0
+    occlusion_share: float = 0.15  # agents that drop out of view once for 0.3-1.5 s
+    proposals: ProposalConfig = field(default_factory=ProposalConfig)
+    rules: Rules = field(default_factory=Rules)
+
+    def __post_init__(self) -> None:
+        missing = set(FEATURE_NAMES) - set(self.weights)
+        if missing:
+            raise ValueError(f"synth weights lack {sorted(missing)}")
+        if self.duration_s <= 1.0:
+            raise ValueError("synth duration_s must be above 1 s")
+
+    @property
+    def num_steps(self) -> int:
+        """WOMD's shapes: 9.1 s gives 91 steps, 20 s gives 199 (``training_20s``)."""
+        steps = round(self.duration_s / DT)
+        return steps if self.duration_s < 10 else steps - 1
+
+    @property
+    def current_index(self) -> int:
+        return 10 if self.duration_s < 10 else 0
+
+    @property
+    def weight_vector(self) -> np.ndarray:
+        return np.array([self.weights[n] for n in FEATURE_NAMES])
+
+
+@dataclass
+class Recording:
+    """What one scenario holds, in the road's own frame."""
+
+    scenario_id: str
+    layout: str
+    road: Road
+    x: np.ndarray  # (A, T)
+    y: np.ndarray
+    heading: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    valid: np.ndarray
+    size: np.ndarray  # (A, 3) length, width, height
+    types: np.ndarray  # (A,) ObjectType
+    signal_lanes: np.ndarray  # (S,) lane ids
+    signal_states: np.ndarray  # (T, S)
+    tracks_to_predict: list[int]
+    current_index: int
+    decisions: list[dict[str, object]]
+
+
+@cache
+def _road(layout: str) -> tuple[Road, RouteTable]:
+    road = build_road(layout)
+    return road, RouteTable.build(road)
+
+
+def _drivers(rng: np.random.Generator, kinds: list[int]) -> Drivers:
+    n = len(kinds)
+    cyclist = np.array([k == ObjectType.CYCLIST for k in kinds])
+    length = np.where(cyclist, rng.uniform(1.6, 1.9, n), rng.uniform(4.2, 5.2, n))
+    length[1:] = np.where(rng.random(n - 1) < 0.08, rng.uniform(8, 11, n - 1), length[1:])
+    length = np.where(cyclist, rng.uniform(1.6, 1.9, n), length)
+    width = np.where(cyclist, rng.uniform(0.6, 0.8, n), np.where(length > 7, 2.5, rng.uniform(1.8, 2.1, n)))
+    scripted = np.zeros(n, bool)
+    scripted[0] = True
+    return Drivers(
+        length=length,
+        width=width,
+        speed_factor=np.where(cyclist, rng.uniform(0.25, 0.35, n), rng.uniform(0.85, 1.1, n)),
+        headway_s=rng.uniform(1.0, 1.8, n),
+        min_gap_m=rng.uniform(2.0, 3.0, n),
+        max_accel=np.where(cyclist, 1.0, rng.uniform(1.2, 2.0, n)),
+        comfort_decel=rng.uniform(1.8, 2.5, n),
+        can_change=~cyclist & ~scripted,
+        scripted=scripted,
+    )
+
+
+def _place_traffic(
+    rng: np.random.Generator, road: Road, table: RouteTable, cfg: WorldConfig, av: tuple[int, float]
+) -> list[tuple[int, float]]:
+    """(route, s) of vehicles spread along every route, 14 m clear of each other and the AV
+    along any lane they share."""
+    placed: list[tuple[int, float]] = []
+
+    def clear(route: int, s: float) -> bool:
+        for other_route, other_s in [av, *placed]:
+            q = int(table.lane_index(np.array(other_route), np.array(other_s)))
+            lane = int(table.lanes[other_route, q])
+            at = table.offset[route, lane]
+            s_in = other_s - float(table.lane_start[other_route, q])
+            if not np.isnan(at) and abs(at + s_in - s) < 14.0:
+                return False
+        return True
+
+    for route in rng.permutation(len(road.routes)).tolist():
+        s = rng.uniform(0, cfg.vehicle_spacing_m)
+        while s < table.length[route] - 40:
+            if clear(route, s):
+                placed.append((route, s))
+            s += rng.uniform(0.5, 1.5) * cfg.vehicle_spacing_m
+    return placed
+
+
+def _pedestrians(
+    rng: np.random.Generator, road: Road, cfg: WorldConfig, total_steps: int, signal_start: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions ``(P, T, 2)`` and validity of pedestrians crossing at the crosswalks: they
+    wait at the kerb, cross at walking pace (on their green where signals rule), and stay
+    a few seconds on the far side."""
+    time = np.arange(total_steps) * DT
+    positions, valid = [], []
+    for _, start, end, phase in road.walkways:
+        count = rng.poisson(cfg.pedestrian_rate_per_s * total_steps * DT) + 1
+        states = road.signal_states(time, signal_start)
+        for _ in range(count):
+            t0 = rng.uniform(-5.0, total_steps * DT)
+            if phase is not None:
+                green = np.flatnonzero((states[:, phase] == SignalState.GO) & (time >= t0))
+                if green.size == 0:
+                    continue
+                t0 = time[green[0]] + rng.uniform(0.0, 2.0)
+            a, b = (start, end) if rng.random() < 0.5 else (end, start)
+            speed = rng.uniform(1.1, 1.6)
+            length = float(np.linalg.norm(b - a))
+            u = np.clip((time - t0) * speed / length, 0.0, 1.0)
+            side = rng.normal(0, 0.4, 2)
+            path = a + u[:, None] * (b - a) + side
+            wait = rng.uniform(1.0, 5.0)
+            shown = (time >= t0 - wait) & (time <= t0 + length / speed + rng.uniform(1, 4))
+            if shown.any():
+                positions.append(path)
+                valid.append(shown)
+    if not positions:
+        return np.zeros((0, total_steps, 2)), np.zeros((0, total_steps), bool)
+    return np.stack(positions), np.stack(valid)
+
+
+def _blocked(road: Road, peds: np.ndarray, shown: np.ndarray, radius: float) -> np.ndarray:
+    """``(T, E)``: a pedestrian stands within ``radius`` of each lane's crosswalk crossing."""
+    if not road.crossings or len(peds) == 0:
+        return np.zeros((peds.shape[1] if peds.ndim == 3 else 0, len(road.crossings)), bool)
+    points = np.stack([c.point for c in road.crossings])  # (E, 2)
+    d = np.linalg.norm(peds[:, :, None, :] - points[None, None], axis=-1)  # (P, T, E)
+    out: np.ndarray = np.any((d < radius) & shown[..., None], axis=0)
+    return out
+
+
+class _World:
+    """The scenario being simulated; ``state`` is the real world (batch of one)."""
+
+    def __init__(self, rng: np.random.Generator, layout: str, cfg: WorldConfig) -> None:
+        self.cfg, self.rng = cfg, rng
+        self.road, self.table = _road(layout)
+        road, table = self.road, self.table
+        self.horizon = cfg.proposals.num_steps
+        self.total_steps = cfg.num_steps + self.horizon + 1
+        cycle = sum(d for d, _ in road.cycle) if road.cycle else 1.0
+        self.signal_start = float(rng.uniform(0, cycle))
+        self.signals_over_time = road.signal_states(np.arange(self.total_steps) * DT, self.signal_start)
+        self.signal_per_lane = (
+            self.signals_over_time[:, table.signal_phase] if table.signal_lane.size else
+            np.zeros((self.total_steps, 0), np.int8)
+        )
+        av_route = int(rng.choice(road.av_routes))
+        first_lane = float(table.lane_length[table.lanes[av_route, 0]])
+        av_s = float(rng.uniform(15.0, min(90.0, first_lane + 60.0)))
+        placed = _place_traffic(rng, road, table, cfg, (av_route, av_s))
+        cyclists = [r for r in road.cyclist_routes][: cfg.cyclists]
+        kinds = [ObjectType.VEHICLE] * (1 + len(placed))
+        starts = [(av_route, av_s), *placed]
+        for r in cyclists:
+            starts.append((r, float(rng.uniform(10, 60))))
+            kinds.append(ObjectType.CYCLIST)
+        entries = sorted({int(table.lanes[r, 0]) for r in range(len(road.routes))})
+        expected = cfg.spawn_rate_per_s * len(entries) * cfg.num_steps * DT
+        capacity = len(starts) + int(expected * 2 + 4)
+        kinds += [ObjectType.VEHICLE] * (capacity - len(starts))
+        self.kinds = kinds
+        self.drivers = _drivers(rng, kinds)
+        self.entries = entries
+        n = capacity
+        route = np.zeros(n, np.int64)
+        s = np.zeros(n)
+        active = np.zeros(n, bool)
+        for i, (r, s0) in enumerate(starts):
+            route[i], s[i], active[i] = r, s0, True
+        limit = table.speed_limit[table.lanes[route, 0]]
+        v = np.where(active, limit * self.drivers.speed_factor * rng.uniform(0.6, 0.95, n), 0.0)
+        v[0] = float(limit[0] * rng.uniform(0.4, 0.9))
+        self.next_spawn = len(starts)
+        self.state = State(
+            active=active[None],
+            route=route[None],
+            s=s[None],
+            v=v[None],
+            d=np.zeros((1, n)),
+            d_rate=np.zeros((1, n)),
+            change_start=np.zeros((1, n)),
+            change_age=np.full((1, n), np.inf),
+            accel=np.zeros((1, n)),
+        )
+        self.peds, self.peds_shown = _pedestrians(rng, road, cfg, self.total_steps, self.signal_start)
+        self.blocked = _blocked(road, self.peds, self.peds_shown, cfg.rules.crosswalk_radius_m)
+        pos = {int(lane_id): i for i, lane_id in enumerate(table.lane_ids)}
+        self.crossings = (
+            np.array([pos[c.lane] for c in road.crossings], np.int64),
+            np.array([c.s for c in road.crossings]),
+        )
+        self.conflicts = (
+            np.array([pos[c.yielding] for c in road.conflicts], np.int64),
+            np.array([c.s_yielding for c in road.conflicts]),
+            np.array([pos[c.priority] for c in road.conflicts], np.int64),
+            np.array([c.s_priority for c in road.conflicts]),
+        )
+        self.decide_phase = rng.integers(0, 10, n)
+
+    def advance(self, state: State, t: int, scripted, agents: np.ndarray | None = None) -> State:
+        """One step of ``state`` (of all agents, or of the subset ``agents``)."""
+        drivers = self.drivers if agents is None else take_drivers(self.drivers, agents)
+        phase = self.decide_phase if agents is None else self.decide_phase[agents]
+        return step(
+            self.table,
+            self.cfg.rules,
+            drivers,
+            state,
+            signal=self.signal_per_lane[t],
+            blocked_crossings=self.blocked[t] if self.blocked.size else np.zeros(0, bool),
+            crossings=self.crossings,
+            conflicts=self.conflicts,
+            scripted=scripted,
+            decide_changes=(t + phase) % 10 == 0,
+            dt=DT,
+        )
+
+    def pose(self, state: State) -> tuple[np.ndarray, np.ndarray]:
+        xy, path_heading = self.table.pose(state.route, state.s, state.d)
+        heading = path_heading + np.arctan2(state.d_rate, np.maximum(state.v, 0.1))
+        return xy, heading
+
+    def spawn(self, t: int) -> None:
+        """Poisson arrivals at every entry lane that is clear near its start."""
+        st = self.state
+        for lane in self.entries:
+            if self.next_spawn >= st.s.shape[1] or self.rng.random() > self.cfg.spawn_rate_per_s * DT:
+                continue
+            routes = [r for r in range(len(self.road.routes)) if self.table.lanes[r, 0] == lane]
+            route = int(self.rng.choice(routes))
+            on_lane = st.active[0] & (self.table.lanes[st.route[0], 0] == lane) & (st.s[0] < 20.0)
+            if on_lane.any():
+                continue
+            i = self.next_spawn
+            self.next_spawn += 1
+            limit = self.table.speed_limit[lane]
+            st.active[0, i], st.route[0, i], st.s[0, i] = True, route, 0.0
+            st.v[0, i] = limit * self.drivers.speed_factor[i] * 0.8
+
+    def _av_lane_switch(self) -> None:
+        """After the AV crosses into a neighbour lane its route becomes that lane's."""
+        st, table = self.state, self.table
+        d = float(st.d[0, 0])
+        if abs(d) <= LANE_WIDTH / 2:
+            return
+        route = int(st.route[0, 0])
+        q = int(table.lane_index(np.array(route), np.array(st.s[0, 0])))
+        side = 0 if d > 0 else 1
+        target = int(table.change[route, q, side])
+        lane = int(table.lanes[route, q])
+        beside = int((table.left if side == 0 else table.right)[lane])
+        if target < 0 or beside < 0:
+            return
+        s_in = float(st.s[0, 0] - table.lane_start[route, q])
+        st.route[0, 0] = target
+        st.s[0, 0] = table.offset[target, beside] + s_in * table.lane_length[beside] / table.lane_length[lane]
+        st.d[0, 0] = d - LANE_WIDTH if side == 0 else d + LANE_WIDTH
+
+    def plan(self, t: int) -> tuple[np.ndarray, ...]:
+        """Proposals, their rollouts and the max-ent draw; returns the chosen (s, d, v, d')
+        for the next ``horizon`` steps."""
+        self._av_lane_switch()
+        st, table, cfg = self.state, self.table, self.cfg
+        route = int(st.route[0, 0])
+        q = int(table.lane_index(np.array(route), np.array(st.s[0, 0])))
+        lane = int(table.lanes[route, q])
+        valid = np.ones((1, table.xy.shape[1]), bool)
+        paths = Paths.from_points(table.xy[route][None], valid, SPACING)
+        left = LANE_WIDTH if table.change[route, q, 0] >= 0 else np.nan
+        right = -LANE_WIDTH if table.change[route, q, 1] >= 0 else np.nan
+        props = generate(
+            paths,
+            s0=st.s[0, :1],
+            d0=st.d[0, :1],
+            speed0=st.v[0, :1],
+            accel0=np.clip(st.accel[0, :1], -4, 3),
+            d_rate0=st.d_rate[0, :1],
+            speed_limit=np.array([table.speed_limit[lane]]),
+            left_offset=np.array([left]),
+            right_offset=np.array([right]),
+            cfg=cfg.proposals,
+        )
+        m = props.s.shape[1]
+        d_rate = np.gradient(props.d[0], DT, axis=-1)
+        # Only the agents that can matter within the horizon are rolled out.
+        xy_now, _ = self.pose(st)
+        near = st.active[0] & (np.linalg.norm(xy_now[0] - xy_now[0, 0], axis=-1) < ROLLOUT_RADIUS_M)
+        near[0] = True
+        agents = np.flatnonzero(near)
+        rollout = st.take(agents).tile(m)
+        xy_t, heading_t, valid_t = [], [], []
+        for k in range(self.horizon):
+            scripted = (props.s[0, :, k], props.d[0, :, k], props.speed[0, :, k], d_rate[:, k])
+            rollout = self.advance(rollout, t + k, scripted, agents)
+            xy, heading = self.pose(rollout)
+            xy_t.append(xy)
+            heading_t.append(heading)
+            valid_t.append(rollout.active.copy())
+        xy = np.stack(xy_t, axis=2)[:, 1:]  # (M, N, T, 2) the others
+        heading = np.stack(heading_t, axis=2)[:, 1:]
+        valid_others = np.stack(valid_t, axis=2)[:, 1:]
+        size = np.stack([self.drivers.length[agents[1:]], self.drivers.width[agents[1:]]], axis=-1)
+        # Pedestrians and, for red and amber ahead, a stopped obstacle at the stop line.
+        steps = slice(t + 1, t + 1 + self.horizon)
+        extra_xy = [self.peds[:, steps]]
+        extra_h = [np.zeros(self.peds[:, steps].shape[:2])]
+        extra_v = [self.peds_shown[:, steps]]
+        extra_size = [np.tile([[0.6, 0.6]], (len(self.peds), 1))]
+        for k, sl in enumerate(table.signal_lane.tolist()):
+            at = table.offset[route, sl]
+            if np.isnan(at):
+                continue
+            stop_s = at + table.lane_length[sl]
+            if stop_s < st.s[0, 0] + self.drivers.length[0] / 2:
+                continue
+            line_xy, line_h = table.pose(np.array([route]), np.array([stop_s + 0.5]), np.zeros(1))
+            red = np.isin(self.signal_per_lane[steps, k], (SignalState.STOP, SignalState.CAUTION))
+            extra_xy.append(np.repeat(line_xy[:, None], self.horizon, axis=1))
+            extra_h.append(np.repeat(line_h[:, None], self.horizon, axis=1))
+            extra_v.append(red[None])
+            extra_size.append(np.array([[1.0, LANE_WIDTH]]))
+        others_xy = np.concatenate([xy, np.broadcast_to(np.concatenate(extra_xy)[None], (m, *np.concatenate(extra_xy).shape))], axis=1)
+        others_h = np.concatenate([heading, np.broadcast_to(np.concatenate(extra_h)[None], (m, *np.concatenate(extra_h).shape))], axis=1)
+        others_v = np.concatenate([valid_others, np.broadcast_to(np.concatenate(extra_v)[None], (m, *np.concatenate(extra_v).shape))], axis=1)
+        traffic = Traffic(
+            xy=others_xy[:, None],
+            heading=others_h[:, None],
+            valid=others_v[:, None],
+            size=np.broadcast_to(np.concatenate([size, *extra_size])[None], (m, others_xy.shape[1], 2)),
+            probability=np.ones((m, 1)),
+        )
+        f = features(
+            props.xy[0][:, None],
+            props.heading[0][:, None],
+            props.speed[0][:, None],
+            props.accel[0][:, None],
+            props.jerk[0][:, None],
+            props.lateral_accel[0][:, None],
+            np.full(m, table.speed_limit[lane]),
+            np.tile([[self.drivers.length[0], self.drivers.width[0]]], (m, 1)),
+            traffic,
+        )[:, 0]
+        cost = f @ cfg.weight_vector
+        valid_props = props.valid[0]
+        if cfg.temperature > 0:
+            p = maxent_probabilities(cost[None] / cfg.temperature, valid_props[None])[0]
+            choice = int(self.rng.choice(m, p=p))
+        else:
+            p = np.where(valid_props & (cost == cost[valid_props].min()), 1.0, 0.0)
+            choice = int(np.argmax(p))
+        self.last_decision = {
+            "step": t,
+            "choice": choice,
+            "target_speed": float(props.target_speed[0, choice]),
+            "lateral": int(props.lateral[choice]),
+            "probability": float(p[choice]),
+            "features": f.tolist(),
+            "valid": valid_props.tolist(),
+        }
+        return props.s[0, choice], props.d[0, choice], props.speed[0, choice], d_rate[choice]
+
+
+def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldConfig) -> Recording:
+    rng = np.random.default_rng([seed, index])
+    world = _World(rng, layout, cfg)
+    n_steps = cfg.num_steps
+    n = world.state.s.shape[1]
+    x = np.zeros((n, n_steps))
+    y, heading, vx, vy = (np.zeros((n, n_steps)) for _ in range(4))
+    valid = np.zeros((n, n_steps), bool)
+    replan = max(round(cfg.replan_s / DT), 1)
+    decisions = []
+    plan: tuple[np.ndarray, ...] = ()
+    since = 0
+    for t in range(n_steps):
+        xy, h = world.pose(world.state)
+        x[:, t], y[:, t], heading[:, t] = xy[0, :, 0], xy[0, :, 1], h[0]
+        speed = world.state.v[0]
+        vx[:, t], vy[:, t] = speed * np.cos(h[0]), speed * np.sin(h[0])
+        valid[:, t] = world.state.active[0]
+        if t == n_steps - 1:
+            break
+        if t % replan == 0:
+            plan = world.plan(t)
+            decisions.append(world.last_decision)
+            since = 0
+        scripted = tuple(np.array([p[since]]) for p in plan)
+        world.state = world.advance(world.state, t, scripted)
+        since += 1
+        world.spawn(t)
+
+    # Pedestrians join the tracks after the vehicles.
+    peds = world.peds[:, :n_steps]
+    shown = world.peds_shown[:, :n_steps]
+    ped_v = np.gradient(peds, DT, axis=1) if peds.shape[1] > 1 else np.zeros_like(peds)
+    ped_heading = np.arctan2(ped_v[..., 1], ped_v[..., 0])
+    x = np.vstack([x, peds[..., 0]])
+    y = np.vstack([y, peds[..., 1]])
+    heading = np.vstack([heading, ped_heading])
+    vx = np.vstack([vx, ped_v[..., 0]])
+    vy = np.vstack([vy, ped_v[..., 1]])
+    valid = np.vstack([valid, shown])
+    types = np.array(world.kinds + [ObjectType.PEDESTRIAN] * len(peds), np.int8)
+    size = np.vstack(
+        [
+            np.stack(
+                [world.drivers.length, world.drivers.width, np.where(world.drivers.length > 7, 3.2, rng.uniform(1.4, 1.8, n))],
+                axis=1,
+            ),
+            np.tile([[0.6, 0.6, 1.75]], (len(peds), 1)),
+        ]
+    )
+    # What a sensor sees: agents beyond the view radius and short occlusions are invalid.
+    distance = np.hypot(x - x[0], y - y[0])
+    valid &= distance <= cfg.view_radius_m
+    for i in np.flatnonzero(rng.random(len(valid)) < cfg.occlusion_share).tolist():
+        if i == 0:
+            continue
+        start = int(rng.integers(0, n_steps))
+        valid[i, start : start + int(rng.integers(3, 16))] = False
+    valid[0] = True
+    keep = valid.any(axis=1)
+    keep[0] = True
+    predict = []
+    if cfg.current_index > 0:
+        c = cfg.current_index
+        candidates = np.flatnonzero(keep & valid[:, c] & (valid[:, c + 1 :].mean(axis=1) > 0.8))
+        close = candidates[np.argsort(distance[candidates, c])]
+        predict = [int(i) for i in close if i != 0][:8]
+    order = np.flatnonzero(keep)
+    remap = {int(old): new for new, old in enumerate(order)}
+    return Recording(
+        scenario_id=scenario_id,
+        layout=layout,
+        road=world.road,
+        x=x[order],
+        y=y[order],
+        heading=np.angle(np.exp(1j * heading[order])),
+        vx=vx[order],
+        vy=vy[order],
+        valid=valid[order],
+        size=size[order],
+        types=types[order],
+        signal_lanes=world.table.lane_ids[world.table.signal_lane],
+        signal_states=world.signal_per_lane[:n_steps],
+        tracks_to_predict=[remap[i] for i in predict],
+        current_index=cfg.current_index,
+        decisions=decisions,
+    )
