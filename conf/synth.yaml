@@ -42,6 +42,8 @@ rules:
   gap_s: 3.0              # yielding vehicles wait while priority traffic is due this much sooner
   amber_decel: 3.0
   crosswalk_radius_m: 3.5
+  crosswalk_anticipation_s: 4.0
+  yield_decel: 4.0
   politeness: 0.3
   change_threshold: 0.4
   safe_decel: 3.0

@@ -182,11 +182,15 @@ def run_synth(settings: SynthSettings) -> Path:
     jobs = [
         ShardJob(
             out / f"synthetic.tfrecord-{k:05d}-of-{n:05d}",
-            tuple(range(k * settings.scenarios_per_shard,
-                        min((k + 1) * settings.scenarios_per_shard, settings.num_scenarios))),
+            tuple(
+                range(
+                    k * settings.scenarios_per_shard,
+                    min((k + 1) * settings.scenarios_per_shard, settings.num_scenarios),
+                )
+            ),
             settings.seed,
             settings.world,
-        )  # fmt: skip
+        )
         for k in range(n)
     ]
     for stale in out.glob("synthetic.tfrecord-*"):

@@ -46,17 +46,30 @@ def _map_features(message: Any, road: Road, theta: float, shift: np.ndarray) -> 
         centre.entry_lanes.extend(lane.entries)
         centre.exit_lanes.extend(lane.exits)
         last = len(lane.points) - 1
-        for boundary, field in ((lane.left_boundary, centre.left_boundaries),
-                                (lane.right_boundary, centre.right_boundaries)):  # fmt: skip
+        for boundary, field in (
+            (lane.left_boundary, centre.left_boundaries),
+            (lane.right_boundary, centre.right_boundaries),
+        ):
             if boundary is not None:
-                field.add(lane_start_index=0, lane_end_index=last,
-                          boundary_feature_id=boundary[0], boundary_type=boundary[1])  # fmt: skip
-        for neighbour, field in ((lane.left, centre.left_neighbors),
-                                 (lane.right, centre.right_neighbors)):  # fmt: skip
+                field.add(
+                    lane_start_index=0,
+                    lane_end_index=last,
+                    boundary_feature_id=boundary[0],
+                    boundary_type=boundary[1],
+                )
+        for neighbour, field in (
+            (lane.left, centre.left_neighbors),
+            (lane.right, centre.right_neighbors),
+        ):
             if neighbour is not None:
                 other = len(road.lanes[neighbour].points) - 1
-                field.add(feature_id=neighbour, self_start_index=0, self_end_index=last,
-                          neighbor_start_index=0, neighbor_end_index=other)  # fmt: skip
+                field.add(
+                    feature_id=neighbour,
+                    self_start_index=0,
+                    self_end_index=last,
+                    neighbor_start_index=0,
+                    neighbor_end_index=other,
+                )
     for line_id, kind, points in road.lines:
         feature = message.map_features.add(id=line_id)
         feature.road_line.type = kind
@@ -95,14 +108,31 @@ def scenario_message(recording: Recording, rng: np.random.Generator) -> Any:
         length, width, height = recording.size[i].tolist()
         for t in range(steps):
             if recording.valid[i, t]:
-                track.states.add(center_x=float(x[i, t]), center_y=float(y[i, t]), center_z=0.8,
-                                 length=length, width=width, height=height,
-                                 heading=float(heading[i, t]), velocity_x=float(vx[i, t]),
-                                 velocity_y=float(vy[i, t]), valid=True)  # fmt: skip
+                track.states.add(
+                    center_x=float(x[i, t]),
+                    center_y=float(y[i, t]),
+                    center_z=0.8,
+                    length=length,
+                    width=width,
+                    height=height,
+                    heading=float(heading[i, t]),
+                    velocity_x=float(vx[i, t]),
+                    velocity_y=float(vy[i, t]),
+                    valid=True,
+                )
             else:
-                track.states.add(center_x=-1.0, center_y=-1.0, center_z=-1.0, length=-1.0,
-                                 width=-1.0, height=-1.0, heading=-1.0, velocity_x=-1.0,
-                                 velocity_y=-1.0, valid=False)  # fmt: skip
+                track.states.add(
+                    center_x=-1.0,
+                    center_y=-1.0,
+                    center_z=-1.0,
+                    length=-1.0,
+                    width=-1.0,
+                    height=-1.0,
+                    heading=-1.0,
+                    velocity_x=-1.0,
+                    velocity_y=-1.0,
+                    valid=False,
+                )
     message.sdc_track_index = 0
     for i in recording.tracks_to_predict:
         message.tracks_to_predict.add(track_index=i, difficulty=0)
@@ -114,7 +144,9 @@ def scenario_message(recording: Recording, rng: np.random.Generator) -> Any:
     for t in range(steps):
         frame = message.dynamic_map_states.add()
         for k, lane_id in enumerate(recording.signal_lanes.tolist()):
-            state = frame.lane_states.add(lane=int(lane_id), state=int(recording.signal_states[t, k]))
+            state = frame.lane_states.add(
+                lane=int(lane_id), state=int(recording.signal_states[t, k])
+            )
             state.stop_point.x, state.stop_point.y = stop_points[lane_id].tolist()
     _map_features(message, road, theta, shift)
     return message

@@ -23,7 +23,8 @@ from womd_tools.scenario.enums import SignalState
 from womd_tools.synth.geometry import resample
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road
 
-LANE_CHANGE_S = 4.0
+LANE_CHANGE_S = 4.0  # at LANE_CHANGE_SPEED or faster; longer when slower
+LANE_CHANGE_SPEED = 5.0
 LOOKAHEAD_M = 150.0
 
 
@@ -179,6 +180,8 @@ class Rules:
     gap_s: float = 3.0  # a yielding vehicle waits while priority traffic is this much closer
     amber_decel: float = 3.0  # stops for amber when it can at this deceleration
     crosswalk_radius_m: float = 3.5
+    crosswalk_anticipation_s: float = 4.0  # drivers see a pedestrian coming this early
+    yield_decel: float = 4.0  # the hardest braking a driver accepts to yield to one
     politeness: float = 0.3
     change_threshold: float = 0.4  # m/s^2 advantage a lane change must bring
     safe_decel: float = 3.0
@@ -221,6 +224,26 @@ def _positions_on(table: RouteTable, routes: np.ndarray, occ: tuple[np.ndarray, 
     return out
 
 
+def _nearby_in_front(
+    table: RouteTable, drivers: Drivers, state: State, not_self: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gap to and speed (along the follower) of the nearest agent within 15 m ahead whose
+    body overlaps the follower's path laterally, ``(M, A)``."""
+    xy, heading = table.pose(state.route, state.s, state.d)
+    rel = xy[:, None, :, :] - xy[:, :, None, :]  # (M, A_i, A_j, 2)
+    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
+    lon = rel[..., 0] * c + rel[..., 1] * s
+    lat = -rel[..., 0] * s + rel[..., 1] * c
+    half = (drivers.width[:, None] + drivers.width[None, :]) / 2 + 0.5
+    gap = lon - (drivers.length[:, None] + drivers.length[None, :]) / 2
+    ahead = state.active[:, None, :] & not_self & (lon > 0) & (gap < 15.0) & (np.abs(lat) < half)
+    gap = np.where(ahead, gap, np.inf)
+    j = np.argmin(gap, axis=-1)
+    along = np.cos(np.take_along_axis(heading, j, -1) - heading)
+    speed = np.maximum(np.take_along_axis(state.v, j, -1) * along, 0.0)
+    return np.take_along_axis(gap, j[..., None], -1)[..., 0], speed
+
+
 def _idm(v, gap, v_lead, drivers: Drivers, limit):
     v0 = np.maximum(drivers.speed_factor * limit, 0.5)
     b = np.sqrt(drivers.max_accel * drivers.comfort_decel)
@@ -261,6 +284,11 @@ def step(
     pos = _positions_on(table, state.route, occ)
     gap, j = _leaders(state.s, drivers.length, drivers.length, pos, state.active, not_self)
     v_lead = np.take_along_axis(state.v, j, axis=-1)
+    # Whoever is right in front, whatever lane it is on: a vehicle that turned off into a
+    # sibling connector, one merging or crossing, one cutting in. Lanes alone miss these.
+    near_gap, near_v = _nearby_in_front(table, drivers, state, not_self)
+    closer = near_gap < gap
+    gap, v_lead = np.where(closer, near_gap, gap), np.where(closer, near_v, v_lead)
     front = state.s + drivers.length / 2
 
     def obstacle(at: np.ndarray, when: np.ndarray) -> None:
@@ -284,7 +312,9 @@ def step(
     lanes_e, arcs_e = crossings
     if lanes_e.size:
         at = table.offset[state.route][..., lanes_e] + arcs_e - road_rules.crosswalk_radius_m
-        obstacle(at, np.broadcast_to(blocked_crossings, at.shape))
+        # Too close to stop in comfort: go on (the pedestrian is not on the lane yet).
+        can_stop = (at - front[..., None]) > state.v[..., None] ** 2 / (2 * road_rules.yield_decel)
+        obstacle(at, blocked_crossings & can_stop)
     lane_y, arc_y, lane_p, arc_p = conflicts
     if lane_y.size:
         off = table.offset[state.route]  # (M, A, L)
@@ -295,7 +325,11 @@ def step(
             # Each approaching (world, agent, conflict): is a priority agent due too soon?
             dist_j = off[mm, :, lane_p[cc]] + arc_p[cc, None] - state.s[mm]  # (K, A_j)
             t_j = dist_j / np.maximum(state.v[mm], 1.0)
-            t_i = dist_i[mm, ii, cc] / np.maximum(state.v[mm, ii], 1.0)
+            # The yielding vehicle needs the time to clear the conflict (its length and a
+            # margin beyond it) at its own acceleration, not just the time to reach it.
+            v_i, a_i = state.v[mm, ii], drivers.max_accel[ii]
+            clear = dist_i[mm, ii, cc] + drivers.length[ii] + 2.0
+            t_i = (np.sqrt(v_i**2 + 2 * a_i * clear) - v_i) / a_i
             threat = (
                 state.active[mm]
                 & (dist_j > -(drivers.length[None, :] / 2 + 2.0))
@@ -315,7 +349,8 @@ def step(
     new = _lane_changes(table, road_rules, drivers, state, occ, accel, decide_changes)
     v = np.maximum(new.v + accel * dt, 0.0)
     s = new.s + (new.v + v) / 2 * dt
-    age = new.change_age + dt
+    # A lane change progresses with distance, not time: no sideways motion when stopped.
+    age = new.change_age + dt * np.clip(new.v / LANE_CHANGE_SPEED, 0.0, 1.0)
     progress = np.clip(age / LANE_CHANGE_S, 0, 1)
     smooth = 10 * progress**3 - 15 * progress**4 + 6 * progress**5
     d = np.where(np.isfinite(age), new.change_start * (1 - smooth), 0.0)
@@ -349,7 +384,7 @@ def _lane_changes(
     follower need not brake harder than ``safe_decel``. Only the agents deciding this step
     (a tenth of them) are evaluated."""
     q = table.lane_index(state.route, state.s)
-    may = decide[None, :] & drivers.can_change[None, :] & state.active
+    may = decide[None, :] & drivers.can_change[None, :] & state.active & (state.v > 3.0)
     may &= ~np.isfinite(state.change_age)
     rows = np.flatnonzero(may.any(axis=0))
     if rows.size == 0:
@@ -377,16 +412,20 @@ def _lane_changes(
         s_new = np.where(ok, s_new, s_rows)
         pos = _positions_on(table, target, occ)  # (M, rows, A) everyone along the target
         gap, j = _leaders(s_new, length[rows], length, pos, state.active, not_self)
-        gain = _idm(v_rows, gap, np.take_along_axis(state.v, j, -1), row_drivers, limit) - (
-            accel[:, rows]
+        gain = (
+            _idm(v_rows, gap, np.take_along_axis(state.v, j, -1), row_drivers, limit)
+            - (accel[:, rows])
         )
         # The new follower: the nearest agent behind on the target route.
         back = s_new[..., None] - pos - (length[rows][:, None] + length[None, :]) / 2
-        back = np.where((pos < s_new[..., None]) & state.active[:, None, :] & not_self, back, np.inf)
+        back = np.where(
+            (pos < s_new[..., None]) & state.active[:, None, :] & not_self, back, np.inf
+        )
         f = np.argmin(back, axis=-1)
         back_gap = np.take_along_axis(back, f[..., None], axis=-1)[..., 0]
-        follower = _idm(np.take_along_axis(state.v, f, -1), back_gap, v_rows,
-                        take_drivers(drivers, f), limit)  # fmt: skip
+        follower = _idm(
+            np.take_along_axis(state.v, f, -1), back_gap, v_rows, take_drivers(drivers, f), limit
+        )
         safe = (follower > -rules.safe_decel) & (back_gap > 2.0) & (gap > 2.0)
         gain = gain + rules.politeness * np.minimum(follower, 0.0)
         better = ok & safe & (gain > best_gain)

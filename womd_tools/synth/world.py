@@ -18,7 +18,7 @@ from functools import cache
 import numpy as np
 
 from womd_tools.behaviour.features import FEATURE_NAMES, Traffic, features, maxent_probabilities
-from womd_tools.behaviour.frenet import Paths, ProposalConfig, generate
+from womd_tools.behaviour.frenet import Lateral, Paths, ProposalConfig, Proposals, generate
 from womd_tools.scenario.enums import ObjectType, SignalState
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
 from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State, step, take_drivers
@@ -108,7 +108,9 @@ def _drivers(rng: np.random.Generator, kinds: list[int]) -> Drivers:
     length = np.where(cyclist, rng.uniform(1.6, 1.9, n), rng.uniform(4.2, 5.2, n))
     length[1:] = np.where(rng.random(n - 1) < 0.08, rng.uniform(8, 11, n - 1), length[1:])
     length = np.where(cyclist, rng.uniform(1.6, 1.9, n), length)
-    width = np.where(cyclist, rng.uniform(0.6, 0.8, n), np.where(length > 7, 2.5, rng.uniform(1.8, 2.1, n)))
+    width = np.where(
+        cyclist, rng.uniform(0.6, 0.8, n), np.where(length > 7, 2.5, rng.uniform(1.8, 2.1, n))
+    )
     scripted = np.zeros(n, bool)
     scripted[0] = True
     return Drivers(
@@ -125,8 +127,13 @@ def _drivers(rng: np.random.Generator, kinds: list[int]) -> Drivers:
 
 
 def _place_traffic(
-    rng: np.random.Generator, road: Road, table: RouteTable, cfg: WorldConfig, av: tuple[int, float]
-) -> list[tuple[int, float]]:
+    rng: np.random.Generator,
+    road: Road,
+    table: RouteTable,
+    cfg: WorldConfig,
+    av: tuple[int, float],
+    cyclists: list[int],
+) -> tuple[list[tuple[int, float]], list[tuple[int, float]]]:
     """(route, s) of vehicles spread along every route, 14 m clear of each other and the AV
     along any lane they share."""
     placed: list[tuple[int, float]] = []
@@ -141,13 +148,23 @@ def _place_traffic(
                 return False
         return True
 
+    riders = []
+    for route in cyclists:
+        for _ in range(10):
+            s = float(rng.uniform(10, 80))
+            if clear(route, s):
+                placed.append((route, s))
+                riders.append((route, s))
+                break
     for route in rng.permutation(len(road.routes)).tolist():
         s = rng.uniform(0, cfg.vehicle_spacing_m)
         while s < table.length[route] - 40:
-            if clear(route, s):
+            q = int(table.lane_index(np.array(route), np.array(s)))
+            on_connector = road.lanes[int(table.lane_ids[table.lanes[route, q]])].interpolating
+            if not on_connector and clear(route, s):
                 placed.append((route, s))
             s += rng.uniform(0.5, 1.5) * cfg.vehicle_spacing_m
-    return placed
+    return [p for p in placed if p not in riders], riders
 
 
 def _pedestrians(
@@ -184,14 +201,22 @@ def _pedestrians(
     return np.stack(positions), np.stack(valid)
 
 
-def _blocked(road: Road, peds: np.ndarray, shown: np.ndarray, radius: float) -> np.ndarray:
-    """``(T, E)``: a pedestrian stands within ``radius`` of each lane's crosswalk crossing."""
+def _blocked(
+    road: Road, peds: np.ndarray, shown: np.ndarray, radius: float, anticipation_steps: int
+) -> np.ndarray:
+    """``(T, E)``: a pedestrian is, or within ``anticipation_steps`` will be, within
+    ``radius`` of each lane's crosswalk crossing: drivers see people at the kerb coming."""
+    steps = shown.shape[1] if shown.ndim == 2 else 0
     if not road.crossings or len(peds) == 0:
-        return np.zeros((peds.shape[1] if peds.ndim == 3 else 0, len(road.crossings)), bool)
+        return np.zeros((steps, len(road.crossings)), bool)
     points = np.stack([c.point for c in road.crossings])  # (E, 2)
     d = np.linalg.norm(peds[:, :, None, :] - points[None, None], axis=-1)  # (P, T, E)
-    out: np.ndarray = np.any((d < radius) & shown[..., None], axis=0)
-    return out
+    now = np.any((d < radius) & shown[..., None], axis=0).astype(np.int64)
+    # Any occupation within [t, t + anticipation]: a running sum over a forward window.
+    padded = np.vstack([now, np.zeros((anticipation_steps, now.shape[1]), np.int64)])
+    total = np.cumsum(np.vstack([np.zeros((1, now.shape[1]), np.int64), padded]), axis=0)
+    window: np.ndarray = (total[anticipation_steps + 1 :] - total[:steps]) > 0
+    return window
 
 
 class _World:
@@ -205,21 +230,21 @@ class _World:
         self.total_steps = cfg.num_steps + self.horizon + 1
         cycle = sum(d for d, _ in road.cycle) if road.cycle else 1.0
         self.signal_start = float(rng.uniform(0, cycle))
-        self.signals_over_time = road.signal_states(np.arange(self.total_steps) * DT, self.signal_start)
+        self.signals_over_time = road.signal_states(
+            np.arange(self.total_steps) * DT, self.signal_start
+        )
         self.signal_per_lane = (
-            self.signals_over_time[:, table.signal_phase] if table.signal_lane.size else
-            np.zeros((self.total_steps, 0), np.int8)
+            self.signals_over_time[:, table.signal_phase]
+            if table.signal_lane.size
+            else np.zeros((self.total_steps, 0), np.int8)
         )
         av_route = int(rng.choice(road.av_routes))
         first_lane = float(table.lane_length[table.lanes[av_route, 0]])
         av_s = float(rng.uniform(15.0, min(90.0, first_lane + 60.0)))
-        placed = _place_traffic(rng, road, table, cfg, (av_route, av_s))
-        cyclists = [r for r in road.cyclist_routes][: cfg.cyclists]
-        kinds = [ObjectType.VEHICLE] * (1 + len(placed))
-        starts = [(av_route, av_s), *placed]
-        for r in cyclists:
-            starts.append((r, float(rng.uniform(10, 60))))
-            kinds.append(ObjectType.CYCLIST)
+        cyclist_routes = road.cyclist_routes[: cfg.cyclists]
+        placed, riders = _place_traffic(rng, road, table, cfg, (av_route, av_s), cyclist_routes)
+        starts = [(av_route, av_s), *placed, *riders]
+        kinds = [ObjectType.VEHICLE] * (1 + len(placed)) + [ObjectType.CYCLIST] * len(riders)
         entries = sorted({int(table.lanes[r, 0]) for r in range(len(road.routes))})
         expected = cfg.spawn_rate_per_s * len(entries) * cfg.num_steps * DT
         capacity = len(starts) + int(expected * 2 + 4)
@@ -248,8 +273,16 @@ class _World:
             change_age=np.full((1, n), np.inf),
             accel=np.zeros((1, n)),
         )
-        self.peds, self.peds_shown = _pedestrians(rng, road, cfg, self.total_steps, self.signal_start)
-        self.blocked = _blocked(road, self.peds, self.peds_shown, cfg.rules.crosswalk_radius_m)
+        self.peds, self.peds_shown = _pedestrians(
+            rng, road, cfg, self.total_steps, self.signal_start
+        )
+        self.blocked = _blocked(
+            road,
+            self.peds,
+            self.peds_shown,
+            cfg.rules.crosswalk_radius_m,
+            round(cfg.rules.crosswalk_anticipation_s / DT),
+        )
         pos = {int(lane_id): i for i, lane_id in enumerate(table.lane_ids)}
         self.crossings = (
             np.array([pos[c.lane] for c in road.crossings], np.int64),
@@ -290,7 +323,10 @@ class _World:
         """Poisson arrivals at every entry lane that is clear near its start."""
         st = self.state
         for lane in self.entries:
-            if self.next_spawn >= st.s.shape[1] or self.rng.random() > self.cfg.spawn_rate_per_s * DT:
+            if (
+                self.next_spawn >= st.s.shape[1]
+                or self.rng.random() > self.cfg.spawn_rate_per_s * DT
+            ):
                 continue
             routes = [r for r in range(len(self.road.routes)) if self.table.lanes[r, 0] == lane]
             route = int(self.rng.choice(routes))
@@ -319,14 +355,16 @@ class _World:
             return
         s_in = float(st.s[0, 0] - table.lane_start[route, q])
         st.route[0, 0] = target
-        st.s[0, 0] = table.offset[target, beside] + s_in * table.lane_length[beside] / table.lane_length[lane]
+        st.s[0, 0] = (
+            table.offset[target, beside]
+            + s_in * table.lane_length[beside] / table.lane_length[lane]
+        )
         st.d[0, 0] = d - LANE_WIDTH if side == 0 else d + LANE_WIDTH
 
-    def plan(self, t: int) -> tuple[np.ndarray, ...]:
-        """Proposals, their rollouts and the max-ent draw; returns the chosen (s, d, v, d')
-        for the next ``horizon`` steps."""
+    def proposals(self) -> tuple[Proposals, int, int]:
+        """The AV's Frenet proposals from where it is now, its route and lane."""
         self._av_lane_switch()
-        st, table, cfg = self.state, self.table, self.cfg
+        st, table = self.state, self.table
         route = int(st.route[0, 0])
         q = int(table.lane_index(np.array(route), np.array(st.s[0, 0])))
         lane = int(table.lanes[route, q])
@@ -344,8 +382,14 @@ class _World:
             speed_limit=np.array([table.speed_limit[lane]]),
             left_offset=np.array([left]),
             right_offset=np.array([right]),
-            cfg=cfg.proposals,
+            cfg=self.cfg.proposals,
         )
+        return props, route, lane
+
+    def rollouts(self, props: Proposals, t: int) -> tuple[np.ndarray, ...]:
+        """The traffic under each proposal at once: agent indices (the AV first) and their
+        ``(M, A, T, 2)`` positions, headings and validity over the horizon."""
+        st = self.state
         m = props.s.shape[1]
         d_rate = np.gradient(props.d[0], DT, axis=-1)
         # Only the agents that can matter within the horizon are rolled out.
@@ -362,9 +406,17 @@ class _World:
             xy_t.append(xy)
             heading_t.append(heading)
             valid_t.append(rollout.active.copy())
-        xy = np.stack(xy_t, axis=2)[:, 1:]  # (M, N, T, 2) the others
-        heading = np.stack(heading_t, axis=2)[:, 1:]
-        valid_others = np.stack(valid_t, axis=2)[:, 1:]
+        return agents, np.stack(xy_t, axis=2), np.stack(heading_t, axis=2), np.stack(valid_t, 2)
+
+    def plan(self, t: int) -> tuple[np.ndarray, ...]:
+        """Proposals, their rollouts and the max-ent draw; returns the chosen (s, d, v, d')
+        for the next ``horizon`` steps."""
+        props, route, lane = self.proposals()
+        st, table, cfg = self.state, self.table, self.cfg
+        m = props.s.shape[1]
+        d_rate = np.gradient(props.d[0], DT, axis=-1)
+        agents, xy, heading, valid_all = self.rollouts(props, t)
+        xy, heading, valid_others = xy[:, 1:], heading[:, 1:], valid_all[:, 1:]
         size = np.stack([self.drivers.length[agents[1:]], self.drivers.width[agents[1:]]], axis=-1)
         # Pedestrians and, for red and amber ahead, a stopped obstacle at the stop line.
         steps = slice(t + 1, t + 1 + self.horizon)
@@ -385,14 +437,36 @@ class _World:
             extra_h.append(np.repeat(line_h[:, None], self.horizon, axis=1))
             extra_v.append(red[None])
             extra_size.append(np.array([[1.0, LANE_WIDTH]]))
-        others_xy = np.concatenate([xy, np.broadcast_to(np.concatenate(extra_xy)[None], (m, *np.concatenate(extra_xy).shape))], axis=1)
-        others_h = np.concatenate([heading, np.broadcast_to(np.concatenate(extra_h)[None], (m, *np.concatenate(extra_h).shape))], axis=1)
-        others_v = np.concatenate([valid_others, np.broadcast_to(np.concatenate(extra_v)[None], (m, *np.concatenate(extra_v).shape))], axis=1)
+        others_xy = np.concatenate(
+            [
+                xy,
+                np.broadcast_to(
+                    np.concatenate(extra_xy)[None], (m, *np.concatenate(extra_xy).shape)
+                ),
+            ],
+            axis=1,
+        )
+        others_h = np.concatenate(
+            [
+                heading,
+                np.broadcast_to(np.concatenate(extra_h)[None], (m, *np.concatenate(extra_h).shape)),
+            ],
+            axis=1,
+        )
+        others_v = np.concatenate(
+            [
+                valid_others,
+                np.broadcast_to(np.concatenate(extra_v)[None], (m, *np.concatenate(extra_v).shape)),
+            ],
+            axis=1,
+        )
         traffic = Traffic(
             xy=others_xy[:, None],
             heading=others_h[:, None],
             valid=others_v[:, None],
-            size=np.broadcast_to(np.concatenate([size, *extra_size])[None], (m, others_xy.shape[1], 2)),
+            size=np.broadcast_to(
+                np.concatenate([size, *extra_size])[None], (m, others_xy.shape[1], 2)
+            ),
             probability=np.ones((m, 1)),
         )
         f = features(
@@ -470,7 +544,11 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
     size = np.vstack(
         [
             np.stack(
-                [world.drivers.length, world.drivers.width, np.where(world.drivers.length > 7, 3.2, rng.uniform(1.4, 1.8, n))],
+                [
+                    world.drivers.length,
+                    world.drivers.width,
+                    np.where(world.drivers.length > 7, 3.2, rng.uniform(1.4, 1.8, n)),
+                ],
                 axis=1,
             ),
             np.tile([[0.6, 0.6, 1.75]], (len(peds), 1)),
@@ -513,3 +591,25 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         current_index=cfg.current_index,
         decisions=decisions,
     )
+
+
+def reaction_to_av(
+    seed: int, index: int, layout: str, cfg: WorldConfig, at_step: int
+) -> np.ndarray:
+    """How far the other agents' positions 5 s ahead move when the AV, at ``at_step``,
+    keeps its lane at the speed limit instead of stopping: ``(N,)`` metres per agent
+    rolled out (the world is simulated with the planted AV up to ``at_step``)."""
+    world = _World(np.random.default_rng([seed, index]), layout, cfg)
+    replan = max(round(cfg.replan_s / DT), 1)
+    plan: tuple[np.ndarray, ...] = ()
+    for t in range(at_step):
+        if t % replan == 0:
+            plan = world.plan(t)
+        world.state = world.advance(world.state, t, tuple(np.array([p[t % replan]]) for p in plan))
+    props, _, _ = world.proposals()
+    keep = np.flatnonzero(props.lateral == Lateral.KEEP)
+    fastest, stopping = keep[np.argmax(props.target_speed[0, keep])], keep[0]
+    _, xy, _, valid = world.rollouts(props, at_step)
+    both = valid[fastest, 1:, -1] & valid[stopping, 1:, -1]
+    moved: np.ndarray = np.linalg.norm(xy[fastest, 1:, -1] - xy[stopping, 1:, -1], axis=-1)
+    return moved[both]
