@@ -97,7 +97,7 @@ def scenario_message(recording: Recording, rng: np.random.Generator) -> Any:
     message.timestamps_seconds.extend((np.arange(steps) * DT).round(6).tolist())
     message.current_time_index = recording.current_index
     xy = _to_global(np.stack([recording.x, recording.y], axis=-1).reshape(-1, 2), theta, shift)
-    x, y = xy.reshape(recording.x.shape + (2,)).transpose(2, 0, 1)
+    x, y = xy.reshape((*recording.x.shape, 2)).transpose(2, 0, 1)
     heading = np.angle(np.exp(1j * (recording.heading + theta)))
     c, s = np.cos(theta), np.sin(theta)
     vx = c * recording.vx - s * recording.vy

@@ -14,6 +14,7 @@ conflicts) and ``Lane.lane_change`` (whether vehicles may change out of the lane
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -128,7 +129,7 @@ def _corridor(
         np.r_[np.arange(0, count - 1, max(int(segment_m / SPACING), 2)), count - 1]
     ).tolist()
     by_lane: list[list[int]] = [[] for _ in range(num_lanes)]
-    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+    for a, b in itertools.pairwise(cuts):
         piece = centre[a : b + 1]
         line_ids = []
         for k in range(1, num_lanes):
@@ -171,7 +172,9 @@ def _edge(ids: _Ids, points: np.ndarray, kind: RoadEdgeType) -> tuple[int, int, 
     return (ids(), int(kind), resample(points, 2.0))
 
 
-def _crosswalk(centre: np.ndarray, heading: float, half_length: float, width: float = 4.0):
+def _crosswalk(
+    centre: np.ndarray, heading: float, half_length: float, width: float = 4.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A rectangle across a road: ``centre``, road ``heading``; returns polygon and walk ends."""
     along = np.array([np.cos(heading), np.sin(heading)])
     across = np.array([-along[1], along[0]])
@@ -186,7 +189,9 @@ def _crosswalk(centre: np.ndarray, heading: float, half_length: float, width: fl
     return polygon, centre - across * (half_length + 1.0), centre + across * (half_length + 1.0)
 
 
-def _two_way(centre: np.ndarray, forward: int, backward: int, mph: float, ids: _Ids, road: Road):
+def _two_way(
+    centre: np.ndarray, forward: int, backward: int, mph: float, ids: _Ids, road: Road
+) -> tuple[list[list[int]], list[list[int]]]:
     """A two-way road along ``centre``; returns forward and backward lane ids per index."""
     middle = ids()
     road.lines.append((middle, RoadLineType.SOLID_DOUBLE_YELLOW, resample(centre, 2.0)))
@@ -377,7 +382,7 @@ def _conflicts(road: Road) -> None:
             if shared_exit:
                 road.conflicts.append(Conflict(a.id, a.length, b.id, b.length))
                 continue
-            if set(a.entries) & set(b.entries) or not b.interpolating and not a.interpolating:
+            if set(a.entries) & set(b.entries) or not (a.interpolating or b.interpolating):
                 continue
             hit = crossing(a.points, b.points)
             if hit is not None:

@@ -128,7 +128,9 @@ class RouteTable:
         q: np.ndarray = np.maximum((starts <= s[..., None]).sum(axis=-1) - 1, 0)
         return q
 
-    def pose(self, route: np.ndarray, s: np.ndarray, d: np.ndarray):
+    def pose(
+        self, route: np.ndarray, s: np.ndarray, d: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Global x, y and path heading at (route, s, d)."""
         u = np.clip(s / SPACING, 0, self.xy.shape[1] - 1.001)
         i = np.floor(u).astype(np.int64)
@@ -244,15 +246,25 @@ def _nearby_in_front(
     return np.take_along_axis(gap, j[..., None], -1)[..., 0], speed
 
 
-def _idm(v, gap, v_lead, drivers: Drivers, limit):
+def _idm(
+    v: np.ndarray, gap: np.ndarray, v_lead: np.ndarray, drivers: Drivers, limit: np.ndarray
+) -> np.ndarray:
     v0 = np.maximum(drivers.speed_factor * limit, 0.5)
     b = np.sqrt(drivers.max_accel * drivers.comfort_decel)
     star = drivers.min_gap_m + np.maximum(v * drivers.headway_s + v * (v - v_lead) / (2 * b), 0.0)
     free = 1 - (v / v0) ** 4
-    return drivers.max_accel * (free - (star / np.maximum(gap, 0.1)) ** 2)
+    accel: np.ndarray = drivers.max_accel * (free - (star / np.maximum(gap, 0.1)) ** 2)
+    return accel
 
 
-def _leaders(s, length_rows, length, pos, active, not_self):
+def _leaders(
+    s: np.ndarray,
+    length_rows: np.ndarray,
+    length: np.ndarray,
+    pos: np.ndarray,
+    active: np.ndarray,
+    not_self: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Gap to, and index of, the nearest agent ahead of each row: ``pos`` ``(M, A_i, A_j)``."""
     gap = pos - s[..., None] - (length_rows[:, None] + length[None, :]) / 2
     ahead = active[:, None, :] & not_self & (pos > s[..., None]) & (gap < LOOKAHEAD_M)
@@ -271,13 +283,13 @@ def step(
     blocked_crossings: np.ndarray,  # (E,) a pedestrian is on the crossing now
     crossings: tuple[np.ndarray, np.ndarray],  # lane positions (E,), arcs (E,)
     conflicts: tuple[np.ndarray, ...],  # yielding lane, arc, priority lane, arc (C,)
-    scripted: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None,
+    scripted: tuple[np.ndarray, ...] | None,
     decide_changes: np.ndarray,  # (A,) bool: agents that may decide a lane change now
     dt: float,
 ) -> State:
     """One step of every world in the batch. ``scripted``: (s, d, v, d_rate) ``(M,)`` of
     the scripted agent (index 0) at the end of the step."""
-    m, a = state.s.shape
+    a = state.s.shape[1]
     occ = _occupancy(table, state)
     limit = table.speed_limit[occ[0]]
     not_self = ~np.eye(a, dtype=bool)[None]

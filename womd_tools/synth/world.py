@@ -102,7 +102,7 @@ def _road(layout: str) -> tuple[Road, RouteTable]:
     return road, RouteTable.build(road)
 
 
-def _drivers(rng: np.random.Generator, kinds: list[int]) -> Drivers:
+def _drivers(rng: np.random.Generator, kinds: list[ObjectType]) -> Drivers:
     n = len(kinds)
     cyclist = np.array([k == ObjectType.CYCLIST for k in kinds])
     length = np.where(cyclist, rng.uniform(1.6, 1.9, n), rng.uniform(4.2, 5.2, n))
@@ -296,7 +296,13 @@ class _World:
         )
         self.decide_phase = rng.integers(0, 10, n)
 
-    def advance(self, state: State, t: int, scripted, agents: np.ndarray | None = None) -> State:
+    def advance(
+        self,
+        state: State,
+        t: int,
+        scripted: tuple[np.ndarray, ...] | None,
+        agents: np.ndarray | None = None,
+    ) -> State:
         """One step of ``state`` (of all agents, or of the subset ``agents``)."""
         drivers = self.drivers if agents is None else take_drivers(self.drivers, agents)
         phase = self.decide_phase if agents is None else self.decide_phase[agents]
@@ -563,7 +569,7 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         start = int(rng.integers(0, n_steps))
         valid[i, start : start + int(rng.integers(3, 16))] = False
     valid[0] = True
-    keep = valid.any(axis=1)
+    keep = np.asarray(valid.any(axis=1))
     keep[0] = True
     predict = []
     if cfg.current_index > 0:
@@ -612,4 +618,5 @@ def reaction_to_av(
     _, xy, _, valid = world.rollouts(props, at_step)
     both = valid[fastest, 1:, -1] & valid[stopping, 1:, -1]
     moved: np.ndarray = np.linalg.norm(xy[fastest, 1:, -1] - xy[stopping, 1:, -1], axis=-1)
-    return moved[both]
+    reacted: np.ndarray = moved[both]
+    return reacted

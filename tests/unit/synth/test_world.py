@@ -3,6 +3,7 @@ traffic, determinism, and the prep pipeline on top of it."""
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -104,7 +105,7 @@ def test_lane_graph_is_consistent(layout):
                 assert boundary[0] in features
         assert lane.speed_limit_mph > 0
     for route in road.routes:
-        assert all(b in lanes[a].exits for a, b in zip(route, route[1:], strict=False))
+        assert all(b in lanes[a].exits for a, b in itertools.pairwise(route))
 
 
 def test_signals_change_over_time_and_stop_at_the_lane_end(worlds):
@@ -216,4 +217,5 @@ def test_prep_on_the_world_and_lane_change_flags_agree_with_the_generator(worlds
         checked += 1
     assert checked == SHORT * 3
     card = (tmp_path / "cards" / "synth.md").read_text()
-    assert "## Filter funnel" in card and "## Tensor cache layout" in card
+    assert "## Filter funnel" in card
+    assert "## Tensor cache layout" in card
