@@ -19,9 +19,14 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/pip install --quiet --no-deps "waymo-open-dataset-tf-2-12-0==1.6.7"
 	touch $(STAMP)
 
+# The main job: a small synthetic world through every stage, and the real WOMD samples
+# through every stage where they are present.
 demo: $(STAMP)
-	$(BIN)/womd-prep inspect $(SAMPLES)/motion_data_one_scenario.tfrecord $(SAMPLES)/motion_data_one_example.tfrecord
-	WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample
+	$(BIN)/womd-prep job=synth_small
+	@if [ -f $(SAMPLES)/motion_data_one_scenario.tfrecord ]; then \
+		$(BIN)/womd-prep inspect $(SAMPLES)/motion_data_one_scenario.tfrecord $(SAMPLES)/motion_data_one_example.tfrecord && \
+		WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample; \
+	else echo "real WOMD samples not found in $(SAMPLES) (set WOMD_SAMPLES_DIR); skipped them"; fi
 
 test: $(STAMP)
 	$(BIN)/ruff check .
@@ -32,6 +37,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/read.py
 	$(BIN)/python bench/prep.py
+	$(BIN)/python bench/synth.py
 
 clean:
 	rm -rf $(VENV)

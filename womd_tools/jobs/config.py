@@ -97,14 +97,13 @@ class PrepSettings:
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def _job_overrides(overrides: list[str]) -> list[str]:
-    """Expands ``job=NAME`` into the overrides that ``jobs/NAME.yaml`` lists (user's win)."""
+def _job_file(overrides: list[str]) -> tuple[Path, dict[str, Any]] | None:
+    """The job file ``job=NAME`` names, loaded unresolved, or None without ``job=``."""
     from omegaconf import OmegaConf
 
     names = [o.split("=", 1)[1] for o in overrides if o.startswith("job=")]
-    rest = [o for o in overrides if not o.startswith("job=")]
     if not names:
-        return rest
+        return None
     if len(names) > 1:
         raise ConfigError("give job= once")
     path = jobs_dir() / f"{names[0]}.yaml"
@@ -114,6 +113,28 @@ def _job_overrides(overrides: list[str]) -> list[str]:
     job = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
     if not isinstance(job, dict) or not isinstance(job.get("overrides", []), list):
         raise ConfigError(f"{path}: a job file holds 'stages' and a list of 'overrides'")
+    return path, job
+
+
+def job_synth_overrides(overrides: list[str]) -> list[str] | None:
+    """The ``womd-prep synth`` overrides of the named job's ``synth`` section, if it has
+    one: such a job first makes (or finds) the synthetic world it then prepares."""
+    found = _job_file(overrides)
+    if found is None or "synth" not in found[1]:
+        return None
+    path, job = found
+    if not isinstance(job["synth"], list):
+        raise ConfigError(f"{path}: 'synth' is a list of synth overrides")
+    return [str(o) for o in job["synth"]]
+
+
+def _job_overrides(overrides: list[str]) -> list[str]:
+    """Expands ``job=NAME`` into the overrides that ``jobs/NAME.yaml`` lists (user's win)."""
+    rest = [o for o in overrides if not o.startswith("job=")]
+    found = _job_file(overrides)
+    if found is None:
+        return rest
+    _, job = found
     stages = job.get("stages", ["windows"])
     job_overrides = [str(o) for o in job.get("overrides", [])]
     return [f"+stages=[{','.join(stages)}]", *job_overrides, *rest]

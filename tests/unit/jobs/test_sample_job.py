@@ -146,3 +146,22 @@ def test_render_draws_a_window_of_the_sample(tmp_path, scenario_path):
     assert image.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert image.stat().st_size > 50_000  # a full map, not an empty canvas
     assert main(["render", f"input={scenario_path}", "window=nope:0", f"out={image}"]) != 0
+
+
+def test_readme_maps_join_query_runs(sample_out):
+    """The README's analyst query joining windows and maps, on the sample output."""
+
+    def scan(table):
+        return pl.scan_parquet(f"{sample_out}/{table}/**/*.parquet", hive_partitioning=True)
+
+    maps = scan("maps").select(
+        "scenario_id", "window_index", "irl_eligible", "lane_change_possible"
+    )
+    result = (
+        scan("windows")
+        .join(maps, on=["scenario_id", "window_index"])
+        .group_by("split", "lane_change_possible")
+        .agg(pl.len().alias("windows"), pl.col("irl_eligible").sum())
+        .collect()
+    )
+    assert result.get_column("windows").sum() == 6
