@@ -113,7 +113,7 @@ def _job_file(overrides: list[str]) -> tuple[Path, dict[str, Any]] | None:
     job = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
     if not isinstance(job, dict) or not isinstance(job.get("overrides", []), list):
         raise ConfigError(f"{path}: a job file holds 'stages' and a list of 'overrides'")
-    return path, job
+    return path, {str(k): v for k, v in job.items()}
 
 
 def job_synth_overrides(overrides: list[str]) -> list[str] | None:
