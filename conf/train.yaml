@@ -1,0 +1,20 @@
+# python train.py model=cmp fusion=early [experiment=smoke] [trainer=gpu] [key=value...]
+defaults:
+  - _self_
+  - data: synth_small
+  - model: cmp
+  - fusion: early
+  - trainer: cpu
+  - logger: default
+  - optional experiment: null
+  - optional debug: null
+
+seed: 0
+ckpt_path: null          # resume from a checkpoint (loaded with weights_only=True)
+test: true               # evaluate on the test split after fitting
+
+hydra:
+  run:
+    dir: outputs/train/${model.name}-${fusion.name}/${now:%Y%m%d-%H%M%S}
+  job:
+    chdir: false

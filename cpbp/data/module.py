@@ -1,0 +1,78 @@
+"""A Lightning DataModule over the tensor cache.
+
+Batches are gathered whole: the sampler hands the dataset a list of indices and
+:meth:`CacheSplit.batch` fetches them with one fancy index per shard, so there is no Python
+loop per sample and no collate step. Validation windows are a deterministic share of the
+``train`` split (by a seeded permutation), the test split is the cache's ``test``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
+
+from cpbp.data.cache import CacheSplit, cache_dir
+
+
+class WindowBatches(Dataset[dict[str, torch.Tensor]]):
+    """Indexed by a list of positions into ``indices``; returns the stacked windows."""
+
+    def __init__(self, split: CacheSplit, indices: np.ndarray) -> None:
+        self.split, self.indices = split, indices
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, positions: list[int]) -> dict[str, torch.Tensor]:  # type: ignore[override]
+        return self.split.batch(self.indices[np.asarray(positions, dtype=np.int64)])
+
+
+class CacheDataModule(L.LightningDataModule):
+    def __init__(
+        self,
+        root: str,
+        config_hash: str | None = None,
+        batch_size: int = 32,
+        num_workers: int = 0,
+        val_fraction: float = 0.1,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        self.root, self.config_hash = root, config_hash
+        self.batch_size, self.num_workers = batch_size, num_workers
+        self.val_fraction, self.seed = val_fraction, seed
+
+    def setup(self, stage: str | None = None) -> None:
+        folder = cache_dir(Path(self.root), self.config_hash)
+        train = CacheSplit(folder, "train")
+        order = np.random.default_rng(self.seed).permutation(len(train))
+        cut = int(round(len(train) * self.val_fraction))
+        self.train_set = WindowBatches(train, np.sort(order[cut:]))
+        self.val_set = WindowBatches(train, np.sort(order[:cut]))
+        test = CacheSplit(folder, "test")
+        self.test_set = WindowBatches(test, np.arange(len(test)))
+
+    def _loader(self, data: WindowBatches, shuffle: bool) -> DataLoader[dict[str, torch.Tensor]]:
+        generator = torch.Generator().manual_seed(self.seed)
+        base = RandomSampler(range(len(data)), generator=generator) if shuffle else (
+            SequentialSampler(range(len(data))))  # fmt: skip
+        return DataLoader(
+            data,
+            batch_size=None,
+            sampler=BatchSampler(base, self.batch_size, drop_last=False),
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader[dict[str, torch.Tensor]]:
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader[dict[str, torch.Tensor]]:
+        return self._loader(self.val_set, shuffle=False)
+
+    def test_dataloader(self) -> DataLoader[dict[str, torch.Tensor]]:
+        return self._loader(self.test_set, shuffle=False)

@@ -1,0 +1,1 @@
+"""Networks: the conditional motion prediction (CMP) network and its building blocks."""

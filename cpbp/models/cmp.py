@@ -1,0 +1,255 @@
+"""The conditional motion prediction (CMP) network of the paper.
+
+Scene encoding (plan-independent): per-type two-layer LSTMs over each agent's history; MLP
+encoders of each agent's routes and crosswalks (max-pooled over their points) as map
+tokens; a two-layer agent-agent Transformer, after which the AV is dropped, giving (N, D).
+Plan encoding: MLP + positional encoding + one self-attention layer, (T_f, D). Fusion: the
+plan influence is a cross-attention with agent features as query and the plan encoding as
+key/value, (N, D); ``early`` adds it to the query of the agent-map module, ``late``
+concatenates it to the final encoding, ``early_late`` does both, ``none`` omits the plan.
+Per agent the agent-map module is two cross-attention layers over its map tokens and a
+multi-modal attention layer with K learned mode queries, (K, D). The decoder maps each
+mode's encoding ((K, N, 2D) or (K, N, 3D)) to Gaussians (mu_x, mu_y, sigma_x, sigma_y) per
+step as displacements from the agent's current position, (K, N, T_f, 4); mode scores come
+from max-pooling over agents, (K,).
+
+Everything plan-independent is computed once per scene (:meth:`CMP.encode_scene`), and the
+map memory is projected once, so predictions for M plans of one scene broadcast the scene
+over the plans instead of repeating it (:meth:`CMP.predict_plans`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from cpbp.models.layers import CrossAttentionBlock, mlp, sinusoidal
+
+FUSIONS = ("none", "early", "late", "early_late")
+NUM_SIGNAL_STATES = 9
+POSITION_SCALE = 20.0  # metres per unit of network input
+SPEED_SCALE = 10.0
+OUTPUT_SCALE = 5.0
+
+
+@dataclass(frozen=True)
+class CMPConfig:
+    dim: int = 256
+    modes: int = 3
+    heads: int = 8
+    ff: int = 1024
+    dropout: float = 0.1
+    history_steps: int = 20
+    future_steps: int = 50
+    fusion: str = "early"
+
+    def __post_init__(self) -> None:
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"fusion {self.fusion!r} is not one of {FUSIONS}")
+
+    @property
+    def early(self) -> bool:
+        return self.fusion in ("early", "early_late")
+
+    @property
+    def late(self) -> bool:
+        return self.fusion in ("late", "early_late")
+
+
+@dataclass
+class Prediction:
+    """``(..., K, N, T_f, 2)`` mean displacements and scales; ``(..., K)`` mode logits."""
+
+    mean: Tensor
+    scale: Tensor
+    logits: Tensor
+
+
+@dataclass
+class Scene:
+    """The plan-independent encoding of a batch of windows."""
+
+    agents: Tensor  # (B, N, D) after the agent-agent Transformer, AV dropped
+    agent_valid: Tensor  # (B, N)
+    map_tokens: Tensor  # (B, N, L, D)
+    map_valid: Tensor  # (B, N, L)
+    map_kv: list[tuple[Tensor, Tensor]]  # projected once per agent-map layer
+    modes_kv: tuple[Tensor, Tensor]
+
+
+def history_features(history: Tensor, valid: Tensor) -> Tensor:
+    """``(..., T, 5)`` x, y, heading, vx, vy -> ``(..., T, 7)`` scaled, with a valid flag."""
+    x, y, h, vx, vy = history.float().unbind(-1)
+    feats = torch.stack(
+        [x / POSITION_SCALE, y / POSITION_SCALE, torch.cos(h), torch.sin(h),
+         vx / SPEED_SCALE, vy / SPEED_SCALE, valid.float()], dim=-1
+    )  # fmt: skip
+    return feats * valid[..., None]
+
+
+def route_features(routes: Tensor) -> Tensor:
+    """``(..., P, 8)`` cache route channels -> ``(..., P, 8 + 9)``."""
+    r = routes.float()
+    x, y, h, curvature, limit, signal, stop_sign, stop_point = r.unbind(-1)
+    one_hot = nn.functional.one_hot(
+        signal.long().clamp(0, NUM_SIGNAL_STATES - 1), NUM_SIGNAL_STATES
+    )
+    base = torch.stack(
+        [x / POSITION_SCALE, y / POSITION_SCALE, torch.cos(h), torch.sin(h), curvature * 10,
+         limit / SPEED_SCALE, stop_sign, stop_point], dim=-1
+    )  # fmt: skip
+    return torch.cat([base, one_hot.float()], dim=-1)
+
+
+def plan_features(plan: Tensor) -> Tensor:
+    """``(..., T_f, 4)`` x, y, heading, speed -> ``(..., T_f, 5)``."""
+    x, y, h, v = plan.float().unbind(-1)
+    return torch.stack(
+        [x / POSITION_SCALE, y / POSITION_SCALE, torch.cos(h), torch.sin(h), v / SPEED_SCALE], -1
+    )
+
+
+def _pool(tokens: Tensor, valid: Tensor) -> Tensor:
+    """Max over the point axis (-2) of valid points; zeros where none is valid."""
+    filled = tokens.masked_fill(~valid[..., None], float("-inf"))
+    pooled = filled.max(dim=-2).values
+    return torch.where(valid.any(-1, keepdim=True), pooled, torch.zeros_like(pooled))
+
+
+def _rows_of_type(kind: Tensor, encoder: int) -> Tensor:
+    """Encoder 0 takes vehicles and unknown types, 1 pedestrians, 2 cyclists."""
+    if encoder == 1:
+        return kind == 2
+    if encoder == 2:
+        return kind == 3
+    return (kind != 2) & (kind != 3)
+
+
+class CMP(nn.Module):
+    def __init__(self, cfg: CMPConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        d, heads, ff, p = cfg.dim, cfg.heads, cfg.ff, cfg.dropout
+        # One history encoder per type: vehicle (and unknown), pedestrian, cyclist.
+        self.history = nn.ModuleList(
+            nn.LSTM(7, d, num_layers=2, batch_first=True) for _ in range(3)
+        )
+        self.route_mlp = mlp([8 + NUM_SIGNAL_STATES, d, d])
+        self.crosswalk_mlp = mlp([2, d, d])
+        self.token_kind = nn.Embedding(3, d)  # route, crosswalk, and the always-valid null
+        layer = nn.TransformerEncoderLayer(d, heads, ff, p, batch_first=True)
+        self.interaction = nn.TransformerEncoder(layer, num_layers=2, enable_nested_tensor=False)
+        self.plan_mlp = mlp([5, d, d])
+        self.register_buffer("position", sinusoidal(cfg.future_steps, d), persistent=False)
+        self.plan_attention = nn.TransformerEncoderLayer(d, heads, ff, p, batch_first=True)
+        self.influence = CrossAttentionBlock(d, heads, ff, p)
+        self.agent_map = nn.ModuleList(CrossAttentionBlock(d, heads, ff, p) for _ in range(2))
+        self.mode_queries = nn.Parameter(torch.randn(cfg.modes, d) * 0.02)
+        self.multimodal = CrossAttentionBlock(d, heads, ff, p)
+        width = d * (3 if cfg.late else 2)
+        self.decoder = mlp([width, d, cfg.future_steps * 4], p)
+        self.scorer = mlp([width, d, 1], p)
+
+    # -- scene ----------------------------------------------------------------------------
+    def encode_scene(self, batch: dict[str, Tensor]) -> Scene:
+        history = batch["agent_history"]
+        b, s, t, _ = history.shape
+        feats = history_features(history, batch["agent_history_valid"]).reshape(b * s, t, 7)
+        kind = batch["agent_type"].long().reshape(b * s)
+        encoded = torch.zeros(b * s, self.cfg.dim, device=history.device)
+        for k, lstm in enumerate(self.history):
+            rows = _rows_of_type(kind, k)
+            if rows.any():
+                _, (h, _) = lstm(feats[rows])
+                encoded[rows] = h[-1]
+        agents = encoded.reshape(b, s, -1)
+        agent_valid = batch["agent_valid"].bool()
+        agents = self.interaction(agents, src_key_padding_mask=~agent_valid)[:, 1:]
+
+        routes = self.route_mlp(route_features(batch["routes"]))  # (B, S, R, P, D)
+        route_tokens = _pool(routes, batch["routes_valid"].bool()) + self.token_kind.weight[0]
+        route_valid = batch["routes_valid"].bool().any(-1)
+        cross = self.crosswalk_mlp(batch["crosswalks"].float() / POSITION_SCALE)
+        point_valid = batch["crosswalks_valid"].bool()[..., None].expand(cross.shape[:-1])
+        cross_tokens = _pool(cross, point_valid) + self.token_kind.weight[1]
+        null = self.token_kind.weight[2].expand(b, s, 1, -1)
+        tokens = torch.cat([route_tokens, cross_tokens, null], dim=2)[:, 1:]
+        valid = torch.cat(
+            [route_valid, batch["crosswalks_valid"].bool(), torch.ones_like(route_valid[..., :1])],
+            dim=2,
+        )[:, 1:]
+        return Scene(
+            agents=agents,
+            agent_valid=agent_valid[:, 1:],
+            map_tokens=tokens,
+            map_valid=valid,
+            map_kv=[block.project(tokens) for block in self.agent_map],
+            modes_kv=self.multimodal.project(tokens),
+        )
+
+    # -- plan -----------------------------------------------------------------------------
+    def encode_plan(self, plan: Tensor) -> Tensor:
+        """``(P, T_f, 4)`` plans in the AV frame -> ``(P, T_f, D)``."""
+        x = self.plan_mlp(plan_features(plan)) + self.position
+        out: Tensor = self.plan_attention(x)
+        return out
+
+    # -- prediction -----------------------------------------------------------------------
+    def decode(self, scene: Scene, plan: Tensor | None) -> Prediction:
+        """Predictions for ``plan`` encodings ``(P, T_f, D)``: P equals the scene batch B
+        (one plan per window), or B is 1 and the scene is shared by P plans."""
+        agents = scene.agents  # (B, N, D)
+        batch = agents.shape[0] if plan is None else max(agents.shape[0], plan.shape[0])
+        query = agents.expand(batch, *agents.shape[1:])
+        influence = None
+        if plan is not None and (self.cfg.early or self.cfg.late):
+            ones = torch.ones(plan.shape[:2], dtype=torch.bool, device=plan.device)
+            influence = self.influence(query, plan, ones)  # (P, N, D)
+        x = query + influence if (influence is not None and self.cfg.early) else query
+        x = x[..., None, :]  # one query per agent: (P, N, 1, D)
+        for block, kv in zip(self.agent_map, scene.map_kv, strict=True):
+            x = block.attend(x, kv, scene.map_valid)
+        modes = x + self.mode_queries  # (P, N, K, D)
+        modes = self.multimodal.attend(modes, scene.modes_kv, scene.map_valid)
+        parts = [query[..., None, :].expand_as(modes), modes]
+        if self.cfg.late:
+            if influence is None:
+                raise ValueError("late fusion needs a plan")
+            parts.append(influence[..., None, :].expand_as(modes))
+        encoding = torch.cat(parts, dim=-1).transpose(-3, -2)  # (P, K, N, width)
+        out = self.decoder(encoding).reshape(*encoding.shape[:-1], self.cfg.future_steps, 4)
+        # Outputs are in units of OUTPUT_SCALE metres so the decoder's targets are O(1).
+        mean = out[..., :2] * OUTPUT_SCALE
+        scale = (nn.functional.softplus(out[..., 2:]) + 1e-2) * OUTPUT_SCALE
+        valid = scene.agent_valid.expand(batch, -1)[:, None, :, None]  # (P, 1, N, 1)
+        pooled = encoding.masked_fill(~valid, float("-inf")).max(dim=-2).values
+        pooled = torch.where(torch.isfinite(pooled), pooled, torch.zeros_like(pooled))
+        return Prediction(mean=mean, scale=scale, logits=self.scorer(pooled)[..., 0])
+
+    def forward(self, batch: dict[str, Tensor], plan: Tensor | None = None) -> Prediction:
+        """Training and evaluation: each window with its own plan (the AV's logged future
+        unless ``plan`` is given)."""
+        scene = self.encode_scene(batch)
+        if self.cfg.fusion == "none":
+            return self.decode(scene, None)
+        return self.decode(scene, self.encode_plan(batch["plan_target"] if plan is None else plan))
+
+    @torch.no_grad()
+    def predict_plans(
+        self, window: dict[str, Tensor], plans: Tensor, *, batched: bool = True
+    ) -> Prediction:
+        """Predictions for ``plans`` ``(M, T_f, 4)`` of one window (batch of one): the scene
+        is encoded once and broadcast over the plans (``batched``), or the whole network
+        runs once per plan (for comparison)."""
+        if batched:
+            scene = self.encode_scene(window)
+            if self.cfg.fusion == "none":
+                single = self.decode(scene, None)
+                return Prediction(*(t.expand(plans.shape[0], *t.shape[1:]) for t in
+                                    (single.mean, single.scale, single.logits)))  # fmt: skip
+            return self.decode(scene, self.encode_plan(plans))
+        outputs = [self.forward(window, plan[None]) for plan in plans]
+        return Prediction(*(torch.cat([getattr(o, f) for o in outputs]) for f in
+                            ("mean", "scale", "logits")))  # fmt: skip

@@ -1,0 +1,86 @@
+"""Attention blocks whose memory can be projected once and shared by many queries.
+
+Planning asks the CMP network for predictions under M candidate plans of one scene. The
+scene's map tokens are the same for all of them, so :class:`CrossAttentionBlock` projects
+its memory (keys and values) once and attends to it from queries with extra leading
+dimensions by broadcasting (``einsum``), instead of repeating the context M times.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+
+class FeedForward(nn.Module):
+    def __init__(self, dim: int, hidden: int, dropout: float) -> None:
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Linear(dim, hidden), nn.ReLU(), nn.Dropout(dropout), nn.Linear(hidden, dim)
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        out: Tensor = self.net(x)
+        return out
+
+
+class CrossAttentionBlock(nn.Module):
+    """Post-norm cross-attention + feed-forward, as in the Transformer.
+
+    ``memory`` is ``(*batch, L, D)`` and ``query`` ``(*extra, *batch, Q, D)``: the query may
+    carry leading dimensions the memory does not (broadcast, never copied).
+    """
+
+    def __init__(self, dim: int, heads: int, ff: int, dropout: float) -> None:
+        super().__init__()
+        if dim % heads:
+            raise ValueError(f"dim {dim} is not a multiple of heads {heads}")
+        self.heads, self.head_dim = heads, dim // heads
+        self.q = nn.Linear(dim, dim)
+        self.kv = nn.Linear(dim, 2 * dim)
+        self.out = nn.Linear(dim, dim)
+        self.norm1, self.norm2 = nn.LayerNorm(dim), nn.LayerNorm(dim)
+        self.ff = FeedForward(dim, ff, dropout)
+        self.drop = nn.Dropout(dropout)
+
+    def project(self, memory: Tensor) -> tuple[Tensor, Tensor]:
+        """Keys and values ``(*batch, L, H, d)``, to pass to :meth:`attend` (reusable)."""
+        k, v = self.kv(memory).chunk(2, dim=-1)
+        shape = (*memory.shape[:-1], self.heads, self.head_dim)
+        return k.reshape(shape), v.reshape(shape)
+
+    def attend(self, query: Tensor, kv: tuple[Tensor, Tensor], mask: Tensor) -> Tensor:
+        """``mask`` ``(*batch, L)``: True where the memory token is valid."""
+        k, v = kv
+        q = self.q(query).reshape(*query.shape[:-1], self.heads, self.head_dim)
+        scores = torch.einsum("...qhd,...lhd->...hql", q, k) / math.sqrt(self.head_dim)
+        scores = scores.masked_fill(~mask[..., None, None, :], float("-inf"))
+        weights = self.drop(torch.softmax(scores, dim=-1))
+        mixed = torch.einsum("...hql,...lhd->...qhd", weights, v).flatten(-2)
+        x = self.norm1(query + self.drop(self.out(mixed)))
+        out: Tensor = self.norm2(x + self.drop(self.ff(x)))
+        return out
+
+    def forward(self, query: Tensor, memory: Tensor, mask: Tensor) -> Tensor:
+        return self.attend(query, self.project(memory), mask)
+
+
+def sinusoidal(steps: int, dim: int) -> Tensor:
+    """``(steps, dim)`` positional encoding."""
+    position = torch.arange(steps, dtype=torch.float32)[:, None]
+    rate = torch.exp(torch.arange(0, dim, 2, dtype=torch.float32) * (-math.log(10000.0) / dim))
+    table = torch.zeros(steps, dim)
+    table[:, 0::2] = torch.sin(position * rate)
+    table[:, 1::2] = torch.cos(position * rate)
+    return table
+
+
+def mlp(sizes: list[int], dropout: float = 0.0) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers += [nn.ReLU(), nn.Dropout(dropout)]
+    return nn.Sequential(*layers)

@@ -1,0 +1,1 @@
+"""Lightning modules that train the networks of cpbp."""

@@ -1,0 +1,67 @@
+"""The Lightning module that trains the CMP network.
+
+During training the plan is the AV's logged future (``plan_target``), as in the paper.
+Adam at ``lr`` halved every ``lr_step_epochs``; gradient clipping is the trainer's
+(``gradient_clip_val``). Metrics: ``val/min_ade``, ``val/min_fde`` (joint, best mode) and
+the loss terms; the same under ``test/``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor
+
+from cpbp.models.cmp import CMP, CMPConfig
+from cpbp.models.objectives import loss, min_ade_fde, targets
+
+
+class CMPModule(L.LightningModule):
+    def __init__(
+        self,
+        model: dict[str, Any],
+        lr: float = 2e-4,
+        lr_step_epochs: int = 5,
+        lr_gamma: float = 0.5,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.net = CMP(CMPConfig(**model))
+
+    def forward(self, batch: dict[str, Tensor]) -> Any:
+        return self.net(batch)
+
+    def _step(self, batch: dict[str, Tensor], prefix: str) -> Tensor:
+        prediction = self.net(batch)
+        target = targets(batch)
+        total, parts = loss(prediction, target)
+        size = int(batch["agent_history"].shape[0])
+        self.log(f"{prefix}/loss", total, batch_size=size, prog_bar=prefix == "train")
+        for name, value in parts.items():
+            self.log(f"{prefix}/{name}", value, batch_size=size)
+        if prefix != "train":
+            ade, fde = min_ade_fde(prediction, target)
+            self.log(f"{prefix}/min_ade", ade.nanmean(), batch_size=size, prog_bar=True)
+            self.log(f"{prefix}/min_fde", fde.nanmean(), batch_size=size)
+        return total
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        return self._step(batch, "train")
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        self._step(batch, "val")
+
+    def test_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        self._step(batch, "test")
+
+    def configure_optimizers(self) -> Any:
+        optimizer = torch.optim.Adam(self.parameters(), lr=self.hparams["lr"])
+        schedule = torch.optim.lr_scheduler.StepLR(
+            optimizer, step_size=self.hparams["lr_step_epochs"], gamma=self.hparams["lr_gamma"]
+        )
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": schedule, "interval": "epoch"},
+        }
