@@ -43,3 +43,17 @@ def scenario_bytes(scenario_path: Path) -> bytes:
 
     (record,) = TFRecordReader(scenario_path)
     return record.data
+
+
+@pytest.fixture(scope="session")
+def synth_cache(tmp_path_factory) -> Path:
+    """A prepared synthetic world (2 scenarios of 20 s: 26 windows) with its tensor cache."""
+    from womd_tools.cli.main import main
+
+    root = tmp_path_factory.mktemp("synth_cache")
+    world = root / "world"
+    args = ["num_scenarios=3", "duration_s=20", "seed=11", "scenarios_per_shard=3"]
+    assert main(["synth", f"out={world}", *args, "progress=false"]) == 0
+    stages = "+stages=[windows,maps,cache]"
+    assert main(["stage=windows", stages, f"input={world}", f"out={root}", "progress=false"]) == 0
+    return root

@@ -8,6 +8,7 @@ model:
   ff: 64
 trainer:
   max_epochs: 1
+  log_every_n_steps: 1
   limit_train_batches: 3
   limit_val_batches: 2
   limit_test_batches: 2

@@ -58,8 +58,11 @@ class CacheDataModule(L.LightningDataModule):
 
     def _loader(self, data: WindowBatches, shuffle: bool) -> DataLoader[dict[str, torch.Tensor]]:
         generator = torch.Generator().manual_seed(self.seed)
-        base = RandomSampler(range(len(data)), generator=generator) if shuffle else (
-            SequentialSampler(range(len(data))))  # fmt: skip
+        base = (
+            RandomSampler(range(len(data)), generator=generator)
+            if shuffle
+            else (SequentialSampler(range(len(data))))
+        )
         return DataLoader(
             data,
             batch_size=None,

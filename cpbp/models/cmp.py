@@ -77,15 +77,24 @@ class Scene:
     map_valid: Tensor  # (B, N, L)
     map_kv: list[tuple[Tensor, Tensor]]  # projected once per agent-map layer
     modes_kv: tuple[Tensor, Tensor]
+    velocity: Tensor  # (B, N, 2) at the current step, AV frame
 
 
 def history_features(history: Tensor, valid: Tensor) -> Tensor:
     """``(..., T, 5)`` x, y, heading, vx, vy -> ``(..., T, 7)`` scaled, with a valid flag."""
     x, y, h, vx, vy = history.float().unbind(-1)
     feats = torch.stack(
-        [x / POSITION_SCALE, y / POSITION_SCALE, torch.cos(h), torch.sin(h),
-         vx / SPEED_SCALE, vy / SPEED_SCALE, valid.float()], dim=-1
-    )  # fmt: skip
+        [
+            x / POSITION_SCALE,
+            y / POSITION_SCALE,
+            torch.cos(h),
+            torch.sin(h),
+            vx / SPEED_SCALE,
+            vy / SPEED_SCALE,
+            valid.float(),
+        ],
+        dim=-1,
+    )
     return feats * valid[..., None]
 
 
@@ -97,9 +106,18 @@ def route_features(routes: Tensor) -> Tensor:
         signal.long().clamp(0, NUM_SIGNAL_STATES - 1), NUM_SIGNAL_STATES
     )
     base = torch.stack(
-        [x / POSITION_SCALE, y / POSITION_SCALE, torch.cos(h), torch.sin(h), curvature * 10,
-         limit / SPEED_SCALE, stop_sign, stop_point], dim=-1
-    )  # fmt: skip
+        [
+            x / POSITION_SCALE,
+            y / POSITION_SCALE,
+            torch.cos(h),
+            torch.sin(h),
+            curvature * 10,
+            limit / SPEED_SCALE,
+            stop_sign,
+            stop_point,
+        ],
+        dim=-1,
+    )
     return torch.cat([base, one_hot.float()], dim=-1)
 
 
@@ -131,6 +149,7 @@ class CMP(nn.Module):
     def __init__(self, cfg: CMPConfig) -> None:
         super().__init__()
         self.cfg = cfg
+        self.dt = 0.1
         d, heads, ff, p = cfg.dim, cfg.heads, cfg.ff, cfg.dropout
         # One history encoder per type: vehicle (and unknown), pedestrian, cyclist.
         self.history = nn.ModuleList(
@@ -187,6 +206,7 @@ class CMP(nn.Module):
             map_valid=valid,
             map_kv=[block.project(tokens) for block in self.agent_map],
             modes_kv=self.multimodal.project(tokens),
+            velocity=(history[:, 1:, -1, 3:5] * batch["agent_history_valid"][:, 1:, -1, None]).float(),
         )
 
     # -- plan -----------------------------------------------------------------------------
@@ -220,8 +240,11 @@ class CMP(nn.Module):
             parts.append(influence[..., None, :].expand_as(modes))
         encoding = torch.cat(parts, dim=-1).transpose(-3, -2)  # (P, K, N, width)
         out = self.decoder(encoding).reshape(*encoding.shape[:-1], self.cfg.future_steps, 4)
-        # Outputs are in units of OUTPUT_SCALE metres so the decoder's targets are O(1).
-        mean = out[..., :2] * OUTPUT_SCALE
+        # The decoder predicts the departure from constant velocity, in units of OUTPUT_SCALE
+        # metres: targets are O(1) and training starts from a sensible guess.
+        steps = torch.arange(1, self.cfg.future_steps + 1, device=out.device) * self.dt
+        constant_velocity = scene.velocity[:, None, :, None, :] * steps[:, None]
+        mean = constant_velocity + out[..., :2] * OUTPUT_SCALE
         scale = (nn.functional.softplus(out[..., 2:]) + 1e-2) * OUTPUT_SCALE
         valid = scene.agent_valid.expand(batch, -1)[:, None, :, None]  # (P, 1, N, 1)
         pooled = encoding.masked_fill(~valid, float("-inf")).max(dim=-2).values
@@ -247,9 +270,14 @@ class CMP(nn.Module):
             scene = self.encode_scene(window)
             if self.cfg.fusion == "none":
                 single = self.decode(scene, None)
-                return Prediction(*(t.expand(plans.shape[0], *t.shape[1:]) for t in
-                                    (single.mean, single.scale, single.logits)))  # fmt: skip
+                return Prediction(
+                    *(
+                        t.expand(plans.shape[0], *t.shape[1:])
+                        for t in (single.mean, single.scale, single.logits)
+                    )
+                )
             return self.decode(scene, self.encode_plan(plans))
         outputs = [self.forward(window, plan[None]) for plan in plans]
-        return Prediction(*(torch.cat([getattr(o, f) for o in outputs]) for f in
-                            ("mean", "scale", "logits")))  # fmt: skip
+        return Prediction(
+            *(torch.cat([getattr(o, f) for o in outputs]) for f in ("mean", "scale", "logits"))
+        )

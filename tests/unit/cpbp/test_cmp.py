@@ -1,0 +1,150 @@
+"""The CMP network, its training module and the train.py configs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from cpbp.data.cache import CacheSplit, cache_dir
+from cpbp.data.module import CacheDataModule
+from cpbp.models.cmp import CMP, FUSIONS, CMPConfig
+from cpbp.models.objectives import loss, min_ade_fde, targets
+from cpbp.training.cmp_module import CMPModule
+from cpbp.training.run import build, train
+
+CONF = Path(__file__).resolve().parents[3] / "conf"
+TINY = {"dim": 32, "heads": 4, "ff": 64, "dropout": 0.0}
+
+
+@pytest.fixture(scope="module")
+def split(synth_cache):
+    return CacheSplit(cache_dir(synth_cache), "train")
+
+
+@pytest.fixture(scope="module")
+def batch(split):
+    return split.batch(np.arange(min(8, len(split))))
+
+
+@pytest.mark.parametrize("fusion", FUSIONS)
+def test_output_shapes_for_every_fusion(batch, fusion):
+    net = CMP(CMPConfig(**TINY, fusion=fusion))
+    out = net(batch)
+    b = batch["agent_history"].shape[0]
+    assert out.mean.shape == (b, 3, 10, 50, 2)
+    assert out.scale.shape == (b, 3, 10, 50, 2)
+    assert out.logits.shape == (b, 3)
+    assert torch.isfinite(out.mean).all()
+    assert (out.scale > 0).all()
+
+
+def test_a_tiny_model_overfits_one_batch(split):
+    batch = split.batch(np.arange(4))
+    torch.manual_seed(0)
+    net = CMP(CMPConfig(**TINY, fusion="early"))
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-2)
+    target = targets(batch)
+    with torch.no_grad():
+        start_loss = float(loss(net(batch), target)[0])
+        start_ade = float(min_ade_fde(net(batch), target)[0].nanmean())
+    for _ in range(250):
+        total, _ = loss(net(batch), target)
+        optimizer.zero_grad()
+        total.backward()
+        optimizer.step()
+    with torch.no_grad():
+        end_loss = float(loss(net(batch), target)[0])
+        end_ade = float(min_ade_fde(net(batch), target)[0].nanmean())
+    assert end_loss < 0.1 * start_loss
+    # Training starts from constant velocity (about 1.7 m here) and must fit far below it.
+    assert end_ade < 0.5 * start_ade, (start_ade, end_ade)
+
+
+@pytest.mark.parametrize(
+    ("fusion", "sensitive"), [("early", True), ("late", True), ("none", False)]
+)
+def test_a_different_plan_changes_predictions_only_with_fusion(batch, fusion, sensitive):
+    torch.manual_seed(0)
+    net = CMP(CMPConfig(**TINY, fusion=fusion)).eval()
+    plan = batch["plan_target"]
+    other = plan.clone()
+    other[..., 0] = other[..., 0] * 0.2  # the AV slows down: its plan covers a fifth
+    with torch.no_grad():
+        a, b = net(batch, plan).mean, net(batch, other).mean
+    assert (not torch.allclose(a, b)) is sensitive
+
+
+def test_batched_plan_inference_equals_one_plan_at_a_time(split):
+    torch.manual_seed(0)
+    net = CMP(CMPConfig(**TINY, fusion="early_late")).eval()
+    window = split.batch([0])
+    plans = split.batch(np.arange(6) % len(split))["plan_target"]
+    batched = net.predict_plans(window, plans, batched=True)
+    single = net.predict_plans(window, plans, batched=False)
+    torch.testing.assert_close(batched.mean, single.mean, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(batched.logits, single.logits, rtol=1e-4, atol=1e-4)
+
+
+def test_loader_batches_without_a_python_loop_per_sample(synth_cache):
+    data = CacheDataModule(str(synth_cache), batch_size=4, val_fraction=0.25)
+    data.setup()
+    loader = data.train_dataloader()
+    first = next(iter(loader))
+    assert first["agent_history"].shape[0] == 4
+    assert first["routes"].dtype == torch.float16
+    total = sum(b["agent_history"].shape[0] for b in loader)
+    assert total == len(data.train_set)
+    assert len(data.train_set) + len(data.val_set) == len(
+        CacheSplit(cache_dir(synth_cache), "train")
+    )
+
+
+def _config(synth_cache, *overrides):
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        return compose(
+            "train",
+            overrides=[
+                f"data.root={synth_cache}",
+                "data.prepare=null",
+                "logger.tensorboard=false",
+                *overrides,
+            ],
+        )
+
+
+@pytest.mark.parametrize("experiment", ["smoke", "paper"])
+def test_every_experiment_config_runs_fast_dev_run(synth_cache, tmp_path, experiment):
+    cfg = _config(synth_cache, f"experiment={experiment}", "debug=fast_dev_run")
+    metrics = train(cfg, tmp_path)
+    assert "train/loss" in metrics
+
+
+def test_seeded_runs_repeat_and_checkpoints_round_trip(synth_cache, tmp_path):
+    cfg = _config(synth_cache, "experiment=smoke", "fusion=early")
+    first = train(cfg, tmp_path / "a")
+    second = train(cfg, tmp_path / "b")
+    assert first["val/min_ade"] == second["val/min_ade"]
+    assert first["train/loss"] == second["train/loss"]
+    last = tmp_path / "a" / "checkpoints" / "last.ckpt"
+    restored = CMPModule.load_from_checkpoint(last, weights_only=True).eval()
+    trainer, module, data = build(cfg, tmp_path / "c")
+    data.setup()
+    window = next(iter(data.val_dataloader()))
+    state = torch.load(last, weights_only=True)["state_dict"]
+    module.load_state_dict(state)
+    module.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(restored(window).mean, module(window).mean)
+    # Resuming from the checkpoint continues where it stopped.
+    resumed = _config(
+        synth_cache, "experiment=smoke", "fusion=early", f"ckpt_path={last}", "trainer.max_epochs=2"
+    )
+    with pytest.warns(UserWarning, match="exists and is not empty"):
+        metrics = train(resumed, tmp_path / "a")
+    assert "val/min_ade" in metrics
+    assert isinstance(trainer, L.Trainer)
