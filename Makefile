@@ -19,10 +19,14 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/pip install --quiet --no-deps "waymo-open-dataset-tf-2-12-0==1.6.7"
 	touch $(STAMP)
 
-# The main job: a small synthetic world through every stage, and the real WOMD samples
-# through every stage where they are present.
+# The main job: a small synthetic world through every stage, a smoke training of the CMP
+# network on it and its evaluation, and the real WOMD samples through every stage where
+# they are present.
 demo: $(STAMP)
 	$(BIN)/womd-prep job=synth_small
+	$(BIN)/python train.py experiment=smoke fusion=early hydra.run.dir=outputs/train/demo
+	$(BIN)/python -m cpbp.evaluate --data outputs/synth_small --out outputs/eval/demo \
+		outputs/train/demo/checkpoints/last.ckpt
 	@if [ -f $(SAMPLES)/motion_data_one_scenario.tfrecord ]; then \
 		$(BIN)/womd-prep inspect $(SAMPLES)/motion_data_one_scenario.tfrecord $(SAMPLES)/motion_data_one_example.tfrecord && \
 		WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample; \
@@ -38,6 +42,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/read.py
 	$(BIN)/python bench/prep.py
 	$(BIN)/python bench/synth.py
+	$(BIN)/python bench/cmp.py
 
 clean:
 	rm -rf $(VENV)

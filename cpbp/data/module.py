@@ -50,7 +50,7 @@ class CacheDataModule(L.LightningDataModule):
         folder = cache_dir(Path(self.root), self.config_hash)
         train = CacheSplit(folder, "train")
         order = np.random.default_rng(self.seed).permutation(len(train))
-        cut = int(round(len(train) * self.val_fraction))
+        cut = round(len(train) * self.val_fraction)
         self.train_set = WindowBatches(train, np.sort(order[cut:]))
         self.val_set = WindowBatches(train, np.sort(order[:cut]))
         test = CacheSplit(folder, "test")

@@ -206,7 +206,9 @@ class CMP(nn.Module):
             map_valid=valid,
             map_kv=[block.project(tokens) for block in self.agent_map],
             modes_kv=self.multimodal.project(tokens),
-            velocity=(history[:, 1:, -1, 3:5] * batch["agent_history_valid"][:, 1:, -1, None]).float(),
+            velocity=(
+                history[:, 1:, -1, 3:5] * batch["agent_history_valid"][:, 1:, -1, None]
+            ).float(),
         )
 
     # -- plan -----------------------------------------------------------------------------

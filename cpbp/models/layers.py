@@ -8,6 +8,7 @@ dimensions by broadcasting (``einsum``), instead of repeating the context M time
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -79,7 +80,7 @@ def sinusoidal(steps: int, dim: int) -> Tensor:
 
 def mlp(sizes: list[int], dropout: float = 0.0) -> nn.Sequential:
     layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:], strict=True)):
+    for i, (a, b) in enumerate(itertools.pairwise(sizes)):
         layers.append(nn.Linear(a, b))
         if i < len(sizes) - 2:
             layers += [nn.ReLU(), nn.Dropout(dropout)]

@@ -140,23 +140,27 @@ def _job_overrides(overrides: list[str]) -> list[str]:
     return [f"+stages=[{','.join(stages)}]", *job_overrides, *rest]
 
 
-def compose(overrides: list[str]) -> PrepSettings:
-    """Composes the config; every problem is one :class:`ConfigError` line."""
+def compose_raw(config_name: str, overrides: list[str]) -> Any:
+    """``conf/<config_name>.yaml`` with Hydra overrides, resolved to plain containers;
+    every problem is one :class:`ConfigError` line."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.errors import HydraException
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
-    expanded = _job_overrides(overrides)
     try:
         with initialize_config_dir(str(conf_dir()), version_base=None):
-            cfg = hydra_compose("prep", overrides=expanded)
-        raw: Any = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+            cfg = hydra_compose(config_name, overrides=overrides)
+        return OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
     except (HydraException, OmegaConfBaseException) as err:
         first = str(err).strip().splitlines()[0]
         raise ConfigError(f"invalid configuration: {first}") from err
-    return _settings(raw)
+
+
+def compose(overrides: list[str]) -> PrepSettings:
+    """The stage job settings of ``overrides`` (``job=NAME`` expanded)."""
+    return _settings(compose_raw("prep", _job_overrides(overrides)))
 
 
 def _settings(raw: dict[str, Any]) -> PrepSettings:

@@ -28,7 +28,7 @@ from womd_tools.behaviour.frenet import ProposalConfig
 from womd_tools.errors import InputError
 from womd_tools.io import TFRecordWriter
 from womd_tools.io.atomic import temporary_name, write_bytes_atomically
-from womd_tools.jobs.config import ConfigError, conf_dir
+from womd_tools.jobs.config import ConfigError, compose_raw
 from womd_tools.jobs.executors import run_tasks
 from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.roads import LAYOUTS
@@ -67,18 +67,7 @@ class SynthSettings:
 
 
 def compose_synth(overrides: list[str]) -> SynthSettings:
-    from hydra import compose, initialize_config_dir
-    from hydra.errors import HydraException
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
-    try:
-        with initialize_config_dir(str(conf_dir()), version_base=None):
-            cfg = compose("synth", overrides=overrides)
-        raw: Any = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
-    except (HydraException, OmegaConfBaseException) as err:
-        first = str(err).strip().splitlines()[0]
-        raise ConfigError(f"invalid configuration: {first}") from err
+    raw = compose_raw("synth", overrides)
     layouts = tuple(str(x) for x in raw["layouts"])
     if not layouts or set(layouts) - set(LAYOUTS):
         raise ConfigError(f"layouts must be a non-empty list of {LAYOUTS}, got {list(layouts)}")
