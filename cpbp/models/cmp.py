@@ -165,7 +165,8 @@ class CMP(nn.Module):
         self.plan_attention = nn.TransformerEncoderLayer(d, heads, ff, p, batch_first=True)
         self.influence = CrossAttentionBlock(d, heads, ff, p)
         self.agent_map = nn.ModuleList(CrossAttentionBlock(d, heads, ff, p) for _ in range(2))
-        self.mode_queries = nn.Parameter(torch.randn(cfg.modes, d) * 0.02)
+        # Unit-scale mode queries: small ones start every mode alike and they stay alike.
+        self.mode_queries = nn.Parameter(torch.randn(cfg.modes, d))
         self.multimodal = CrossAttentionBlock(d, heads, ff, p)
         width = d * (3 if cfg.late else 2)
         self.decoder = mlp([width, d, cfg.future_steps * 4], p)
