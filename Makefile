@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/pip install --quiet --upgrade pip
 	# The CPU build of torch from the local wheel (see DESIGN: an open range pulls CUDA).
 	$(BIN)/pip install --quiet "torch==2.13.0"
-	$(BIN)/pip install --quiet -e ".[train,dev]"
+	$(BIN)/pip install --quiet -e ".[train,ray,dev]"
 	# Scenario protos: the official wheel, without its unresolvable pins.
 	$(BIN)/pip install --quiet --no-deps "waymo-open-dataset-tf-2-12-0==1.6.7"
 	touch $(STAMP)

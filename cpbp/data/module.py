@@ -3,7 +3,9 @@
 Batches are gathered whole: the sampler hands the dataset a list of indices and
 :meth:`CacheSplit.batch` fetches them with one fancy index per shard, so there is no Python
 loop per sample and no collate step. Validation windows are a deterministic share of the
-``train`` split (by a seeded permutation), the test split is the cache's ``test``.
+``train`` split (by a seeded permutation), the test split is the cache's ``test``. Under a
+distributed strategy each rank takes every ``world_size``-th window of each split (the
+trainer runs with ``use_distributed_sampler=false``).
 """
 
 from __future__ import annotations
@@ -16,6 +18,14 @@ import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
 
 from cpbp.data.cache import CacheSplit, cache_dir
+
+
+def _share(indices: np.ndarray, rank: int, world: int) -> np.ndarray:
+    """Rank ``rank``'s windows: every ``world``-th, the remainder dropped so that all ranks
+    run the same number of batches (an uneven count would hang the gradient all-reduce)."""
+    even = len(indices) - len(indices) % world
+    share: np.ndarray = indices[:even][rank::world]
+    return share
 
 
 class WindowBatches(Dataset[dict[str, torch.Tensor]]):
@@ -55,6 +65,16 @@ class CacheDataModule(L.LightningDataModule):
         self.val_set = WindowBatches(train, np.sort(order[:cut]))
         test = CacheSplit(folder, "test")
         self.test_set = WindowBatches(test, np.arange(len(test)))
+        rank, world = self._rank_and_world()
+        if world > 1:
+            for data in (self.train_set, self.val_set, self.test_set):
+                data.indices = _share(data.indices, rank, world)
+
+    def _rank_and_world(self) -> tuple[int, int]:
+        trainer = getattr(self, "trainer", None)
+        if trainer is None:
+            return 0, 1
+        return int(trainer.global_rank), int(trainer.world_size)
 
     def _loader(self, data: WindowBatches, shuffle: bool) -> DataLoader[dict[str, torch.Tensor]]:
         generator = torch.Generator().manual_seed(self.seed)

@@ -38,13 +38,16 @@ class CMPModule(L.LightningModule):
         target = targets(batch)
         total, parts = loss(prediction, target)
         size = int(batch["agent_history"].shape[0])
-        self.log(f"{prefix}/loss", total, batch_size=size, prog_bar=prefix == "train")
+        sync = prefix != "train"  # epoch metrics averaged over the ranks of a DDP run
+        self.log(f"{prefix}/loss", total, batch_size=size, prog_bar=not sync, sync_dist=sync)
         for name, value in parts.items():
-            self.log(f"{prefix}/{name}", value, batch_size=size)
-        if prefix != "train":
+            self.log(f"{prefix}/{name}", value, batch_size=size, sync_dist=sync)
+        if sync:
             ade, fde = min_ade_fde(prediction, target)
-            self.log(f"{prefix}/min_ade", ade.nanmean(), batch_size=size, prog_bar=True)
-            self.log(f"{prefix}/min_fde", fde.nanmean(), batch_size=size)
+            self.log(
+                f"{prefix}/min_ade", ade.nanmean(), batch_size=size, prog_bar=True, sync_dist=True
+            )
+            self.log(f"{prefix}/min_fde", fde.nanmean(), batch_size=size, sync_dist=True)
         return total
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:

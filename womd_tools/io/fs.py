@@ -59,3 +59,40 @@ def open_output_stream(path: PathLike, filesystem: pafs.FileSystem | None = None
     if parent and parent != inner:
         fs.create_dir(parent, recursive=True)
     return fs.open_output_stream(inner)
+
+
+def list_tfrecords(spec: str) -> list[str]:
+    """The files ``spec`` names, as URIs or local paths like ``spec``: a file, a folder
+    (its files with ``tfrecord`` in the name) or a glob on the file name, sorted."""
+    import fnmatch
+
+    fs, path = resolve(spec)
+    scheme = spec.split("://", 1)[0] + "://" if "://" in spec else ""
+
+    def named(inner: str) -> str:
+        if not scheme:
+            return inner
+        return f"{scheme}{inner.removeprefix('/')}" if scheme != "file://" else f"file://{inner}"
+
+    parent, _, pattern = path.rpartition("/")
+    if any(c in pattern for c in "*?["):
+        infos = fs.get_file_info(pafs.FileSelector(parent or "/", allow_not_found=True))
+        names = [i.path for i in infos if i.is_file and fnmatch.fnmatch(i.base_name, pattern)]
+        return sorted(named(n) for n in names)
+    info = fs.get_file_info(path)
+    if info.type == pafs.FileType.File:
+        return [spec]
+    if info.type == pafs.FileType.Directory:
+        infos = fs.get_file_info(pafs.FileSelector(path))
+        return sorted(named(i.path) for i in infos if i.is_file and "tfrecord" in i.base_name)
+    return []
+
+
+def file_identity(spec: str) -> tuple[int, int]:
+    """Size and modification time (ns; 0 where the store keeps none) of a file."""
+    fs, path = resolve(spec)
+    info = fs.get_file_info(path)
+    if info.type != pafs.FileType.File:
+        raise InputError(f"{spec}: no such file")
+    mtime = info.mtime_ns if info.mtime_ns is not None else 0
+    return int(info.size or 0), int(mtime)

@@ -129,4 +129,12 @@ def cache_tasks(settings: PrepSettings, shards: list[str]) -> tuple[list[CacheTa
 
 def cache_results(settings: PrepSettings, tasks: list[CacheTask]) -> list[ShardEntry]:
     write_layout(settings)
-    return list(run_tasks(run_cache_shard, tasks, settings.executor, settings.workers))
+    results = run_tasks(
+        run_cache_shard,
+        tasks,
+        settings.executor,
+        settings.workers,
+        address=settings.ray_address,
+        retries=settings.retries,
+    )
+    return list(results)

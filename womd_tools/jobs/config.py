@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from womd_tools.errors import InputError, WomdError
+from womd_tools.io.fs import file_identity, list_tfrecords
 from womd_tools.maps.context import MapConfig
 from womd_tools.maps.routes import RouteConfig
 from womd_tools.scenario.enums import ObjectType
@@ -37,6 +38,9 @@ def conf_dir() -> Path:
 
 def jobs_dir() -> Path:
     return Path(os.environ.get("WOMD_JOBS_DIR", REPO_ROOT / "jobs"))
+
+
+EXECUTORS = ("sequential", "process", "ray")
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,14 +68,16 @@ class PrepSettings:
     parquet: ParquetSettings
     dataset: str = "dataset"
     card_dir: Path = Path("data_cards")
+    ray_address: str | None = None  # executor=ray: an existing cluster; None starts a local one
+    retries: int = 0  # executor=ray: times a failed shard task is retried
 
     def __post_init__(self) -> None:
         if unknown := [s for s in self.stages if s not in STAGES]:
             raise ConfigError(f"stage {unknown[0]!r} is not one of {STAGES}")
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
-        if self.executor not in ("sequential", "process"):
-            raise ConfigError(f"executor.kind {self.executor!r} is not sequential or process")
+        if self.executor not in EXECUTORS:
+            raise ConfigError(f"executor.kind {self.executor!r} is not one of {EXECUTORS}")
         if self.workers < 1:
             raise ConfigError(f"executor.workers must be at least 1, got {self.workers}")
         if not 0.0 <= self.max_error_share <= 1.0:
@@ -195,6 +201,8 @@ def _settings(raw: dict[str, Any]) -> PrepSettings:
         progress=bool(raw["progress"]),
         executor=str(raw["executor"]["kind"]),
         workers=int(raw["executor"]["workers"]),
+        ray_address=raw["executor"].get("address"),
+        retries=int(raw["executor"].get("retries", 0)),
         windows=windows,
         maps=maps,
         split_fractions={str(k): float(v) for k, v in raw["split"]["fractions"].items()},
@@ -215,7 +223,9 @@ def expand_inputs(specs: tuple[str, ...]) -> list[str]:
     files: list[str] = []
     for spec in specs:
         path = Path(spec)
-        if path.is_dir():
+        if "://" in spec:  # a pyarrow.fs URI: gs://, s3://, file://, ...
+            matched = list_tfrecords(spec)
+        elif path.is_dir():
             matched = sorted(str(p) for p in path.iterdir() if "tfrecord" in p.name and p.is_file())
         elif any(c in spec for c in "*?["):
             matched = sorted(glob.glob(spec))  # noqa: PTH207 (absolute patterns too)
@@ -224,7 +234,7 @@ def expand_inputs(specs: tuple[str, ...]) -> list[str]:
         if not matched:
             raise InputError(f"input {spec}: no such file, or it matches no TFRecord files")
         files += matched
-    empty = [f for f in files if Path(f).stat().st_size == 0]
+    empty = [f for f in files if file_identity(f)[0] == 0]
     if empty:
         raise InputError(f"input {empty[0]} is empty (0 bytes)")
-    return sorted(dict.fromkeys(str(Path(f)) for f in files))
+    return sorted(dict.fromkeys(f if "://" in f else str(Path(f)) for f in files))

@@ -1,21 +1,37 @@
-"""Executors run tasks: in this process, or in a pool of worker processes.
+"""Executors run tasks: in this process, in a pool of worker processes, or on Ray.
 
-Both yield results as tasks complete; the runner does the bookkeeping. Workers are spawned
-(not forked) so that no state of the parent leaks into them.
+All yield results as tasks complete; the runner does the bookkeeping (manifest, summary).
+Pool workers are spawned (not forked) so that no state of the parent leaks into them. On
+Ray a task that raises (a lost node, an injected failure) is retried ``retries`` times;
+outputs are written under temporary names and renamed when whole, so a retried task
+never leaves a partial or doubled output.
 """
 
 from __future__ import annotations
 
 import multiprocessing
+import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import TypeVar
+from typing import Any, TypeVar
+
+from womd_tools.errors import MissingDependencyError
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 
-def run_tasks(work: Callable[[T], R], tasks: Sequence[T], kind: str, workers: int) -> Iterator[R]:
+def run_tasks(
+    work: Callable[[T], R],
+    tasks: Sequence[T],
+    kind: str,
+    workers: int,
+    *,
+    address: str | None = None,
+    retries: int = 0,
+) -> Iterator[R]:
+    if kind == "ray" and tasks:
+        return _ray(work, tasks, workers, address, retries)
     if kind == "process" and workers > 1 and len(tasks) > 1:
         return _process_pool(work, tasks, workers)
     return (work(task) for task in tasks)
@@ -27,3 +43,37 @@ def _process_pool(work: Callable[[T], R], tasks: Sequence[T], workers: int) -> I
         futures = [pool.submit(work, task) for task in tasks]
         for future in as_completed(futures):
             yield future.result()
+
+
+def _ray(
+    work: Callable[[T], R], tasks: Sequence[T], workers: int, address: str | None, retries: int
+) -> Iterator[R]:
+    try:
+        import ray
+    except ImportError as err:
+        raise MissingDependencyError(
+            "executor=ray needs Ray: pip install -e '.[ray]' (or 'ray[default]')"
+        ) from err
+    started_here = not ray.is_initialized()
+    if started_here:
+        # Workers see the settings that steer this process (fault points, conf location).
+        env = {k: v for k, v in os.environ.items() if k.startswith("WOMD_")}
+        options: dict[str, Any] = {
+            "address": address,
+            "runtime_env": {"env_vars": env},
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "configure_logging": False,
+        }
+        if address is None:
+            options["num_cpus"] = workers
+        ray.init(**options)
+    try:
+        remote = ray.remote(max_retries=retries, retry_exceptions=True)(work)
+        pending = [remote.remote(task) for task in tasks]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started_here:
+            ray.shutdown()

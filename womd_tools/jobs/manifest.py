@@ -16,6 +16,7 @@ import crc32c
 from womd_tools import __version__
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import write_bytes_atomically
+from womd_tools.io.fs import file_identity, open_input_file
 
 MANIFEST_DIR = "_manifest"
 
@@ -28,14 +29,15 @@ class InputIdentity:
 
     @classmethod
     def of(cls, path: str) -> InputIdentity:
-        stat = Path(path).stat()
-        return cls(path=path, size=stat.st_size, mtime_ns=stat.st_mtime_ns)
+        """Local paths and ``pyarrow.fs`` URIs alike."""
+        size, mtime_ns = file_identity(path)
+        return cls(path=path, size=size, mtime_ns=mtime_ns)
 
 
 def file_checksum(path: str, chunk: int = 8 << 20) -> str:
-    """CRC32C of the whole file, hex."""
+    """CRC32C of the whole file, hex (local paths and ``pyarrow.fs`` URIs)."""
     value = 0
-    with Path(path).open("rb") as f:
+    with open_input_file(path) as f:
         while block := f.read(chunk):
             value = crc32c.crc32c(block, value)
     return f"{value:08x}"

@@ -119,7 +119,15 @@ def run_scenario_stages(
         total=len(tasks), desc=label, unit="shard", disable=not settings.progress, file=sys.stderr
     )
     with bar:
-        for result in run_tasks(run_shard, tasks, settings.executor, settings.workers):
+        results = run_tasks(
+            run_shard,
+            tasks,
+            settings.executor,
+            settings.workers,
+            address=settings.ray_address,
+            retries=settings.retries,
+        )
+        for result in results:
             for entry in result.entries:
                 summaries[entry.stage].add(entry, ran=True)
             first = summaries[stages[0]]

@@ -70,6 +70,7 @@ def _schema(stage: str, s: PrepSettings) -> pa.Schema:
 def run_shard(task: ShardTask) -> ShardResult:
     """Processes one shard; a crash at any point leaves it to be redone, never half-visible."""
     started = time.perf_counter()
+    faults.fail_once(f"shard-{task.shard}")
     s, out = task.settings, task.settings.out
     for stage in task.stages:
         forget_entry(out, stage, task.shard)  # from here on the shard counts as not done

@@ -51,6 +51,8 @@ class SynthSettings:
     progress: bool
     executor: str
     workers: int
+    ray_address: str | None = None
+    retries: int = 0
 
     @property
     def num_shards(self) -> int:
@@ -102,6 +104,8 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
         progress=bool(raw["progress"]),
         executor=str(raw["executor"]["kind"]),
         workers=int(raw["executor"]["workers"]),
+        ray_address=raw["executor"].get("address"),
+        retries=int(raw["executor"].get("retries", 0)),
     )
 
 
@@ -188,7 +192,15 @@ def run_synth(settings: SynthSettings) -> Path:
     results: dict[Path, list[dict[str, Any]]] = {}
     bar = tqdm(total=n, desc="synth", unit="shard", disable=not settings.progress, file=sys.stderr)
     with bar:
-        for path, rows in run_tasks(write_shard, jobs, settings.executor, settings.workers):
+        finished = run_tasks(
+            write_shard,
+            jobs,
+            settings.executor,
+            settings.workers,
+            address=settings.ray_address,
+            retries=settings.retries,
+        )
+        for path, rows in finished:
             results[path] = rows
             bar.update(1)
     # Process pools finish in any order; the decisions table follows shard order.
