@@ -7,7 +7,7 @@
 # into place whole. Override the dataset version or the bucket as needed.
 stages: [windows, maps, cache, card]
 overrides:
-  - input=gs://waymo_open_dataset_motion_v_1_2_1/uncompressed/scenario/training_20s/training_20s.tfrecord-*
+  - input=gs://waymo_open_dataset_motion_v_1_2_0/uncompressed/scenario/training_20s/training_20s.tfrecord-*
   - out=/mnt/womd_prep
   - executor=ray
   - executor.address=auto
