@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -57,7 +58,11 @@ def write_parquet_atomically(
 def remove_temporaries(root: Path) -> int:
     """Deletes temporaries a killed job left behind under ``root``; returns how many."""
     removed = 0
-    for path in root.rglob(f"{TMP_PREFIX}*"):
-        path.unlink(missing_ok=True)
+    # Deepest first, so that a temporary folder's own contents go before it.
+    for path in sorted(root.rglob(f"{TMP_PREFIX}*"), key=lambda p: len(p.parts), reverse=True):
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)  # a cache shard folder a killed job was filling
+        else:
+            path.unlink(missing_ok=True)
         removed += 1
     return removed
