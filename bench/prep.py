@@ -53,7 +53,7 @@ def _npz_bytes_per_window(cache: Path) -> float:
     """Each window's cache arrays as one uncompressed ``.npz`` (``np.savez``), averaged."""
     total, count = 0, 0
     for shard in (p for p in cache.glob("*/split=*/*") if p.is_dir()):
-        arrays = {p.stem: np.load(p) for p in shard.glob("*.npy")}
+        arrays = {p.stem: np.load(p, allow_pickle=False) for p in shard.glob("*.npy")}
         for i in range(len(arrays["av_pose"])):
             buffer = io.BytesIO()
             np.savez(buffer, **{name: a[i] for name, a in arrays.items()})

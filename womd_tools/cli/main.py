@@ -61,6 +61,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WomdError as err:
         print(f"womd-prep: error: {err}", file=sys.stderr)
         return 1
+    except OSError as err:
+        # A full disk, a read-only or vanished folder: one line; finished shards stay
+        # finished and a rerun resumes from them.
+        where = f"{err.filename}: " if err.filename else ""
+        print(
+            f"womd-prep: error: {where}{err.strerror or err}; finished shards are kept, "
+            "rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

@@ -1,12 +1,15 @@
-"""Deterministic crash points for fault-injection tests.
+"""Deterministic fault points for fault-injection tests.
 
 ``WOMD_PREP_CRASH=<point>:<n>`` makes the process kill itself with SIGKILL the ``n``-th time
-(1-based, counted per process) it passes :func:`checkpoint` ``(point)``. Unset, a checkpoint
-costs one dictionary lookup.
+(1-based, counted per process) it passes :func:`checkpoint` ``(point)``;
+``WOMD_PREP_OSERROR=<point>:<n>:<ERRNO>`` (e.g. ``before_rename:2:ENOSPC``) raises that
+``OSError`` there instead, as a full disk or a read-only filesystem would. Unset, a
+checkpoint costs two dictionary lookups.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 from pathlib import Path
@@ -15,15 +18,19 @@ _counts: dict[str, int] = {}
 
 
 def checkpoint(point: str) -> None:
-    spec = os.environ.get("WOMD_PREP_CRASH")
-    if not spec:
-        return
-    name, _, nth = spec.partition(":")
-    if name != point:
+    crash, oserror = os.environ.get("WOMD_PREP_CRASH"), os.environ.get("WOMD_PREP_OSERROR")
+    if not crash and not oserror:
         return
     _counts[point] = _counts.get(point, 0) + 1
-    if _counts[point] == int(nth or 1):
-        os.kill(os.getpid(), signal.SIGKILL)
+    if crash:
+        name, _, nth = crash.partition(":")
+        if name == point and _counts[point] == int(nth or 1):
+            os.kill(os.getpid(), signal.SIGKILL)
+    if oserror:
+        name, nth, code = (oserror.split(":") + ["", ""])[:3]
+        if name == point and _counts[point] == int(nth or 1):
+            number = getattr(errno, code or "ENOSPC")
+            raise OSError(number, f"{os.strerror(number)} (injected at {point})")
 
 
 class InjectedFailure(RuntimeError):
