@@ -37,6 +37,7 @@ test: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 	$(BIN)/pytest
+	$(BIN)/pytest -m slow   # the crash-anywhere suite: 20 kill points, a minute or two
 
 bench: $(STAMP)
 	$(BIN)/python bench/read.py

@@ -27,7 +27,7 @@ def checkpoint(point: str) -> None:
         if name == point and _counts[point] == int(nth or 1):
             os.kill(os.getpid(), signal.SIGKILL)
     if oserror:
-        name, nth, code = (oserror.split(":") + ["", ""])[:3]
+        name, nth, code = ([*oserror.split(":"), "", ""])[:3]
         if name == point and _counts[point] == int(nth or 1):
             number = getattr(errno, code or "ENOSPC")
             raise OSError(number, f"{os.strerror(number)} (injected at {point})")
