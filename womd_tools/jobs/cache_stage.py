@@ -24,7 +24,6 @@ from womd_tools.errors import InputError
 from womd_tools.io.atomic import temporary_name, write_bytes_atomically
 from womd_tools.jobs import faults
 from womd_tools.jobs.config import PrepSettings
-from womd_tools.jobs.executors import run_tasks
 from womd_tools.jobs.manifest import (
     CODE_VERSION,
     InputIdentity,
@@ -129,12 +128,4 @@ def cache_tasks(settings: PrepSettings, shards: list[str]) -> tuple[list[CacheTa
 
 def cache_results(settings: PrepSettings, tasks: list[CacheTask]) -> list[ShardEntry]:
     write_layout(settings)
-    results = run_tasks(
-        run_cache_shard,
-        tasks,
-        settings.executor,
-        settings.workers,
-        address=settings.ray_address,
-        retries=settings.retries,
-    )
-    return list(results)
+    return list(settings.pool.run(run_cache_shard, tasks))

@@ -17,6 +17,7 @@ from typing import Any
 
 from womd_tools.errors import InputError, WomdError
 from womd_tools.io.fs import file_identity, list_tfrecords
+from womd_tools.jobs.executors import Executor
 from womd_tools.maps.context import MapConfig
 from womd_tools.maps.routes import RouteConfig
 from womd_tools.scenario.enums import ObjectType
@@ -85,6 +86,10 @@ class PrepSettings:
         fractions = list(self.split_fractions.values())
         if not fractions or min(fractions) < 0 or abs(sum(fractions) - 1.0) > 1e-9:
             raise ConfigError(f"split.fractions must be >= 0 and sum to 1, got {fractions}")
+
+    @property
+    def pool(self) -> Executor:
+        return Executor(self.executor, self.workers, self.ray_address, self.retries)
 
     def config_hash(self, stage: str) -> str:
         """What the stage's output content depends on; not where it runs or how it is shown."""

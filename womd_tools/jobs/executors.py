@@ -13,6 +13,7 @@ import multiprocessing
 import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from womd_tools.errors import MissingDependencyError
@@ -21,20 +22,23 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
-def run_tasks(
-    work: Callable[[T], R],
-    tasks: Sequence[T],
-    kind: str,
-    workers: int,
-    *,
-    address: str | None = None,
-    retries: int = 0,
-) -> Iterator[R]:
-    if kind == "ray" and tasks:
-        return _ray(work, tasks, workers, address, retries)
-    if kind == "process" and workers > 1 and len(tasks) > 1:
-        return _process_pool(work, tasks, workers)
-    return (work(task) for task in tasks)
+@dataclass(frozen=True, slots=True)
+class Executor:
+    """Where tasks run: ``sequential``, ``process`` (``workers`` processes) or ``ray``
+    (``address`` of a cluster, or a local instance of ``workers`` CPUs; ``retries``)."""
+
+    kind: str = "sequential"
+    workers: int = 1
+    address: str | None = None
+    retries: int = 0
+
+    def run(self, work: Callable[[T], R], tasks: Sequence[T]) -> Iterator[R]:
+        """``work(task)`` for every task; results in the order tasks complete."""
+        if self.kind == "ray" and tasks:
+            return _ray(work, tasks, self.workers, self.address, self.retries)
+        if self.kind == "process" and self.workers > 1 and len(tasks) > 1:
+            return _process_pool(work, tasks, self.workers)
+        return (work(task) for task in tasks)
 
 
 def _process_pool(work: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterator[R]:

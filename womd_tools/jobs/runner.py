@@ -14,7 +14,6 @@ from womd_tools.io.atomic import remove_temporaries
 from womd_tools.jobs.cache_stage import cache_results, cache_tasks
 from womd_tools.jobs.card_stage import write_card
 from womd_tools.jobs.config import PrepSettings, expand_inputs
-from womd_tools.jobs.executors import run_tasks
 from womd_tools.jobs.lock import OutputLock
 from womd_tools.jobs.manifest import InputIdentity, ShardEntry, read_entries
 from womd_tools.jobs.shard import SCENARIO_STAGES, ShardTask, run_shard, shard_key
@@ -119,15 +118,7 @@ def run_scenario_stages(
         total=len(tasks), desc=label, unit="shard", disable=not settings.progress, file=sys.stderr
     )
     with bar:
-        results = run_tasks(
-            run_shard,
-            tasks,
-            settings.executor,
-            settings.workers,
-            address=settings.ray_address,
-            retries=settings.retries,
-        )
-        for result in results:
+        for result in settings.pool.run(run_shard, tasks):
             for entry in result.entries:
                 summaries[entry.stage].add(entry, ran=True)
             first = summaries[stages[0]]

@@ -29,7 +29,7 @@ from womd_tools.errors import InputError
 from womd_tools.io import TFRecordWriter
 from womd_tools.io.atomic import temporary_name, write_bytes_atomically
 from womd_tools.jobs.config import ConfigError, compose_raw
-from womd_tools.jobs.executors import run_tasks
+from womd_tools.jobs.executors import Executor
 from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.roads import LAYOUTS
 from womd_tools.synth.traffic import Rules
@@ -53,6 +53,10 @@ class SynthSettings:
     workers: int
     ray_address: str | None = None
     retries: int = 0
+
+    @property
+    def pool(self) -> Executor:
+        return Executor(self.executor, self.workers, self.ray_address, self.retries)
 
     @property
     def num_shards(self) -> int:
@@ -192,15 +196,7 @@ def run_synth(settings: SynthSettings) -> Path:
     results: dict[Path, list[dict[str, Any]]] = {}
     bar = tqdm(total=n, desc="synth", unit="shard", disable=not settings.progress, file=sys.stderr)
     with bar:
-        finished = run_tasks(
-            write_shard,
-            jobs,
-            settings.executor,
-            settings.workers,
-            address=settings.ray_address,
-            retries=settings.retries,
-        )
-        for path, rows in finished:
+        for path, rows in settings.pool.run(write_shard, jobs):
             results[path] = rows
             bar.update(1)
     # Process pools finish in any order; the decisions table follows shard order.
