@@ -1,0 +1,1 @@
+"""Planning: cost learning (max-ent IRL) over the features of behaviour proposals."""

@@ -1,0 +1,133 @@
+"""Maximum-entropy IRL of a linear cost over proposal features.
+
+P(proposal m) = exp(-w . f_m) / sum over valid proposals; the loss is the negative log
+likelihood of the human (label) proposal. Optimiser as the paper: Adam, lr 1e-2 decayed by
+0.9 every 50 steps, weight decay 1e-2, batch 64, 500 steps. The features are computed once
+(against whatever predictions a variant uses) and cached, so IRL iterations never rerun a
+prediction network.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import DataLoader, TensorDataset
+
+from womd_tools.behaviour.features import FEATURE_NAMES
+
+
+class MaxEntIRL(L.LightningModule):
+    def __init__(
+        self,
+        num_features: int = len(FEATURE_NAMES),
+        lr: float = 1e-2,
+        weight_decay: float = 1e-2,
+        decay_every: int = 50,
+        decay: float = 0.9,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters()
+        self.weights = torch.nn.Parameter(torch.ones(num_features))
+
+    def logits(self, features: Tensor, valid: Tensor) -> Tensor:
+        """``(B, M)`` log-probabilities up to a constant; invalid proposals get -inf."""
+        cost = features @ self.weights
+        return (-cost).masked_fill(~valid, float("-inf"))
+
+    def _nll(self, batch: list[Tensor]) -> tuple[Tensor, Tensor]:
+        features, valid, label = batch
+        logits = self.logits(features, valid)
+        nll = torch.nn.functional.cross_entropy(logits, label)
+        accuracy = (logits.argmax(-1) == label).float().mean()
+        return nll, accuracy
+
+    def training_step(self, batch: list[Tensor], batch_idx: int) -> Tensor:
+        nll, accuracy = self._nll(batch)
+        size = int(batch[0].shape[0])
+        self.log("irl/nll", nll, batch_size=size, prog_bar=True)
+        self.log("irl/accuracy", accuracy, batch_size=size)
+        return nll
+
+    def configure_optimizers(self) -> Any:
+        h = self.hparams
+        optimizer = torch.optim.Adam(self.parameters(), lr=h["lr"], weight_decay=h["weight_decay"])
+        schedule = torch.optim.lr_scheduler.StepLR(optimizer, h["decay_every"], h["decay"])
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}
+
+
+def feature_loader(
+    features: np.ndarray, valid: np.ndarray, label: np.ndarray, batch_size: int = 64, seed: int = 0
+) -> DataLoader[tuple[Tensor, ...]]:
+    """Shuffled batches of ``(features (M, F), valid (M,), label)`` per decision."""
+    data = TensorDataset(
+        torch.as_tensor(features, dtype=torch.float32),
+        torch.as_tensor(valid, dtype=torch.bool),
+        torch.as_tensor(label, dtype=torch.long),
+    )
+    generator = torch.Generator().manual_seed(seed)
+    return DataLoader(data, batch_size=batch_size, shuffle=True, generator=generator)
+
+
+def fit_weights(
+    features: np.ndarray,
+    valid: np.ndarray,
+    label: np.ndarray,
+    *,
+    steps: int = 500,
+    batch_size: int = 64,
+    seed: int = 0,
+    weight_decay: float = 1e-2,
+) -> np.ndarray:
+    """Trains :class:`MaxEntIRL` for ``steps`` and returns the learned weights."""
+    L.seed_everything(seed, verbose=False)
+    module = MaxEntIRL(features.shape[-1], weight_decay=weight_decay)
+    trainer = L.Trainer(
+        max_steps=steps,
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        deterministic=True,
+    )
+    trainer.fit(module, feature_loader(features, valid, label, batch_size, seed))
+    learned: np.ndarray = module.weights.detach().numpy().copy()
+    return learned
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m cpbp.planning.irl WORLD``: IRL on a synthetic world's AV decisions,
+    learned against planted weights."""
+    import argparse
+    import json
+    from pathlib import Path
+
+    import polars as pl
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("world", type=Path, help="a womd-prep synth output folder")
+    parser.add_argument("--steps", type=int, default=500)
+    parser.add_argument("--weight-decay", type=float, default=1e-2)
+    args = parser.parse_args(argv)
+    table = pl.read_parquet(args.world / "av_decisions.parquet")
+    features = np.asarray(table.get_column("features").to_list(), dtype=np.float64)
+    valid = np.asarray(table.get_column("valid").to_list(), dtype=bool)
+    choice = table.get_column("choice").to_numpy()
+    planted = json.loads((args.world / "world.json").read_text())["planted_weights"]
+    learned = fit_weights(features, valid, choice, steps=args.steps, weight_decay=args.weight_decay)
+    w = np.array([planted[n] for n in FEATURE_NAMES])
+    cosine = float(learned @ w / (np.linalg.norm(learned) * np.linalg.norm(w)))
+    print(f"{len(choice)} AV decisions of {args.world}")
+    print(f"{'feature':26s} {'planted':>8s} {'learned':>8s}")
+    for name, a, b in zip(FEATURE_NAMES, w, learned, strict=True):
+        print(f"{name:26s} {a:8.2f} {b:8.2f}")
+    print(f"cosine similarity {cosine:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
