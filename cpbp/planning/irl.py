@@ -1,4 +1,5 @@
-"""Maximum-entropy IRL of a linear cost over proposal features.
+"""Maximum-entropy IRL of a linear cost over proposal features (and the max-margin variant
+the paper compares with: the human proposal cheaper than any other by a margin).
 
 P(proposal m) = exp(-w . f_m) / sum over valid proposals; the loss is the negative log
 likelihood of the human (label) proposal. Optimiser as the paper: Adam, lr 1e-2 decayed by
@@ -28,6 +29,7 @@ class MaxEntIRL(L.LightningModule):
         weight_decay: float = 1e-2,
         decay_every: int = 50,
         decay: float = 0.9,
+        objective: str = "maxent",
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -41,7 +43,15 @@ class MaxEntIRL(L.LightningModule):
     def _nll(self, batch: list[Tensor]) -> tuple[Tensor, Tensor]:
         features, valid, label = batch
         logits = self.logits(features, valid)
-        nll = torch.nn.functional.cross_entropy(logits, label)
+        if self.hparams["objective"] == "maxmargin":
+            # The human proposal must be cheaper than every other valid one by a margin of 1.
+            chosen = logits.gather(1, label[:, None])
+            others = logits.masked_fill(
+                torch.nn.functional.one_hot(label, logits.shape[1]).bool(), float("-inf")
+            )
+            nll = torch.relu(1.0 + others.max(dim=1).values - chosen[:, 0]).mean()
+        else:
+            nll = torch.nn.functional.cross_entropy(logits, label)
         accuracy = (logits.argmax(-1) == label).float().mean()
         return nll, accuracy
 
@@ -81,10 +91,11 @@ def fit_weights(
     batch_size: int = 64,
     seed: int = 0,
     weight_decay: float = 1e-2,
+    objective: str = "maxent",
 ) -> np.ndarray:
-    """Trains :class:`MaxEntIRL` for ``steps`` and returns the learned weights."""
+    """Trains :class:`MaxEntIRL` (or its max-margin variant) for ``steps``; returns w."""
     L.seed_everything(seed, verbose=False)
-    module = MaxEntIRL(features.shape[-1], weight_decay=weight_decay)
+    module = MaxEntIRL(features.shape[-1], weight_decay=weight_decay, objective=objective)
     trainer = L.Trainer(
         max_steps=steps,
         accelerator="cpu",
