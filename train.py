@@ -1,4 +1,5 @@
-"""Train a cpbp network: ``python train.py model=cmp fusion=early`` (see conf/train.yaml)."""
+"""Train a cpbp model: ``python train.py model=cmp fusion=early`` or ``python train.py
+model=irl prediction=cmp prediction.checkpoint=CKPT cost=maxent`` (see conf/train.yaml)."""
 
 from pathlib import Path
 
@@ -9,9 +10,13 @@ from omegaconf import DictConfig
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    from cpbp.training.run import train
+    from cpbp.training.run import train, train_irl
 
-    train(cfg, Path(HydraConfig.get().runtime.output_dir))
+    output_dir = Path(HydraConfig.get().runtime.output_dir)
+    if cfg.model.name == "irl":
+        train_irl(cfg, output_dir)
+    else:
+        train(cfg, output_dir)
 
 
 if __name__ == "__main__":

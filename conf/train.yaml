@@ -1,4 +1,5 @@
 # python train.py model=cmp fusion=early [experiment=smoke] [trainer=gpu] [key=value...]
+# python train.py model=irl prediction=cmp prediction.checkpoint=CKPT cost=maxent
 defaults:
   - _self_
   - data: synth_small
@@ -6,6 +7,8 @@ defaults:
   - fusion: early
   - trainer: cpu
   - logger: default
+  - optional prediction: null   # model=irl: cmp | noncond | ctrv | oracle
+  - optional cost: null         # model=irl: maxent | maxmargin | manual
   - optional experiment: null
   - optional debug: null
 

@@ -30,7 +30,9 @@ import numpy as np
 
 from cpbp.data.cache import CacheSplit, cache_dir
 from cpbp.planning.irl import fit_weights
+from cpbp.planning.pictures import draw_plan
 from cpbp.planning.pipeline import labels, predictions, proposal_features, proposals
+from cpbp.planning.planner import Planner
 from cpbp.training.cmp_module import CMPModule
 from womd_tools.behaviour.features import FEATURE_NAMES, maxent_probabilities
 
@@ -94,6 +96,34 @@ def _bars(path: Path, title: str, rows: list[tuple[str, dict[str, float]]]) -> N
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _pictures(out, test, rows, learned, networks) -> list[str]:
+    """Scored proposals of a few test windows under the max-ent cost (Fig. 7)."""
+    kind = "cmp" if "maxent/cmp" in learned else "oracle"
+    checkpoint = networks.get(kind)
+    net = (
+        CMPModule.load_from_checkpoint(checkpoint, map_location="cpu", weights_only=True).net.eval()
+        if checkpoint is not None
+        else None
+    )
+    planner = Planner(learned[f"maxent/{kind}"], net, kind)
+    lines = []
+    for i in rows.tolist():
+        window = test.batch([i])
+        plan = planner.plan(window)
+        predicted = predictions(window, plan.proposals, kind, net).xy[0, plan.choice]
+        name = f"proposals_{i}.png"
+        draw_plan(
+            window,
+            plan,
+            predicted,
+            out / name,
+            f"test window {i}: {kind} predictions, "
+            f"max-ent cost; chosen p = {plan.probabilities[plan.choice]:.2f}",
+        )
+        lines += [f"![test window {i}]({name})", ""]
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -166,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         f"| {name} | " + " | ".join(f"{v:.2f}" for v in w) + " |" for name, w in learned.items()
     ]
     lines += ["", "![by prediction](by_prediction.png)", "", "![by cost](by_cost.png)", ""]
+    lines += _pictures(args.out, test, test_rows[:3], learned, networks)
     (args.out / "planning.md").write_text("\n".join(lines))
     _bars(
         args.out / "by_prediction.png",

@@ -75,3 +75,67 @@ def train(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
             metrics.update({k: float(v) for k, v in result.items()})
     print(OmegaConf.to_yaml(OmegaConf.create({"metrics": metrics, "output": str(output_dir)})))
     return metrics
+
+
+def train_irl(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
+    """Features of the train split's ``irl_eligible`` windows against ``prediction``'s
+    futures (computed once), the cost weights by ``cost``, and the planning metrics on the
+    test split; writes ``weights.json`` and ``metrics.json`` to the run folder."""
+    import json
+
+    import numpy as np
+
+    from cpbp.data.cache import CacheSplit
+    from cpbp.planning.evaluate import metrics, scored_windows
+    from cpbp.planning.irl import fit_weights
+    from womd_tools.behaviour.features import FEATURE_NAMES
+
+    ensure_cache(cfg.data)
+    if cfg.get("prediction") is None or cfg.get("cost") is None:
+        raise SystemExit(
+            "model=irl needs prediction=cmp|noncond|ctrv|oracle and cost=maxent|maxmargin|manual"
+        )
+    folder = cache_dir(Path(cfg.data.root), cfg.data.config_hash)
+    train_split, test_split = CacheSplit(folder, "train"), CacheSplit(folder, "test")
+    eligible = np.flatnonzero(
+        train_split.batch(np.arange(len(train_split)))["irl_eligible"].numpy()
+    )
+    rows = eligible[: cfg.model.max_windows]
+    network = None
+    if cfg.prediction.checkpoint:
+        network = CMPModule.load_from_checkpoint(
+            cfg.prediction.checkpoint, map_location="cpu", weights_only=True
+        ).net.eval()
+    fit = scored_windows(train_split, rows, cfg.prediction.name, network)
+    if cfg.cost.name == "manual":
+        weights = np.ones(len(FEATURE_NAMES))
+    else:
+        weights = fit_weights(
+            fit["features"],
+            fit["valid"],
+            fit["label"],
+            steps=cfg.model.steps,
+            batch_size=cfg.model.batch_size,
+            weight_decay=cfg.model.weight_decay,
+            objective=cfg.cost.name,
+            seed=cfg.seed,
+        )
+    test_rows = np.arange(min(len(test_split), cfg.model.max_windows))
+    result = metrics(weights, scored_windows(test_split, test_rows, cfg.prediction.name, network))
+    output_dir.mkdir(parents=True, exist_ok=True)
+    (output_dir / "weights.json").write_text(
+        json.dumps(dict(zip(FEATURE_NAMES, weights.tolist(), strict=True)), indent=1)
+    )
+    (output_dir / "metrics.json").write_text(json.dumps(result, indent=1))
+    print(
+        OmegaConf.to_yaml(
+            OmegaConf.create(
+                {
+                    "weights": dict(zip(FEATURE_NAMES, weights.tolist(), strict=True)),
+                    "test": result,
+                    "output": str(output_dir),
+                }
+            )
+        )
+    )
+    return result

@@ -63,3 +63,35 @@ def test_the_evaluation_writes_its_report(synth_cache, tmp_path):
     assert "| ctrv | manual |" in report
     assert (out / "by_prediction.png").is_file()
     assert (out / "by_cost.png").is_file()
+
+
+@pytest.mark.parametrize(("prediction", "cost"), [("oracle", "maxent"), ("ctrv", "maxmargin")])
+def test_train_py_model_irl_learns_weights_and_reports_metrics(
+    synth_cache, tmp_path, prediction, cost
+):
+    import json
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from cpbp.training.run import train_irl
+
+    conf = Path(__file__).resolve().parents[3] / "conf"
+    with initialize_config_dir(str(conf), version_base="1.3"):
+        cfg = compose(
+            "train",
+            overrides=[
+                "model=irl",
+                f"prediction={prediction}",
+                f"cost={cost}",
+                f"data.root={synth_cache}",
+                "data.prepare=null",
+                "model.steps=50",
+            ],
+        )
+    result = train_irl(cfg, tmp_path)
+    weights = json.loads((tmp_path / "weights.json").read_text())
+    assert len(weights) == 7
+    assert all(np.isfinite(v) for v in weights.values())
+    assert 0.0 <= result["top3_accuracy"] <= 1.0
+    assert json.loads((tmp_path / "metrics.json").read_text()) == result

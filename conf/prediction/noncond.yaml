@@ -1,0 +1,3 @@
+# The noncond CMP network's predictions under each proposal.
+name: noncond
+checkpoint: ???     # a CMP checkpoint trained with fusion=none

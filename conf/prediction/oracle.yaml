@@ -1,0 +1,3 @@
+# The logged futures (an upper bound).
+name: oracle
+checkpoint: null

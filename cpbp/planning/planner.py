@@ -1,0 +1,55 @@
+"""The planner: ``plan(window) -> proposals, probabilities, choice``.
+
+Proposals from the Frenet generator along the AV reference route, the other agents'
+futures under every proposal from one batched CMP pass (the scene encoded once), the seven
+features, and P ∝ exp(-w.f) with learned weights; the choice is the most probable proposal.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from cpbp.models.cmp import CMP
+from cpbp.planning.pipeline import predictions, proposal_features, proposals
+from womd_tools.behaviour.features import maxent_probabilities
+from womd_tools.behaviour.frenet import ProposalConfig, Proposals
+
+
+@dataclass
+class Plan:
+    proposals: Proposals  # (1, M, T) of the window
+    probabilities: np.ndarray  # (M,)
+    choice: int
+    features: np.ndarray  # (M, 7)
+    seconds: dict[str, float]  # time spent per step
+
+
+class Planner:
+    def __init__(
+        self,
+        weights: np.ndarray,
+        network: CMP | None = None,
+        prediction: str = "cmp",
+        proposal_config: ProposalConfig | None = None,
+    ) -> None:
+        self.weights, self.network, self.prediction = weights, network, prediction
+        self.proposal_config = proposal_config or ProposalConfig()
+
+    def plan(self, window: dict[str, torch.Tensor]) -> Plan:
+        """``window``: one window of the cache (a batch of one)."""
+        seconds = {}
+        start = time.perf_counter()
+        plans = proposals(window, self.proposal_config)
+        seconds["proposals"] = time.perf_counter() - start
+        start = time.perf_counter()
+        predicted = predictions(window, plans, self.prediction, self.network)
+        seconds["predictions"] = time.perf_counter() - start
+        start = time.perf_counter()
+        feats = proposal_features(window, plans, predicted)[0]
+        probabilities = maxent_probabilities(feats @ self.weights, plans.valid[0])
+        seconds["features and cost"] = time.perf_counter() - start
+        return Plan(plans, probabilities, int(np.argmax(probabilities)), feats, seconds)
