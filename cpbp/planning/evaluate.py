@@ -13,7 +13,8 @@ Definitions (per test window; the human trajectory is the AV's logged future):
 - *lane-intention accuracy*: the most probable proposal has the label's lateral choice
   (keep, left, right).
 
-Costs: ``maxent`` and ``maxmargin`` weights learned on the cache's train windows that are
+Baseline: IDM + MOBIL (``cpbp/planning/baselines.py``), ranking proposals by its lane and
+speed. Costs: ``maxent`` and ``maxmargin`` weights learned on the cache's train windows that are
 ``irl_eligible``, features computed against the same prediction model; ``manual``: all
 weights 1. Predictions: ``cmp`` (conditional, early fusion checkpoint), ``noncond``
 (``fusion=none`` checkpoint), ``ctrv``, ``oracle`` (the logged futures).
@@ -29,6 +30,7 @@ import matplotlib
 import numpy as np
 
 from cpbp.data.cache import CacheSplit, cache_dir
+from cpbp.planning.baselines import idm_mobil_scores
 from cpbp.planning.irl import fit_weights
 from cpbp.planning.pictures import draw_plan
 from cpbp.planning.pipeline import labels, predictions, proposal_features, proposals
@@ -44,7 +46,7 @@ METRICS = ("top3_min_fde", "top3_accuracy", "speed_accuracy", "lane_accuracy")
 
 def scored_windows(split: CacheSplit, rows: np.ndarray, kind: str, network, batch_size: int = 32):
     """Features ``(W, M, 7)``, validity, labels, and the proposals' end points / intentions."""
-    feats, valid, label, ends, speed, lateral, human = [], [], [], [], [], [], []
+    feats, valid, label, ends, speed, lateral, human, idm = [], [], [], [], [], [], [], []
     for start in range(0, len(rows), batch_size):
         batch = split.batch(rows[start : start + batch_size])
         plans = proposals(batch)
@@ -55,6 +57,7 @@ def scored_windows(split: CacheSplit, rows: np.ndarray, kind: str, network, batc
         speed.append(plans.target_speed)
         lateral.append(np.broadcast_to(plans.lateral, plans.valid.shape))
         human.append(batch["plan_target"].numpy()[:, -1, :2])
+        idm.append(idm_mobil_scores(batch, plans))
     return {
         k: np.concatenate(v)
         for k, v in {
@@ -65,12 +68,17 @@ def scored_windows(split: CacheSplit, rows: np.ndarray, kind: str, network, batc
             "speed": speed,
             "lateral": lateral,
             "human": human,
+            "idm_mobil": idm,
         }.items()
     }
 
 
 def metrics(weights: np.ndarray, data: dict[str, np.ndarray]) -> dict[str, float]:
-    p = maxent_probabilities(data["features"] @ weights, data["valid"])
+    return ranking_metrics(maxent_probabilities(data["features"] @ weights, data["valid"]), data)
+
+
+def ranking_metrics(p: np.ndarray, data: dict[str, np.ndarray]) -> dict[str, float]:
+    """The metrics of any ranking ``p`` ``(W, M)`` (higher first)."""
     top3 = np.argsort(-p, axis=1)[:, :3]
     w = np.arange(len(p))[:, None]
     fde = np.linalg.norm(data["ends"][w, top3] - data["human"][:, None], axis=-1).min(axis=1)
@@ -170,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
                 timings[f"IRL, 500 steps ({cost}, {kind})"] = (time.perf_counter() - start) * 1000
             learned[f"{cost}/{kind}"] = weights
             results[(kind, cost)] = metrics(weights, evaluate)
+        if kind == "oracle":  # the model-based baseline sees current states only
+            results[("(none)", "IDM + MOBIL")] = ranking_metrics(evaluate["idm_mobil"], evaluate)
     args.out.mkdir(parents=True, exist_ok=True)
     lines = [
         f"# Planning evaluation: {args.data}",

@@ -61,6 +61,7 @@ def test_the_evaluation_writes_its_report(synth_cache, tmp_path):
     report = (out / "planning.md").read_text()
     assert "| oracle | maxent |" in report
     assert "| ctrv | manual |" in report
+    assert "| (none) | IDM + MOBIL |" in report
     assert (out / "by_prediction.png").is_file()
     assert (out / "by_cost.png").is_file()
 
@@ -95,3 +96,15 @@ def test_train_py_model_irl_learns_weights_and_reports_metrics(
     assert all(np.isfinite(v) for v in weights.values())
     assert 0.0 <= result["top3_accuracy"] <= 1.0
     assert json.loads((tmp_path / "metrics.json").read_text()) == result
+
+
+def test_idm_mobil_ranks_valid_proposals_and_changes_lane_only_for_a_gain(batch):
+    from cpbp.planning.baselines import idm_mobil_scores
+
+    plans = proposals(batch)
+    scores = idm_mobil_scores(batch, plans)
+    best = scores.argmax(axis=1)
+    assert plans.valid[np.arange(len(best)), best].all()
+    # With an impossible threshold it never leaves its lane.
+    keep = idm_mobil_scores(batch, plans, threshold=1e9).argmax(axis=1)
+    assert (np.asarray(plans.lateral)[keep] == 0).all()

@@ -1,0 +1,83 @@
+"""Model-based baseline: IDM for the speed, MOBIL for the lane, as a ranking of proposals.
+
+IDM (desired speed = the route's limit, 1.5 s headway, 2 m gap, 1.5 / 2.0 m/s^2) is rolled
+for the 5 s horizon behind the leader in each lane (the nearest agent ahead whose lateral
+offset in the AV frame is within 1.8 m of the lane's centre, moving at its current speed).
+MOBIL changes lane when the target lane's IDM speed after the horizon beats the current
+lane's by ``threshold`` and the agent behind in that lane would not have to brake harder
+than ``safe_decel``. Proposals are ranked by lane choice first, then by how close their
+target speed is to IDM's speed after the horizon.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from womd_tools.behaviour.frenet import Proposals
+
+LANE_OFFSET = 3.7
+
+
+def _idm_rollout(
+    v: np.ndarray,
+    gap: np.ndarray,
+    v_lead: np.ndarray,
+    limit: np.ndarray,
+    steps: int = 50,
+    dt: float = 0.1,
+) -> np.ndarray:
+    """Speed after ``steps`` of IDM behind a leader at constant speed; ``(B,)`` arrays."""
+    a_max, b_comf, headway, s0 = 1.5, 2.0, 1.5, 2.0
+    v, gap = v.copy(), gap.copy()
+    for _ in range(steps):
+        star = s0 + np.maximum(v * headway + v * (v - v_lead) / (2 * np.sqrt(a_max * b_comf)), 0)
+        accel = a_max * (1 - (v / np.maximum(limit, 0.5)) ** 4 - (star / np.maximum(gap, 0.5)) ** 2)
+        accel = np.clip(accel, -8.0, a_max)
+        v = np.maximum(v + accel * dt, 0.0)
+        gap = gap + (v_lead - v) * dt
+    return v
+
+
+def idm_mobil_scores(
+    batch: dict[str, torch.Tensor],
+    plans: Proposals,
+    threshold: float = 1.0,
+    safe_decel: float = 3.0,
+) -> np.ndarray:
+    """``(B, M)`` scores (higher = preferred) that rank proposals as IDM + MOBIL would."""
+    history = batch["agent_history"].numpy().astype(np.float64)
+    alive = batch["agent_valid"].numpy() & batch["agent_history_valid"].numpy()[:, :, -1]
+    x, y = history[:, 1:, -1, 0], history[:, 1:, -1, 1]
+    speed = np.hypot(history[:, 1:, -1, 3], history[:, 1:, -1, 4])
+    length = batch["agent_size"].numpy()[:, :, 0].astype(np.float64)
+    v = np.hypot(history[:, 0, -1, 3], history[:, 0, -1, 4])
+    limit = plans.target_speed.max(axis=1)
+    final = {}
+    allowed = {0: np.ones(len(v), bool), 1: plans.valid[:, 10], 2: plans.valid[:, 20]}
+    for lane, offset in ((0, 0.0), (1, LANE_OFFSET), (2, -LANE_OFFSET)):
+        in_lane = alive[:, 1:] & (np.abs(y - offset) < 1.8)
+        ahead = np.where(in_lane & (x > 0), x - (length[:, 1:] + length[:, :1]) / 2, np.inf)
+        lead = np.argmin(ahead, axis=1)
+        gap = ahead[np.arange(len(v)), lead]
+        v_lead = np.where(np.isfinite(gap), speed[np.arange(len(v)), lead], limit)
+        gap = np.where(np.isfinite(gap), gap, 1e3)
+        final[lane] = _idm_rollout(v, gap, v_lead, limit)
+        if lane:
+            behind = np.where(in_lane & (x <= 0), -x - (length[:, 1:] + length[:, :1]) / 2, np.inf)
+            follower = np.argmin(behind, axis=1)
+            back_gap = behind[np.arange(len(v)), follower]
+            v_f = speed[np.arange(len(v)), follower]
+            star = 2.0 + np.maximum(v_f * 1.5 + v_f * (v_f - v) / (2 * np.sqrt(3.0)), 0)
+            brake = 1.5 * (1 - (star / np.maximum(back_gap, 0.5)) ** 2)
+            allowed[lane] = allowed[lane] & ((brake > -safe_decel) | ~np.isfinite(back_gap))
+    gain_left = np.where(allowed[1], final[1] - final[0], -np.inf)
+    gain_right = np.where(allowed[2], final[2] - final[0], -np.inf)
+    lane = np.where(
+        np.maximum(gain_left, gain_right) > threshold, np.where(gain_left >= gain_right, 1, 2), 0
+    )
+    target = np.choose(lane, [final[0], final[1], final[2]])
+    lateral = np.broadcast_to(plans.lateral, plans.valid.shape)
+    scores = -np.abs(plans.target_speed - target[:, None]) - 100.0 * (lateral != lane[:, None])
+    scores: np.ndarray = np.where(plans.valid, scores, -np.inf)
+    return scores
