@@ -20,13 +20,17 @@ $(STAMP): pyproject.toml Makefile
 	touch $(STAMP)
 
 # The main job: a small synthetic world through every stage, a smoke training of the CMP
-# network on it and its evaluation, and the real WOMD samples through every stage where
+# network on it and its evaluation, IRL of the cost and the planning report, and the real WOMD samples through every stage where
 # they are present.
 demo: $(STAMP)
 	$(BIN)/womd-prep job=synth_small
 	$(BIN)/python train.py experiment=smoke fusion=early hydra.run.dir=outputs/train/demo
 	$(BIN)/python -m cpbp.evaluate --data outputs/synth_small --out outputs/eval/demo \
 		outputs/train/demo/checkpoints/last.ckpt
+	$(BIN)/python train.py model=irl prediction=cmp cost=maxent hydra.run.dir=outputs/train/demo_irl \
+		prediction.checkpoint=outputs/train/demo/checkpoints/last.ckpt
+	$(BIN)/python -m cpbp.planning.evaluate --data outputs/synth_small --out outputs/planning/demo \
+		--cmp outputs/train/demo/checkpoints/last.ckpt --max-windows 60
 	@if [ -f $(SAMPLES)/motion_data_one_scenario.tfrecord ]; then \
 		$(BIN)/womd-prep inspect $(SAMPLES)/motion_data_one_scenario.tfrecord $(SAMPLES)/motion_data_one_example.tfrecord && \
 		WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample; \
@@ -44,6 +48,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/prep.py
 	$(BIN)/python bench/synth.py
 	$(BIN)/python bench/cmp.py
+	$(BIN)/python bench/plan.py --data outputs/synth_small --cmp outputs/train/demo/checkpoints/last.ckpt
 
 clean:
 	rm -rf $(VENV)

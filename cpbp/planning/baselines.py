@@ -1,4 +1,10 @@
-"""Model-based baseline: IDM for the speed, MOBIL for the lane, as a ranking of proposals.
+"""Baselines that rank the same proposals: model-based IDM + MOBIL, and two learned ones.
+
+The NN classifier scores each proposal with an MLP over its features, target speed,
+lateral choice and end point (cross-entropy against the label); the NN regressor predicts
+the label's target speed and lateral choice from the window's keep-lane features and
+speed grid. Both stand in for the paper's CMP-backbone heads, on the same inputs the cost
+sees. IDM + MOBIL:
 
 IDM (desired speed = the route's limit, 1.5 s headway, 2 m gap, 1.5 / 2.0 m/s^2) is rolled
 for the 5 s horizon behind the leader in each lane (the nearest agent ahead whose lateral
@@ -80,4 +86,89 @@ def idm_mobil_scores(
     lateral = np.broadcast_to(plans.lateral, plans.valid.shape)
     scores = -np.abs(plans.target_speed - target[:, None]) - 100.0 * (lateral != lane[:, None])
     scores: np.ndarray = np.where(plans.valid, scores, -np.inf)
+    return scores
+
+
+def _proposal_inputs(data: dict[str, np.ndarray]) -> np.ndarray:
+    """Per proposal: its seven features, target speed, lateral one-hot, end point."""
+    lateral = np.eye(3)[data["lateral"]]
+    return np.concatenate(
+        [data["features"], data["speed"][..., None] / 10.0, lateral, data["ends"] / 50.0], axis=-1
+    )
+
+
+def _window_inputs(data: dict[str, np.ndarray]) -> np.ndarray:
+    """Per window: what the regressor sees (the keep-lane proposals' features and the
+    speed grid), flattened."""
+    keep = data["lateral"][0] == 0
+    count = data["features"].shape[0]
+    return np.concatenate(
+        [
+            data["features"][:, keep].reshape(count, -1),
+            data["speed"][:, keep] / 10.0,
+            data["valid"][:, 10:11],
+            data["valid"][:, 20:21],
+        ],
+        axis=1,
+    )
+
+
+def train_classifier(
+    data: dict[str, np.ndarray], steps: int = 500, seed: int = 0
+) -> torch.nn.Module:
+    """NN classifier: an MLP scores every proposal; cross-entropy against the label."""
+    torch.manual_seed(seed)
+    x = torch.as_tensor(_proposal_inputs(data), dtype=torch.float32)
+    valid = torch.as_tensor(data["valid"])
+    label = torch.as_tensor(data["label"], dtype=torch.long)
+    net = torch.nn.Sequential(
+        torch.nn.Linear(x.shape[-1], 64), torch.nn.ReLU(), torch.nn.Linear(64, 1)
+    )
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-2, weight_decay=1e-4)
+    for _ in range(steps):
+        logits = net(x)[..., 0].masked_fill(~valid, float("-inf"))
+        loss = torch.nn.functional.cross_entropy(logits, label)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return net.eval()
+
+
+def classifier_scores(net: torch.nn.Module, data: dict[str, np.ndarray]) -> np.ndarray:
+    with torch.no_grad():
+        x = torch.as_tensor(_proposal_inputs(data), dtype=torch.float32)
+        scores: np.ndarray = net(x)[..., 0].numpy()
+    return np.where(data["valid"], scores, -np.inf)
+
+
+def train_regressor(data: dict[str, np.ndarray], steps: int = 500, seed: int = 0):
+    """NN regressor: an MLP predicts the label's target speed (regression) and lateral
+    choice (classification) from the window; proposals are ranked by lateral, then speed."""
+    torch.manual_seed(seed)
+    x = torch.as_tensor(_window_inputs(data), dtype=torch.float32)
+    rows = np.arange(len(data["label"]))
+    speed = torch.as_tensor(data["speed"][rows, data["label"]] / 10.0, dtype=torch.float32)
+    lateral = torch.as_tensor(data["lateral"][rows, data["label"]], dtype=torch.long)
+    net = torch.nn.Sequential(
+        torch.nn.Linear(x.shape[-1], 64), torch.nn.ReLU(), torch.nn.Linear(64, 4)
+    )
+    optimizer = torch.optim.Adam(net.parameters(), lr=1e-2, weight_decay=1e-4)
+    for _ in range(steps):
+        out = net(x)
+        loss = torch.nn.functional.mse_loss(out[:, 0], speed) + torch.nn.functional.cross_entropy(
+            out[:, 1:], lateral
+        )
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    return net.eval()
+
+
+def regressor_scores(net: torch.nn.Module, data: dict[str, np.ndarray]) -> np.ndarray:
+    with torch.no_grad():
+        out = net(torch.as_tensor(_window_inputs(data), dtype=torch.float32)).numpy()
+    speed = out[:, 0] * 10.0
+    lateral = out[:, 1:].argmax(axis=1)
+    scores = -np.abs(data["speed"] - speed[:, None]) - 100.0 * (data["lateral"] != lateral[:, None])
+    scores: np.ndarray = np.where(data["valid"], scores, -np.inf)
     return scores

@@ -30,7 +30,13 @@ import matplotlib
 import numpy as np
 
 from cpbp.data.cache import CacheSplit, cache_dir
-from cpbp.planning.baselines import idm_mobil_scores
+from cpbp.planning.baselines import (
+    classifier_scores,
+    idm_mobil_scores,
+    regressor_scores,
+    train_classifier,
+    train_regressor,
+)
 from cpbp.planning.irl import fit_weights
 from cpbp.planning.pictures import draw_plan
 from cpbp.planning.pipeline import labels, predictions, proposal_features, proposals
@@ -180,6 +186,15 @@ def main(argv: list[str] | None = None) -> int:
             results[(kind, cost)] = metrics(weights, evaluate)
         if kind == "oracle":  # the model-based baseline sees current states only
             results[("(none)", "IDM + MOBIL")] = ranking_metrics(evaluate["idm_mobil"], evaluate)
+        if kind == "cmp" or (kind == "oracle" and args.cmp is None):
+            classifier = train_classifier(fit)
+            results[(kind, "NN classifier")] = ranking_metrics(
+                classifier_scores(classifier, evaluate), evaluate
+            )
+            regressor = train_regressor(fit)
+            results[(kind, "NN regressor")] = ranking_metrics(
+                regressor_scores(regressor, evaluate), evaluate
+            )
     args.out.mkdir(parents=True, exist_ok=True)
     lines = [
         f"# Planning evaluation: {args.data}",

@@ -137,6 +137,11 @@ def main(argv: list[str] | None = None) -> int:
     for name, a, b in zip(FEATURE_NAMES, w, learned, strict=True):
         print(f"{name:26s} {a:8.2f} {b:8.2f}")
     print(f"cosine similarity {cosine:.3f}")
+    for name, weights in (("planted", w), ("learned", learned)):
+        cost = np.where(valid, features @ weights, np.inf)
+        top3 = np.argsort(cost, axis=1)[:, :3]
+        hit = (top3 == choice[:, None]).any(axis=1).mean()
+        print(f"top-3 accuracy of the AV's choices under the {name} weights: {100 * hit:.1f} %")
     return 0
 
 

@@ -62,6 +62,8 @@ def test_the_evaluation_writes_its_report(synth_cache, tmp_path):
     assert "| oracle | maxent |" in report
     assert "| ctrv | manual |" in report
     assert "| (none) | IDM + MOBIL |" in report
+    assert "| oracle | NN classifier |" in report
+    assert "| oracle | NN regressor |" in report
     assert (out / "by_prediction.png").is_file()
     assert (out / "by_cost.png").is_file()
 
