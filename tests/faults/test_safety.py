@@ -28,7 +28,7 @@ def test_no_pickle_anywhere_in_data_paths():
         assert not re.search(r"^\s*(import pickle|from pickle|import cloudpickle)", text, re.M), (
             path
         )
-        assert "allow_pickle=True" not in text, path
+        assert not re.search(r"allow_pickle\s*=\s*True", text), path
         for call in re.findall(r"np\.load\([^)]*\)", text):
             assert "allow_pickle=False" in call, (path, call)
 
