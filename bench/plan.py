@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cpbp.data.cache import CacheSplit, cache_dir
 from cpbp.planning.irl import MaxEntIRL
 from cpbp.planning.planner import Planner
-from cpbp.training.cmp_module import CMPModule
+from cpbp.training.cmp_module import load_network
 
 
 def main() -> None:
@@ -51,7 +51,7 @@ def main() -> None:
         times.append(time.perf_counter() - start)
     irl_ms = 1000 * float(np.median(times))
 
-    net = CMPModule.load_from_checkpoint(args.cmp, map_location="cpu", weights_only=True).net.eval()
+    net = load_network(args.cmp)
     planner = Planner(np.ones(7), net)
     split = CacheSplit(cache_dir(args.data), "test")
     steps, parts = [], {}

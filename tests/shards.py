@@ -27,3 +27,27 @@ def write_shards(
                 writer.write(message.SerializeToString())
         paths.append(path)
     return paths
+
+
+def table_hashes(
+    out: Path, tables: tuple[str, ...] = ("windows", "maps"), *, ignore_source: bool = False
+) -> tuple[str, ...]:
+    """Content hashes of an output's tables, keyed by window; with ``ignore_source``,
+    without the input path the windows name (runs on copied inputs)."""
+    from womd_tools.tables.content import content_hash, read_table
+
+    read = [read_table(out, t) for t in tables]
+    if ignore_source:
+        read = [t.drop_columns([c for c in ("source_path",) if c in t.column_names]) for t in read]
+    return tuple(content_hash(t, ["scenario_id", "window_index"]) for t in read)
+
+
+def cache_arrays(out: Path) -> dict[str, tuple[tuple[int, ...], str, bytes]]:
+    """Every cache array of an output: shape, dtype and bytes, by path under ``out``."""
+    import numpy as np
+
+    arrays = {}
+    for path in sorted((out / "cache").rglob("*.npy")):
+        array = np.load(path, allow_pickle=False)
+        arrays[path.relative_to(out).as_posix()] = (array.shape, array.dtype.str, array.tobytes())
+    return arrays

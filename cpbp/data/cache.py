@@ -96,6 +96,13 @@ class CacheSplit:
         shard = np.searchsorted(self.offsets, index, side="right") - 1
         return shard, index - self.offsets[shard]
 
+    def array(self, name: str) -> np.ndarray:
+        """One array of every window of the split (only that array is read)."""
+        if not self.shards:
+            info = self.layout[name]
+            return np.zeros((0, *info.shape), info.dtype)
+        return np.concatenate([shard[name] for shard in self.shards])
+
     def window(self, i: int) -> dict[str, torch.Tensor]:
         """Window ``i`` as tensors that share memory with the mapped files (no copy)."""
         shard, row = self._locate(np.asarray([i]))

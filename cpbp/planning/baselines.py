@@ -20,9 +20,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from cpbp.planning.pipeline import LANE_OFFSET_M as LANE_OFFSET
 from womd_tools.behaviour.frenet import Proposals
-
-LANE_OFFSET = 3.7
 
 
 def _idm_rollout(

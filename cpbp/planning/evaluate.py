@@ -30,6 +30,7 @@ import matplotlib
 import numpy as np
 
 from cpbp.data.cache import CacheSplit, cache_dir
+from cpbp.models.cmp import CMP
 from cpbp.planning.baselines import (
     classifier_scores,
     idm_mobil_scores,
@@ -41,7 +42,7 @@ from cpbp.planning.irl import fit_weights
 from cpbp.planning.pictures import draw_plan
 from cpbp.planning.pipeline import labels, predictions, proposal_features, proposals
 from cpbp.planning.planner import Planner
-from cpbp.training.cmp_module import CMPModule
+from cpbp.training.cmp_module import load_network
 from womd_tools.behaviour.features import FEATURE_NAMES, maxent_probabilities
 
 matplotlib.use("Agg")
@@ -115,12 +116,7 @@ def _bars(path: Path, title: str, rows: list[tuple[str, dict[str, float]]]) -> N
 def _pictures(out, test, rows, learned, networks) -> list[str]:
     """Scored proposals of a few test windows under the max-ent cost (Fig. 7)."""
     kind = "cmp" if "maxent/cmp" in learned else "oracle"
-    checkpoint = networks.get(kind)
-    net = (
-        CMPModule.load_from_checkpoint(checkpoint, map_location="cpu", weights_only=True).net.eval()
-        if checkpoint is not None
-        else None
-    )
+    net = networks.get(kind)
     planner = Planner(learned[f"maxent/{kind}"], net, kind)
     lines = []
     for i in rows.tolist():
@@ -152,23 +148,18 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     folder = cache_dir(args.data)
     train, test = CacheSplit(folder, "train"), CacheSplit(folder, "test")
-    eligible = np.flatnonzero(train.batch(np.arange(len(train)))["irl_eligible"].numpy())
+    eligible = np.flatnonzero(train.array("irl_eligible"))
     train_rows = eligible[: args.max_windows]
     test_rows = np.arange(min(len(test), args.max_windows))
     networks = {"cmp": args.cmp, "noncond": args.noncond, "ctrv": None, "oracle": None}
     results: dict[tuple[str, str], dict[str, float]] = {}
     timings: dict[str, float] = {}
     learned: dict[str, np.ndarray] = {}
+    loaded: dict[str, CMP | None] = {}  # each network loaded once, for scoring and pictures
     for kind, checkpoint in networks.items():
         if kind in ("cmp", "noncond") and checkpoint is None:
             continue
-        net = (
-            CMPModule.load_from_checkpoint(
-                checkpoint, map_location="cpu", weights_only=True
-            ).net.eval()
-            if checkpoint is not None
-            else None
-        )
+        net = loaded[kind] = load_network(checkpoint) if checkpoint is not None else None
         start = time.perf_counter()
         fit = scored_windows(train, train_rows, kind, net)
         evaluate = scored_windows(test, test_rows, kind, net)
@@ -221,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         f"| {name} | " + " | ".join(f"{v:.2f}" for v in w) + " |" for name, w in learned.items()
     ]
     lines += ["", "![by prediction](by_prediction.png)", "", "![by cost](by_cost.png)", ""]
-    lines += _pictures(args.out, test, test_rows[:3], learned, networks)
+    lines += _pictures(args.out, test, test_rows[:3], learned, loaded)
     (args.out / "planning.md").write_text("\n".join(lines))
     _bars(
         args.out / "by_prediction.png",

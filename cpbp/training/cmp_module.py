@@ -8,6 +8,7 @@ the loss terms; the same under ``test/``.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import lightning as L
@@ -68,3 +69,10 @@ class CMPModule(L.LightningModule):
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": schedule, "interval": "epoch"},
         }
+
+
+def load_network(checkpoint: str | Path) -> CMP:
+    """The CMP network of a training checkpoint, on the CPU, in eval mode (weights only)."""
+    module = CMPModule.load_from_checkpoint(checkpoint, map_location="cpu", weights_only=True)
+    network: CMP = module.net.eval()
+    return network

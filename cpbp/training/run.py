@@ -12,7 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from cpbp.data.cache import CacheError, cache_dir
 from cpbp.data.module import CacheDataModule
-from cpbp.training.cmp_module import CMPModule
+from cpbp.training.cmp_module import CMPModule, load_network
 
 MODEL_KEYS = ("dim", "modes", "heads", "ff", "dropout", "history_steps", "future_steps")
 
@@ -97,15 +97,9 @@ def train_irl(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
         )
     folder = cache_dir(Path(cfg.data.root), cfg.data.config_hash)
     train_split, test_split = CacheSplit(folder, "train"), CacheSplit(folder, "test")
-    eligible = np.flatnonzero(
-        train_split.batch(np.arange(len(train_split)))["irl_eligible"].numpy()
-    )
+    eligible = np.flatnonzero(train_split.array("irl_eligible"))
     rows = eligible[: cfg.model.max_windows]
-    network = None
-    if cfg.prediction.checkpoint:
-        network = CMPModule.load_from_checkpoint(
-            cfg.prediction.checkpoint, map_location="cpu", weights_only=True
-        ).net.eval()
+    network = load_network(cfg.prediction.checkpoint) if cfg.prediction.checkpoint else None
     fit = scored_windows(train_split, rows, cfg.prediction.name, network)
     if cfg.cost.name == "manual":
         weights = np.ones(len(FEATURE_NAMES))

@@ -8,13 +8,11 @@ import os
 import subprocess
 import sys
 
-import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from tests.shards import write_shards
+from tests.shards import cache_arrays, table_hashes, write_shards
 from womd_tools.cli.main import main
-from womd_tools.tables.content import content_hash, read_table
 
 STAGES = "+stages=[windows,maps,cache]"
 KEYS = ["scenario_id", "window_index"]
@@ -64,13 +62,7 @@ def _job(shards, out, env=None):
 
 
 def _contents(out):
-    windows = content_hash(read_table(out, "windows"), KEYS)
-    maps = content_hash(read_table(out, "maps"), KEYS)
-    arrays = {
-        p.relative_to(out).as_posix(): np.load(p).tobytes()
-        for p in sorted((out / "cache").rglob("*.npy"))
-    }
-    return windows, maps, arrays
+    return table_hashes(out), cache_arrays(out)
 
 
 @pytest.fixture(scope="module")

@@ -12,10 +12,9 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
-from tests.shards import write_shards
+from tests.shards import table_hashes, write_shards
 from womd_tools.cli.main import main
 from womd_tools.jobs import shard as shard_module
-from womd_tools.tables.content import content_hash, read_table
 
 KEYS = ["scenario_id", "window_index"]
 STAGES = "+stages=[windows,maps]"
@@ -32,21 +31,11 @@ def _args(shards, out):
     return ["stage=windows", STAGES, f"input={shards}", f"out={out}", "progress=false"]
 
 
-def _contents(out, *, ignore_source=False):
-    """Content hashes of both tables (optionally without the input path they name)."""
-    tables = [read_table(out, t) for t in ("windows", "maps")]
-    if ignore_source:
-        tables = [
-            t.drop_columns([c for c in ("source_path",) if c in t.column_names]) for t in tables
-        ]
-    return tuple(content_hash(t, KEYS) for t in tables)
-
-
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory, shards):
     out = tmp_path_factory.mktemp("env_reference")
     assert main(_args(shards, out)) == 0
-    return _contents(out)
+    return table_hashes(out)
 
 
 def _subprocess(shards, out, env):
@@ -81,7 +70,7 @@ def test_write_failures_end_with_one_line_and_resume(shards, reference, tmp_path
     _only_complete_files(tmp_path)
     resumed = _subprocess(shards, tmp_path, {})
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert _contents(tmp_path) == reference
+    assert table_hashes(tmp_path) == reference
 
 
 def test_an_input_deleted_mid_job_ends_with_one_line_and_resumes(
@@ -112,8 +101,8 @@ def test_an_input_deleted_mid_job_ends_with_one_line_and_resumes(
     assert main(_args(inputs, out)) == 0
     direct = tmp_path / "direct"
     assert main(_args(inputs, direct)) == 0
-    assert _contents(out) == _contents(direct)
-    assert _contents(out, ignore_source=True)[1] == reference[1]
+    assert table_hashes(out) == table_hashes(direct)
+    assert table_hashes(out, ignore_source=True)[1] == reference[1]
 
 
 def test_a_corrupted_manifest_entry_is_named_and_its_shard_redone_once_deleted(
@@ -131,7 +120,7 @@ def test_a_corrupted_manifest_entry_is_named_and_its_shard_redone_once_deleted(
     assert "manifest entry is corrupt" in err[0]
     entry.unlink()
     assert main(_args(shards, out)) == 0
-    assert _contents(out) == reference
+    assert table_hashes(out) == reference
 
 
 def test_a_hand_edited_manifest_entry_makes_its_shard_stale_and_redone(
@@ -147,4 +136,4 @@ def test_a_hand_edited_manifest_entry_makes_its_shard_stale_and_redone(
     assert main(_args(shards, out)) == 0
     summary = capsys.readouterr().out
     assert "windows: 3 shards (1 run, 2 up to date)" in summary
-    assert _contents(out) == reference
+    assert table_hashes(out) == reference

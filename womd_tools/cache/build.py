@@ -7,6 +7,7 @@ import pyarrow as pa
 
 from womd_tools.cache.layout import ROUTE_CHANNELS, cache_layout
 from womd_tools.maps.context import MapConfig
+from womd_tools.maps.routes import wrap_angle
 from womd_tools.windows.extract import WindowConfig
 
 
@@ -28,11 +29,6 @@ def to_frame(x: np.ndarray, y: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray
     dx, dy = x - pose[:, 0].reshape(shape), y - pose[:, 1].reshape(shape)
     c, s = np.cos(pose[:, 2]).reshape(shape), np.sin(pose[:, 2]).reshape(shape)
     return c * dx + s * dy, -s * dx + c * dy
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    wrapped: np.ndarray = (angle + np.pi) % (2 * np.pi) - np.pi
-    return wrapped
 
 
 def _keys(table: pa.Table) -> list[tuple[str, int]]:
@@ -66,7 +62,7 @@ def build_arrays(
     for part in ("history", "future"):
         valid = column(windows, f"{part}_valid")
         x, y = to_frame(column(windows, f"{part}_x"), column(windows, f"{part}_y"), pose)
-        heading = _wrap(column(windows, f"{part}_heading") - pose[:, 2, None, None])
+        heading = wrap_angle(column(windows, f"{part}_heading") - pose[:, 2, None, None])
         vx, vy = column(windows, f"{part}_vx"), column(windows, f"{part}_vy")
         c, s = np.cos(pose[:, 2])[:, None, None], np.sin(pose[:, 2])[:, None, None]
         states = np.stack([x, y, heading, c * vx + s * vy, -s * vx + c * vy], axis=-1)
@@ -84,7 +80,7 @@ def build_arrays(
     channels = {
         "x": rx,
         "y": ry,
-        "heading": _wrap(column(maps, "route_heading") - pose[:, 2, None, None, None]),
+        "heading": wrap_angle(column(maps, "route_heading") - pose[:, 2, None, None, None]),
     }
     for name in ROUTE_CHANNELS[3:]:
         channels[name] = column(maps, f"route_{name}").astype(np.float64)

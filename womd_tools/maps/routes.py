@@ -80,7 +80,8 @@ _USABLE = {
 }
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Angles into [-pi, pi)."""
     wrapped: np.ndarray = (angle + np.pi) % (2 * np.pi) - np.pi
     return wrapped
 
@@ -93,7 +94,7 @@ def match_lanes(
     distance = np.hypot(
         graph.points[None, :, 0] - xy[:, None, 0], graph.points[None, :, 1] - xy[:, None, 1]
     )  # (n, P)
-    aligned_heading = np.abs(_wrap(graph.heading[None, :] - heading[:, None])) <= (
+    aligned_heading = np.abs(wrap_angle(graph.heading[None, :] - heading[:, None])) <= (
         cfg.heading_tolerance_rad
     )
     results: list[tuple[list[tuple[int, int]], NoRouteReason]] = []

@@ -3,29 +3,15 @@ pool, and a task that fails once is retried with nothing lost or doubled."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
-from tests.shards import write_shards
+from tests.shards import cache_arrays, table_hashes, write_shards
 from womd_tools.cli.main import main
-from womd_tools.tables.content import content_hash, read_table
+from womd_tools.tables.content import read_table
 
 pytest.importorskip("ray")
 
 STAGES = "+stages=[windows,maps,cache]"
-
-
-def _contents(out):
-    keys = ["scenario_id", "window_index"]
-    return content_hash(read_table(out, "windows"), keys), content_hash(
-        read_table(out, "maps"), keys
-    )
-
-
-def _cache(out):
-    return {
-        p.relative_to(out).as_posix(): np.load(p) for p in sorted((out / "cache").rglob("*.npy"))
-    }
 
 
 @pytest.fixture(scope="module")
@@ -47,11 +33,8 @@ def test_ray_gives_the_process_pools_contents(shards, process_run, tmp_path):
     out = tmp_path / "ray"
     args = ["executor=ray", "executor.workers=2", "progress=false"]
     assert main(["stage=windows", STAGES, f"input={shards}", f"out={out}", *args]) == 0
-    assert _contents(out) == _contents(process_run)
-    ray_cache, process_cache = _cache(out), _cache(process_run)
-    assert ray_cache.keys() == process_cache.keys()
-    for name, array in ray_cache.items():
-        np.testing.assert_array_equal(array, process_cache[name])
+    assert table_hashes(out) == table_hashes(process_run)
+    assert cache_arrays(out) == cache_arrays(process_run)
 
 
 def test_a_task_that_fails_once_is_retried(shards, process_run, tmp_path, monkeypatch):
@@ -63,7 +46,7 @@ def test_a_task_that_fails_once_is_retried(shards, process_run, tmp_path, monkey
     assert main(["stage=windows", STAGES, f"input={shards}", f"out={out}", *args]) == 0
     # Every shard task failed once and ran again; the contents are whole, none doubled.
     assert len(list(markers.iterdir())) == 4
-    assert _contents(out) == _contents(process_run)
+    assert table_hashes(out) == table_hashes(process_run)
     windows = read_table(out, "windows")
     keys = list(
         zip(windows["scenario_id"].to_pylist(), windows["window_index"].to_pylist(), strict=True)

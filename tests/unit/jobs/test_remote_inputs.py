@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import pytest
 
-from tests.shards import write_shards
+from tests.shards import table_hashes, write_shards
 from womd_tools.cli.main import main
 from womd_tools.jobs.manifest import read_entries
-from womd_tools.tables.content import content_hash, read_table
+from womd_tools.tables.content import read_table
 
 KEYS = ["scenario_id", "window_index"]
 
@@ -20,18 +20,15 @@ def shards(tmp_path_factory, scenario_bytes):
     return folder
 
 
-def _hash_without_source(out):
-    table = read_table(out, "windows")
-    return content_hash(table.drop_columns(["source_path"]), KEYS)
-
-
 @pytest.mark.parametrize("form", ["folder", "glob"])
 def test_uri_inputs_give_the_contents_of_local_paths(shards, tmp_path, form):
     local, remote = tmp_path / "local", tmp_path / "remote"
     uri = f"file://{shards}" if form == "folder" else f"file://{shards}/training.tfrecord-*"
     assert main(["stage=windows", f"input={shards}", f"out={local}", "progress=false"]) == 0
     assert main(["stage=windows", f"input={uri}", f"out={remote}", "progress=false"]) == 0
-    assert _hash_without_source(local) == _hash_without_source(remote)
+    assert table_hashes(local, ("windows",), ignore_source=True) == table_hashes(
+        remote, ("windows",), ignore_source=True
+    )
     sources = set(read_table(remote, "windows").column("source_path").to_pylist())
     assert len(sources) == 3
     assert all(s.startswith(f"file://{shards}/training.tfrecord-") for s in sources)
