@@ -25,12 +25,12 @@ $(STAMP): pyproject.toml Makefile
 demo: $(STAMP)
 	$(BIN)/womd-prep job=synth_small
 	$(BIN)/python train.py experiment=smoke fusion=early hydra.run.dir=outputs/train/demo
-	$(BIN)/python -m cpbp.evaluate --data outputs/synth_small --out outputs/eval/demo \
-		outputs/train/demo/checkpoints/last.ckpt
-	$(BIN)/python train.py model=irl prediction=cmp cost=maxent hydra.run.dir=outputs/train/demo_irl \
+	$(BIN)/python evaluate.py report=prediction out=outputs/eval/demo \
+		'report.checkpoints=[outputs/train/demo/checkpoints/last.ckpt]'
+	$(BIN)/python train.py model=irl prediction=cmp ranker=maxent hydra.run.dir=outputs/train/demo_irl \
 		prediction.checkpoint=outputs/train/demo/checkpoints/last.ckpt
-	$(BIN)/python -m cpbp.planning.evaluate --data outputs/synth_small --out outputs/planning/demo \
-		--cmp outputs/train/demo/checkpoints/last.ckpt --max-windows 60
+	$(BIN)/python evaluate.py report=planning out=outputs/planning/demo report.max_windows=60 \
+		report.networks.cmp=outputs/train/demo/checkpoints/last.ckpt
 	@if [ -f $(SAMPLES)/motion_data_one_scenario.tfrecord ]; then \
 		$(BIN)/womd-prep inspect $(SAMPLES)/motion_data_one_scenario.tfrecord $(SAMPLES)/motion_data_one_example.tfrecord && \
 		WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample; \

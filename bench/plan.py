@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cpbp.data.cache import CacheSplit, cache_dir
 from cpbp.planning.irl import MaxEntIRL
 from cpbp.planning.planner import Planner
-from cpbp.training.cmp_module import load_network
+from cpbp.planning.predictors import CMPPredictor
 
 
 def main() -> None:
@@ -51,8 +51,7 @@ def main() -> None:
         times.append(time.perf_counter() - start)
     irl_ms = 1000 * float(np.median(times))
 
-    net = load_network(args.cmp)
-    planner = Planner(np.ones(7), net)
+    planner = Planner(np.ones(7), CMPPredictor(args.cmp))
     split = CacheSplit(cache_dir(args.data), "test")
     steps, parts = [], {}
     planner.plan(split.batch([0]))  # warm-up

@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from womd_tools.synth.job import compose_synth, run_synth
+from womd_tools.jobs.synth_job import compose_synth, run_synth
 from womd_tools.synth.roads import LAYOUTS
 from womd_tools.synth.world import WorldConfig, simulate
 

@@ -1,5 +1,5 @@
 # python train.py model=cmp fusion=early [experiment=smoke] [trainer=gpu] [key=value...]
-# python train.py model=irl prediction=cmp prediction.checkpoint=CKPT cost=maxent
+# python train.py model=irl prediction=cmp prediction.checkpoint=CKPT ranker=maxent
 defaults:
   - _self_
   - data: synth_small
@@ -8,7 +8,7 @@ defaults:
   - trainer: cpu
   - logger: default
   - optional prediction: null   # model=irl: cmp | noncond | ctrv | oracle
-  - optional cost: null         # model=irl: maxent | maxmargin | manual
+  - optional ranker: null       # model=irl: maxent | maxmargin | manual | idm_mobil | nn_classifier | nn_regressor
   - optional experiment: null
   - optional debug: null
 
@@ -18,6 +18,6 @@ test: true               # evaluate on the test split after fitting
 
 hydra:
   run:
-    dir: outputs/train/${model.name}-${fusion.name}/${now:%Y%m%d-%H%M%S}
+    dir: outputs/train/${model.name}-${hydra:runtime.choices.fusion}/${now:%Y%m%d-%H%M%S}
   job:
     chdir: false

@@ -22,5 +22,5 @@ for fusion in none early; do
     $BIN/python train.py fusion=$fusion data.root=$OUT data.prepare=null \
         trainer.max_epochs=$EPOCHS model.lr=$LR hydra.run.dir=$OUT/train/$fusion
 done
-$BIN/python -m cpbp.evaluate --data $OUT --out $OUT/eval \
-    $OUT/train/none/checkpoints/last.ckpt $OUT/train/early/checkpoints/last.ckpt
+$BIN/python evaluate.py report=prediction data.root=$OUT data.prepare=null out=$OUT/eval \
+    "report.checkpoints=[$OUT/train/none/checkpoints/last.ckpt,$OUT/train/early/checkpoints/last.ckpt]"

@@ -1,1 +1,3 @@
-name: early_late
+# Both early and late fusion.
+_target_: cpbp.models.fusion.EarlyLateFusion
+_partial_: true

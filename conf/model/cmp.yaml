@@ -1,12 +1,11 @@
-# The CMP network with the paper's defaults.
+# Stage 1: the CMP network with the paper's defaults (the fusion is its own group).
 name: cmp
 dim: 256
 modes: 3
 heads: 8
 ff: 1024
 dropout: 0.1
-history_steps: 20
-future_steps: 50
+future_steps: 50     # T_f; checked against the cache's layout.json when training starts
 lr: 2.0e-4
 lr_step_epochs: 5
 lr_gamma: 0.5

@@ -1,8 +1,5 @@
-# Max-ent IRL of the planning cost (cpbp/planning/irl.py) on features computed once per
-# window against the `prediction` model's futures; `cost` picks the objective.
+# Stage 2: the planning cost. The `ranker` is fitted on the features of the train split's
+# irl_eligible windows, computed once against the `prediction` model's futures, and scored
+# on the test split (cpbp/planning/run.py). Optimiser settings are the ranker's.
 name: irl
-steps: 500
-batch_size: 64
-lr: 1.0e-2
-weight_decay: 1.0e-2
-max_windows: 2000   # IRL and test windows scored (features are computed once, then cached)
+max_windows: 2000   # IRL windows and test windows scored

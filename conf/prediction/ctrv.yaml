@@ -1,3 +1,2 @@
 # Constant turn rate and velocity from the last two history steps.
-name: ctrv
-checkpoint: null
+_target_: cpbp.planning.predictors.CTRVPredictor

@@ -1,3 +1,4 @@
-# The noncond CMP network's predictions under each proposal.
-name: noncond
-checkpoint: ???     # a CMP checkpoint trained with fusion=none
+# A non-conditional CMP network: one prediction for every proposal.
+_target_: cpbp.planning.predictors.CMPPredictor
+checkpoint: ???       # a CMP checkpoint trained with fusion=none
+conditional: false    # refuses a plan-conditioned checkpoint

@@ -1,3 +1,2 @@
-# The logged futures (an upper bound).
-name: oracle
-checkpoint: null
+# The logged futures: what the agents did under the plan the AV took (an upper bound).
+_target_: cpbp.planning.predictors.LoggedFuturePredictor

@@ -37,7 +37,7 @@ class WindowBatches(Dataset[dict[str, torch.Tensor]]):
     def __len__(self) -> int:
         return len(self.indices)
 
-    def __getitem__(self, positions: list[int]) -> dict[str, torch.Tensor]:  # type: ignore[override]
+    def __getitem__(self, positions: list[int]) -> dict[str, torch.Tensor]:
         return self.split.batch(self.indices[np.asarray(positions, dtype=np.int64)])
 
 
@@ -59,6 +59,7 @@ class CacheDataModule(L.LightningDataModule):
     def setup(self, stage: str | None = None) -> None:
         folder = cache_dir(Path(self.root), self.config_hash)
         train = CacheSplit(folder, "train")
+        self.layout = train.layout
         order = np.random.default_rng(self.seed).permutation(len(train))
         cut = round(len(train) * self.val_fraction)
         self.train_set = WindowBatches(train, np.sort(order[cut:]))

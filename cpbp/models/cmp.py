@@ -3,10 +3,11 @@
 Scene encoding (plan-independent): per-type two-layer LSTMs over each agent's history; MLP
 encoders of each agent's routes and crosswalks (max-pooled over their points) as map
 tokens; a two-layer agent-agent Transformer, after which the AV is dropped, giving (N, D).
-Plan encoding: MLP + positional encoding + one self-attention layer, (T_f, D). Fusion: the
-plan influence is a cross-attention with agent features as query and the plan encoding as
-key/value, (N, D); ``early`` adds it to the query of the agent-map module, ``late``
-concatenates it to the final encoding, ``early_late`` does both, ``none`` omits the plan.
+Plan encoding: MLP + positional encoding + one self-attention layer, (T_f, D). Fusion
+(:mod:`cpbp.models.fusion`): the plan influence is a cross-attention with agent features as
+query and the plan encoding as key/value, (N, D); ``early`` adds it to the query of the
+agent-map module, ``late`` concatenates it to the final encoding, ``early_late`` does both,
+``none`` omits the plan.
 Per agent the agent-map module is two cross-attention layers over its map tokens and a
 multi-modal attention layer with K learned mode queries, (K, D). The decoder maps each
 mode's encoding ((K, N, 2D) or (K, N, 3D)) to Gaussians (mu_x, mu_y, sigma_x, sigma_y) per
@@ -25,9 +26,16 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
+from cpbp.models.fusion import Fusion, fusion_class
 from cpbp.models.layers import CrossAttentionBlock, mlp, sinusoidal
+from womd_tools.cache.layout import (
+    TIME_STEP_S,
+    AgentChannel,
+    PlanChannel,
+    RouteChannel,
+)
+from womd_tools.scenario.enums import ObjectType
 
-FUSIONS = ("none", "early", "late", "early_late")
 NUM_SIGNAL_STATES = 9
 POSITION_SCALE = 20.0  # metres per unit of network input
 SPEED_SCALE = 10.0
@@ -41,21 +49,12 @@ class CMPConfig:
     heads: int = 8
     ff: int = 1024
     dropout: float = 0.1
-    history_steps: int = 20
     future_steps: int = 50
-    fusion: str = "early"
+    fusion: str = "early"  # a fusion's name or its class path (conf/fusion/*.yaml _target_)
+    time_step_s: float = TIME_STEP_S
 
     def __post_init__(self) -> None:
-        if self.fusion not in FUSIONS:
-            raise ValueError(f"fusion {self.fusion!r} is not one of {FUSIONS}")
-
-    @property
-    def early(self) -> bool:
-        return self.fusion in ("early", "early_late")
-
-    @property
-    def late(self) -> bool:
-        return self.fusion in ("late", "early_late")
+        fusion_class(self.fusion)  # refuses an unknown fusion when the config is made
 
 
 @dataclass
@@ -82,7 +81,9 @@ class Scene:
 
 def history_features(history: Tensor, valid: Tensor) -> Tensor:
     """``(..., T, 5)`` x, y, heading, vx, vy -> ``(..., T, 7)`` scaled, with a valid flag."""
-    x, y, h, vx, vy = history.float().unbind(-1)
+    history = history.float()
+    x, y, h = (history[..., c] for c in (AgentChannel.X, AgentChannel.Y, AgentChannel.HEADING))
+    vx, vy = history[..., AgentChannel.VX], history[..., AgentChannel.VY]
     feats = torch.stack(
         [
             x / POSITION_SCALE,
@@ -100,8 +101,10 @@ def history_features(history: Tensor, valid: Tensor) -> Tensor:
 
 def route_features(routes: Tensor) -> Tensor:
     """``(..., P, 8)`` cache route channels -> ``(..., P, 8 + 9)``."""
-    r = routes.float()
-    x, y, h, curvature, limit, signal, stop_sign, stop_point = r.unbind(-1)
+    r, c = routes.float(), RouteChannel
+    x, y, h, curvature = r[..., c.X], r[..., c.Y], r[..., c.HEADING], r[..., c.CURVATURE]
+    limit, signal = r[..., c.SPEED_LIMIT_MPS], r[..., c.SIGNAL_STATE]
+    stop_sign, stop_point = r[..., c.STOP_SIGN], r[..., c.STOP_POINT]
     one_hot = nn.functional.one_hot(
         signal.long().clamp(0, NUM_SIGNAL_STATES - 1), NUM_SIGNAL_STATES
     )
@@ -123,7 +126,8 @@ def route_features(routes: Tensor) -> Tensor:
 
 def plan_features(plan: Tensor) -> Tensor:
     """``(..., T_f, 4)`` x, y, heading, speed -> ``(..., T_f, 5)``."""
-    x, y, h, v = plan.float().unbind(-1)
+    plan, c = plan.float(), PlanChannel
+    x, y, h, v = plan[..., c.X], plan[..., c.Y], plan[..., c.HEADING], plan[..., c.SPEED]
     return torch.stack(
         [x / POSITION_SCALE, y / POSITION_SCALE, torch.cos(h), torch.sin(h), v / SPEED_SCALE], -1
     )
@@ -138,18 +142,18 @@ def _pool(tokens: Tensor, valid: Tensor) -> Tensor:
 
 def _rows_of_type(kind: Tensor, encoder: int) -> Tensor:
     """Encoder 0 takes vehicles and unknown types, 1 pedestrians, 2 cyclists."""
+    pedestrian, cyclist = kind == ObjectType.PEDESTRIAN, kind == ObjectType.CYCLIST
     if encoder == 1:
-        return kind == 2
+        return pedestrian
     if encoder == 2:
-        return kind == 3
-    return (kind != 2) & (kind != 3)
+        return cyclist
+    return ~pedestrian & ~cyclist
 
 
 class CMP(nn.Module):
     def __init__(self, cfg: CMPConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.dt = 0.1
         d, heads, ff, p = cfg.dim, cfg.heads, cfg.ff, cfg.dropout
         # One history encoder per type: vehicle (and unknown), pedestrian, cyclist.
         self.history = nn.ModuleList(
@@ -163,12 +167,14 @@ class CMP(nn.Module):
         self.plan_mlp = mlp([5, d, d])
         self.register_buffer("position", sinusoidal(cfg.future_steps, d), persistent=False)
         self.plan_attention = nn.TransformerEncoderLayer(d, heads, ff, p, batch_first=True)
-        self.influence = CrossAttentionBlock(d, heads, ff, p)
-        self.agent_map = nn.ModuleList(CrossAttentionBlock(d, heads, ff, p) for _ in range(2))
+        self.fusion: Fusion = fusion_class(cfg.fusion)(d, heads, ff, p)
+        self.agent_map: list[CrossAttentionBlock] = nn.ModuleList(  # type: ignore[assignment]
+            CrossAttentionBlock(d, heads, ff, p) for _ in range(2)
+        )
         # Unit-scale mode queries: small ones start every mode alike and they stay alike.
         self.mode_queries = nn.Parameter(torch.randn(cfg.modes, d))
         self.multimodal = CrossAttentionBlock(d, heads, ff, p)
-        width = d * (3 if cfg.late else 2)
+        width = d * (2 + self.fusion.extra_width)
         self.decoder = mlp([width, d, cfg.future_steps * 4], p)
         self.scorer = mlp([width, d, 1], p)
 
@@ -226,26 +232,21 @@ class CMP(nn.Module):
         agents = scene.agents  # (B, N, D)
         batch = agents.shape[0] if plan is None else max(agents.shape[0], plan.shape[0])
         query = agents.expand(batch, *agents.shape[1:])
-        influence = None
-        if plan is not None and (self.cfg.early or self.cfg.late):
-            ones = torch.ones(plan.shape[:2], dtype=torch.bool, device=plan.device)
-            influence = self.influence(query, plan, ones)  # (P, N, D)
-        x = query + influence if (influence is not None and self.cfg.early) else query
-        x = x[..., None, :]  # one query per agent: (P, N, 1, D)
+        influence = self.fusion.plan_influence(query, plan)  # (P, N, D) or None
+        x = self.fusion.map_query(query, influence)[..., None, :]  # one per agent: (P, N, 1, D)
         for block, kv in zip(self.agent_map, scene.map_kv, strict=True):
             x = block.attend(x, kv, scene.map_valid)
         modes = x + self.mode_queries  # (P, N, K, D)
         modes = self.multimodal.attend(modes, scene.modes_kv, scene.map_valid)
         parts = [query[..., None, :].expand_as(modes), modes]
-        if self.cfg.late:
-            if influence is None:
-                raise ValueError("late fusion needs a plan")
-            parts.append(influence[..., None, :].expand_as(modes))
+        parts += [
+            part[..., None, :].expand_as(modes) for part in self.fusion.final_parts(influence)
+        ]
         encoding = torch.cat(parts, dim=-1).transpose(-3, -2)  # (P, K, N, width)
         out = self.decoder(encoding).reshape(*encoding.shape[:-1], self.cfg.future_steps, 4)
         # The decoder predicts the departure from constant velocity, in units of OUTPUT_SCALE
         # metres: targets are O(1) and training starts from a sensible guess.
-        steps = torch.arange(1, self.cfg.future_steps + 1, device=out.device) * self.dt
+        steps = torch.arange(1, self.cfg.future_steps + 1, device=out.device) * self.cfg.time_step_s
         constant_velocity = scene.velocity[:, None, :, None, :] * steps[:, None]
         mean = constant_velocity + out[..., :2] * OUTPUT_SCALE
         scale = (nn.functional.softplus(out[..., 2:]) + 1e-2) * OUTPUT_SCALE
@@ -258,7 +259,7 @@ class CMP(nn.Module):
         """Training and evaluation: each window with its own plan (the AV's logged future
         unless ``plan`` is given)."""
         scene = self.encode_scene(batch)
-        if self.cfg.fusion == "none":
+        if not self.fusion.uses_plan:
             return self.decode(scene, None)
         return self.decode(scene, self.encode_plan(batch["plan_target"] if plan is None else plan))
 
@@ -271,7 +272,7 @@ class CMP(nn.Module):
         runs once per plan (for comparison)."""
         if batched:
             scene = self.encode_scene(window)
-            if self.cfg.fusion == "none":
+            if not self.fusion.uses_plan:
                 single = self.decode(scene, None)
                 return Prediction(
                     *(

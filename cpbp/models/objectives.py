@@ -36,7 +36,8 @@ def targets(batch: dict[str, Tensor]) -> Targets:
 def mode_errors(prediction: Prediction, target: Targets) -> Tensor:
     """``(B, K, N, T_f)`` L2 error of every mode, zero where the target is invalid."""
     error = torch.linalg.norm(prediction.mean - target.displacement[:, None], dim=-1)
-    return error * target.valid[:, None]
+    masked: Tensor = error * target.valid[:, None]
+    return masked
 
 
 def best_mode(errors: Tensor, target: Targets) -> Tensor:

@@ -21,7 +21,8 @@ import numpy as np
 import torch
 
 from cpbp.planning.pipeline import LANE_OFFSET_M as LANE_OFFSET
-from womd_tools.behaviour.frenet import Proposals
+from cpbp.planning.scored import ScoredWindows
+from womd_tools.behaviour.frenet import Lateral
 
 
 def _idm_rollout(
@@ -45,81 +46,88 @@ def _idm_rollout(
 
 
 def idm_mobil_scores(
-    batch: dict[str, torch.Tensor],
-    plans: Proposals,
-    threshold: float = 1.0,
-    safe_decel: float = 3.0,
+    data: ScoredWindows, threshold: float = 1.0, safe_decel: float = 3.0
 ) -> np.ndarray:
-    """``(B, M)`` scores (higher = preferred) that rank proposals as IDM + MOBIL would."""
-    history = batch["agent_history"].numpy().astype(np.float64)
-    alive = batch["agent_valid"].numpy() & batch["agent_history_valid"].numpy()[:, :, -1]
-    x, y = history[:, 1:, -1, 0], history[:, 1:, -1, 1]
-    speed = np.hypot(history[:, 1:, -1, 3], history[:, 1:, -1, 4])
-    length = batch["agent_size"].numpy()[:, :, 0].astype(np.float64)
-    v = np.hypot(history[:, 0, -1, 3], history[:, 0, -1, 4])
-    limit = plans.target_speed.max(axis=1)
+    """``(W, M)`` scores (higher = preferred) that rank proposals as IDM + MOBIL would."""
+    x, y, speed, length = (data.others[..., i] for i in range(4))
+    alive = data.others_alive
+    v, av_length = data.av_speed, data.av_length
+    rows = np.arange(len(v))
+    limit = data.target_speed.max(axis=1)
     final = {}
-    allowed = {0: np.ones(len(v), bool), 1: plans.valid[:, 10], 2: plans.valid[:, 20]}
-    for lane, offset in ((0, 0.0), (1, LANE_OFFSET), (2, -LANE_OFFSET)):
-        in_lane = alive[:, 1:] & (np.abs(y - offset) < 1.8)
-        ahead = np.where(in_lane & (x > 0), x - (length[:, 1:] + length[:, :1]) / 2, np.inf)
+    allowed = {
+        Lateral.KEEP: np.ones(len(v), bool),
+        Lateral.LEFT: data.lane_valid(Lateral.LEFT),
+        Lateral.RIGHT: data.lane_valid(Lateral.RIGHT),
+    }
+    for lane, offset in (
+        (Lateral.KEEP, 0.0),
+        (Lateral.LEFT, LANE_OFFSET),
+        (Lateral.RIGHT, -LANE_OFFSET),
+    ):
+        in_lane = alive & (np.abs(y - offset) < 1.8)
+        half = (length + av_length[:, None]) / 2
+        ahead = np.where(in_lane & (x > 0), x - half, np.inf)
         lead = np.argmin(ahead, axis=1)
-        gap = ahead[np.arange(len(v)), lead]
-        v_lead = np.where(np.isfinite(gap), speed[np.arange(len(v)), lead], limit)
+        gap = ahead[rows, lead]
+        v_lead = np.where(np.isfinite(gap), speed[rows, lead], limit)
         gap = np.where(np.isfinite(gap), gap, 1e3)
         final[lane] = _idm_rollout(v, gap, v_lead, limit)
-        if lane:
-            behind = np.where(in_lane & (x <= 0), -x - (length[:, 1:] + length[:, :1]) / 2, np.inf)
+        if lane != Lateral.KEEP:
+            behind = np.where(in_lane & (x <= 0), -x - half, np.inf)
             follower = np.argmin(behind, axis=1)
-            back_gap = behind[np.arange(len(v)), follower]
-            v_f = speed[np.arange(len(v)), follower]
+            back_gap = behind[rows, follower]
+            v_f = speed[rows, follower]
             star = 2.0 + np.maximum(v_f * 1.5 + v_f * (v_f - v) / (2 * np.sqrt(3.0)), 0)
             brake = 1.5 * (1 - (star / np.maximum(back_gap, 0.5)) ** 2)
             allowed[lane] = allowed[lane] & ((brake > -safe_decel) | ~np.isfinite(back_gap))
-    gain_left = np.where(allowed[1], final[1] - final[0], -np.inf)
-    gain_right = np.where(allowed[2], final[2] - final[0], -np.inf)
-    lane = np.where(
-        np.maximum(gain_left, gain_right) > threshold, np.where(gain_left >= gain_right, 1, 2), 0
+    gain_left = np.where(allowed[Lateral.LEFT], final[Lateral.LEFT] - final[Lateral.KEEP], -np.inf)
+    gain_right = np.where(
+        allowed[Lateral.RIGHT], final[Lateral.RIGHT] - final[Lateral.KEEP], -np.inf
     )
-    target = np.choose(lane, [final[0], final[1], final[2]])
-    lateral = np.broadcast_to(plans.lateral, plans.valid.shape)
-    scores = -np.abs(plans.target_speed - target[:, None]) - 100.0 * (lateral != lane[:, None])
-    scores: np.ndarray = np.where(plans.valid, scores, -np.inf)
-    return scores
+    chosen = np.where(
+        np.maximum(gain_left, gain_right) > threshold,
+        np.where(gain_left >= gain_right, Lateral.LEFT, Lateral.RIGHT),
+        Lateral.KEEP,
+    )
+    target = np.choose(chosen, [final[Lateral.KEEP], final[Lateral.LEFT], final[Lateral.RIGHT]])
+    scores = -np.abs(data.target_speed - target[:, None]) - 100.0 * (
+        data.lateral != chosen[:, None]
+    )
+    ranked: np.ndarray = np.where(data.valid, scores, -np.inf)
+    return ranked
 
 
-def _proposal_inputs(data: dict[str, np.ndarray]) -> np.ndarray:
+def _proposal_inputs(data: ScoredWindows) -> np.ndarray:
     """Per proposal: its seven features, target speed, lateral one-hot, end point."""
-    lateral = np.eye(3)[data["lateral"]]
+    lateral = np.eye(len(Lateral))[data.lateral]
     return np.concatenate(
-        [data["features"], data["speed"][..., None] / 10.0, lateral, data["ends"] / 50.0], axis=-1
+        [data.features, data.target_speed[..., None] / 10.0, lateral, data.ends / 50.0], axis=-1
     )
 
 
-def _window_inputs(data: dict[str, np.ndarray]) -> np.ndarray:
+def _window_inputs(data: ScoredWindows) -> np.ndarray:
     """Per window: what the regressor sees (the keep-lane proposals' features and the
-    speed grid), flattened."""
-    keep = data["lateral"][0] == 0
-    count = data["features"].shape[0]
+    speed grid, and which lanes exist), flattened."""
+    keep = data.lateral[0] == Lateral.KEEP
+    count = len(data)
     return np.concatenate(
         [
-            data["features"][:, keep].reshape(count, -1),
-            data["speed"][:, keep] / 10.0,
-            data["valid"][:, 10:11],
-            data["valid"][:, 20:21],
+            data.features[:, keep].reshape(count, -1),
+            data.target_speed[:, keep] / 10.0,
+            data.lane_valid(Lateral.LEFT)[:, None],
+            data.lane_valid(Lateral.RIGHT)[:, None],
         ],
         axis=1,
     )
 
 
-def train_classifier(
-    data: dict[str, np.ndarray], steps: int = 500, seed: int = 0
-) -> torch.nn.Module:
+def train_classifier(data: ScoredWindows, steps: int = 500, seed: int = 0) -> torch.nn.Module:
     """NN classifier: an MLP scores every proposal; cross-entropy against the label."""
     torch.manual_seed(seed)
     x = torch.as_tensor(_proposal_inputs(data), dtype=torch.float32)
-    valid = torch.as_tensor(data["valid"])
-    label = torch.as_tensor(data["label"], dtype=torch.long)
+    valid = torch.as_tensor(data.valid)
+    label = torch.as_tensor(data.label, dtype=torch.long)
     net = torch.nn.Sequential(
         torch.nn.Linear(x.shape[-1], 64), torch.nn.ReLU(), torch.nn.Linear(64, 1)
     )
@@ -133,21 +141,22 @@ def train_classifier(
     return net.eval()
 
 
-def classifier_scores(net: torch.nn.Module, data: dict[str, np.ndarray]) -> np.ndarray:
+def classifier_scores(net: torch.nn.Module, data: ScoredWindows) -> np.ndarray:
     with torch.no_grad():
         x = torch.as_tensor(_proposal_inputs(data), dtype=torch.float32)
         scores: np.ndarray = net(x)[..., 0].numpy()
-    return np.where(data["valid"], scores, -np.inf)
+    ranked: np.ndarray = np.where(data.valid, scores, -np.inf)
+    return ranked
 
 
-def train_regressor(data: dict[str, np.ndarray], steps: int = 500, seed: int = 0):
+def train_regressor(data: ScoredWindows, steps: int = 500, seed: int = 0) -> torch.nn.Module:
     """NN regressor: an MLP predicts the label's target speed (regression) and lateral
     choice (classification) from the window; proposals are ranked by lateral, then speed."""
     torch.manual_seed(seed)
     x = torch.as_tensor(_window_inputs(data), dtype=torch.float32)
-    rows = np.arange(len(data["label"]))
-    speed = torch.as_tensor(data["speed"][rows, data["label"]] / 10.0, dtype=torch.float32)
-    lateral = torch.as_tensor(data["lateral"][rows, data["label"]], dtype=torch.long)
+    rows = np.arange(len(data))
+    speed = torch.as_tensor(data.target_speed[rows, data.label] / 10.0, dtype=torch.float32)
+    lateral = torch.as_tensor(data.lateral[rows, data.label], dtype=torch.long)
     net = torch.nn.Sequential(
         torch.nn.Linear(x.shape[-1], 64), torch.nn.ReLU(), torch.nn.Linear(64, 4)
     )
@@ -163,11 +172,13 @@ def train_regressor(data: dict[str, np.ndarray], steps: int = 500, seed: int = 0
     return net.eval()
 
 
-def regressor_scores(net: torch.nn.Module, data: dict[str, np.ndarray]) -> np.ndarray:
+def regressor_scores(net: torch.nn.Module, data: ScoredWindows) -> np.ndarray:
     with torch.no_grad():
         out = net(torch.as_tensor(_window_inputs(data), dtype=torch.float32)).numpy()
     speed = out[:, 0] * 10.0
     lateral = out[:, 1:].argmax(axis=1)
-    scores = -np.abs(data["speed"] - speed[:, None]) - 100.0 * (data["lateral"] != lateral[:, None])
-    scores: np.ndarray = np.where(data["valid"], scores, -np.inf)
-    return scores
+    scores = -np.abs(data.target_speed - speed[:, None]) - 100.0 * (
+        data.lateral != lateral[:, None]
+    )
+    ranked: np.ndarray = np.where(data.valid, scores, -np.inf)
+    return ranked

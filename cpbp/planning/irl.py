@@ -90,12 +90,13 @@ def fit_weights(
     steps: int = 500,
     batch_size: int = 64,
     seed: int = 0,
+    lr: float = 1e-2,
     weight_decay: float = 1e-2,
     objective: str = "maxent",
 ) -> np.ndarray:
     """Trains :class:`MaxEntIRL` (or its max-margin variant) for ``steps``; returns w."""
     L.seed_everything(seed, verbose=False)
-    module = MaxEntIRL(features.shape[-1], weight_decay=weight_decay, objective=objective)
+    module = MaxEntIRL(features.shape[-1], lr=lr, weight_decay=weight_decay, objective=objective)
     trainer = L.Trainer(
         max_steps=steps,
         accelerator="cpu",
@@ -108,42 +109,3 @@ def fit_weights(
     trainer.fit(module, feature_loader(features, valid, label, batch_size, seed))
     learned: np.ndarray = module.weights.detach().numpy().copy()
     return learned
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m cpbp.planning.irl WORLD``: IRL on a synthetic world's AV decisions,
-    learned against planted weights."""
-    import argparse
-    import json
-    from pathlib import Path
-
-    import polars as pl
-
-    parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("world", type=Path, help="a womd-prep synth output folder")
-    parser.add_argument("--steps", type=int, default=500)
-    parser.add_argument("--weight-decay", type=float, default=1e-2)
-    args = parser.parse_args(argv)
-    table = pl.read_parquet(args.world / "av_decisions.parquet")
-    features = np.asarray(table.get_column("features").to_list(), dtype=np.float64)
-    valid = np.asarray(table.get_column("valid").to_list(), dtype=bool)
-    choice = table.get_column("choice").to_numpy()
-    planted = json.loads((args.world / "world.json").read_text())["planted_weights"]
-    learned = fit_weights(features, valid, choice, steps=args.steps, weight_decay=args.weight_decay)
-    w = np.array([planted[n] for n in FEATURE_NAMES])
-    cosine = float(learned @ w / (np.linalg.norm(learned) * np.linalg.norm(w)))
-    print(f"{len(choice)} AV decisions of {args.world}")
-    print(f"{'feature':26s} {'planted':>8s} {'learned':>8s}")
-    for name, a, b in zip(FEATURE_NAMES, w, learned, strict=True):
-        print(f"{name:26s} {a:8.2f} {b:8.2f}")
-    print(f"cosine similarity {cosine:.3f}")
-    for name, weights in (("planted", w), ("learned", learned)):
-        cost = np.where(valid, features @ weights, np.inf)
-        top3 = np.argsort(cost, axis=1)[:, :3]
-        hit = (top3 == choice[:, None]).any(axis=1).mean()
-        print(f"top-3 accuracy of the AV's choices under the {name} weights: {100 * hit:.1f} %")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

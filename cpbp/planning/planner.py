@@ -1,8 +1,9 @@
 """The planner: ``plan(window) -> proposals, probabilities, choice``.
 
 Proposals from the Frenet generator along the AV reference route, the other agents'
-futures under every proposal from one batched CMP pass (the scene encoded once), the seven
-features, and P ∝ exp(-w.f) with learned weights; the choice is the most probable proposal.
+futures under every proposal from a predictor (for CMP one batched pass, the scene encoded
+once), the seven features, and P ∝ exp(-w.f) with learned weights; the choice is the most
+probable proposal.
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cpbp.models.cmp import CMP
-from cpbp.planning.pipeline import predictions, proposal_features, proposals
+from cpbp.planning.pipeline import proposal_features, proposals
+from cpbp.planning.predictors import Predicted, Predictor
 from womd_tools.behaviour.features import maxent_probabilities
 from womd_tools.behaviour.frenet import ProposalConfig, Proposals
 
@@ -25,6 +26,7 @@ class Plan:
     probabilities: np.ndarray  # (M,)
     choice: int
     features: np.ndarray  # (M, 7)
+    predicted: Predicted  # the other agents under every proposal
     seconds: dict[str, float]  # time spent per step
 
 
@@ -32,11 +34,10 @@ class Planner:
     def __init__(
         self,
         weights: np.ndarray,
-        network: CMP | None = None,
-        prediction: str = "cmp",
+        predictor: Predictor,
         proposal_config: ProposalConfig | None = None,
     ) -> None:
-        self.weights, self.network, self.prediction = weights, network, prediction
+        self.weights, self.predictor = weights, predictor
         self.proposal_config = proposal_config or ProposalConfig()
 
     def plan(self, window: dict[str, torch.Tensor]) -> Plan:
@@ -46,10 +47,11 @@ class Planner:
         plans = proposals(window, self.proposal_config)
         seconds["proposals"] = time.perf_counter() - start
         start = time.perf_counter()
-        predicted = predictions(window, plans, self.prediction, self.network)
+        predicted = self.predictor.predict(window, plans)
         seconds["predictions"] = time.perf_counter() - start
         start = time.perf_counter()
         feats = proposal_features(window, plans, predicted)[0]
         probabilities = maxent_probabilities(feats @ self.weights, plans.valid[0])
         seconds["features and cost"] = time.perf_counter() - start
-        return Plan(plans, probabilities, int(np.argmax(probabilities)), feats, seconds)
+        choice = int(np.argmax(probabilities))
+        return Plan(plans, probabilities, choice, feats, predicted, seconds)

@@ -8,7 +8,6 @@ the loss terms; the same under ``test/``.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import lightning as L
@@ -30,6 +29,14 @@ class CMPModule(L.LightningModule):
         super().__init__()
         self.save_hyperparameters()
         self.net = CMP(CMPConfig(**model))
+
+    def setup(self, stage: str) -> None:
+        """Refuses a cache whose horizon or time step is not the network's, before any step."""
+        data = getattr(self.trainer, "datamodule", None)
+        layout = getattr(data, "layout", None)
+        if layout is not None:
+            cfg = self.net.cfg
+            layout.require(future_steps=cfg.future_steps, time_step_s=cfg.time_step_s)
 
     def forward(self, batch: dict[str, Tensor]) -> Any:
         return self.net(batch)
@@ -69,10 +76,3 @@ class CMPModule(L.LightningModule):
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": schedule, "interval": "epoch"},
         }
-
-
-def load_network(checkpoint: str | Path) -> CMP:
-    """The CMP network of a training checkpoint, on the CPU, in eval mode (weights only)."""
-    module = CMPModule.load_from_checkpoint(checkpoint, map_location="cpu", weights_only=True)
-    network: CMP = module.net.eval()
-    return network

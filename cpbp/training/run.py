@@ -1,7 +1,14 @@
-"""What ``python train.py`` does with its composed config."""
+"""What ``python train.py`` does with its composed config.
+
+``model=cmp`` trains the CMP network (stage 1) with the ``fusion`` the config names;
+``model=irl`` learns the planning cost (stage 2): the ``ranker`` fitted on the features of
+the train split's IRL windows against the ``prediction`` model's futures (one planning run,
+:mod:`cpbp.planning.run`), scored on the test split.
+"""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -12,30 +19,53 @@ from omegaconf import DictConfig, OmegaConf
 
 from cpbp.data.cache import CacheError, cache_dir
 from cpbp.data.module import CacheDataModule
-from cpbp.training.cmp_module import CMPModule, load_network
+from cpbp.parts import make
+from cpbp.training.cmp_module import CMPModule
 
-MODEL_KEYS = ("dim", "modes", "heads", "ff", "dropout", "history_steps", "future_steps")
+NETWORK_KEYS = ("dim", "modes", "heads", "ff", "dropout", "future_steps")
 
 
-def ensure_cache(data: DictConfig) -> None:
-    """Runs the data's ``prepare`` job (e.g. ``job=synth_small``) when its cache is missing."""
+def ensure_cache(data: DictConfig) -> Path:
+    """The data's cache folder; runs its ``prepare`` job (e.g. ``job=synth_small``) first when
+    the cache is missing, as a function call inside this process."""
     try:
-        cache_dir(Path(data.root), data.config_hash)
+        return cache_dir(Path(data.root), data.config_hash)
     except CacheError:
         if not data.get("prepare"):
             raise
-        from womd_tools.cli.main import main as womd_prep
+    from womd_tools.jobs.prepare import prepare
 
-        print(f"no cache under {data.root}; running womd-prep {data.prepare}")
-        if womd_prep([str(data.prepare)]) != 0:
-            raise SystemExit(f"womd-prep {data.prepare} failed") from None
+    print(f"no cache under {data.root}; running womd-prep {data.prepare}")
+    prepare(str(data.prepare).split())
+    return cache_dir(Path(data.root), data.config_hash)
+
+
+def checkpoint_callbacks(folder: Path) -> list[ModelCheckpoint]:
+    """``best.ckpt`` (lowest ``val/min_ade``) and ``last.ckpt``, the state after every epoch:
+    two callbacks, because one with a monitor writes ``last.ckpt`` only when its top-k file
+    changes."""
+    best = ModelCheckpoint(
+        dirpath=folder,
+        filename="best",
+        monitor="val/min_ade",
+        mode="min",
+        save_top_k=1,
+        enable_version_counter=False,
+    )
+    last = ModelCheckpoint(
+        dirpath=folder, filename="last", save_top_k=1, enable_version_counter=False
+    )
+    return [best, last]
 
 
 def build(cfg: DictConfig, output_dir: Path) -> tuple[L.Trainer, CMPModule, CacheDataModule]:
     L.seed_everything(cfg.seed, workers=True)
-    model = {k: cfg.model[k] for k in MODEL_KEYS} | {"fusion": cfg.fusion.name}
+    network = {k: cfg.model[k] for k in NETWORK_KEYS} | {"fusion": cfg.fusion._target_}
     module = CMPModule(
-        model, lr=cfg.model.lr, lr_step_epochs=cfg.model.lr_step_epochs, lr_gamma=cfg.model.lr_gamma
+        network,
+        lr=cfg.model.lr,
+        lr_step_epochs=cfg.model.lr_step_epochs,
+        lr_gamma=cfg.model.lr_gamma,
     )
     d = cfg.data
     data = CacheDataModule(
@@ -46,16 +76,7 @@ def build(cfg: DictConfig, output_dir: Path) -> tuple[L.Trainer, CMPModule, Cach
         loggers.append(CSVLogger(output_dir, name="csv"))
     if cfg.logger.tensorboard:
         loggers.append(TensorBoardLogger(output_dir, name="tensorboard"))
-    callbacks: list[Any] = [
-        ModelCheckpoint(
-            dirpath=output_dir / "checkpoints",
-            monitor="val/min_ade",
-            mode="min",
-            save_last=True,
-            filename="epoch{epoch:02d}-minade{val/min_ade:.3f}",
-            auto_insert_metric_name=False,
-        )
-    ]
+    callbacks: list[Any] = checkpoint_callbacks(output_dir / "checkpoints")
     if loggers:
         callbacks.append(LearningRateMonitor(logging_interval="epoch"))
     trainer_args: dict[str, Any] = OmegaConf.to_container(cfg.trainer, resolve=True)  # type: ignore[assignment]
@@ -78,58 +99,25 @@ def train(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
 
 
 def train_irl(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
-    """Features of the train split's ``irl_eligible`` windows against ``prediction``'s
-    futures (computed once), the cost weights by ``cost``, and the planning metrics on the
-    test split; writes ``weights.json`` and ``metrics.json`` to the run folder."""
-    import json
+    """The ranker's weights (``weights.json``, for costs) and its planning metrics on the
+    test split (``metrics.json``), written to the run folder."""
+    from cpbp.planning.run import run_planning
 
-    import numpy as np
-
-    from cpbp.data.cache import CacheSplit
-    from cpbp.planning.evaluate import metrics, scored_windows
-    from cpbp.planning.irl import fit_weights
-    from womd_tools.behaviour.features import FEATURE_NAMES
-
-    ensure_cache(cfg.data)
-    if cfg.get("prediction") is None or cfg.get("cost") is None:
+    if cfg.get("prediction") is None or cfg.get("ranker") is None:
         raise SystemExit(
-            "model=irl needs prediction=cmp|noncond|ctrv|oracle and cost=maxent|maxmargin|manual"
+            "model=irl needs prediction=cmp|noncond|ctrv|oracle and "
+            "ranker=maxent|maxmargin|manual|idm_mobil|nn_classifier|nn_regressor"
         )
-    folder = cache_dir(Path(cfg.data.root), cfg.data.config_hash)
-    train_split, test_split = CacheSplit(folder, "train"), CacheSplit(folder, "test")
-    eligible = np.flatnonzero(train_split.array("irl_eligible"))
-    rows = eligible[: cfg.model.max_windows]
-    network = load_network(cfg.prediction.checkpoint) if cfg.prediction.checkpoint else None
-    fit = scored_windows(train_split, rows, cfg.prediction.name, network)
-    if cfg.cost.name == "manual":
-        weights = np.ones(len(FEATURE_NAMES))
-    else:
-        weights = fit_weights(
-            fit["features"],
-            fit["valid"],
-            fit["label"],
-            steps=cfg.model.steps,
-            batch_size=cfg.model.batch_size,
-            weight_decay=cfg.model.weight_decay,
-            objective=cfg.cost.name,
-            seed=cfg.seed,
-        )
-    test_rows = np.arange(min(len(test_split), cfg.model.max_windows))
-    result = metrics(weights, scored_windows(test_split, test_rows, cfg.prediction.name, network))
+    folder = ensure_cache(cfg.data)
+    predictor = make(cfg.prediction)
+    ranker = make(cfg.ranker)
+    run = run_planning(folder, predictor, {ranker.name: ranker}, cfg.model.max_windows)
+    result = run.metrics[ranker.name]
     output_dir.mkdir(parents=True, exist_ok=True)
-    (output_dir / "weights.json").write_text(
-        json.dumps(dict(zip(FEATURE_NAMES, weights.tolist(), strict=True)), indent=1)
-    )
+    summary: dict[str, Any] = {"test": result, "output": str(output_dir)}
+    if hasattr(ranker, "named_weights"):
+        summary["weights"] = ranker.named_weights()
+        (output_dir / "weights.json").write_text(json.dumps(summary["weights"], indent=1))
     (output_dir / "metrics.json").write_text(json.dumps(result, indent=1))
-    print(
-        OmegaConf.to_yaml(
-            OmegaConf.create(
-                {
-                    "weights": dict(zip(FEATURE_NAMES, weights.tolist(), strict=True)),
-                    "test": result,
-                    "output": str(output_dir),
-                }
-            )
-        )
-    )
+    print(OmegaConf.to_yaml(OmegaConf.create(summary)))
     return result

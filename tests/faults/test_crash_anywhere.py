@@ -1,6 +1,6 @@
 """Crash anywhere: a job killed with SIGKILL at 20 points over its life, then rerun, gives
 exactly the contents of an uninterrupted run, and never shows a partial file under a final
-name. Points are deterministic (``WOMD_PREP_CRASH=<point>:<n>``, womd_tools.jobs.faults)."""
+name. Points are deterministic (``WOMD_PREP_CRASH=<point>:<n>``, womd_tools.faults)."""
 
 from __future__ import annotations
 

@@ -4,29 +4,74 @@ All positions are in the AV frame at the window's current step (origin at the AV
 its heading); headings are relative to the AV's; velocities are rotated into the frame.
 Padding and invalid entries are zeros, with ``*_valid`` masks beside them. Map channels are
 float16 (AV-frame coordinates within a few hundred metres keep ~0.1 m), agents float32.
+
+Channels are named by index enums (``routes[..., RouteChannel.SPEED_LIMIT_MPS]``), never by
+bare numbers; ``layout.json`` writes the same names, and readers check them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import IntEnum
 
 from womd_tools.maps.context import MapConfig
 from womd_tools.windows.extract import WindowConfig
 
-AGENT_CHANNELS = ("x", "y", "heading", "vx", "vy")
-PLAN_CHANNELS = ("x", "y", "heading", "speed")
-ROUTE_CHANNELS = (
-    "x",
-    "y",
-    "heading",
-    "curvature",
-    "speed_limit_mps",
-    "signal_state",
-    "stop_sign",
-    "stop_point",
-)
+TIME_STEP_S = 0.1  # WOMD's 10 Hz; every window step of the cache is one
+
+
+class AgentChannel(IntEnum):
+    """``agent_history`` / ``agent_future`` ``(..., 5)``."""
+
+    X = 0
+    Y = 1
+    HEADING = 2
+    VX = 3
+    VY = 4
+
+
+class PlanChannel(IntEnum):
+    """``plan_target`` and every AV plan ``(..., T_f, 4)``."""
+
+    X = 0
+    Y = 1
+    HEADING = 2
+    SPEED = 3
+
+
+class RouteChannel(IntEnum):
+    """``routes`` ``(..., P, 8)``: waypoint attributes."""
+
+    X = 0
+    Y = 1
+    HEADING = 2
+    CURVATURE = 3
+    SPEED_LIMIT_MPS = 4
+    SIGNAL_STATE = 5
+    STOP_SIGN = 6
+    STOP_POINT = 7
+
+
+class SizeChannel(IntEnum):
+    LENGTH = 0
+    WIDTH = 1
+    HEIGHT = 2
+
+
+class LaneChangeChannel(IntEnum):
+    LEFT = 0
+    RIGHT = 1
+
+
+def _names(channels: type[IntEnum]) -> tuple[str, ...]:
+    return tuple(c.name.lower() for c in channels)
+
+
+AGENT_CHANNELS = _names(AgentChannel)
+PLAN_CHANNELS = _names(PlanChannel)
+ROUTE_CHANNELS = _names(RouteChannel)
 CROSSWALK_CHANNELS = ("x", "y")
-SIZE_CHANNELS = ("length", "width", "height")
+SIZE_CHANNELS = _names(SizeChannel)
 POSE_CHANNELS = ("x", "y", "heading")
 
 
@@ -57,7 +102,7 @@ def cache_layout(windows: WindowConfig, maps: MapConfig) -> list[ArraySpec]:
         ArraySpec("crosswalks_valid", (s, c), "bool"),
         ArraySpec("plan_target", (tf, 4), "float32", PLAN_CHANNELS, "the AV's logged future"),
         ArraySpec("av_reference_route", (), "int8", (), "route index of slot 0, -1 none"),
-        ArraySpec("lane_change", (2,), "bool", ("left", "right")),
+        ArraySpec("lane_change", (2,), "bool", _names(LaneChangeChannel)),
         ArraySpec("irl_eligible", (), "bool"),
         ArraySpec("av_pose", (3,), "float64", POSE_CHANNELS, "global frame origin"),
     ]

@@ -5,20 +5,11 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from womd_tools.jobs.config import compose, job_synth_overrides
-from womd_tools.jobs.runner import run_job
+from womd_tools.jobs.prepare import prepare
 
 
 def main(overrides: Sequence[str]) -> int:
-    synth = job_synth_overrides(list(overrides))
-    if synth is not None:
-        from womd_tools.synth.job import compose_synth, run_synth
-
-        progress = [o for o in overrides if o.startswith("progress=")]
-        world = run_synth(compose_synth([*synth, *progress]))
-        print(f"synth: {world}")
-    settings = compose(list(overrides))
-    summaries = run_job(settings)
+    settings, summaries = prepare(overrides)
     failed = False
     for summary in summaries:
         print(summary.line())

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from womd_tools.synth.job import compose_synth, run_synth
+from womd_tools.jobs.synth_job import compose_synth, run_synth
 
 
 def main(overrides: Sequence[str]) -> int:

@@ -11,7 +11,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from womd_tools.jobs import faults
+from womd_tools import faults
 
 TMP_PREFIX = ".tmp-"
 

@@ -18,11 +18,12 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from womd_tools import faults
 from womd_tools.cache.build import build_arrays
 from womd_tools.cache.layout import cache_layout
+from womd_tools.cache.store import INDEX_FILE, Layout
 from womd_tools.errors import InputError
-from womd_tools.io.atomic import temporary_name, write_bytes_atomically
-from womd_tools.jobs import faults
+from womd_tools.io.atomic import temporary_name
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.manifest import (
     CODE_VERSION,
@@ -74,7 +75,7 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
         for name, array in arrays.items():
             np.save(tmp / f"{name}.npy", array, allow_pickle=False)
             faults.checkpoint("cache_array")
-        pq.write_table(windows.select(["scenario_id", "window_index"]), tmp / "index.parquet")
+        pq.write_table(windows.select(["scenario_id", "window_index"]), tmp / INDEX_FILE)
         shutil.rmtree(final, ignore_errors=True)
         tmp.rename(final)
         outputs[final.relative_to(s.out).as_posix()] = windows.num_rows
@@ -96,14 +97,14 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
 
 
 def write_layout(settings: PrepSettings) -> None:
-    layout = {
-        "config_hash": settings.config_hash("cache"),
-        "frame": "AV at the current step: x forward, y left; headings relative to the AV",
-        "arrays": [asdict(spec) for spec in cache_layout(settings.windows, settings.maps)],
-    }
-    root = cache_root(settings)
-    root.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomically(root / "layout.json", json.dumps(layout, indent=1).encode())
+    w = settings.windows
+    specs = cache_layout(w, settings.maps)
+    Layout(
+        config_hash=settings.config_hash("cache"),
+        arrays={spec.name: spec for spec in specs},
+        history_steps=w.history_steps,
+        future_steps=w.future_steps,
+    ).write(cache_root(settings))
 
 
 def cache_tasks(settings: PrepSettings, shards: list[str]) -> tuple[list[CacheTask], int]:

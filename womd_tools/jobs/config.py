@@ -11,6 +11,8 @@ import glob
 import hashlib
 import json
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -161,12 +163,28 @@ def compose_raw(config_name: str, overrides: list[str]) -> Any:
     from omegaconf.errors import OmegaConfBaseException
 
     try:
-        with initialize_config_dir(str(conf_dir()), version_base=None):
+        with _own_hydra(), initialize_config_dir(str(conf_dir()), version_base=None):
             cfg = hydra_compose(config_name, overrides=overrides)
         return OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
     except (HydraException, OmegaConfBaseException) as err:
         first = str(err).strip().splitlines()[0]
         raise ConfigError(f"invalid configuration: {first}") from err
+
+
+@contextmanager
+def _own_hydra() -> Iterator[None]:
+    """Composes beside a running Hydra app (``train.py`` preparing its data): the app's
+    global Hydra instance is set aside while ``conf/`` is composed, then put back."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    instance = GlobalHydra.instance()
+    outer = instance.hydra if instance.is_initialized() else None
+    instance.clear()
+    try:
+        yield
+    finally:
+        instance.clear()
+        instance.hydra = outer
 
 
 def compose(overrides: list[str]) -> PrepSettings:

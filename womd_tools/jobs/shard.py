@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pyarrow as pa
 
+from womd_tools import faults
 from womd_tools.io.atomic import write_parquet_atomically
-from womd_tools.jobs import faults
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.manifest import (
     CODE_VERSION,

@@ -1,6 +1,7 @@
 """Typed WOMD scenarios: enums, array dataclasses, and the factories that build them."""
 
-from womd_tools.scenario.decode import Source, scenario_from_bytes, scenario_from_proto
+from womd_tools.scenario.decode import scenario_from_bytes, scenario_from_proto
+from womd_tools.scenario.source import Source
 from womd_tools.scenario.types import (
     Lanes,
     MapFeatures,

@@ -8,7 +8,6 @@ numpy and falls back to the API for any element whose layout it does not recogni
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,6 +16,7 @@ from womd_tools.errors import DecodeError, ValidationError
 from womd_tools.scenario import wire
 from womd_tools.scenario.enums import MPH_TO_MPS
 from womd_tools.scenario.protos import scenario_pb2
+from womd_tools.scenario.source import Source
 from womd_tools.scenario.types import (
     Lanes,
     MapFeatures,
@@ -28,19 +28,6 @@ from womd_tools.scenario.types import (
     Tracks,
 )
 from womd_tools.scenario.validate import validate_scenario
-
-
-@dataclass(frozen=True, slots=True)
-class Source:
-    """Where a record came from, for error messages and provenance."""
-
-    path: str = "<bytes>"
-    record_index: int = 0
-    offset: int = 0
-
-    def error(self, kind: type[DecodeError | ValidationError], problem: str) -> Exception:
-        return kind(self.path, self.record_index, self.offset, problem)
-
 
 _STATE_CHANNELS = (
     ("center_x", 2, "<f8"),

@@ -16,8 +16,9 @@ import pyarrow.fs as pafs
 from womd_tools.errors import FramingError, RecordError
 from womd_tools.io.fs import PathLike
 from womd_tools.io.tfrecord import DEFAULT_MAX_RECORD_BYTES, TFRecordReader
-from womd_tools.scenario.decode import Source, scenario_from_bytes
+from womd_tools.scenario.decode import scenario_from_bytes
 from womd_tools.scenario.example_proto import example_class
+from womd_tools.scenario.source import Source
 from womd_tools.scenario.tf_example import scenario_from_example_bytes
 from womd_tools.scenario.types import Scenario
 

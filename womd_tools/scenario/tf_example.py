@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from womd_tools.errors import DecodeError, ValidationError
-from womd_tools.scenario.decode import Source
 from womd_tools.scenario.example_proto import example_class
+from womd_tools.scenario.source import Source
 from womd_tools.scenario.types import (
     Lanes,
     MapFeatures,

@@ -7,16 +7,12 @@ downstream code treats them as missing links; :func:`dangling_lane_links` counts
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from womd_tools.errors import ValidationError
 from womd_tools.scenario.enums import NeighborField, ObjectType
+from womd_tools.scenario.source import Source
 from womd_tools.scenario.types import Lanes, Ragged, Scenario
-
-if TYPE_CHECKING:
-    from womd_tools.scenario.decode import Source
 
 
 def validate_scenario(scenario: Scenario, source: Source) -> None:

@@ -12,13 +12,14 @@ from hydra import compose, initialize_config_dir
 
 from cpbp.data.cache import CacheSplit, cache_dir
 from cpbp.data.module import CacheDataModule
-from cpbp.models.cmp import CMP, FUSIONS, CMPConfig
+from cpbp.models.cmp import CMP, CMPConfig
 from cpbp.models.objectives import loss, min_ade_fde, targets
 from cpbp.training.cmp_module import CMPModule
 from cpbp.training.run import build, train
 
 CONF = Path(__file__).resolve().parents[3] / "conf"
 TINY = {"dim": 32, "heads": 4, "ff": 64, "dropout": 0.0}
+FUSIONS = sorted(p.stem for p in (CONF / "fusion").glob("*.yaml"))
 
 
 @pytest.fixture(scope="module")
@@ -140,11 +141,26 @@ def test_seeded_runs_repeat_and_checkpoints_round_trip(synth_cache, tmp_path):
     module.eval()
     with torch.no_grad():
         torch.testing.assert_close(restored(window).mean, module(window).mean)
-    # Resuming from the checkpoint continues where it stopped.
+    assert isinstance(trainer, L.Trainer)
+
+
+def test_last_ckpt_is_the_last_state_and_resumes_there(synth_cache, tmp_path):
+    """Two epochs where the second does not improve (learning rate 0: the same validation
+    score twice): ``best.ckpt`` stays at epoch 0, ``last.ckpt`` is step 2x, and resuming
+    from it continues there."""
+    worse = ["experiment=smoke", "trainer.max_epochs=2", "model.lr=0"]
+    train(_config(synth_cache, *worse), tmp_path / "a")
+    folder = tmp_path / "a" / "checkpoints"
+    assert sorted(p.name for p in folder.iterdir()) == ["best.ckpt", "last.ckpt"]
+    last = torch.load(folder / "last.ckpt", weights_only=True)
+    best = torch.load(folder / "best.ckpt", weights_only=True)
+    steps_per_epoch = 3  # experiment=smoke: limit_train_batches=3
+    assert (last["epoch"], last["global_step"]) == (1, 2 * steps_per_epoch)
+    assert best["global_step"] == steps_per_epoch  # the second epoch did not improve
     resumed = _config(
-        synth_cache, "experiment=smoke", "fusion=early", f"ckpt_path={last}", "trainer.max_epochs=2"
+        synth_cache, *worse[:1], f"ckpt_path={folder / 'last.ckpt'}", "trainer.max_epochs=3"
     )
     with pytest.warns(UserWarning, match="exists and is not empty"):
-        metrics = train(resumed, tmp_path / "a")
-    assert "val/min_ade" in metrics
-    assert isinstance(trainer, L.Trainer)
+        train(resumed, tmp_path / "a")
+    again = torch.load(folder / "last.ckpt", weights_only=True)
+    assert (again["epoch"], again["global_step"]) == (2, 3 * steps_per_epoch)

@@ -1,15 +1,22 @@
-"""Proposals from the cache, predictions per variant, features, labels and the evaluation."""
+"""Proposals from the cache, predictors, features, labels, rankers and the planning report."""
 
 from __future__ import annotations
+
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 
 from cpbp.data.cache import CacheSplit, cache_dir
 from cpbp.models.cmp import CMP, CMPConfig
-from cpbp.planning.evaluate import main as evaluate_main
-from cpbp.planning.pipeline import labels, predictions, proposal_features, proposals
+from cpbp.planning.pipeline import labels, proposal_features, proposals
+from cpbp.planning.predictors import CMPPredictor, CTRVPredictor, LoggedFuturePredictor
+from cpbp.planning.scored import score_windows
+
+CONF = Path(__file__).resolve().parents[3] / "conf"
 
 
 @pytest.fixture(scope="module")
@@ -40,73 +47,111 @@ def test_labels_are_the_proposal_nearest_the_logged_end(batch):
     assert plans.valid[np.arange(len(label)), label].all()
 
 
-@pytest.mark.parametrize("kind", ["cmp", "noncond", "ctrv", "oracle"])
-def test_features_for_every_prediction_variant(batch, kind):
+def _tiny(fusion: str) -> CMP:
     torch.manual_seed(0)
-    fusion = "none" if kind == "noncond" else "early"
-    net = CMP(CMPConfig(dim=32, heads=4, ff=64, fusion=fusion)).eval()
+    return CMP(CMPConfig(dim=32, heads=4, ff=64, fusion=fusion)).eval()
+
+
+@pytest.mark.parametrize(
+    "predictor",
+    [
+        pytest.param(lambda: CMPPredictor(network=_tiny("early")), id="cmp"),
+        pytest.param(lambda: CMPPredictor(network=_tiny("none"), conditional=False), id="noncond"),
+        pytest.param(CTRVPredictor, id="ctrv"),
+        pytest.param(LoggedFuturePredictor, id="oracle"),
+    ],
+)
+def test_features_for_every_predictor(batch, predictor):
+    predictor = predictor()
     plans = proposals(batch)
-    predicted = predictions(batch, plans, kind, net)
+    predicted = predictor.predict(batch, plans)
     f = proposal_features(batch, plans, predicted)
     assert f.shape == (plans.xy.shape[0], 30, 7)
     assert np.isfinite(f).all()
     assert (f >= 0).all()
-    if kind == "cmp":  # conditional predictions differ between proposals
+    if predictor.name == "cmp":  # conditional predictions differ between proposals
         assert not np.allclose(predicted.xy[:, 0], predicted.xy[:, -1])
 
 
-def test_the_evaluation_writes_its_report(synth_cache, tmp_path):
-    out = tmp_path / "planning"
-    assert evaluate_main(["--data", str(synth_cache), "--out", str(out), "--max-windows", "8"]) == 0
-    report = (out / "planning.md").read_text()
-    assert "| oracle | maxent |" in report
-    assert "| ctrv | manual |" in report
-    assert "| (none) | IDM + MOBIL |" in report
-    assert "| oracle | NN classifier |" in report
-    assert "| oracle | NN regressor |" in report
-    assert (out / "by_prediction.png").is_file()
-    assert (out / "by_cost.png").is_file()
+def test_a_cmp_predictor_refuses_a_checkpoint_of_the_other_kind():
+    from cpbp.models.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError, match="fusion=none"):
+        CMPPredictor(network=_tiny("early"), conditional=False)
+    with pytest.raises(CheckpointError, match="plan-conditioned"):
+        CMPPredictor(network=_tiny("none"), conditional=True)
 
 
-@pytest.mark.parametrize(("prediction", "cost"), [("oracle", "maxent"), ("ctrv", "maxmargin")])
-def test_train_py_model_irl_learns_weights_and_reports_metrics(
-    synth_cache, tmp_path, prediction, cost
-):
-    import json
-    from pathlib import Path
+def test_ctrv_keeps_a_straight_constant_speed_agent_on_its_line(batch):
+    history = batch["agent_history"].clone()
+    history[:, 1:, :, 2] = 0.0  # heading along x, no turn
+    history[:, 1:, :, 3], history[:, 1:, :, 4] = 5.0, 0.0
+    window = dict(batch, agent_history=history)
+    predicted = CTRVPredictor().predict(window, proposals(window))
+    start = history[:, 1:, -1, :2].numpy()
+    np.testing.assert_allclose(predicted.xy[:, 0, 0, :, -1, 0], start[..., 0] + 25.0, atol=1e-6)
+    np.testing.assert_allclose(predicted.xy[:, 0, 0, :, -1, 1], start[..., 1], atol=1e-6)
 
-    from hydra import compose, initialize_config_dir
 
+def test_idm_mobil_ranks_valid_proposals_and_changes_lane_only_for_a_gain(synth_cache):
+    from cpbp.planning.rankers import IdmMobil
+
+    split = CacheSplit(cache_dir(synth_cache), "train")
+    data = score_windows(split, np.arange(min(12, len(split))), CTRVPredictor())
+    best = IdmMobil().scores(data).argmax(axis=1)
+    assert data.valid[np.arange(len(best)), best].all()
+    # With an impossible threshold it never leaves its lane.
+    keep = IdmMobil(threshold=1e9).scores(data).argmax(axis=1)
+    assert (data.lateral[np.arange(len(keep)), keep] == 0).all()
+
+
+def _compose(name: str, *overrides: str):
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        return compose(name, overrides=list(overrides))
+
+
+@pytest.mark.parametrize(("prediction", "ranker"), [("oracle", "maxent"), ("ctrv", "manual")])
+def test_train_py_model_irl_fits_and_reports(synth_cache, tmp_path, prediction, ranker):
     from cpbp.training.run import train_irl
 
-    conf = Path(__file__).resolve().parents[3] / "conf"
-    with initialize_config_dir(str(conf), version_base="1.3"):
-        cfg = compose(
-            "train",
-            overrides=[
-                "model=irl",
-                f"prediction={prediction}",
-                f"cost={cost}",
-                f"data.root={synth_cache}",
-                "data.prepare=null",
-                "model.steps=50",
-            ],
-        )
+    cfg = _compose(
+        "train",
+        "model=irl",
+        f"prediction={prediction}",
+        f"ranker={ranker}",
+        f"data.root={synth_cache}",
+        "data.prepare=null",
+    )
     result = train_irl(cfg, tmp_path)
     weights = json.loads((tmp_path / "weights.json").read_text())
     assert len(weights) == 7
     assert all(np.isfinite(v) for v in weights.values())
-    assert 0.0 <= result["top3_accuracy"] <= 1.0
     assert json.loads((tmp_path / "metrics.json").read_text()) == result
 
 
-def test_idm_mobil_ranks_valid_proposals_and_changes_lane_only_for_a_gain(batch):
-    from cpbp.planning.baselines import idm_mobil_scores
+def test_the_planning_report_has_every_ranker(synth_cache, tmp_path):
+    from cpbp.evaluation.planning import planning_report
 
-    plans = proposals(batch)
-    scores = idm_mobil_scores(batch, plans)
-    best = scores.argmax(axis=1)
-    assert plans.valid[np.arange(len(best)), best].all()
-    # With an impossible threshold it never leaves its lane.
-    keep = idm_mobil_scores(batch, plans, threshold=1e9).argmax(axis=1)
-    assert (np.asarray(plans.lateral)[keep] == 0).all()
+    out = tmp_path / "planning"
+    cfg = _compose(
+        "evaluate",
+        "report=planning",
+        f"data.root={synth_cache}",
+        "data.prepare=null",
+        f"out={out}",
+        "report.max_windows=8",
+        "report.pictures=1",
+    )
+    report = planning_report(cfg).read_text()
+    for row in (
+        "| oracle | maxent |",
+        "| ctrv | manual |",
+        "| (none) | IDM + MOBIL |",
+        "| oracle | NN classifier |",
+        "| ctrv | NN regressor |",
+    ):
+        assert row in report
+    assert report.count("IDM + MOBIL") == 1
+    assert (out / "by_prediction.png").is_file()
+    assert (out / "by_ranker.png").is_file()
+    assert (out / "proposals_0.png").is_file()

@@ -47,12 +47,7 @@ def test_cache_round_trips_to_the_parquet_it_came_from(sample_out):
     split = CacheSplit(cache_dir(sample_out), "test")
     assert len(split) == windows.height == 6
     cached = split.batch(np.arange(len(split)))
-    index = pl.concat(
-        [
-            pl.read_parquet(split.folder / "split=test" / s / "index.parquet")
-            for s in split.shard_names
-        ]
-    )
+    index = pl.DataFrame(split.store.keys(), schema=["scenario_id", "window_index"], orient="row")
     order = index.with_row_index("row").sort("scenario_id", "window_index").get_column("row")
     cached = {k: v.numpy()[order.to_numpy()] for k, v in cached.items()}
 
@@ -88,7 +83,7 @@ def test_cache_round_trips_to_the_parquet_it_came_from(sample_out):
 def test_loader_hands_out_tensors_without_copying(sample_out):
     split = CacheSplit(cache_dir(sample_out), "test")
     window = split.window(len(split) - 1)
-    shard = split.shards[-1]
+    shard = split.store.shards[-1]
     assert isinstance(window["routes"], torch.Tensor)
     assert window["routes"].dtype == torch.float16
     last = len(shard["routes"]) - 1

@@ -5,9 +5,9 @@ import pytest
 
 from womd_tools.errors import ValidationError
 from womd_tools.io import TFRecordReader
-from womd_tools.scenario.decode import Source
 from womd_tools.scenario.example_proto import example_class
 from womd_tools.scenario.reader import detect_layout, read_scenarios
+from womd_tools.scenario.source import Source
 from womd_tools.scenario.tf_example import scenario_from_example_bytes
 
 

@@ -12,10 +12,10 @@ import pytest
 
 from womd_tools.cli.main import main
 from womd_tools.io import TFRecordReader
+from womd_tools.jobs.synth_job import scenario_id
 from womd_tools.scenario.enums import ObjectType, SignalState
 from womd_tools.scenario.protos import scenario_pb2
 from womd_tools.scenario.reader import read_scenarios
-from womd_tools.synth.job import scenario_id
 from womd_tools.synth.roads import LAYOUTS, build_road
 from womd_tools.synth.world import WorldConfig, reaction_to_av, simulate
 from womd_tools.tables.content import read_table

@@ -1,0 +1,11 @@
+# The planning report: every ranker with every prediction model (Figs. 7-9 of the paper).
+# Each name is a file of conf/prediction/ or conf/ranker/; a CMP prediction whose network
+# is null here is left out.
+kind: planning
+predictions: [cmp, noncond, ctrv, oracle]
+rankers: [maxent, maxmargin, manual, idm_mobil, nn_classifier, nn_regressor]
+networks:
+  cmp: null         # an early-fusion CMP checkpoint
+  noncond: null     # a fusion=none CMP checkpoint
+max_windows: 400    # IRL windows and test windows scored
+pictures: 3         # test windows drawn with their scored proposals

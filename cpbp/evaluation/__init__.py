@@ -1,0 +1,25 @@
+"""What ``python evaluate.py`` runs: the report ``report.kind`` names."""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig
+
+from womd_tools.jobs.config import ConfigError
+
+
+def run(cfg: DictConfig) -> None:
+    kind = cfg.report.kind
+    if kind == "prediction":
+        from cpbp.evaluation.prediction import prediction_report
+
+        prediction_report(cfg)
+    elif kind == "world_irl":
+        from cpbp.evaluation.world_irl import world_irl_report
+
+        world_irl_report(cfg)
+    elif kind == "planning":
+        from cpbp.evaluation.planning import planning_report
+
+        planning_report(cfg)
+    else:
+        raise ConfigError(f"report.kind {kind!r} is not prediction, planning or world_irl")

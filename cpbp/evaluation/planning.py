@@ -1,0 +1,152 @@
+"""The planning report: every ranker with every prediction model, on the test windows of a
+cache. Writes ``<out>/planning.md`` and PNGs.
+
+``python evaluate.py report=planning report.networks.cmp=CKPT report.networks.noncond=CKPT``
+
+Definitions (per test window; the human trajectory is the AV's logged future):
+
+- *label*: the proposal whose end point is closest to the human end point;
+- *top-3 minFDE*: the smallest end-point distance to the human end point among the three
+  highest-ranked proposals;
+- *top-3 accuracy*: the label is among the three highest-ranked proposals;
+- *speed-intention accuracy*: the top proposal has the label's target speed;
+- *lane-intention accuracy*: the top proposal has the label's lateral choice (keep, left,
+  right).
+
+Each prediction model (``conf/prediction/NAME.yaml``) gets one planning run
+(:mod:`cpbp.planning.run`): its features of the IRL and test windows computed once, every
+ranker (``conf/ranker/NAME.yaml``) fitted and scored on them. Rankers that ignore
+predictions (IDM + MOBIL) run once, beside the first prediction model.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+from omegaconf import DictConfig
+
+from cpbp.data.cache import CacheSplit
+from cpbp.parts import group_option
+from cpbp.planning.pictures import draw_plan
+from cpbp.planning.planner import Planner
+from cpbp.planning.rankers import LinearCost
+from cpbp.planning.run import run_planning
+from cpbp.training.run import ensure_cache
+from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.jobs.config import ConfigError
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+METRICS = ("top3_min_fde", "top3_accuracy", "speed_accuracy", "lane_accuracy")
+
+
+def _bars(path: Path, title: str, rows: list[tuple[str, dict[str, float]]]) -> None:
+    fig, axes = plt.subplots(1, 4, figsize=(13, 3))
+    for ax, metric in zip(axes, METRICS, strict=True):
+        ax.bar([name for name, _ in rows], [m[metric] for _, m in rows], color="#3b6ea8")
+        ax.set_title(metric.replace("_", " "))
+        ax.tick_params(axis="x", rotation=30)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _pictures(out: Path, test: CacheSplit, rows: np.ndarray, planner: Planner) -> list[str]:
+    """Scored proposals of a few test windows (Fig. 7)."""
+    lines = []
+    name = planner.predictor.name
+    for i in rows.tolist():
+        window = test.batch([i])
+        plan = planner.plan(window)
+        picture = f"proposals_{i}.png"
+        draw_plan(
+            window,
+            plan,
+            plan.predicted.xy[0, plan.choice],
+            out / picture,
+            f"test window {i}: {name} predictions, "
+            f"max-ent cost; chosen p = {plan.probabilities[plan.choice]:.2f}",
+        )
+        lines += [f"![test window {i}]({picture})", ""]
+    return lines
+
+
+def _table(results: dict[tuple[str, str], dict[str, float]]) -> list[str]:
+    lines = [
+        "| prediction | ranker | top-3 minFDE (m) | top-3 accuracy | speed accuracy | "
+        "lane accuracy |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for (kind, ranker), m in results.items():
+        lines.append(
+            f"| {kind} | {ranker} | {m['top3_min_fde']:.2f} | {100 * m['top3_accuracy']:.1f} % "
+            f"| {100 * m['speed_accuracy']:.1f} % | {100 * m['lane_accuracy']:.1f} % |"
+        )
+    return lines
+
+
+def planning_report(cfg: DictConfig) -> Path:
+    folder = ensure_cache(cfg.data)
+    r, out = cfg.report, Path(cfg.out)
+    results: dict[tuple[str, str], dict[str, float]] = {}
+    timings: dict[str, float] = {}
+    learned: dict[str, np.ndarray] = {}
+    planners: dict[str, Planner] = {}
+    counts = ""
+    model_free_done = False
+    for kind in r.predictions:
+        extra = {}
+        if kind in r.networks:
+            if r.networks[kind] is None:
+                continue
+            extra["checkpoint"] = r.networks[kind]
+        predictor = group_option("prediction", kind, **extra)
+        rankers = {}
+        for name in r.rankers:
+            ranker = group_option("ranker", name)
+            if ranker.uses_predictions or not model_free_done:
+                rankers[name] = ranker
+        run = run_planning(folder, predictor, rankers, r.max_windows)
+        counts = f"{len(run.train)} IRL windows, {len(run.test)} test windows."
+        timings.update(run.timings_ms)
+        for name, ranker in rankers.items():
+            row = predictor.name if ranker.uses_predictions else "(none)"
+            results[(row, ranker.name)] = run.metrics[name]
+            model_free_done |= not ranker.uses_predictions
+            if isinstance(ranker, LinearCost):
+                learned[f"{ranker.name}/{predictor.name}"] = ranker.weights
+                if ranker.name == "maxent":
+                    planners[predictor.name] = Planner(ranker.weights, predictor)
+    if not results:
+        raise ConfigError("report.predictions: nothing to run (CMP networks are all null)")
+    out.mkdir(parents=True, exist_ok=True)
+    lines = [f"# Planning evaluation: {cfg.data.root}", "", counts, "", *_table(results)]
+    lines += ["", "| timing | ms |", "|---|---:|"]
+    lines += [f"| {name} | {ms:.1f} |" for name, ms in timings.items()]
+    lines += ["", "| weights | " + " | ".join(FEATURE_NAMES) + " |"]
+    lines += ["|---|" + "---:|" * len(FEATURE_NAMES)]
+    lines += [f"| {n} | " + " | ".join(f"{v:.2f}" for v in w) + " |" for n, w in learned.items()]
+    lines += ["", "![by prediction](by_prediction.png)", "", "![by ranker](by_ranker.png)", ""]
+    if planners and r.pictures:
+        planner = planners.get("cmp") or next(iter(planners.values()))
+        test = CacheSplit(folder, "test")
+        lines += _pictures(out, test, np.arange(min(r.pictures, len(test))), planner)
+    report = out / "planning.md"
+    report.write_text("\n".join(lines))
+    _bars(
+        out / "by_prediction.png",
+        "max-ent cost, by prediction model (Fig. 8)",
+        [(k, m) for (k, c), m in results.items() if c == "maxent"],
+    )
+    reference = "cmp" if ("cmp", "maxent") in results else next(iter(results))[0]
+    _bars(
+        out / "by_ranker.png",
+        f"{reference} predictions, by ranker (Fig. 9)",
+        [(c, m) for (k, c), m in results.items() if k == reference],
+    )
+    print("\n".join(lines))
+    return report

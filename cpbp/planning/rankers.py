@@ -1,0 +1,168 @@
+"""Rankers: what orders the proposals of a decision. Each is chosen by a
+``conf/ranker/NAME.yaml`` whose ``_target_`` names its class; a new one is one class with
+``name``, ``uses_predictions``, ``fit(train)`` and ``scores(data) -> (W, M)`` (higher is
+preferred, ``-inf`` for proposals that do not exist) and one YAML file.
+
+Costs (linear in the paper's seven features, P ∝ exp(-w.f)): :class:`MaxEntCost` (the
+paper's IRL), :class:`MaxMarginCost`, :class:`ManualCost` (weights set by hand). Baselines
+(``cpbp/planning/baselines.py``): :class:`IdmMobil`, :class:`NNClassifier`,
+:class:`NNRegressor`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from cpbp.planning.baselines import (
+    classifier_scores,
+    idm_mobil_scores,
+    regressor_scores,
+    train_classifier,
+    train_regressor,
+)
+from cpbp.planning.irl import fit_weights
+from cpbp.planning.scored import ScoredWindows
+from womd_tools.behaviour.features import FEATURE_NAMES
+
+
+class Ranker(Protocol):
+    name: str
+    uses_predictions: bool  # False: the same ranking whatever the prediction model
+
+    def fit(self, train: ScoredWindows) -> None: ...
+
+    def scores(self, data: ScoredWindows) -> np.ndarray: ...
+
+
+class LinearCost:
+    """A linear cost w.f over the features; ranks by -cost."""
+
+    name = "linear"
+    uses_predictions = True
+
+    def __init__(self) -> None:
+        self.weights = np.ones(len(FEATURE_NAMES))
+
+    def fit(self, train: ScoredWindows) -> None:
+        """A fixed cost learns nothing."""
+
+    def scores(self, data: ScoredWindows) -> np.ndarray:
+        scores: np.ndarray = np.where(data.valid, -(data.features @ self.weights), -np.inf)
+        return scores
+
+    def named_weights(self) -> dict[str, float]:
+        return dict(zip(FEATURE_NAMES, self.weights.tolist(), strict=True))
+
+
+class MaxEntCost(LinearCost):
+    """Maximum-entropy IRL (``cpbp/planning/irl.py``), the paper's optimiser settings."""
+
+    name = "maxent"
+    objective = "maxent"
+
+    def __init__(
+        self,
+        steps: int = 500,
+        batch_size: int = 64,
+        lr: float = 1e-2,
+        weight_decay: float = 1e-2,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        self.steps, self.batch_size, self.lr = steps, batch_size, lr
+        self.weight_decay, self.seed = weight_decay, seed
+
+    def fit(self, train: ScoredWindows) -> None:
+        self.weights = fit_weights(
+            train.features,
+            train.valid,
+            train.label,
+            steps=self.steps,
+            batch_size=self.batch_size,
+            lr=self.lr,
+            weight_decay=self.weight_decay,
+            objective=self.objective,
+            seed=self.seed,
+        )
+
+
+class MaxMarginCost(MaxEntCost):
+    """Max-margin IRL: the label cheaper than every other proposal by a margin."""
+
+    name = "maxmargin"
+    objective = "maxmargin"
+
+
+class ManualCost(LinearCost):
+    """Weights set by hand (``conf/ranker/manual.yaml`` gives them, with the reasoning)."""
+
+    name = "manual"
+
+    def __init__(self, weights: Mapping[str, float] | None = None) -> None:
+        super().__init__()
+        if weights is not None:
+            unknown = set(weights) - set(FEATURE_NAMES)
+            missing = set(FEATURE_NAMES) - set(weights)
+            if unknown or missing:
+                raise ValueError(
+                    f"manual weights: unknown {sorted(unknown)}, missing {sorted(missing)}"
+                )
+            self.weights = np.array([float(weights[n]) for n in FEATURE_NAMES])
+
+
+class IdmMobil:
+    """IDM for the speed and MOBIL for the lane, from the current states only."""
+
+    name = "IDM + MOBIL"
+    uses_predictions = False
+
+    def __init__(self, threshold: float = 1.0, safe_decel: float = 3.0) -> None:
+        self.threshold, self.safe_decel = threshold, safe_decel
+
+    def fit(self, train: ScoredWindows) -> None:
+        """A model-based rule learns nothing."""
+
+    def scores(self, data: ScoredWindows) -> np.ndarray:
+        return idm_mobil_scores(data, self.threshold, self.safe_decel)
+
+
+class NNClassifier:
+    """An MLP scores every proposal from its features, target speed, lane and end point."""
+
+    name = "NN classifier"
+    uses_predictions = True
+
+    def __init__(self, steps: int = 500, seed: int = 0) -> None:
+        self.steps, self.seed = steps, seed
+        self.net: torch.nn.Module | None = None
+
+    def fit(self, train: ScoredWindows) -> None:
+        self.net = train_classifier(train, self.steps, self.seed)
+
+    def scores(self, data: ScoredWindows) -> np.ndarray:
+        if self.net is None:
+            raise RuntimeError("NN classifier: fit it first")
+        return classifier_scores(self.net, data)
+
+
+class NNRegressor:
+    """An MLP predicts the label's target speed and lane from the window."""
+
+    name = "NN regressor"
+    uses_predictions = True
+
+    def __init__(self, steps: int = 500, seed: int = 0) -> None:
+        self.steps, self.seed = steps, seed
+        self.net: torch.nn.Module | None = None
+
+    def fit(self, train: ScoredWindows) -> None:
+        self.net = train_regressor(train, self.steps, self.seed)
+
+    def scores(self, data: ScoredWindows) -> np.ndarray:
+        if self.net is None:
+            raise RuntimeError("NN regressor: fit it first")
+        return regressor_scores(self.net, data)

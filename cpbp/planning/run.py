@@ -1,0 +1,54 @@
+"""One planning run: a predictor's features of the IRL windows and the test windows (computed
+once), each ranker fitted on the former and scored on the latter.
+
+``train.py model=irl`` runs it with one ranker; ``evaluate.py report=planning`` with every
+ranker, once per prediction model. IRL windows are the train split's ``irl_eligible`` rows;
+test windows are the test split's first ``max_windows`` rows.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cpbp.data.cache import CacheSplit
+from cpbp.planning.predictors import Predictor
+from cpbp.planning.rankers import Ranker
+from cpbp.planning.scored import ScoredWindows, ranking_metrics, score_windows
+
+
+@dataclass
+class PlanningRun:
+    train: ScoredWindows
+    test: ScoredWindows
+    metrics: dict[str, dict[str, float]] = field(default_factory=dict)  # by ranker name
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+def irl_rows(split: CacheSplit, max_windows: int) -> np.ndarray:
+    rows: np.ndarray = np.flatnonzero(split.array("irl_eligible"))[:max_windows]
+    if len(rows) == 0:
+        raise ValueError(f"{split.store.folder}: no irl_eligible windows in split {split.split}")
+    return rows
+
+
+def run_planning(
+    folder: Path, predictor: Predictor, rankers: Mapping[str, Ranker], max_windows: int
+) -> PlanningRun:
+    train_split, test_split = CacheSplit(folder, "train"), CacheSplit(folder, "test")
+    start = time.perf_counter()
+    train = score_windows(train_split, irl_rows(train_split, max_windows), predictor)
+    test = score_windows(test_split, np.arange(min(len(test_split), max_windows)), predictor)
+    per_window = (time.perf_counter() - start) / (len(train) + len(test)) * 1000
+    run = PlanningRun(train, test)
+    run.timings_ms[f"features + predictions ({predictor.name}), per window"] = per_window
+    for name, ranker in rankers.items():
+        start = time.perf_counter()
+        ranker.fit(train)
+        run.timings_ms[f"fit {name} ({predictor.name})"] = (time.perf_counter() - start) * 1000
+        run.metrics[name] = ranking_metrics(ranker.scores(test), test)
+    return run

@@ -1,0 +1,218 @@
+"""The one owner of the tensor cache's on-disk contract: ``layout.json`` and the arrays.
+
+``<out>/cache/<config_hash>/layout.json`` names every array's per-window shape, dtype and
+channels, the time step and the history / future lengths; ``split=<name>/<shard>/<array>.npy``
+hold the windows. The cache stage writes through :func:`write_layout`; every reader opens
+through :class:`CacheSplit` (numpy, memory-mapped copy-on-write: pages are read on first
+touch) and checks what it relies on with :meth:`Layout.require`. ``cpbp.data.cache`` wraps
+this as torch tensors; nothing else knows the file names.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from womd_tools.cache.layout import (
+    AGENT_CHANNELS,
+    PLAN_CHANNELS,
+    ROUTE_CHANNELS,
+    TIME_STEP_S,
+    ArraySpec,
+)
+from womd_tools.errors import WomdError
+from womd_tools.io.atomic import write_bytes_atomically
+
+LAYOUT_FILE = "layout.json"
+INDEX_FILE = "index.parquet"  # per shard: scenario_id and window_index of each row
+LAYOUT_VERSION = 2  # 2: time step and history / future lengths recorded
+
+
+class CacheError(WomdError, ValueError):
+    """A cache folder that is missing, ambiguous, damaged or does not match its layout."""
+
+
+@dataclass(frozen=True, slots=True)
+class Layout:
+    config_hash: str
+    arrays: dict[str, ArraySpec]
+    time_step_s: float = TIME_STEP_S
+    history_steps: int = 20
+    future_steps: int = 50
+    frame: str = "AV at the current step: x forward, y left; headings relative to the AV"
+
+    @classmethod
+    def read(cls, folder: Path) -> Layout:
+        path = folder / LAYOUT_FILE
+        try:
+            raw = json.loads(path.read_text())
+            arrays = {
+                a["name"]: ArraySpec(
+                    a["name"], tuple(a["shape"]), a["dtype"], tuple(a["channels"]), a["doc"]
+                )
+                for a in raw["arrays"]
+            }
+            if raw.get("version") != LAYOUT_VERSION:
+                raise KeyError(f"version {raw.get('version')} (this code reads {LAYOUT_VERSION})")
+            layout = cls(
+                raw["config_hash"],
+                arrays,
+                float(raw["time_step_s"]),
+                int(raw["history_steps"]),
+                int(raw["future_steps"]),
+                raw["frame"],
+            )
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise CacheError(
+                f"{path}: unreadable layout ({err}); rebuild with womd-prep stage=cache force=true"
+            ) from err
+        layout._check_channels(path)
+        return layout
+
+    def write(self, folder: Path) -> None:
+        raw = {
+            "version": LAYOUT_VERSION,
+            "config_hash": self.config_hash,
+            "frame": self.frame,
+            "time_step_s": self.time_step_s,
+            "history_steps": self.history_steps,
+            "future_steps": self.future_steps,
+            "arrays": [asdict(spec) for spec in self.arrays.values()],
+        }
+        folder.mkdir(parents=True, exist_ok=True)
+        write_bytes_atomically(folder / LAYOUT_FILE, json.dumps(raw, indent=1).encode())
+
+    def _check_channels(self, path: Path) -> None:
+        """The channel names this code indexes by enum must be the file's, in order."""
+        expected = {
+            "agent_history": AGENT_CHANNELS,
+            "agent_future": AGENT_CHANNELS,
+            "routes": ROUTE_CHANNELS,
+            "plan_target": PLAN_CHANNELS,
+        }
+        for name, channels in expected.items():
+            spec = self.arrays.get(name)
+            if spec is None or spec.channels != channels:
+                found = None if spec is None else spec.channels
+                raise CacheError(f"{path}: {name} channels {found}, this code reads {channels}")
+
+    def require(self, *, future_steps: int | None = None, time_step_s: float | None = None) -> None:
+        """Refuses, in one line, a consumer whose horizon or time step is not the cache's."""
+        if future_steps is not None and future_steps != self.future_steps:
+            raise CacheError(
+                f"cache {self.config_hash} holds T_f = {self.future_steps} future steps; "
+                f"this consumer expects {future_steps}"
+            )
+        if time_step_s is not None and abs(time_step_s - self.time_step_s) > 1e-9:
+            raise CacheError(
+                f"cache {self.config_hash} has a time step of {self.time_step_s} s; "
+                f"this consumer expects {time_step_s} s"
+            )
+
+
+def cache_dir(out: Path | str, config_hash: str | None = None) -> Path:
+    """``<out>/cache/<config_hash>``; the hash may be left out when only one cache exists."""
+    root = Path(out) / "cache"
+    if config_hash is not None:
+        folder = root / config_hash
+        if not (folder / LAYOUT_FILE).is_file():
+            raise CacheError(f"{folder}: no {LAYOUT_FILE}; run womd-prep stage=cache")
+        return folder
+    found = sorted(p.parent for p in root.glob(f"*/{LAYOUT_FILE}"))
+    if not found:
+        raise CacheError(f"{root}: no cache; run womd-prep stage=cache (or a job that does)")
+    if len(found) > 1:
+        names = ", ".join(p.name for p in found)
+        raise CacheError(f"{root} holds caches of several configs ({names}); name one")
+    return found[0]
+
+
+class CacheSplit:
+    """All windows of one split of one cache, in shard-name order, as numpy arrays."""
+
+    def __init__(self, folder: Path | str, split: str) -> None:
+        self.folder = Path(folder)
+        self.split = split
+        self.layout = Layout.read(self.folder)
+        shards = sorted(p for p in (self.folder / f"split={split}").glob("*") if p.is_dir())
+        self.shards: list[dict[str, np.ndarray]] = [self._open(p) for p in shards]
+        self.shard_names = [p.name for p in shards]
+        first = next(iter(self.layout.arrays))
+        sizes = [len(s[first]) for s in self.shards]
+        self.offsets = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
+
+    def _open(self, shard: Path) -> dict[str, np.ndarray]:
+        arrays = {}
+        for name, spec in self.layout.arrays.items():
+            path = shard / f"{name}.npy"
+            if not path.is_file():
+                raise CacheError(f"{path}: missing; rebuild with womd-prep stage=cache force=true")
+            try:
+                array = np.load(path, mmap_mode="c", allow_pickle=False)
+            except (OSError, ValueError) as err:
+                raise CacheError(
+                    f"{path}: damaged ({err}); rebuild with womd-prep stage=cache force=true"
+                ) from err
+            if array.shape[1:] != spec.shape or array.dtype != np.dtype(spec.dtype):
+                raise CacheError(
+                    f"{path}: {array.dtype}{array.shape[1:]} per window, layout says "
+                    f"{spec.dtype}{spec.shape}"
+                )
+            arrays[name] = array
+        return arrays
+
+    def __len__(self) -> int:
+        return int(self.offsets[-1])
+
+    def _locate(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if index.size and (index.min() < 0 or index.max() >= len(self)):
+            raise IndexError(f"window index out of range 0..{len(self) - 1} in split {self.split}")
+        shard = np.searchsorted(self.offsets, index, side="right") - 1
+        return shard, index - self.offsets[shard]
+
+    def keys(self) -> list[tuple[str, int]]:
+        """``(scenario_id, window_index)`` of every window, in row order (``index.parquet``)."""
+        import pyarrow.parquet as pq
+
+        keys: list[tuple[str, int]] = []
+        for name in self.shard_names:
+            table = pq.read_table(self.folder / f"split={self.split}" / name / INDEX_FILE)
+            ids, index = table.column("scenario_id"), table.column("window_index")
+            keys += zip(ids.to_pylist(), index.to_pylist(), strict=True)
+        return keys
+
+    def _empty(self, name: str) -> np.ndarray:
+        spec = self.layout.arrays[name]
+        return np.zeros((0, *spec.shape), spec.dtype)
+
+    def array(self, name: str) -> np.ndarray:
+        """One array of every window of the split (only that array is read)."""
+        if not self.shards:
+            return self._empty(name)
+        return np.concatenate([shard[name] for shard in self.shards])
+
+    def window(self, i: int) -> dict[str, np.ndarray]:
+        """Window ``i``: views of the mapped files (no copy)."""
+        shard, row = self._locate(np.asarray([i]))
+        arrays = self.shards[int(shard[0])]
+        return {name: a[int(row[0]), ...] for name, a in arrays.items()}
+
+    def rows(self, indices: np.ndarray | list[int]) -> dict[str, np.ndarray]:
+        """Windows ``indices`` stacked along a new first axis, in the order given: one fancy
+        index per shard, no Python loop per window."""
+        index = np.asarray(indices, dtype=np.int64)
+        shard, row = self._locate(index)
+        parts: dict[str, list[np.ndarray]] = {name: [] for name in self.layout.arrays}
+        order = np.argsort(shard, kind="stable")
+        for s in np.unique(shard).tolist():
+            rows = row[shard == s]
+            for name, array in self.shards[s].items():
+                parts[name].append(array[rows])
+        restore = np.argsort(order, kind="stable")
+        return {
+            name: np.concatenate(chunks)[restore] if chunks else self._empty(name)
+            for name, chunks in parts.items()
+        }
