@@ -44,7 +44,7 @@ def main() -> None:
     times = []
     for _ in range(200):
         start = time.perf_counter()
-        loss, _ = module._nll([features, valid, label])
+        loss, _ = module._nll([features, valid, label, torch.zeros(64, 30)])
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()

@@ -3,3 +3,4 @@
 # on the test split (cpbp/planning/run.py). Optimiser settings are the ranker's.
 name: irl
 max_windows: 2000   # IRL windows and test windows scored
+test_filter: irl_eligible   # or all: the test windows scored

@@ -8,4 +8,5 @@ networks:
   cmp: null         # an early-fusion CMP checkpoint
   noncond: null     # a fusion=none CMP checkpoint
 max_windows: 400    # IRL windows and test windows scored
+test_filter: irl_eligible   # test windows filtered like the IRL ones (the paper); or all
 pictures: 3         # test windows drawn with their scored proposals

@@ -3,15 +3,10 @@ cache. Writes ``<out>/planning.md`` and PNGs.
 
 ``python evaluate.py report=planning report.networks.cmp=CKPT report.networks.noncond=CKPT``
 
-Definitions (per test window; the human trajectory is the AV's logged future):
-
-- *label*: the proposal whose end point is closest to the human end point;
-- *top-3 minFDE*: the smallest end-point distance to the human end point among the three
-  highest-ranked proposals;
-- *top-3 accuracy*: the label is among the three highest-ranked proposals;
-- *speed-intention accuracy*: the top proposal has the label's target speed;
-- *lane-intention accuracy*: the top proposal has the label's lateral choice (keep, left,
-  right).
+Test windows are filtered like the IRL windows (``report.test_filter``); the metrics are
+defined in :func:`cpbp.planning.scored.per_window_metrics` (top-3 minFDE, top-3 accuracy,
+longitudinal and lateral intention accuracy as in the paper's Table 2, and the stricter
+ten-bin speed accuracy), each with a 95 % interval from resampling test scenarios.
 
 Each prediction model (``conf/prediction/NAME.yaml``) gets one planning run
 (:mod:`cpbp.planning.run`): its features of the IRL and test windows computed once, every
@@ -33,6 +28,7 @@ from cpbp.planning.pictures import draw_plan
 from cpbp.planning.planner import Planner
 from cpbp.planning.rankers import LinearCost
 from cpbp.planning.run import run_planning
+from cpbp.planning.scored import METRICS
 from cpbp.training.run import ensure_cache
 from womd_tools.behaviour.features import FEATURE_NAMES
 from womd_tools.jobs.config import ConfigError
@@ -40,13 +36,17 @@ from womd_tools.jobs.config import ConfigError
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-METRICS = ("top3_min_fde", "top3_accuracy", "speed_accuracy", "lane_accuracy")
-
 
 def _bars(path: Path, title: str, rows: list[tuple[str, dict[str, float]]]) -> None:
-    fig, axes = plt.subplots(1, 4, figsize=(13, 3))
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(16, 3))
     for ax, metric in zip(axes, METRICS, strict=True):
-        ax.bar([name for name, _ in rows], [m[metric] for _, m in rows], color="#3b6ea8")
+        names = [name for name, _ in rows]
+        mean = np.array([m[metric] for _, m in rows])
+        low = np.array([m[f"{metric}_low"] for _, m in rows])
+        high = np.array([m[f"{metric}_high"] for _, m in rows])
+        # A percentile interval of few scenarios can miss the mean itself: no negative bars.
+        spread = np.maximum(np.stack([mean - low, high - mean]), 0.0)
+        ax.bar(names, mean, yerr=spread, capsize=3, color="#3b6ea8")
         ax.set_title(metric.replace("_", " "))
         ax.tick_params(axis="x", rotation=30)
     fig.suptitle(title)
@@ -75,17 +75,20 @@ def _pictures(out: Path, test: CacheSplit, rows: np.ndarray, planner: Planner) -
     return lines
 
 
+def _cell(m: dict[str, float], name: str) -> str:
+    scale, unit = (1.0, "") if name == "top3_min_fde" else (100.0, " %")
+    low, high = scale * m[f"{name}_low"], scale * m[f"{name}_high"]
+    return f"{scale * m[name]:.1f}{unit} [{low:.1f}, {high:.1f}]"
+
+
 def _table(results: dict[tuple[str, str], dict[str, float]]) -> list[str]:
     lines = [
-        "| prediction | ranker | top-3 minFDE (m) | top-3 accuracy | speed accuracy | "
-        "lane accuracy |",
-        "|---|---|---:|---:|---:|---:|",
+        "| prediction | ranker | top-3 minFDE (m) | top-3 accuracy | longitudinal accuracy | "
+        "lateral accuracy | speed-bin accuracy |",
+        "|---|---|---:|---:|---:|---:|---:|",
     ]
     for (kind, ranker), m in results.items():
-        lines.append(
-            f"| {kind} | {ranker} | {m['top3_min_fde']:.2f} | {100 * m['top3_accuracy']:.1f} % "
-            f"| {100 * m['speed_accuracy']:.1f} % | {100 * m['lane_accuracy']:.1f} % |"
-        )
+        lines.append(f"| {kind} | {ranker} | " + " | ".join(_cell(m, n) for n in METRICS) + " |")
     return lines
 
 
@@ -110,7 +113,7 @@ def planning_report(cfg: DictConfig) -> Path:
             ranker = group_option("ranker", name)
             if ranker.uses_predictions or not model_free_done:
                 rankers[name] = ranker
-        run = run_planning(folder, predictor, rankers, r.max_windows)
+        run = run_planning(folder, predictor, rankers, r.max_windows, r.test_filter)
         counts = f"{len(run.train)} IRL windows, {len(run.test)} test windows."
         timings.update(run.timings_ms)
         for name, ranker in rankers.items():
@@ -124,7 +127,8 @@ def planning_report(cfg: DictConfig) -> Path:
     if not results:
         raise ConfigError("report.predictions: nothing to run (CMP networks are all null)")
     out.mkdir(parents=True, exist_ok=True)
-    lines = [f"# Planning evaluation: {cfg.data.root}", "", counts, "", *_table(results)]
+    lines = [f"# Planning evaluation: {cfg.data.root}", "", counts, ""]
+    lines += ["Means with 95 % scenario-bootstrap intervals.", "", *_table(results)]
     lines += ["", "| timing | ms |", "|---|---:|"]
     lines += [f"| {name} | {ms:.1f} |" for name, ms in timings.items()]
     lines += ["", "| weights | " + " | ".join(FEATURE_NAMES) + " |"]

@@ -1,5 +1,12 @@
-"""Maximum-entropy IRL of a linear cost over proposal features (and the max-margin variant
-the paper compares with: the human proposal cheaper than any other by a margin).
+"""Maximum-entropy IRL of a linear cost over proposal features, and the max-margin variant
+the paper compares with.
+
+Max-margin is structured and loss-augmented: the human (label) proposal must be cheaper than
+every other proposal m by a margin that grows with how far m ends from the human end point,
+``Δ_m = |end_m - end_human| / margin_scale_m``; the loss is the hinge
+``max_m [w.f_label - w.f_m + Δ_m]_+`` with L2 regularisation (the optimiser's weight decay).
+A fixed margin of 1 against 29 near-duplicates has the optimum w ≈ 0; a margin that is zero
+for proposals as good as the label and large for far ones does not.
 
 P(proposal m) = exp(-w . f_m) / sum over valid proposals; the loss is the negative log
 likelihood of the human (label) proposal. Optimiser as the paper: Adam, lr 1e-2 decayed by
@@ -41,15 +48,13 @@ class MaxEntIRL(L.LightningModule):
         return (-cost).masked_fill(~valid, float("-inf"))
 
     def _nll(self, batch: list[Tensor]) -> tuple[Tensor, Tensor]:
-        features, valid, label = batch
+        features, valid, label, margin = batch
         logits = self.logits(features, valid)
         if self.hparams["objective"] == "maxmargin":
-            # The human proposal must be cheaper than every other valid one by a margin of 1.
-            chosen = logits.gather(1, label[:, None])
-            others = logits.masked_fill(
-                torch.nn.functional.one_hot(label, logits.shape[1]).bool(), float("-inf")
-            )
-            nll = torch.relu(1.0 + others.max(dim=1).values - chosen[:, 0]).mean()
+            # Loss-augmented: the most violating proposal, its margin counted (the label's 0).
+            chosen = logits.gather(1, label[:, None])[:, 0]
+            augmented = (logits + margin).masked_fill(~valid, float("-inf"))
+            nll = torch.relu(augmented.max(dim=1).values - chosen).mean()
         else:
             nll = torch.nn.functional.cross_entropy(logits, label)
         accuracy = (logits.argmax(-1) == label).float().mean()
@@ -70,13 +75,20 @@ class MaxEntIRL(L.LightningModule):
 
 
 def feature_loader(
-    features: np.ndarray, valid: np.ndarray, label: np.ndarray, batch_size: int = 64, seed: int = 0
+    features: np.ndarray,
+    valid: np.ndarray,
+    label: np.ndarray,
+    batch_size: int = 64,
+    seed: int = 0,
+    margin: np.ndarray | None = None,
 ) -> DataLoader[tuple[Tensor, ...]]:
-    """Shuffled batches of ``(features (M, F), valid (M,), label)`` per decision."""
+    """Shuffled batches of ``(features (M, F), valid (M,), label, margin (M,))`` per
+    decision (``margin``: max-margin's Δ per proposal, zeros when not given)."""
     data = TensorDataset(
         torch.as_tensor(features, dtype=torch.float32),
         torch.as_tensor(valid, dtype=torch.bool),
         torch.as_tensor(label, dtype=torch.long),
+        torch.as_tensor(np.zeros(valid.shape) if margin is None else margin, dtype=torch.float32),
     )
     generator = torch.Generator().manual_seed(seed)
     return DataLoader(data, batch_size=batch_size, shuffle=True, generator=generator)
@@ -93,6 +105,7 @@ def fit_weights(
     lr: float = 1e-2,
     weight_decay: float = 1e-2,
     objective: str = "maxent",
+    margin: np.ndarray | None = None,
 ) -> np.ndarray:
     """Trains :class:`MaxEntIRL` (or its max-margin variant) for ``steps``; returns w."""
     L.seed_everything(seed, verbose=False)
@@ -106,6 +119,6 @@ def fit_weights(
         enable_model_summary=False,
         deterministic=True,
     )
-    trainer.fit(module, feature_loader(features, valid, label, batch_size, seed))
+    trainer.fit(module, feature_loader(features, valid, label, batch_size, seed, margin))
     learned: np.ndarray = module.weights.detach().numpy().copy()
     return learned

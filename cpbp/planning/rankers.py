@@ -12,7 +12,7 @@ paper's IRL), :class:`MaxMarginCost`, :class:`ManualCost` (weights set by hand).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -91,10 +91,30 @@ class MaxEntCost(LinearCost):
 
 
 class MaxMarginCost(MaxEntCost):
-    """Max-margin IRL: the label cheaper than every other proposal by a margin."""
+    """Structured max-margin IRL: the label cheaper than every other proposal by a margin
+    of its end-point distance to the human end point over ``margin_scale_m``."""
 
     name = "maxmargin"
     objective = "maxmargin"
+
+    def __init__(self, *args: Any, margin_scale_m: float = 5.0, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.margin_scale_m = margin_scale_m
+
+    def fit(self, train: ScoredWindows) -> None:
+        distance = np.linalg.norm(train.ends - train.human_end[:, None], axis=-1)
+        self.weights = fit_weights(
+            train.features,
+            train.valid,
+            train.label,
+            steps=self.steps,
+            batch_size=self.batch_size,
+            lr=self.lr,
+            weight_decay=self.weight_decay,
+            objective=self.objective,
+            seed=self.seed,
+            margin=np.where(train.valid, distance / self.margin_scale_m, 0.0),
+        )
 
 
 class ManualCost(LinearCost):

@@ -3,7 +3,10 @@ once), each ranker fitted on the former and scored on the latter.
 
 ``train.py model=irl`` runs it with one ranker; ``evaluate.py report=planning`` with every
 ranker, once per prediction model. IRL windows are the train split's ``irl_eligible`` rows;
-test windows are the test split's first ``max_windows`` rows.
+test windows are the test split's ``irl_eligible`` rows too (the paper evaluates on windows
+filtered like the training ones: the AV at 3 m/s or more, a share of the windows without a
+possible lane change dropped), or all of its rows with ``test_filter="all"``; at most
+``max_windows`` of each.
 """
 
 from __future__ import annotations
@@ -37,12 +40,22 @@ def irl_rows(split: CacheSplit, max_windows: int) -> np.ndarray:
 
 
 def run_planning(
-    folder: Path, predictor: Predictor, rankers: Mapping[str, Ranker], max_windows: int
+    folder: Path,
+    predictor: Predictor,
+    rankers: Mapping[str, Ranker],
+    max_windows: int,
+    test_filter: str = "irl_eligible",
 ) -> PlanningRun:
+    if test_filter not in ("irl_eligible", "all"):
+        raise ValueError(f"test_filter {test_filter!r} is not irl_eligible or all")
     train_split, test_split = CacheSplit(folder, "train"), CacheSplit(folder, "test")
+    if test_filter == "all":
+        test_rows = np.arange(min(len(test_split), max_windows))
+    else:
+        test_rows = irl_rows(test_split, max_windows)
     start = time.perf_counter()
     train = score_windows(train_split, irl_rows(train_split, max_windows), predictor)
-    test = score_windows(test_split, np.arange(min(len(test_split), max_windows)), predictor)
+    test = score_windows(test_split, test_rows, predictor)
     per_window = (time.perf_counter() - start) / (len(train) + len(test)) * 1000
     run = PlanningRun(train, test)
     run.timings_ms[f"features + predictions ({predictor.name}), per window"] = per_window

@@ -32,6 +32,7 @@ class ScoredWindows:
     label: np.ndarray  # (W,) the proposal nearest the logged end point
     human_end: np.ndarray  # (W, 2) the logged end point
     rows: np.ndarray  # (W,) rows of the split
+    scenario: np.ndarray  # (W,) scenario ids: windows of one scenario are not independent
 
     def __len__(self) -> int:
         return len(self.label)
@@ -58,6 +59,7 @@ def score_windows(
     cfg = proposal_config or ProposalConfig()
     split.layout.require(future_steps=cfg.num_steps, time_step_s=cfg.dt)
     parts = []
+    keys = split.store.keys()
     for start in range(0, len(rows), batch_size):
         chunk = rows[start : start + batch_size]
         batch = split.batch(chunk)
@@ -83,6 +85,7 @@ def score_windows(
                 label=labels(batch, plans),
                 human_end=_np(batch, "plan_target")[:, -1, [PlanChannel.X, PlanChannel.Y]],
                 rows=np.asarray(chunk),
+                scenario=np.array([keys[r][0] for r in chunk.tolist()]),
             )
         )
     if not parts:
@@ -90,18 +93,73 @@ def score_windows(
     return ScoredWindows.concat(parts)
 
 
-def ranking_metrics(scores: np.ndarray, data: ScoredWindows) -> dict[str, float]:
-    """The planning metrics of any ranking ``scores`` ``(W, M)`` (higher first)."""
+LONGITUDINAL_KEEP_BAND_MPS = 1.0  # |target - current speed| within this: "keep speed"
+METRICS = (
+    "top3_min_fde",
+    "top3_accuracy",
+    "longitudinal_accuracy",
+    "lateral_accuracy",
+    "speed_bin_accuracy",
+)
+
+
+def longitudinal_intention(target_speed: np.ndarray, av_speed: np.ndarray) -> np.ndarray:
+    """-1 decelerate, 0 keep (within the band), +1 accelerate: a proposal's target speed
+    against the AV's current speed."""
+    change = target_speed - av_speed[:, None]
+    intention: np.ndarray = np.where(
+        np.abs(change) <= LONGITUDINAL_KEEP_BAND_MPS, 0, np.sign(change)
+    ).astype(np.int8)
+    return intention
+
+
+def per_window_metrics(scores: np.ndarray, data: ScoredWindows) -> dict[str, np.ndarray]:
+    """``(W,)`` values of each metric for a ranking ``scores`` ``(W, M)`` (higher first).
+
+    top-3 minFDE: the smallest end-point distance to the human end among the three highest
+    ranked proposals; top-3 accuracy: the label among them; longitudinal / lateral accuracy:
+    the top proposal has the label's intention (accelerate / keep / decelerate by
+    :func:`longitudinal_intention`; keep / left / right); speed-bin accuracy: the top proposal
+    has the label's exact target speed (one of ten).
+    """
     top3 = np.argsort(-scores, axis=1, kind="stable")[:, :3]
-    w = np.arange(len(scores))[:, None]
-    fde = np.linalg.norm(data.ends[w, top3] - data.human_end[:, None], axis=-1).min(axis=1)
-    rows = np.arange(len(scores))
+    w = np.arange(len(scores))
+    fde = np.linalg.norm(data.ends[w[:, None], top3] - data.human_end[:, None], axis=-1)
     best, label = top3[:, 0], data.label
+    intention = longitudinal_intention(data.target_speed, data.av_speed)
     return {
-        "top3_min_fde": float(fde.mean()),
-        "top3_accuracy": float((top3 == label[:, None]).any(axis=1).mean()),
-        "speed_accuracy": float(
-            (data.target_speed[rows, best] == data.target_speed[rows, label]).mean()
+        "top3_min_fde": fde.min(axis=1),
+        "top3_accuracy": (top3 == label[:, None]).any(axis=1).astype(float),
+        "longitudinal_accuracy": (intention[w, best] == intention[w, label]).astype(float),
+        "lateral_accuracy": (data.lateral[w, best] == data.lateral[w, label]).astype(float),
+        "speed_bin_accuracy": (data.target_speed[w, best] == data.target_speed[w, label]).astype(
+            float
         ),
-        "lane_accuracy": float((data.lateral[rows, best] == data.lateral[rows, label]).mean()),
     }
+
+
+def bootstrap_interval(
+    values: np.ndarray, groups: np.ndarray, draws: int = 1000, seed: int = 0
+) -> tuple[float, float]:
+    """95 % interval of the mean of ``values`` when whole ``groups`` (scenarios) are
+    resampled with replacement."""
+    _, group = np.unique(groups, return_inverse=True)
+    sums = np.bincount(group, weights=values)
+    counts = np.bincount(group).astype(float)
+    g = len(sums)
+    picks = np.random.default_rng(seed).multinomial(g, np.full(g, 1.0 / g), size=draws)
+    means = (picks @ sums) / np.maximum(picks @ counts, 1.0)
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def ranking_metrics(scores: np.ndarray, data: ScoredWindows, seed: int = 0) -> dict[str, float]:
+    """Each metric's mean over the windows and its scenario-bootstrap 95 % interval
+    (``NAME``, ``NAME_low``, ``NAME_high``)."""
+    out: dict[str, float] = {}
+    for name, values in per_window_metrics(scores, data).items():
+        out[name] = float(values.mean())
+        out[f"{name}_low"], out[f"{name}_high"] = bootstrap_interval(
+            values, data.scenario, seed=seed
+        )
+    return out

@@ -111,7 +111,9 @@ def train_irl(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
     folder = ensure_cache(cfg.data)
     predictor = make(cfg.prediction)
     ranker = make(cfg.ranker)
-    run = run_planning(folder, predictor, {ranker.name: ranker}, cfg.model.max_windows)
+    run = run_planning(
+        folder, predictor, {ranker.name: ranker}, cfg.model.max_windows, cfg.model.test_filter
+    )
     result = run.metrics[ranker.name]
     output_dir.mkdir(parents=True, exist_ok=True)
     summary: dict[str, Any] = {"test": result, "output": str(output_dir)}

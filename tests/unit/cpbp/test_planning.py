@@ -155,3 +155,19 @@ def test_the_planning_report_has_every_ranker(synth_cache, tmp_path):
     assert (out / "by_prediction.png").is_file()
     assert (out / "by_ranker.png").is_file()
     assert (out / "proposals_0.png").is_file()
+
+
+def test_structured_max_margin_learns_a_cost_that_is_not_zero(synth_cache):
+    """A margin of 1 against near-duplicate proposals has the optimum w = 0 (it once learned
+    |w| < 0.01); the loss-augmented margin must learn weights that rank better than chance."""
+    from cpbp.planning.rankers import MaxMarginCost
+    from cpbp.planning.scored import ranking_metrics
+
+    split = CacheSplit(cache_dir(synth_cache), "train")
+    rows = np.flatnonzero(split.array("irl_eligible"))
+    data = score_windows(split, rows, LoggedFuturePredictor())
+    ranker = MaxMarginCost(steps=300, weight_decay=1e-3)
+    ranker.fit(data)
+    assert np.linalg.norm(ranker.weights) > 0.3, ranker.weights
+    chance = 3.0 / data.valid.sum(axis=1).mean()
+    assert ranking_metrics(ranker.scores(data), data)["top3_accuracy"] > 1.5 * chance
