@@ -8,8 +8,8 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from womd_tools.errors import WomdError
-from womd_tools.jobs.config import ConfigError, conf_dir
+from womd_tools.errors import ConfigError, WomdError
+from womd_tools.jobs.config import conf_dir
 
 
 def make(node: Any, **kwargs: Any) -> Any:

@@ -15,6 +15,10 @@ class InputError(WomdError):
     """A whole input is unusable: missing, unreadable, not a file of the expected kind."""
 
 
+class ConfigError(WomdError):
+    """An override or setting is invalid; raised before any work starts."""
+
+
 class MissingDependencyError(WomdError, ImportError):
     """An optional package is needed and not installed; the message says how to install it."""
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from omegaconf import DictConfig
 
-from womd_tools.jobs.config import ConfigError
+from womd_tools.errors import ConfigError
 
 
 def run(cfg: DictConfig) -> None:

@@ -31,7 +31,7 @@ from cpbp.planning.run import run_planning
 from cpbp.planning.scored import METRICS
 from cpbp.training.run import ensure_cache
 from womd_tools.behaviour.features import FEATURE_NAMES
-from womd_tools.jobs.config import ConfigError
+from womd_tools.errors import ConfigError
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt

@@ -7,8 +7,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from womd_tools.errors import InputError
-from womd_tools.jobs.config import ConfigError, compose, expand_inputs
+from womd_tools.errors import ConfigError, InputError
+from womd_tools.jobs.config import compose, expand_inputs
 from womd_tools.maps.context import map_context
 from womd_tools.scenario.reader import read_scenarios
 

@@ -17,9 +17,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from womd_tools.errors import InputError, WomdError
+from womd_tools.errors import ConfigError, InputError
 from womd_tools.io.fs import file_identity, list_tfrecords
-from womd_tools.jobs.executors import Executor
+from womd_tools.jobs.executors import Executor, executor_from
 from womd_tools.maps.context import MapConfig
 from womd_tools.maps.routes import RouteConfig
 from womd_tools.scenario.enums import ObjectType
@@ -31,19 +31,12 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 STAGES = ("windows", "maps", "cache", "card")
 
 
-class ConfigError(WomdError):
-    """An override or setting is invalid; raised before any work starts."""
-
-
 def conf_dir() -> Path:
     return Path(os.environ.get("WOMD_CONF_DIR", REPO_ROOT / "conf"))
 
 
 def jobs_dir() -> Path:
     return Path(os.environ.get("WOMD_JOBS_DIR", REPO_ROOT / "jobs"))
-
-
-EXECUTORS = ("sequential", "process", "ray")
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,35 +56,24 @@ class PrepSettings:
     max_error_share: float
     max_record_bytes: int
     progress: bool
-    executor: str
-    workers: int
+    pool: Executor  # where shard tasks run (conf/executor/*.yaml), validated once
     windows: WindowConfig
     maps: MapConfig
     split_fractions: dict[str, float]
     parquet: ParquetSettings
     dataset: str = "dataset"
     card_dir: Path = Path("data_cards")
-    ray_address: str | None = None  # executor=ray: an existing cluster; None starts a local one
-    retries: int = 0  # executor=ray: times a failed shard task is retried
 
     def __post_init__(self) -> None:
         if unknown := [s for s in self.stages if s not in STAGES]:
             raise ConfigError(f"stage {unknown[0]!r} is not one of {STAGES}")
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
-        if self.executor not in EXECUTORS:
-            raise ConfigError(f"executor.kind {self.executor!r} is not one of {EXECUTORS}")
-        if self.workers < 1:
-            raise ConfigError(f"executor.workers must be at least 1, got {self.workers}")
         if not 0.0 <= self.max_error_share <= 1.0:
             raise ConfigError(f"max_error_share must be in [0, 1], got {self.max_error_share}")
         fractions = list(self.split_fractions.values())
         if not fractions or min(fractions) < 0 or abs(sum(fractions) - 1.0) > 1e-9:
             raise ConfigError(f"split.fractions must be >= 0 and sum to 1, got {fractions}")
-
-    @property
-    def pool(self) -> Executor:
-        return Executor(self.executor, self.workers, self.ray_address, self.retries)
 
     def config_hash(self, stage: str) -> str:
         """What the stage's output content depends on; not where it runs or how it is shown."""
@@ -222,10 +204,7 @@ def _settings(raw: dict[str, Any]) -> PrepSettings:
         max_error_share=float(raw["max_error_share"]),
         max_record_bytes=int(raw["max_record_bytes"]),
         progress=bool(raw["progress"]),
-        executor=str(raw["executor"]["kind"]),
-        workers=int(raw["executor"]["workers"]),
-        ray_address=raw["executor"].get("address"),
-        retries=int(raw["executor"].get("retries", 0)),
+        pool=executor_from(raw["executor"]),
         windows=windows,
         maps=maps,
         split_fractions={str(k): float(v) for k, v in raw["split"]["fractions"].items()},

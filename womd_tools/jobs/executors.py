@@ -16,8 +16,9 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from womd_tools.errors import MissingDependencyError
+from womd_tools.errors import ConfigError, MissingDependencyError
 
+EXECUTORS = ("sequential", "process", "ray")
 T = TypeVar("T")
 R = TypeVar("R")
 
@@ -31,6 +32,14 @@ class Executor:
     workers: int = 1
     address: str | None = None
     retries: int = 0
+
+    def __post_init__(self) -> None:
+        if self.kind not in EXECUTORS:
+            raise ConfigError(f"executor.kind {self.kind!r} is not one of {EXECUTORS}")
+        if self.workers < 1:
+            raise ConfigError(f"executor.workers must be at least 1, got {self.workers}")
+        if self.retries < 0:
+            raise ConfigError(f"executor.retries must be >= 0, got {self.retries}")
 
     def run(self, work: Callable[[T], R], tasks: Sequence[T]) -> Iterator[R]:
         """``work(task)`` for every task; results in the order tasks complete."""
@@ -81,3 +90,16 @@ def _ray(
     finally:
         if started_here:
             ray.shutdown()
+
+
+def executor_from(raw: dict[str, Any]) -> Executor:
+    """The ``executor`` group of a composed config (``conf/executor/*.yaml``), validated."""
+    try:
+        return Executor(
+            kind=str(raw["kind"]),
+            workers=int(raw["workers"]),
+            address=raw.get("address"),
+            retries=int(raw.get("retries", 0)),
+        )
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"executor: {err}") from err

@@ -25,11 +25,11 @@ from tqdm import tqdm
 
 from womd_tools.behaviour.features import FEATURE_NAMES
 from womd_tools.behaviour.frenet import ProposalConfig
-from womd_tools.errors import InputError
+from womd_tools.errors import ConfigError, InputError
 from womd_tools.io import TFRecordWriter
 from womd_tools.io.atomic import temporary_name, write_bytes_atomically
-from womd_tools.jobs.config import ConfigError, compose_raw
-from womd_tools.jobs.executors import Executor
+from womd_tools.jobs.config import compose_raw
+from womd_tools.jobs.executors import Executor, executor_from
 from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.roads import LAYOUTS
 from womd_tools.synth.traffic import Rules
@@ -49,14 +49,7 @@ class SynthSettings:
     world: WorldConfig
     force: bool
     progress: bool
-    executor: str
-    workers: int
-    ray_address: str | None = None
-    retries: int = 0
-
-    @property
-    def pool(self) -> Executor:
-        return Executor(self.executor, self.workers, self.ray_address, self.retries)
+    pool: Executor  # where shard tasks run (conf/executor/*.yaml), validated once
 
     @property
     def num_shards(self) -> int:
@@ -106,10 +99,7 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
         world=world,
         force=bool(raw["force"]),
         progress=bool(raw["progress"]),
-        executor=str(raw["executor"]["kind"]),
-        workers=int(raw["executor"]["workers"]),
-        ray_address=raw["executor"].get("address"),
-        retries=int(raw["executor"].get("retries", 0)),
+        pool=executor_from(raw["executor"]),
     )
 
 

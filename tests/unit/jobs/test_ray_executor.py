@@ -63,3 +63,26 @@ def test_without_retries_the_failure_stops_the_job(shards, tmp_path, monkeypatch
     args = ["executor=ray", "executor.workers=2", "executor.retries=0", "progress=false"]
     with pytest.raises(ray.exceptions.RayTaskError, match="injected failure"):
         main(["stage=windows", f"input={shards}", f"out={tmp_path / 'out'}", *args])
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("executor.kind=rya", "executor.kind 'rya' is not one of"),
+        ("executor.workers=0", "executor.workers must be at least 1"),
+    ],
+)
+@pytest.mark.parametrize("command", ["synth", "stage"])
+def test_every_command_validates_its_executor_once(tmp_path, command, override, message):
+    """One parser for the executor group: synth once ran ``executor.kind=rya`` sequentially."""
+    from womd_tools.errors import ConfigError
+    from womd_tools.jobs.config import compose
+    from womd_tools.jobs.synth_job import compose_synth
+
+    def make() -> object:
+        if command == "synth":
+            return compose_synth([f"out={tmp_path}", override])
+        return compose([f"input={tmp_path}", f"out={tmp_path}", override])
+
+    with pytest.raises(ConfigError, match=message):
+        make()
