@@ -76,6 +76,10 @@ class MaxEntCost(LinearCost):
         self.steps, self.batch_size, self.lr = steps, batch_size, lr
         self.weight_decay, self.seed = weight_decay, seed
 
+    def margin(self, train: ScoredWindows) -> np.ndarray | None:
+        """Per proposal, what the objective owes beyond the label (max-margin only)."""
+        return None
+
     def fit(self, train: ScoredWindows) -> None:
         self.weights = fit_weights(
             train.features,
@@ -87,6 +91,7 @@ class MaxEntCost(LinearCost):
             weight_decay=self.weight_decay,
             objective=self.objective,
             seed=self.seed,
+            margin=self.margin(train),
         )
 
 
@@ -101,20 +106,10 @@ class MaxMarginCost(MaxEntCost):
         super().__init__(*args, **kwargs)
         self.margin_scale_m = margin_scale_m
 
-    def fit(self, train: ScoredWindows) -> None:
+    def margin(self, train: ScoredWindows) -> np.ndarray:
         distance = np.linalg.norm(train.ends - train.human_end[:, None], axis=-1)
-        self.weights = fit_weights(
-            train.features,
-            train.valid,
-            train.label,
-            steps=self.steps,
-            batch_size=self.batch_size,
-            lr=self.lr,
-            weight_decay=self.weight_decay,
-            objective=self.objective,
-            seed=self.seed,
-            margin=np.where(train.valid, distance / self.margin_scale_m, 0.0),
-        )
+        margin: np.ndarray = np.where(train.valid, distance / self.margin_scale_m, 0.0)
+        return margin
 
 
 class ManualCost(LinearCost):
@@ -150,39 +145,49 @@ class IdmMobil:
         return idm_mobil_scores(data, self.threshold, self.safe_decel)
 
 
-class NNClassifier:
+class _LearnedRanker:
+    """An MLP fitted on the IRL windows (``cpbp/planning/baselines.py``)."""
+
+    uses_predictions = True
+
+    def __init__(self, steps: int = 500, seed: int = 0) -> None:
+        self.steps, self.seed = steps, seed
+        self.net: torch.nn.Module | None = None
+
+    def _train(self, train: ScoredWindows) -> torch.nn.Module:
+        raise NotImplementedError
+
+    def _scores(self, net: torch.nn.Module, data: ScoredWindows) -> np.ndarray:
+        raise NotImplementedError
+
+    def fit(self, train: ScoredWindows) -> None:
+        self.net = self._train(train)
+
+    def scores(self, data: ScoredWindows) -> np.ndarray:
+        if self.net is None:
+            raise RuntimeError(f"{type(self).__name__}: fit it first")
+        return self._scores(self.net, data)
+
+
+class NNClassifier(_LearnedRanker):
     """An MLP scores every proposal from its features, target speed, lane and end point."""
 
     name = "NN classifier"
-    uses_predictions = True
 
-    def __init__(self, steps: int = 500, seed: int = 0) -> None:
-        self.steps, self.seed = steps, seed
-        self.net: torch.nn.Module | None = None
+    def _train(self, train: ScoredWindows) -> torch.nn.Module:
+        return train_classifier(train, self.steps, self.seed)
 
-    def fit(self, train: ScoredWindows) -> None:
-        self.net = train_classifier(train, self.steps, self.seed)
-
-    def scores(self, data: ScoredWindows) -> np.ndarray:
-        if self.net is None:
-            raise RuntimeError("NN classifier: fit it first")
-        return classifier_scores(self.net, data)
+    def _scores(self, net: torch.nn.Module, data: ScoredWindows) -> np.ndarray:
+        return classifier_scores(net, data)
 
 
-class NNRegressor:
+class NNRegressor(_LearnedRanker):
     """An MLP predicts the label's target speed and lane from the window."""
 
     name = "NN regressor"
-    uses_predictions = True
 
-    def __init__(self, steps: int = 500, seed: int = 0) -> None:
-        self.steps, self.seed = steps, seed
-        self.net: torch.nn.Module | None = None
+    def _train(self, train: ScoredWindows) -> torch.nn.Module:
+        return train_regressor(train, self.steps, self.seed)
 
-    def fit(self, train: ScoredWindows) -> None:
-        self.net = train_regressor(train, self.steps, self.seed)
-
-    def scores(self, data: ScoredWindows) -> np.ndarray:
-        if self.net is None:
-            raise RuntimeError("NN regressor: fit it first")
-        return regressor_scores(self.net, data)
+    def _scores(self, net: torch.nn.Module, data: ScoredWindows) -> np.ndarray:
+        return regressor_scores(net, data)
