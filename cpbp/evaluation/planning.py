@@ -56,7 +56,7 @@ def _bars(path: Path, title: str, rows: list[tuple[str, dict[str, float]]]) -> N
 
 
 def _pictures(out: Path, test: CacheSplit, rows: np.ndarray, planner: Planner) -> list[str]:
-    """Scored proposals of a few test windows (Fig. 7)."""
+    """Scored proposals of a few of the scored test windows (Fig. 7)."""
     lines = []
     name = planner.predictor.name
     for i in rows.tolist():
@@ -100,6 +100,7 @@ def planning_report(cfg: DictConfig) -> Path:
     learned: dict[str, np.ndarray] = {}
     planners: dict[str, Planner] = {}
     counts = ""
+    test_rows = np.zeros(0, np.int64)  # the scored test windows: the same for every predictor
     model_free_done = False
     for kind in r.predictions:
         extra = {}
@@ -115,6 +116,7 @@ def planning_report(cfg: DictConfig) -> Path:
                 rankers[name] = ranker
         run = run_planning(folder, predictor, rankers, r.max_windows, r.test_filter)
         counts = f"{len(run.train)} IRL windows, {len(run.test)} test windows."
+        test_rows = run.test.rows
         timings.update(run.timings_ms)
         for name, ranker in rankers.items():
             row = predictor.name if ranker.uses_predictions else "(none)"
@@ -137,8 +139,7 @@ def planning_report(cfg: DictConfig) -> Path:
     lines += ["", "![by prediction](by_prediction.png)", "", "![by ranker](by_ranker.png)", ""]
     if planners and r.pictures:
         planner = planners.get("cmp") or next(iter(planners.values()))
-        test = CacheSplit(folder, "test")
-        lines += _pictures(out, test, np.arange(min(r.pictures, len(test))), planner)
+        lines += _pictures(out, CacheSplit(folder, "test"), test_rows[: r.pictures], planner)
     report = out / "planning.md"
     report.write_text("\n".join(lines))
     _bars(

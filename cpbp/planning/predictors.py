@@ -52,11 +52,17 @@ def _np(batch: Batch, name: str) -> np.ndarray:
     return value.numpy().astype(np.float64) if value.is_floating_point() else value.numpy()
 
 
+def alive_now(batch: Batch) -> np.ndarray:
+    """``(B, S)`` whether each slot holds an agent that is valid at the current step."""
+    alive: np.ndarray = (
+        batch["agent_valid"].numpy() & batch["agent_history_valid"].numpy()[:, :, -1]
+    )
+    return alive
+
+
 def _others_now(batch: Batch) -> tuple[np.ndarray, np.ndarray]:
     """The other agents' history ``(B, N, T_h, 5)``, and whether each is valid now, ``(B, N)``."""
-    history = _np(batch, "agent_history")[:, 1:]
-    alive = batch["agent_valid"].numpy()[:, 1:] & batch["agent_history_valid"].numpy()[:, 1:, -1]
-    return history, alive
+    return _np(batch, "agent_history")[:, 1:], alive_now(batch)[:, 1:]
 
 
 def _shared(xy: np.ndarray, heading: np.ndarray, valid: np.ndarray, plans: Proposals) -> Predicted:
@@ -140,7 +146,6 @@ class CMPPredictor:
             )
         self.network = network.eval()
         self.name = "cmp" if conditional else "noncond"
-        self.future_steps = int(network.cfg.future_steps)
 
     def predict(self, batch: Batch, plans: Proposals) -> Predicted:
         history, alive = _others_now(batch)

@@ -22,6 +22,7 @@ from cpbp.data.cache import CacheSplit
 from cpbp.planning.predictors import Predictor
 from cpbp.planning.rankers import Ranker
 from cpbp.planning.scored import ScoredWindows, ranking_metrics, score_windows
+from womd_tools.errors import ConfigError, InputError
 
 
 @dataclass
@@ -35,7 +36,7 @@ class PlanningRun:
 def irl_rows(split: CacheSplit, max_windows: int) -> np.ndarray:
     rows: np.ndarray = np.flatnonzero(split.array("irl_eligible"))[:max_windows]
     if len(rows) == 0:
-        raise ValueError(f"{split.store.folder}: no irl_eligible windows in split {split.split}")
+        raise InputError(f"{split.store.folder}: no irl_eligible windows in split {split.split}")
     return rows
 
 
@@ -47,7 +48,7 @@ def run_planning(
     test_filter: str = "irl_eligible",
 ) -> PlanningRun:
     if test_filter not in ("irl_eligible", "all"):
-        raise ValueError(f"test_filter {test_filter!r} is not irl_eligible or all")
+        raise ConfigError(f"test_filter {test_filter!r} is not irl_eligible or all")
     train_split, test_split = CacheSplit(folder, "train"), CacheSplit(folder, "test")
     if test_filter == "all":
         test_rows = np.arange(min(len(test_split), max_windows))

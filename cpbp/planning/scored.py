@@ -13,7 +13,7 @@ import numpy as np
 
 from cpbp.data.cache import CacheSplit
 from cpbp.planning.pipeline import labels, proposal_features, proposals
-from cpbp.planning.predictors import Predictor, _np
+from cpbp.planning.predictors import Predictor, _np, alive_now
 from womd_tools.behaviour.frenet import Lateral, ProposalConfig
 from womd_tools.cache.layout import AgentChannel, PlanChannel, SizeChannel
 
@@ -67,7 +67,7 @@ def score_windows(
         history = _np(batch, "agent_history")[:, :, -1]  # (B, S, 5) now
         speed = np.hypot(history[..., AgentChannel.VX], history[..., AgentChannel.VY])
         length = _np(batch, "agent_size")[..., SizeChannel.LENGTH]
-        alive = batch["agent_valid"].numpy() & batch["agent_history_valid"].numpy()[:, :, -1]
+        alive = alive_now(batch)
         c = AgentChannel
         parts.append(
             ScoredWindows(

@@ -154,7 +154,10 @@ def test_the_planning_report_has_every_ranker(synth_cache, tmp_path):
     assert report.count("IDM + MOBIL") == 1
     assert (out / "by_prediction.png").is_file()
     assert (out / "by_ranker.png").is_file()
-    assert (out / "proposals_0.png").is_file()
+    # The picture is of the first test window the report scored (filtered like the IRL ones).
+    split = CacheSplit(cache_dir(synth_cache), "test")
+    first = int(np.flatnonzero(split.array("irl_eligible"))[0])
+    assert (out / f"proposals_{first}.png").is_file()
 
 
 def test_structured_max_margin_learns_a_cost_that_is_not_zero(synth_cache):
