@@ -1,27 +1,21 @@
 """Map context of every window of a scenario: per agent routes and crosswalks, the AV's
-reference route and its lane-change options, and the IRL filter flags.
-
-The AV reference route is the one, among the AV's own-lane routes, that its logged future
-follows most closely (mean distance of the valid future positions to the route): the
-navigation route a route planner would hand over. Only that choice uses the logged future;
-speeds and lateral offsets of the future never reach planning inputs.
-"""
+reference route and its lane-change options, and the IRL filter flags (the last three in
+:mod:`womd_tools.maps.filters`)."""
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from womd_tools.maps.crosswalks import crosswalks_ahead, resample_polygon
+from womd_tools.maps.filters import av_filters
 from womd_tools.maps.lane_graph import LaneGraph, lane_graph
 from womd_tools.maps.routes import (
     NoRouteReason,
     RouteBatch,
     RouteConfig,
     RoutePlan,
-    StartKind,
     match_lanes,
     plan_routes,
     resample,
@@ -87,12 +81,6 @@ class MapContext:
         return both
 
 
-def keep_share_hash(scenario_id: str, window_index: int) -> float:
-    """A deterministic number in [0, 1) per window, for sampling shares reproducibly."""
-    digest = hashlib.sha256(f"{scenario_id}/{window_index}".encode()).digest()
-    return int.from_bytes(digest[:8], "big") / 2**64
-
-
 def _stop_positions(scenario: Scenario, graph: LaneGraph, step: int) -> dict[int, list[np.ndarray]]:
     """Stop points per lane position: signal stop points seen at ``step`` and stop signs."""
     out: dict[int, list[np.ndarray]] = {}
@@ -144,30 +132,53 @@ def _stop_point_flags(
     return flags
 
 
-def _reference_route(
-    batch: RouteBatch, rows: list[int], kinds: list[StartKind], future_xy: np.ndarray
-) -> int:
-    """Index into ``rows`` of the own-lane route closest to the logged future, or -1."""
-    best, best_cost = -1, np.inf
-    for j, (row, kind) in enumerate(zip(rows, kinds, strict=True)):
-        if kind != StartKind.OWN_LANE or future_xy.shape[0] == 0:
-            continue
-        pts = batch.xy[row][batch.valid[row]]
-        d = np.hypot(
-            future_xy[:, None, 0] - pts[None, :, 0], future_xy[:, None, 1] - pts[None, :, 1]
-        )
-        cost = float(d.min(axis=1).mean())
-        if cost < best_cost:
-            best, best_cost = j, cost
-    return best
-
-
 def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapContext:
-    """Routes, crosswalks and flags for every window of ``scenario``."""
+    """Routes, crosswalks and flags for every window of ``scenario``, in three steps: each
+    agent's route plans and crosswalks, the plans resampled into waypoint channels, and the
+    AV's filter flags (:func:`womd_tools.maps.filters.av_filters`)."""
     graph = lane_graph(scenario)
+    agents = _agent_plans(scenario, graph, windows, cfg)
+    batch = resample(graph, agents.plans, cfg.routes)
+    waypoints = _waypoints(scenario, graph, windows, cfg, agents, batch)
+    flags = av_filters(
+        graph,
+        windows,
+        agents.av_rows(),
+        agents.plans,
+        batch,
+        scenario.scenario_id,
+        spacing_m=cfg.routes.spacing_m,
+        lane_change_horizon_m=cfg.lane_change_horizon_m,
+        min_speed_mps=cfg.irl_min_speed_mps,
+        keep_share=cfg.irl_keep_no_lane_change_share,
+    )
+    return MapContext(waypoints=waypoints, **agents.arrays, **flags)
+
+
+@dataclass
+class _AgentPlans:
+    """What the first step finds: per agent arrays, and every route plan with its place."""
+
+    arrays: dict[str, np.ndarray]
+    plans: list[RoutePlan]
+    where: list[tuple[int, int, int]]  # (window, slot, route) of each plan
+    signals: list[np.ndarray]  # per window: signal state of every lane at its current step
+    stops: list[dict[int, list[np.ndarray]]]  # per window: stop points per lane
+
+    def av_rows(self) -> list[list[int]]:
+        """Per window, the indices into ``plans`` of the AV's (slot 0) routes."""
+        rows: list[list[int]] = [[] for _ in self.signals]
+        for i, (k, slot, _) in enumerate(self.where):
+            if slot == 0:
+                rows[k].append(i)
+        return rows
+
+
+def _agent_plans(
+    scenario: Scenario, graph: LaneGraph, windows: Windows, cfg: MapConfig
+) -> _AgentPlans:
     w, s = windows.ids.shape
-    r, p = cfg.routes.max_routes, cfg.routes.num_points
-    c, q = cfg.max_crosswalks, cfg.crosswalk_points
+    r, c, q = cfg.routes.max_routes, cfg.max_crosswalks, cfg.crosswalk_points
     out: dict[str, np.ndarray] = {
         "route_count": np.zeros((w, s), np.int8),
         "no_route_reason": np.full((w, s), NoRouteReason.PADDING, np.int8),
@@ -175,23 +186,16 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
         "crosswalk_count": np.zeros((w, s), np.int8),
         "crosswalk_id": np.full((w, s, c), -1, np.int64),
         "crosswalk_xy": np.zeros((w, s, c, q, 2), np.float64),
-        "av_reference_route": np.full(w, -1, np.int8),
-        "can_change_left": np.zeros(w, bool),
-        "can_change_right": np.zeros(w, bool),
-        "irl_eligible": np.zeros(w, bool),
     }
     crosswalks = scenario.map.crosswalks
     polygons = [
         resample_polygon(crosswalks.points[i][:, :2], q) for i in range(len(crosswalks.ids))
     ]
-    plans: list[RoutePlan] = []
-    where: list[tuple[int, int, int]] = []  # (window, slot, route) of each plan
-    signals: list[np.ndarray] = []
-    stops: list[dict[int, list[np.ndarray]]] = []
+    found = _AgentPlans(out, [], [], [], [])
     for k in range(w):
         step = int(windows.current_step[k])
-        signals.append(_signal_by_lane(scenario, graph, step))
-        stops.append(_stop_positions(scenario, graph, step))
+        found.signals.append(_signal_by_lane(scenario, graph, step))
+        found.stops.append(_stop_positions(scenario, graph, step))
         slots = np.flatnonzero(windows.slot_valid[k])
         xy = np.stack(
             [windows.history["x"][k, slots, -1], windows.history["y"][k, slots, -1]], axis=1
@@ -206,8 +210,8 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
             out["route_count"][k, slot] = len(agent_plans)
             for j, plan in enumerate(agent_plans):
                 out["route_start_kind"][k, slot, j] = plan.start_kind
-                plans.append(plan)
-                where.append((k, slot, j))
+                found.plans.append(plan)
+                found.where.append((k, slot, j))
             ahead = crosswalks_ahead(
                 crosswalks,
                 agent_xy,
@@ -220,12 +224,25 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
             for j, index in enumerate(ahead):
                 out["crosswalk_id"][k, slot, j] = crosswalks.ids[index]
                 out["crosswalk_xy"][k, slot, j] = polygons[index]
+    return found
 
-    batch = resample(graph, plans, cfg.routes)
+
+def _waypoints(
+    scenario: Scenario,
+    graph: LaneGraph,
+    windows: Windows,
+    cfg: MapConfig,
+    agents: _AgentPlans,
+    batch: RouteBatch,
+) -> dict[str, np.ndarray]:
+    """Every waypoint channel, ``(W, S, R, P)``, from the resampled plans."""
+    w, s = windows.ids.shape
+    r, p = cfg.routes.max_routes, cfg.routes.num_points
+    where = agents.where
     at = tuple(np.asarray(where, dtype=np.int64).reshape(-1, 3).T)
     windows_of = at[0] if where else np.zeros(0, np.int64)
     lane = graph.owner[batch.point]  # (n, P)
-    signal = np.stack(signals)[windows_of[:, None], lane] if where else lane.astype(np.int8)
+    signal = np.stack(agents.signals)[windows_of[:, None], lane] if where else lane.astype(np.int8)
     values = {
         "x": batch.xy[..., 0],
         "y": batch.xy[..., 1],
@@ -236,7 +253,7 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
         "signal_state": signal,
         "stop_sign": graph.stop_sign[lane],
         "stop_point": _stop_point_flags(
-            graph, plans, batch, stops, windows_of, cfg.stop_point_radius_m
+            graph, agents.plans, batch, agents.stops, windows_of, cfg.stop_point_radius_m
         ),
         "left_boundary": graph.left_boundary[batch.point],
         "right_boundary": graph.right_boundary[batch.point],
@@ -249,24 +266,4 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
         if where:
             grid[at] = values[name]
         waypoints[name] = grid
-
-    within_horizon = np.arange(p) * cfg.routes.spacing_m <= cfg.lane_change_horizon_m
-    for k in range(w):
-        rows = [i for i, (wk, slot, _) in enumerate(where) if wk == k and slot == 0]
-        valid = windows.future_valid[k, 0]
-        future_xy = np.stack(
-            [windows.future["x"][k, 0][valid], windows.future["y"][k, 0][valid]], axis=1
-        )
-        ref = _reference_route(batch, rows, [plans[i].start_kind for i in rows], future_xy)
-        out["av_reference_route"][k] = ref
-        if ref >= 0:
-            points = batch.point[rows[ref]][batch.valid[rows[ref]] & within_horizon]
-            out["can_change_left"][k] = bool(graph.has_left[points].any())
-            out["can_change_right"][k] = bool(graph.has_right[points].any())
-        fast = windows.av_mean_speed_mps[k] >= cfg.irl_min_speed_mps
-        options = out["can_change_left"][k] or out["can_change_right"][k]
-        sampled = keep_share_hash(scenario.scenario_id, int(windows.window_index[k])) < (
-            cfg.irl_keep_no_lane_change_share
-        )
-        out["irl_eligible"][k] = bool(fast and (options or sampled))
-    return MapContext(waypoints=waypoints, **out)
+    return waypoints
