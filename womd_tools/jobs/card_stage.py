@@ -76,9 +76,19 @@ def _histogram(path: Path, values: list[float], title: str, xlabel: str) -> None
 def write_card(settings: PrepSettings) -> Path:
     """Writes ``<card_dir>/<dataset>.md`` and its PNGs (in ``<card_dir>/<dataset>/``);
     returns the markdown path."""
-    out = settings.out
     folder = settings.card_dir / settings.dataset
     folder.mkdir(parents=True, exist_ok=True)
+    windows, maps = _card_tables(settings.out)
+    funnel = _funnel(maps, settings)
+    _draw(folder, windows, maps, funnel)
+    text = TEMPLATE.read_text().format(**_fields(settings, windows, funnel))
+    card = settings.card_dir / f"{settings.dataset}.md"
+    write_bytes_atomically(card, text.encode())
+    return card
+
+
+def _card_tables(out: Path) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """The columns of the windows and maps tables the card reads."""
     windows = (
         _scan(out, "windows")
         .select(
@@ -104,28 +114,24 @@ def write_card(settings: PrepSettings) -> Path:
         )
         .collect()
     )
-    entries = read_entries(out, "windows")
-    split_rows = "\n".join(
-        f"| windows in `{r['split']}` ({r['scenarios']} scenarios) | {r['windows']} |"
-        for r in windows.group_by("split")
-        .agg(pl.len().alias("windows"), pl.col("scenario_id").n_unique().alias("scenarios"))
-        .sort("split")
-        .iter_rows(named=True)
-    )
+    return windows, maps
 
+
+def _funnel(maps: pl.DataFrame, settings: PrepSettings) -> list[tuple[str, int]]:
+    """The IRL filter's steps and the windows left after each."""
     m = settings.maps
-    total = maps.height
     fast = maps.filter(pl.col("av_mean_speed_mps") >= m.irl_min_speed_mps)
-    eligible = int(maps.get_column("irl_eligible").sum())
-    funnel = [
-        ("windows in", total),
+    return [
+        ("windows in", maps.height),
         (f"AV mean speed ≥ {m.irl_min_speed_mps} m/s", fast.height),
-        ("lane change possible or sampled (irl_eligible)", eligible),
+        ("lane change possible or sampled (irl_eligible)", int(maps["irl_eligible"].sum())),
     ]
-    funnel_table = "| step | windows | dropped |\n|---|---:|---:|\n" + "\n".join(
-        f"| {name} | {n} | {(funnel[i - 1][1] - n) if i else 0} |"
-        for i, (name, n) in enumerate(funnel)
-    )
+
+
+def _draw(
+    folder: Path, windows: pl.DataFrame, maps: pl.DataFrame, funnel: list[tuple[str, int]]
+) -> None:
+    """The card's PNGs: the funnel, AV speeds, agents by type, routes per agent, lane changes."""
     _bar(
         folder / "funnel.png",
         ["in", "speed", "irl"],
@@ -175,44 +181,59 @@ def write_card(settings: PrepSettings) -> Path:
         "windows",
     )
 
-    w, routes = settings.windows, settings.maps.routes
-    text = TEMPLATE.read_text().format(
-        dataset=settings.dataset,
-        out=out,
-        code_version=CODE_VERSION,
-        windows_hash=settings.config_hash("windows"),
-        maps_hash=settings.config_hash("maps"),
-        num_shards=len(entries),
-        records=sum(e.records for e in entries.values()),
-        bad_records=sum(e.bad_records for e in entries.values()),
-        split_rows=split_rows,
-        history_steps=w.history_steps,
-        future_steps=w.future_steps,
-        stride=w.stride,
-        num_agents=w.num_agents,
-        agent_types=", ".join(t.name.lower() for t in w.agent_types),
-        max_distance_m=w.max_distance_m,
-        vehicle_distance_m=routes.vehicle_distance_m,
-        cyclist_distance_m=routes.cyclist_distance_m,
-        heading_tolerance_deg=math.degrees(routes.heading_tolerance_rad),
-        max_routes=routes.max_routes,
-        length_m=routes.length_m,
-        spacing_m=routes.spacing_m,
-        max_crosswalks=m.max_crosswalks,
-        crosswalk_distance_m=m.crosswalk_distance_m,
-        lane_change_horizon_m=m.lane_change_horizon_m,
-        irl_min_speed_mps=m.irl_min_speed_mps,
-        keep_share_pct=100 * m.irl_keep_no_lane_change_share,
-        funnel_table=funnel_table,
-        cache_layout=cache_layout_markdown(cache_layout(w, m)),
-        schemas="\n\n".join(
+
+def _fields(
+    settings: PrepSettings, windows: pl.DataFrame, funnel: list[tuple[str, int]]
+) -> dict[str, object]:
+    """What ``data_cards/template.md`` is filled with."""
+    entries = read_entries(settings.out, "windows")
+    split_rows = "\n".join(
+        f"| windows in `{r['split']}` ({r['scenarios']} scenarios) | {r['windows']} |"
+        for r in windows.group_by("split")
+        .agg(pl.len().alias("windows"), pl.col("scenario_id").n_unique().alias("scenarios"))
+        .sort("split")
+        .iter_rows(named=True)
+    )
+    funnel_table = "| step | windows | dropped |\n|---|---:|---:|\n" + "\n".join(
+        f"| {name} | {n} | {(funnel[i - 1][1] - n) if i else 0} |"
+        for i, (name, n) in enumerate(funnel)
+    )
+    w, m = settings.windows, settings.maps
+    routes = m.routes
+    return {
+        "dataset": settings.dataset,
+        "out": settings.out,
+        "code_version": CODE_VERSION,
+        "windows_hash": settings.config_hash("windows"),
+        "maps_hash": settings.config_hash("maps"),
+        "num_shards": len(entries),
+        "records": sum(e.records for e in entries.values()),
+        "bad_records": sum(e.bad_records for e in entries.values()),
+        "split_rows": split_rows,
+        "history_steps": w.history_steps,
+        "future_steps": w.future_steps,
+        "stride": w.stride,
+        "num_agents": w.num_agents,
+        "agent_types": ", ".join(t.name.lower() for t in w.agent_types),
+        "max_distance_m": w.max_distance_m,
+        "vehicle_distance_m": routes.vehicle_distance_m,
+        "cyclist_distance_m": routes.cyclist_distance_m,
+        "heading_tolerance_deg": math.degrees(routes.heading_tolerance_rad),
+        "max_routes": routes.max_routes,
+        "length_m": routes.length_m,
+        "spacing_m": routes.spacing_m,
+        "max_crosswalks": m.max_crosswalks,
+        "crosswalk_distance_m": m.crosswalk_distance_m,
+        "lane_change_horizon_m": m.lane_change_horizon_m,
+        "irl_min_speed_mps": m.irl_min_speed_mps,
+        "keep_share_pct": 100 * m.irl_keep_no_lane_change_share,
+        "funnel_table": funnel_table,
+        "cache_layout": cache_layout_markdown(cache_layout(w, m)),
+        "schemas": "\n\n".join(
             [
                 schema_markdown("windows", windows_schema(w)),
                 schema_markdown("maps", maps_schema(w, m)),
                 schema_markdown("quarantine", QUARANTINE_SCHEMA),
             ]
         ),
-    )
-    card = settings.card_dir / f"{settings.dataset}.md"
-    write_bytes_atomically(card, text.encode())
-    return card
+    }
