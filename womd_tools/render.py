@@ -4,6 +4,7 @@ agent's routes, and the AV reference route (matplotlib, no screen needed)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 import numpy as np
@@ -41,65 +42,12 @@ def render_window(
     *,
     view_m: float = 70.0,
 ) -> None:
-    """Draws window ``k`` around the AV into ``path`` (PNG)."""
+    """Draws window ``k`` around the AV into ``path`` (PNG): the map, every agent's routes,
+    history, logged future and box, and the AV reference route."""
     fig, ax = plt.subplots(figsize=(9, 9))
-    m = scenario.map
-    for line in m.lanes.polylines:
-        ax.plot(line[:, 0], line[:, 1], color="#d0d0d0", lw=0.8, zorder=1)
-    for line in m.road_lines.points:
-        ax.plot(line[:, 0], line[:, 1], color="#a0a0a0", lw=0.8, ls="--", zorder=1)
-    for line in m.road_edges.points:
-        ax.plot(line[:, 0], line[:, 1], color="#303030", lw=1.2, zorder=1)
-    for polygon in m.crosswalks.points:
-        ax.add_patch(
-            Polygon(polygon[:, :2], closed=True, fc="#f3e7b5", ec="#c8a93c", hatch="//", zorder=2)
-        )
-    palette = plt.get_cmap("tab10")
+    _draw_map(ax, scenario)
     for slot in np.flatnonzero(windows.slot_valid[k]).tolist():
-        colour = TYPE_COLOURS.get(ObjectType(int(windows.types[k, slot])), "#7f7f7f")
-        valid = context.waypoints["valid"][k, slot]
-        for j in range(int(context.route_count[k, slot])):
-            rx = context.waypoints["x"][k, slot, j][valid[j]]
-            ry = context.waypoints["y"][k, slot, j][valid[j]]
-            ax.plot(rx, ry, color=palette(slot % 10), lw=1.0, alpha=0.45, zorder=3)
-        hist_ok = windows.history_valid[k, slot]
-        ax.plot(
-            windows.history["x"][k, slot][hist_ok],
-            windows.history["y"][k, slot][hist_ok],
-            color=colour,
-            lw=2.0,
-            zorder=5,
-        )
-        fut_ok = windows.future_valid[k, slot]
-        ax.plot(
-            windows.future["x"][k, slot][fut_ok],
-            windows.future["y"][k, slot][fut_ok],
-            color=colour,
-            lw=1.5,
-            ls=":",
-            zorder=5,
-        )
-        x, y = windows.history["x"][k, slot, -1], windows.history["y"][k, slot, -1]
-        heading = float(windows.history["heading"][k, slot, -1])
-        length, width = (max(float(v), 0.5) for v in windows.size[k, slot, :2])
-        face = "#f28e2b" if slot == 0 else colour
-        ax.add_patch(
-            Polygon(
-                _box(x, y, heading, length, width),
-                closed=True,
-                fc=face,
-                ec="black",
-                lw=0.8,
-                zorder=6,
-            )
-        )
-        ax.annotate(
-            "",
-            (x + np.cos(heading) * length * 0.8, y + np.sin(heading) * length * 0.8),
-            (x, y),
-            arrowprops={"arrowstyle": "->", "lw": 1.0},
-            zorder=7,
-        )
+        _draw_agent(ax, windows, context, k, slot)
     ref = int(context.av_reference_route[k])
     if ref >= 0:
         ok = context.waypoints["valid"][k, 0, ref]
@@ -121,7 +69,72 @@ def render_window(
         f"(t = {int(windows.current_step[k])})",
         fontsize=9,
     )
-    # Legend entries for what the colours mean, drawn as empty artists.
+    _legend(ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _draw_map(ax: Any, scenario: Scenario) -> None:
+    m = scenario.map
+    for line in m.lanes.polylines:
+        ax.plot(line[:, 0], line[:, 1], color="#d0d0d0", lw=0.8, zorder=1)
+    for line in m.road_lines.points:
+        ax.plot(line[:, 0], line[:, 1], color="#a0a0a0", lw=0.8, ls="--", zorder=1)
+    for line in m.road_edges.points:
+        ax.plot(line[:, 0], line[:, 1], color="#303030", lw=1.2, zorder=1)
+    for polygon in m.crosswalks.points:
+        ax.add_patch(
+            Polygon(polygon[:, :2], closed=True, fc="#f3e7b5", ec="#c8a93c", hatch="//", zorder=2)
+        )
+
+
+def _draw_agent(ax: Any, windows: Windows, context: MapContext, k: int, slot: int) -> None:
+    """One agent of window ``k``: its routes (one colour per agent), history, logged future,
+    box and heading arrow."""
+    colour = TYPE_COLOURS.get(ObjectType(int(windows.types[k, slot])), "#7f7f7f")
+    valid = context.waypoints["valid"][k, slot]
+    for j in range(int(context.route_count[k, slot])):
+        rx = context.waypoints["x"][k, slot, j][valid[j]]
+        ry = context.waypoints["y"][k, slot, j][valid[j]]
+        ax.plot(rx, ry, color=plt.get_cmap("tab10")(slot % 10), lw=1.0, alpha=0.45, zorder=3)
+    hist_ok = windows.history_valid[k, slot]
+    ax.plot(
+        windows.history["x"][k, slot][hist_ok],
+        windows.history["y"][k, slot][hist_ok],
+        color=colour,
+        lw=2.0,
+        zorder=5,
+    )
+    fut_ok = windows.future_valid[k, slot]
+    ax.plot(
+        windows.future["x"][k, slot][fut_ok],
+        windows.future["y"][k, slot][fut_ok],
+        color=colour,
+        lw=1.5,
+        ls=":",
+        zorder=5,
+    )
+    x, y = windows.history["x"][k, slot, -1], windows.history["y"][k, slot, -1]
+    heading = float(windows.history["heading"][k, slot, -1])
+    length, width = (max(float(v), 0.5) for v in windows.size[k, slot, :2])
+    face = "#f28e2b" if slot == 0 else colour
+    ax.add_patch(
+        Polygon(
+            _box(x, y, heading, length, width), closed=True, fc=face, ec="black", lw=0.8, zorder=6
+        )
+    )
+    ax.annotate(
+        "",
+        (x + np.cos(heading) * length * 0.8, y + np.sin(heading) * length * 0.8),
+        (x, y),
+        arrowprops={"arrowstyle": "->", "lw": 1.0},
+        zorder=7,
+    )
+
+
+def _legend(ax: Any) -> None:
+    """Legend entries for what the colours mean, drawn as empty artists."""
     ax.plot([], [], color="black", lw=2.0, label="history")
     ax.plot([], [], color="black", lw=1.5, ls=":", label="future (logged)")
     ax.plot([], [], color="grey", lw=1.0, alpha=0.6, label="routes (one colour per agent)")
@@ -133,6 +146,3 @@ def render_window(
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
