@@ -288,11 +288,33 @@ def step(
     dt: float,
 ) -> State:
     """One step of every world in the batch. ``scripted``: (s, d, v, d_rate) ``(M,)`` of
-    the scripted agent (index 0) at the end of the step."""
-    a = state.s.shape[1]
+    the scripted agent (index 0) at the end of the step.
+
+    Each agent follows (IDM) the nearest of: its leader on its lanes, whoever is right in
+    front on any lane, and the stopped obstacles the rules put before it (red and amber
+    stop lines, occupied crosswalks, conflicts where priority traffic is due); then lane
+    changes are decided and the motion is integrated."""
     occ = _occupancy(table, state)
-    limit = table.speed_limit[occ[0]]
-    not_self = ~np.eye(a, dtype=bool)[None]
+    gap, v_lead = _gap_to_leader(table, drivers, state, occ)
+    front = state.s + drivers.length / 2
+    for at, when in _rule_obstacles(
+        table, road_rules, drivers, state, front, signal, blocked_crossings, crossings, conflicts
+    ):
+        g = np.where(when & (at > front[..., None]), at - front[..., None], np.inf).min(axis=-1)
+        closer = g < gap
+        gap = np.where(closer, g, gap)
+        v_lead = np.where(closer, 0.0, v_lead)
+    accel = _idm(state.v, gap, v_lead, drivers, table.speed_limit[occ[0]])
+    accel = np.clip(accel, -9.0, drivers.max_accel)
+    new = _lane_changes(table, road_rules, drivers, state, occ, accel, decide_changes)
+    return _integrate(table, new, accel, scripted, dt)
+
+
+def _gap_to_leader(
+    table: RouteTable, drivers: Drivers, state: State, occ: tuple[np.ndarray, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(M, A)`` gap to and speed of what each agent follows, before the rules."""
+    not_self = ~np.eye(state.s.shape[1], dtype=bool)[None]
     pos = _positions_on(table, state.route, occ)
     gap, j = _leaders(state.s, drivers.length, drivers.length, pos, state.active, not_self)
     v_lead = np.take_along_axis(state.v, j, axis=-1)
@@ -300,17 +322,23 @@ def step(
     # sibling connector, one merging or crossing, one cutting in. Lanes alone miss these.
     near_gap, near_v = _nearby_in_front(table, drivers, state, not_self)
     closer = near_gap < gap
-    gap, v_lead = np.where(closer, near_gap, gap), np.where(closer, near_v, v_lead)
-    front = state.s + drivers.length / 2
+    return np.where(closer, near_gap, gap), np.where(closer, near_v, v_lead)
 
-    def obstacle(at: np.ndarray, when: np.ndarray) -> None:
-        """A stopped obstacle at arc ``at`` ``(M, A, X)`` along each agent's route."""
-        nonlocal gap, v_lead
-        g = np.where(when & (at > front[..., None]), at - front[..., None], np.inf).min(axis=-1)
-        closer = g < gap
-        gap = np.where(closer, g, gap)
-        v_lead = np.where(closer, 0.0, v_lead)
 
+def _rule_obstacles(
+    table: RouteTable,
+    road_rules: Rules,
+    drivers: Drivers,
+    state: State,
+    front: np.ndarray,
+    signal: np.ndarray,
+    blocked_crossings: np.ndarray,
+    crossings: tuple[np.ndarray, np.ndarray],
+    conflicts: tuple[np.ndarray, ...],
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Stopped obstacles ``(at, when)``, arcs ``(M, A, X)`` along each agent's route and
+    whether each holds now."""
+    out = []
     if table.signal_lane.size:
         stop_line = (
             table.offset[state.route][..., table.signal_lane] + table.lane_length[table.signal_lane]
@@ -320,45 +348,68 @@ def step(
         braking = (stop_line - front[..., None]) > state.v[..., None] ** 2 / (
             2 * road_rules.amber_decel
         )
-        obstacle(stop_line, red[None, None] | (amber[None, None] & braking))
+        out.append((stop_line, red[None, None] | (amber[None, None] & braking)))
     lanes_e, arcs_e = crossings
     if lanes_e.size:
         at = table.offset[state.route][..., lanes_e] + arcs_e - road_rules.crosswalk_radius_m
         # Too close to stop in comfort: go on (the pedestrian is not on the lane yet).
         can_stop = (at - front[..., None]) > state.v[..., None] ** 2 / (2 * road_rules.yield_decel)
-        obstacle(at, blocked_crossings & can_stop)
-    lane_y, arc_y, lane_p, arc_p = conflicts
-    if lane_y.size:
-        off = table.offset[state.route]  # (M, A, L)
-        dist_i = off[..., lane_y] + arc_y - front[..., None]  # (M, A, C) front to conflict
-        approaching = (dist_i > 0.5) & (dist_i < 80.0) & state.active[..., None]
-        mm, ii, cc = np.nonzero(approaching)
-        if mm.size:
-            # Each approaching (world, agent, conflict): is a priority agent due too soon?
-            dist_j = off[mm, :, lane_p[cc]] + arc_p[cc, None] - state.s[mm]  # (K, A_j)
-            t_j = dist_j / np.maximum(state.v[mm], 1.0)
-            # The yielding vehicle needs the time to clear the conflict (its length and a
-            # margin beyond it) at its own acceleration, not just the time to reach it.
-            v_i, a_i = state.v[mm, ii], drivers.max_accel[ii]
-            clear = dist_i[mm, ii, cc] + drivers.length[ii] + 2.0
-            t_i = (np.sqrt(v_i**2 + 2 * a_i * clear) - v_i) / a_i
-            threat = (
-                state.active[mm]
-                & (dist_j > -(drivers.length[None, :] / 2 + 2.0))
-                & (dist_j < LOOKAHEAD_M)
-                & (t_j < t_i[:, None] + road_rules.gap_s)
-            )
-            threat[np.arange(mm.size), ii] = False
-            waiting = threat.any(axis=1)
-            stop_at = np.full(dist_i.shape, np.inf)
-            stop_at[mm[waiting], ii[waiting], cc[waiting]] = (
-                dist_i[mm[waiting], ii[waiting], cc[waiting]] - 1.0
-            )
-            obstacle(stop_at + front[..., None], np.isfinite(stop_at))
+        out.append((at, blocked_crossings & can_stop))
+    if conflicts[0].size:
+        stop_at = _conflict_stops(table, road_rules, drivers, state, front, conflicts)
+        if stop_at is not None:
+            out.append((stop_at + front[..., None], np.isfinite(stop_at)))
+    return out
 
-    accel = _idm(state.v, gap, v_lead, drivers, limit)
-    accel = np.clip(accel, -9.0, drivers.max_accel)
-    new = _lane_changes(table, road_rules, drivers, state, occ, accel, decide_changes)
+
+def _conflict_stops(
+    table: RouteTable,
+    road_rules: Rules,
+    drivers: Drivers,
+    state: State,
+    front: np.ndarray,
+    conflicts: tuple[np.ndarray, ...],
+) -> np.ndarray | None:
+    """``(M, A, C)`` distance ahead at which a yielding agent waits for priority traffic
+    (inf where it need not), or None when nobody approaches a conflict."""
+    lane_y, arc_y, lane_p, arc_p = conflicts
+    off = table.offset[state.route]  # (M, A, L)
+    dist_i = off[..., lane_y] + arc_y - front[..., None]  # (M, A, C) front to conflict
+    approaching = (dist_i > 0.5) & (dist_i < 80.0) & state.active[..., None]
+    mm, ii, cc = np.nonzero(approaching)
+    if not mm.size:
+        return None
+    # Each approaching (world, agent, conflict): is a priority agent due too soon?
+    dist_j = off[mm, :, lane_p[cc]] + arc_p[cc, None] - state.s[mm]  # (K, A_j)
+    t_j = dist_j / np.maximum(state.v[mm], 1.0)
+    # The yielding vehicle needs the time to clear the conflict (its length and a
+    # margin beyond it) at its own acceleration, not just the time to reach it.
+    v_i, a_i = state.v[mm, ii], drivers.max_accel[ii]
+    clear = dist_i[mm, ii, cc] + drivers.length[ii] + 2.0
+    t_i = (np.sqrt(v_i**2 + 2 * a_i * clear) - v_i) / a_i
+    threat = (
+        state.active[mm]
+        & (dist_j > -(drivers.length[None, :] / 2 + 2.0))
+        & (dist_j < LOOKAHEAD_M)
+        & (t_j < t_i[:, None] + road_rules.gap_s)
+    )
+    threat[np.arange(mm.size), ii] = False
+    waiting = threat.any(axis=1)
+    stop_at = np.full(dist_i.shape, np.inf)
+    stop_at[mm[waiting], ii[waiting], cc[waiting]] = (
+        dist_i[mm[waiting], ii[waiting], cc[waiting]] - 1.0
+    )
+    return stop_at
+
+
+def _integrate(
+    table: RouteTable,
+    new: State,
+    accel: np.ndarray,
+    scripted: tuple[np.ndarray, ...] | None,
+    dt: float,
+) -> State:
+    """Speeds, arcs and lateral offsets after ``dt``; the scripted agent set as given."""
     v = np.maximum(new.v + accel * dt, 0.0)
     s = new.s + (new.v + v) / 2 * dt
     # A lane change progresses with distance, not time: no sideways motion when stopped.
