@@ -219,6 +219,56 @@ def _blocked(
     return window
 
 
+def _initial_state(
+    rng: np.random.Generator,
+    table: RouteTable,
+    drivers: Drivers,
+    starts: list[tuple[int, float]],
+    capacity: int,
+) -> State:
+    """``capacity`` agent slots, the first ``len(starts)`` active at their (route, s), at a
+    share of their lanes' limits (the AV, slot 0, at 40-90 %)."""
+    n = capacity
+    route = np.zeros(n, np.int64)
+    s = np.zeros(n)
+    active = np.zeros(n, bool)
+    for i, (r, s0) in enumerate(starts):
+        route[i], s[i], active[i] = r, s0, True
+    limit = table.speed_limit[table.lanes[route, 0]]
+    v = np.where(active, limit * drivers.speed_factor * rng.uniform(0.6, 0.95, n), 0.0)
+    v[0] = float(limit[0] * rng.uniform(0.4, 0.9))
+    return State(
+        active=active[None],
+        route=route[None],
+        s=s[None],
+        v=v[None],
+        d=np.zeros((1, n)),
+        d_rate=np.zeros((1, n)),
+        change_start=np.zeros((1, n)),
+        change_age=np.full((1, n), np.inf),
+        accel=np.zeros((1, n)),
+    )
+
+
+def _rule_positions(
+    road: Road, table: RouteTable
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, ...]]:
+    """Crossings (lane position, arc) and conflicts (yielding lane, arc, priority lane, arc)
+    in the route table's lane positions, as the traffic step takes them."""
+    pos = {int(lane_id): i for i, lane_id in enumerate(table.lane_ids)}
+    crossings = (
+        np.array([pos[c.lane] for c in road.crossings], np.int64),
+        np.array([c.s for c in road.crossings]),
+    )
+    conflicts = (
+        np.array([pos[c.yielding] for c in road.conflicts], np.int64),
+        np.array([c.s_yielding for c in road.conflicts]),
+        np.array([pos[c.priority] for c in road.conflicts], np.int64),
+        np.array([c.s_priority for c in road.conflicts]),
+    )
+    return crossings, conflicts
+
+
 class _World:
     """The scenario being simulated; ``state`` is the real world (batch of one)."""
 
@@ -252,27 +302,8 @@ class _World:
         self.kinds = kinds
         self.drivers = _drivers(rng, kinds)
         self.entries = entries
-        n = capacity
-        route = np.zeros(n, np.int64)
-        s = np.zeros(n)
-        active = np.zeros(n, bool)
-        for i, (r, s0) in enumerate(starts):
-            route[i], s[i], active[i] = r, s0, True
-        limit = table.speed_limit[table.lanes[route, 0]]
-        v = np.where(active, limit * self.drivers.speed_factor * rng.uniform(0.6, 0.95, n), 0.0)
-        v[0] = float(limit[0] * rng.uniform(0.4, 0.9))
         self.next_spawn = len(starts)
-        self.state = State(
-            active=active[None],
-            route=route[None],
-            s=s[None],
-            v=v[None],
-            d=np.zeros((1, n)),
-            d_rate=np.zeros((1, n)),
-            change_start=np.zeros((1, n)),
-            change_age=np.full((1, n), np.inf),
-            accel=np.zeros((1, n)),
-        )
+        self.state = _initial_state(rng, table, self.drivers, starts, capacity)
         self.peds, self.peds_shown = _pedestrians(
             rng, road, cfg, self.total_steps, self.signal_start
         )
@@ -283,18 +314,8 @@ class _World:
             cfg.rules.crosswalk_radius_m,
             round(cfg.rules.crosswalk_anticipation_s / DT),
         )
-        pos = {int(lane_id): i for i, lane_id in enumerate(table.lane_ids)}
-        self.crossings = (
-            np.array([pos[c.lane] for c in road.crossings], np.int64),
-            np.array([c.s for c in road.crossings]),
-        )
-        self.conflicts = (
-            np.array([pos[c.yielding] for c in road.conflicts], np.int64),
-            np.array([c.s_yielding for c in road.conflicts]),
-            np.array([pos[c.priority] for c in road.conflicts], np.int64),
-            np.array([c.s_priority for c in road.conflicts]),
-        )
-        self.decide_phase = rng.integers(0, 10, n)
+        self.crossings, self.conflicts = _rule_positions(road, table)
+        self.decide_phase = rng.integers(0, 10, capacity)
 
     def advance(
         self,
@@ -418,13 +439,51 @@ class _World:
         """Proposals, their rollouts and the max-ent draw; returns the chosen (s, d, v, d')
         for the next ``horizon`` steps."""
         props, route, lane = self.proposals()
-        st, table, cfg = self.state, self.table, self.cfg
+        table, cfg = self.table, self.cfg
         m = props.s.shape[1]
         d_rate = np.gradient(props.d[0], DT, axis=-1)
         agents, xy, heading, valid_all = self.rollouts(props, t)
         xy, heading, valid_others = xy[:, 1:], heading[:, 1:], valid_all[:, 1:]
         size = np.stack([self.drivers.length[agents[1:]], self.drivers.width[agents[1:]]], axis=-1)
-        # Pedestrians and, for red and amber ahead, a stopped obstacle at the stop line.
+        traffic = _with_fixed(xy, heading, valid_others, size, self._fixed_obstacles(t, route))
+        f = features(
+            props.xy[0][:, None],
+            props.heading[0][:, None],
+            props.speed[0][:, None],
+            props.accel[0][:, None],
+            props.jerk[0][:, None],
+            props.lateral_accel[0][:, None],
+            np.full(m, table.speed_limit[lane]),
+            np.tile([[self.drivers.length[0], self.drivers.width[0]]], (m, 1)),
+            traffic,
+        )[:, 0]
+        choice, p = self._draw(f @ cfg.weight_vector, props.valid[0])
+        valid_props = props.valid[0]
+        self.last_decision = {
+            "step": t,
+            "choice": choice,
+            "target_speed": float(props.target_speed[0, choice]),
+            "lateral": int(props.lateral[choice]),
+            "probability": float(p[choice]),
+            "features": f.tolist(),
+            "valid": valid_props.tolist(),
+        }
+        return props.s[0, choice], props.d[0, choice], props.speed[0, choice], d_rate[choice]
+
+    def _draw(self, cost: np.ndarray, valid: np.ndarray) -> tuple[int, np.ndarray]:
+        """The max-ent draw over proposals (the cheapest at temperature 0): index, P."""
+        temperature = self.cfg.temperature
+        if temperature > 0:
+            p = maxent_probabilities(cost[None] / temperature, valid[None])[0]
+            return int(self.rng.choice(len(cost), p=p)), p
+        p = np.where(valid & (cost == cost[valid].min()), 1.0, 0.0)
+        return int(np.argmax(p)), p
+
+    def _fixed_obstacles(self, t: int, route: int) -> tuple[np.ndarray, ...]:
+        """What the AV's features charge besides the rolled-out traffic, the same under every
+        proposal: pedestrians, and for red and amber ahead a stopped obstacle at the stop
+        line. ``(X, T, 2)`` positions, ``(X, T)`` headings and validity, ``(X, 2)`` sizes."""
+        st, table = self.state, self.table
         steps = slice(t + 1, t + 1 + self.horizon)
         extra_xy = [self.peds[:, steps]]
         extra_h = [np.zeros(self.peds[:, steps].shape[:2])]
@@ -443,67 +502,30 @@ class _World:
             extra_h.append(np.repeat(line_h[:, None], self.horizon, axis=1))
             extra_v.append(red[None])
             extra_size.append(np.array([[1.0, LANE_WIDTH]]))
-        others_xy = np.concatenate(
-            [
-                xy,
-                np.broadcast_to(
-                    np.concatenate(extra_xy)[None], (m, *np.concatenate(extra_xy).shape)
-                ),
-            ],
-            axis=1,
-        )
-        others_h = np.concatenate(
-            [
-                heading,
-                np.broadcast_to(np.concatenate(extra_h)[None], (m, *np.concatenate(extra_h).shape)),
-            ],
-            axis=1,
-        )
-        others_v = np.concatenate(
-            [
-                valid_others,
-                np.broadcast_to(np.concatenate(extra_v)[None], (m, *np.concatenate(extra_v).shape)),
-            ],
-            axis=1,
-        )
-        traffic = Traffic(
-            xy=others_xy[:, None],
-            heading=others_h[:, None],
-            valid=others_v[:, None],
-            size=np.broadcast_to(
-                np.concatenate([size, *extra_size])[None], (m, others_xy.shape[1], 2)
-            ),
-            probability=np.ones((m, 1)),
-        )
-        f = features(
-            props.xy[0][:, None],
-            props.heading[0][:, None],
-            props.speed[0][:, None],
-            props.accel[0][:, None],
-            props.jerk[0][:, None],
-            props.lateral_accel[0][:, None],
-            np.full(m, table.speed_limit[lane]),
-            np.tile([[self.drivers.length[0], self.drivers.width[0]]], (m, 1)),
-            traffic,
-        )[:, 0]
-        cost = f @ cfg.weight_vector
-        valid_props = props.valid[0]
-        if cfg.temperature > 0:
-            p = maxent_probabilities(cost[None] / cfg.temperature, valid_props[None])[0]
-            choice = int(self.rng.choice(m, p=p))
-        else:
-            p = np.where(valid_props & (cost == cost[valid_props].min()), 1.0, 0.0)
-            choice = int(np.argmax(p))
-        self.last_decision = {
-            "step": t,
-            "choice": choice,
-            "target_speed": float(props.target_speed[0, choice]),
-            "lateral": int(props.lateral[choice]),
-            "probability": float(p[choice]),
-            "features": f.tolist(),
-            "valid": valid_props.tolist(),
-        }
-        return props.s[0, choice], props.d[0, choice], props.speed[0, choice], d_rate[choice]
+        return tuple(np.concatenate(part) for part in (extra_xy, extra_h, extra_v, extra_size))
+
+
+def _with_fixed(
+    xy: np.ndarray,
+    heading: np.ndarray,
+    valid: np.ndarray,
+    size: np.ndarray,
+    fixed: tuple[np.ndarray, ...],
+) -> Traffic:
+    """The rollouts ``(M, A, T, ...)`` and the fixed obstacles, the latter repeated over the
+    M proposals, as the features' one-mode traffic."""
+    m = xy.shape[0]
+    fixed_xy, fixed_h, fixed_v, fixed_size = fixed
+    others_xy = np.concatenate([xy, np.broadcast_to(fixed_xy[None], (m, *fixed_xy.shape))], 1)
+    others_h = np.concatenate([heading, np.broadcast_to(fixed_h[None], (m, *fixed_h.shape))], 1)
+    others_v = np.concatenate([valid, np.broadcast_to(fixed_v[None], (m, *fixed_v.shape))], 1)
+    return Traffic(
+        xy=others_xy[:, None],
+        heading=others_h[:, None],
+        valid=others_v[:, None],
+        size=np.broadcast_to(np.concatenate([size, fixed_size])[None], (m, others_xy.shape[1], 2)),
+        probability=np.ones((m, 1)),
+    )
 
 
 def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldConfig) -> Recording:
