@@ -33,7 +33,9 @@ from womd_tools.jobs.manifest import (
     read_entries,
     write_entry,
 )
-from womd_tools.jobs.shard import split_output
+from womd_tools.jobs.shard import shard_key, split_output
+from womd_tools.jobs.stage import Stage
+from womd_tools.jobs.summary import StageSummary
 
 CACHE_TABLE = "cache"
 
@@ -130,3 +132,27 @@ def cache_tasks(settings: PrepSettings, shards: list[str]) -> tuple[list[CacheTa
 def cache_results(settings: PrepSettings, tasks: list[CacheTask]) -> list[ShardEntry]:
     write_layout(settings)
     return list(settings.pool.run(run_cache_shard, tasks))
+
+
+def run_cache(settings: PrepSettings, files: list[str]) -> StageSummary:
+    started = time.perf_counter()
+    shards = [shard_key(f) for f in files]
+    tasks, skipped = cache_tasks(settings, shards)
+    summary = StageSummary(stage="cache", shards=len(shards), skipped=skipped)
+    redo = {t.shard for t in tasks}
+    for entry in read_entries(settings.out, "cache").values():
+        if entry.shard in shards and entry.shard not in redo:
+            summary.add(entry, ran=False)
+    for entry in cache_results(settings, tasks):
+        summary.add(entry, ran=True)
+    summary.seconds = time.perf_counter() - started
+    return summary
+
+
+STAGE = Stage(
+    name="cache",
+    upstream=("windows", "maps"),
+    hash_settings=("maps",),
+    hash_extra={"cache_layout": "1"},
+    run=run_cache,
+)

@@ -7,6 +7,7 @@ generated from the ``pyarrow`` schemas. The wording lives in ``data_cards/templa
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,6 +19,8 @@ from womd_tools.cache.layout import ArraySpec, cache_layout
 from womd_tools.io.atomic import write_bytes_atomically
 from womd_tools.jobs.config import REPO_ROOT, PrepSettings
 from womd_tools.jobs.manifest import CODE_VERSION, read_entries
+from womd_tools.jobs.stage import Stage
+from womd_tools.jobs.summary import StageSummary
 from womd_tools.maps.routes import NoRouteReason
 from womd_tools.tables.schemas import QUARANTINE_SCHEMA, maps_schema, windows_schema
 
@@ -237,3 +240,15 @@ def _fields(
             ]
         ),
     }
+
+
+def run_card(settings: PrepSettings, files: list[str]) -> StageSummary:
+    started = time.perf_counter()
+    card = write_card(settings)
+    summary = StageSummary(stage="card", shards=0)
+    summary.seconds = time.perf_counter() - started
+    summary.note = f"card: {card}"
+    return summary
+
+
+STAGE = Stage(name="card", upstream=("windows", "maps"), hash_settings=("maps",), run=run_card)

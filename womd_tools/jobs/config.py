@@ -28,7 +28,6 @@ from womd_tools.tables.schemas import SCHEMA_VERSION
 from womd_tools.windows.extract import WindowConfig
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-STAGES = ("windows", "maps", "cache", "card")
 
 
 def conf_dir() -> Path:
@@ -65,8 +64,11 @@ class PrepSettings:
     card_dir: Path = Path("data_cards")
 
     def __post_init__(self) -> None:
-        if unknown := [s for s in self.stages if s not in STAGES]:
-            raise ConfigError(f"stage {unknown[0]!r} is not one of {STAGES}")
+        from womd_tools.jobs.stage import registry  # the stages' modules import this one
+
+        known = tuple(registry())
+        if unknown := [s for s in self.stages if s not in known]:
+            raise ConfigError(f"stage {unknown[0]!r} is not one of {known}")
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
         if not 0.0 <= self.max_error_share <= 1.0:
@@ -77,6 +79,9 @@ class PrepSettings:
 
     def config_hash(self, stage: str) -> str:
         """What the stage's output content depends on; not where it runs or how it is shown."""
+        from womd_tools.jobs.stage import registry
+
+        declared = registry()[stage]
         relevant: dict[str, object] = {
             "stage": stage,
             "schema_version": SCHEMA_VERSION,
@@ -84,10 +89,8 @@ class PrepSettings:
             "windows": asdict(self.windows),
             "split": self.split_fractions,
         }
-        if stage != "windows":
-            relevant["maps"] = asdict(self.maps)
-        if stage == "cache":
-            relevant["cache_layout"] = "1"
+        relevant |= {key: asdict(getattr(self, key)) for key in declared.hash_settings}
+        relevant |= declared.hash_extra
         text = json.dumps(relevant, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

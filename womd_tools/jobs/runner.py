@@ -4,54 +4,18 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import remove_temporaries
-from womd_tools.jobs.cache_stage import cache_results, cache_tasks
-from womd_tools.jobs.card_stage import write_card
 from womd_tools.jobs.config import PrepSettings, expand_inputs
 from womd_tools.jobs.lock import OutputLock
-from womd_tools.jobs.manifest import InputIdentity, ShardEntry, read_entries
-from womd_tools.jobs.shard import SCENARIO_STAGES, ShardTask, run_shard, shard_key
-
-
-@dataclass
-class StageSummary:
-    stage: str
-    shards: int = 0
-    skipped: int = 0
-    records: int = 0
-    bad_records: int = 0
-    windows: int = 0
-    windows_run: int = 0  # made by this run, for the rate
-    seconds: float = 0.0
-    note: str = ""  # replaces the line for stages that are not about windows
-
-    @property
-    def error_share(self) -> float:
-        return self.bad_records / self.records if self.records else 0.0
-
-    def add(self, entry: ShardEntry, *, ran: bool) -> None:
-        self.records += entry.records
-        self.bad_records += entry.bad_records
-        self.windows += entry.windows
-        if ran:
-            self.windows_run += entry.windows
-
-    def line(self) -> str:
-        if self.note:
-            return self.note
-        rate = self.windows_run / self.seconds if self.seconds > 0 else 0.0
-        return (
-            f"{self.stage}: {self.shards} shards ({self.shards - self.skipped} run, "
-            f"{self.skipped} up to date), {self.records} records, {self.bad_records} "
-            f"quarantined ({100 * self.error_share:.1f} %), {self.windows} windows "
-            f"in {self.seconds:.1f} s ({rate:.1f} windows/s)"
-        )
+from womd_tools.jobs.manifest import InputIdentity, read_entries
+from womd_tools.jobs.shard import ShardTask, run_shard, shard_key
+from womd_tools.jobs.stage import registry
+from womd_tools.jobs.summary import StageSummary
 
 
 def _check_writable(out: Path) -> None:
@@ -130,42 +94,18 @@ def run_scenario_stages(
     return list(summaries.values())
 
 
-def run_cache(settings: PrepSettings, files: list[str]) -> StageSummary:
-    started = time.perf_counter()
-    shards = [shard_key(f) for f in files]
-    tasks, skipped = cache_tasks(settings, shards)
-    summary = StageSummary(stage="cache", shards=len(shards), skipped=skipped)
-    redo = {t.shard for t in tasks}
-    for entry in read_entries(settings.out, "cache").values():
-        if entry.shard in shards and entry.shard not in redo:
-            summary.add(entry, ran=False)
-    for entry in cache_results(settings, tasks):
-        summary.add(entry, ran=True)
-    summary.seconds = time.perf_counter() - started
-    return summary
-
-
-def run_card(settings: PrepSettings) -> StageSummary:
-    started = time.perf_counter()
-    card = write_card(settings)
-    summary = StageSummary(stage="card", shards=0)
-    summary.seconds = time.perf_counter() - started
-    summary.note = f"card: {card}"
-    return summary
-
-
 def run_job(settings: PrepSettings) -> list[StageSummary]:
     """Checks inputs and output, takes the lock, runs the stages in data-flow order."""
     files = expand_inputs(settings.inputs)
     _check_writable(settings.out)
-    scenario_stages = [s for s in SCENARIO_STAGES if s in settings.stages]
+    chosen = [stage for name, stage in registry().items() if name in settings.stages]
+    scenario_stages = [stage.name for stage in chosen if stage.reads_scenarios]
     with OutputLock(settings.out):
         for stage in settings.stages:
             _refuse_changed_config(settings, stage)
         remove_temporaries(settings.out)
         summaries = run_scenario_stages(settings, scenario_stages, files) if scenario_stages else []
-        if "cache" in settings.stages:
-            summaries.append(run_cache(settings, files))
-        if "card" in settings.stages:
-            summaries.append(run_card(settings))
+        for folder_stage in chosen:
+            if folder_stage.run is not None:
+                summaries.append(folder_stage.run(settings, files))
         return summaries

@@ -1,6 +1,6 @@
-"""The unit of work: one input shard through the scenario stages (``windows``, ``maps``) in
-one pass, outputs renamed into place, then one manifest entry per stage. Runs in whichever
-process the executor picks; reads nothing global."""
+"""The unit of work: one input shard through the scenario stages (``windows``, ``maps``; see
+``jobs/stage.py``) in one pass, outputs renamed into place, then one manifest entry per
+stage. Runs in whichever process the executor picks; reads nothing global."""
 
 from __future__ import annotations
 
@@ -22,19 +22,15 @@ from womd_tools.jobs.manifest import (
     forget_entry,
     write_entry,
 )
-from womd_tools.maps.context import map_context
 from womd_tools.scenario.reader import read_scenarios
 from womd_tools.tables.schemas import (
     QUARANTINE_SCHEMA,
     SPLIT_COLUMN,
-    maps_schema,
-    windows_schema,
     with_metadata,
 )
-from womd_tools.tables.window_table import maps_table, split_of, windows_table
+from womd_tools.tables.window_table import split_of
 from womd_tools.windows.extract import windows_from_scenario
 
-SCENARIO_STAGES = ("windows", "maps")  # stages that read TFRecords; their table = their name
 QUARANTINE_TABLE = "quarantine"
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 
@@ -62,11 +58,6 @@ class ShardResult:
     entries: tuple[ShardEntry, ...]
 
 
-def _schema(stage: str, s: PrepSettings) -> pa.Schema:
-    schema = windows_schema(s.windows) if stage == "windows" else maps_schema(s.windows, s.maps)
-    return schema
-
-
 def run_shard(task: ShardTask) -> ShardResult:
     """Processes one shard; a crash at any point leaves it to be redone, never half-visible."""
     started = time.perf_counter()
@@ -74,6 +65,9 @@ def run_shard(task: ShardTask) -> ShardResult:
     s, out = task.settings, task.settings.out
     for stage in task.stages:
         forget_entry(out, stage, task.shard)  # from here on the shard counts as not done
+    from womd_tools.jobs.stage import registry  # its stage modules import this module
+
+    stages = {name: registry()[name] for name in task.stages}
     tables: dict[str, dict[str, list[pa.Table]]] = {
         stage: {name: [] for name in s.split_fractions} for stage in task.stages
     }
@@ -99,13 +93,11 @@ def run_shard(task: ShardTask) -> ShardResult:
         assert scenario is not None
         split = split_of(scenario.scenario_id, s.split_fractions)
         windows = windows_from_scenario(scenario, s.windows)
-        if "windows" in tables:
-            tables["windows"][split].append(
-                windows_table(scenario, windows, s.windows, task.input.path, record.record_index)
+        for name, declared in stages.items():
+            assert declared.rows is not None
+            tables[name][split].append(
+                declared.rows(scenario, windows, s, task.input.path, record.record_index)
             )
-        if "maps" in tables:
-            context = map_context(scenario, windows, s.maps)
-            tables["maps"][split].append(maps_table(scenario, windows, context, s.windows, s.maps))
 
     quarantine = f"{QUARANTINE_TABLE}/{task.shard}.parquet"
     if bad:
@@ -117,7 +109,9 @@ def run_shard(task: ShardTask) -> ShardResult:
     entries = []
     for stage, by_split in tables.items():
         config_hash = s.config_hash(stage)
-        schema = with_metadata(_schema(stage, s), config_hash=config_hash, source=task.input.path)
+        make_schema = stages[stage].schema
+        assert make_schema is not None
+        schema = with_metadata(make_schema(s), config_hash=config_hash, source=task.input.path)
         outputs: dict[str, int] = {}
         for split, parts in by_split.items():
             relative = split_output(stage, split, task.shard)

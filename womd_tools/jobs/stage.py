@@ -1,0 +1,81 @@
+"""The stage registry: every stage declares, once, its name, upstream stages, what its
+output's config hash covers, and how it runs.
+
+Two kinds of stage:
+
+- *scenario stages* (``rows`` and ``schema`` set) read TFRecords; all of them chosen for a
+  job run in one pass per shard (``jobs/shard.py``), each turning every scenario's windows
+  into rows of its table ``<out>/<name>/split=<split>/<shard>.parquet``;
+- *folder stages* (``run`` set) read earlier stages' outputs and report a summary.
+
+Each stage is one module of this package named ``*_stage.py`` that defines ``STAGE``; the
+registry finds them and orders them by their upstream stages. ``PrepSettings.config_hash``
+covers the windows settings, the split, the layout and the schema version for every stage,
+plus the settings groups ``hash_settings`` names and the constants ``hash_extra`` holds.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from functools import cache
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the stages' own modules import this one
+    import pyarrow as pa
+
+    from womd_tools.jobs.config import PrepSettings
+    from womd_tools.jobs.summary import StageSummary
+    from womd_tools.scenario.types import Scenario
+    from womd_tools.windows.extract import Windows
+
+    RowsFn = Callable[[Scenario, Windows, PrepSettings, str, int], pa.Table]
+    RunFn = Callable[[PrepSettings, list[str]], StageSummary]
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    upstream: tuple[str, ...] = ()
+    hash_settings: tuple[str, ...] = ()  # PrepSettings groups the output depends on
+    hash_extra: Mapping[str, str] = field(default_factory=dict)  # bumped on format changes
+    schema: Callable[[PrepSettings], pa.Schema] | None = None
+    rows: RowsFn | None = None  # (scenario, windows, settings, source path, record index)
+    run: RunFn | None = None
+
+    def __post_init__(self) -> None:
+        if (self.rows is None) == (self.run is None) or (self.rows is None) != (
+            self.schema is None
+        ):
+            raise ValueError(f"stage {self.name}: give rows and schema, or run")
+
+    @property
+    def reads_scenarios(self) -> bool:
+        return self.rows is not None
+
+
+@cache
+def registry() -> dict[str, Stage]:
+    """Every stage, in data-flow order (upstream first, then by name)."""
+    import womd_tools.jobs as package
+
+    found: dict[str, Stage] = {}
+    for info in pkgutil.iter_modules(package.__path__):
+        if info.name.endswith("_stage"):
+            module: Any = importlib.import_module(f"{package.__name__}.{info.name}")
+            stage: Stage = module.STAGE
+            found[stage.name] = stage
+    ordered: dict[str, Stage] = {}
+    while len(ordered) < len(found):
+        ready = sorted(
+            name
+            for name, stage in found.items()
+            if name not in ordered and all(u in ordered for u in stage.upstream)
+        )
+        if not ready:
+            missing = sorted(set(found) - set(ordered))
+            raise ValueError(f"stages {missing}: upstream stages missing or in a cycle")
+        ordered[ready[0]] = found[ready[0]]
+    return ordered
