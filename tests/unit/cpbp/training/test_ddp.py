@@ -11,7 +11,7 @@ import numpy as np
 
 from cpbp.data.module import _share
 
-REPO = Path(__file__).resolve().parents[3]
+REPO = Path(__file__).resolve().parents[4]
 
 
 def test_ranks_get_disjoint_equal_shares():

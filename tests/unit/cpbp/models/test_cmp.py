@@ -17,7 +17,7 @@ from cpbp.models.objectives import loss, min_ade_fde, targets
 from cpbp.training.cmp_module import CMPModule
 from cpbp.training.run import build, train
 
-CONF = Path(__file__).resolve().parents[3] / "conf"
+CONF = Path(__file__).resolve().parents[4] / "conf"
 TINY = {"dim": 32, "heads": 4, "ff": 64, "dropout": 0.0}
 FUSIONS = sorted(p.stem for p in (CONF / "fusion").glob("*.yaml"))
 

@@ -16,7 +16,7 @@ from cpbp.planning.pipeline import labels, proposal_features, proposals
 from cpbp.planning.predictors import CMPPredictor, CTRVPredictor, LoggedFuturePredictor
 from cpbp.planning.scored import score_windows
 
-CONF = Path(__file__).resolve().parents[3] / "conf"
+CONF = Path(__file__).resolve().parents[4] / "conf"
 
 
 @pytest.fixture(scope="module")
