@@ -13,7 +13,9 @@ layouts: [straight, curved, intersection, merge]   # scenario i uses layouts[i %
 force: false
 progress: true
 
-replan_s: 1.0              # the AV replans this often
+replan_s: 5.0              # the AV commits to each draw this long; 5 s (the horizon): a decision
+                           # window's logged future is its choice; 1.0: receding horizon
+first_decision_step: 19    # the windows' first current step (windows.history_steps - 1)
 temperature: 1.0           # choice noise: P ~ exp(-w.f / temperature); 0 = always the cheapest
 weights:                   # the planted linear cost over the paper's seven features
   travel_efficiency: 3.0
@@ -29,6 +31,10 @@ proposals:                 # the Frenet behaviour generator the planner uses too
   horizon_s: 5.0
   dt: 0.1
   min_speed_mps: 0.0
+
+observation:               # what the AV decides from: what the cache's window will hold
+  num_agents: 10           # = windows.num_agents of the prep job
+  max_distance_m: 100.0    # = windows.max_distance_m
 
 traffic:
   vehicle_spacing_m: 35.0      # mean gap between vehicles placed along a lane at the start

@@ -24,7 +24,13 @@ import torch
 
 from cpbp.planning.predictors import Predicted, _np
 from womd_tools.behaviour.features import Traffic, features
-from womd_tools.behaviour.frenet import Paths, ProposalConfig, Proposals, generate
+from womd_tools.behaviour.frenet import (
+    Paths,
+    ProposalConfig,
+    Proposals,
+    generate,
+    proposal_speed_limit,
+)
 from womd_tools.cache.layout import (
     AgentChannel,
     LaneChangeChannel,
@@ -57,8 +63,7 @@ def proposals(batch: dict[str, torch.Tensor], cfg: ProposalConfig | None = None)
         b, np.clip(np.rint(s0).astype(np.int64), 0, paths.heading.shape[1] - 1)
     ]
     d_rate = speed[:, -1] * np.sin(history[:, -1, AgentChannel.HEADING] - path_heading)
-    limit = np.maximum(route[:, 0, RouteChannel.SPEED_LIMIT_MPS], speed[:, -1])
-    limit = np.where(limit > 0.5, limit, np.maximum(speed[:, -1], 5.0))
+    limit = proposal_speed_limit(route[:, 0, RouteChannel.SPEED_LIMIT_MPS], speed[:, -1])
     lane_change = batch["lane_change"].numpy()
     left = np.where(lane_change[:, LaneChangeChannel.LEFT], LANE_OFFSET_M, np.nan)
     right = np.where(lane_change[:, LaneChangeChannel.RIGHT], -LANE_OFFSET_M, np.nan)

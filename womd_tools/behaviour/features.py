@@ -16,6 +16,10 @@ Decisions the paper leaves open, taken here:
   ``beside_m`` laterally; LD is the minimum lateral clearance (gap between the box sides).
 - Boxes are covered by three circles each along their length (radius half the width);
   a step is in collision when any pair of circles overlaps.
+- A collision with an agent *behind* the AV in its lane (longitudinal offset below 0,
+  lateral under ``lane_half_width``) is the follower's to avoid and is not charged
+  (``charge_rear=False``): the synthetic world's followers brake for the AV, while a
+  non-reactive prediction would have them drive into every braking proposal.
 
 Shapes: plans ``(B, M, T, ...)``; predictions ``(B, K, N, T, 2)`` with headings, validity
 ``(B, K, N, T)``, mode probabilities ``(B, K)``, sizes ``(B, N, 2)`` (length, width).
@@ -44,6 +48,7 @@ class FeatureConfig:
     beside_m: float = 4.0
     circles: int = 3
     min_speed_mps: float = 1.0
+    charge_rear: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,10 +133,32 @@ def features(
     distance = np.sqrt(np.sum(diff**2, axis=-1))
     radius = (width + av_width)[..., None, None] / 2
     colliding = valid & np.any(distance < radius, axis=(-1, -2))
+    if not cfg.charge_rear:
+        colliding &= ~((lon < 0) & (np.abs(lat) < cfg.lane_half_width))
     steps_in_collision = np.any(colliding, axis=-2).sum(axis=-1)  # (B, M, K)
     safety = np.sum(probability * steps_in_collision, axis=-1)
     return np.stack(
         [efficiency, max_accel, max_jerk, max_lateral, headway, lateral, safety], axis=-1
+    )
+
+
+def with_obstacles(
+    traffic: Traffic, xy: np.ndarray, heading: np.ndarray, valid: np.ndarray, size: np.ndarray
+) -> Traffic:
+    """``traffic`` and ``X`` more agents known to every start and mode alike (pedestrians
+    whose futures are given, stop lines): ``xy`` ``(X, T, 2)``, ``heading`` and ``valid``
+    ``(X, T)``, ``size`` ``(X, 2)``."""
+    b, k = traffic.probability.shape
+
+    def repeat(a: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(a[None, None], (b, k, *a.shape))
+
+    return Traffic(
+        xy=np.concatenate([traffic.xy, repeat(xy)], axis=2),
+        heading=np.concatenate([traffic.heading, repeat(heading)], axis=2),
+        valid=np.concatenate([traffic.valid, repeat(valid)], axis=2),
+        size=np.concatenate([traffic.size, np.broadcast_to(size[None], (b, *size.shape))], 1),
+        probability=traffic.probability,
     )
 
 

@@ -154,6 +154,14 @@ def _quintic(
     return d, dv
 
 
+def proposal_speed_limit(lane_limit: np.ndarray, speed0: np.ndarray) -> np.ndarray:
+    """The top target speed (and the limit the efficiency feature measures against): the
+    lane's limit, or the current speed where that is higher (a proposal never has to
+    brake to get under it); 5 m/s or the current speed where the limit is unknown (0)."""
+    limit: np.ndarray = np.maximum(lane_limit, speed0)
+    return np.where(limit > 0.5, limit, np.maximum(speed0, 5.0))
+
+
 def generate(
     paths: Paths,
     *,

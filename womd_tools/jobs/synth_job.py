@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from womd_tools.behaviour.features import FEATURE_NAMES
 from womd_tools.behaviour.frenet import ProposalConfig
+from womd_tools.behaviour.observation import ObservationConfig
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.io import TFRecordWriter
 from womd_tools.io.atomic import temporary_name, write_bytes_atomically
@@ -35,7 +36,9 @@ from womd_tools.synth.roads import LAYOUTS
 from womd_tools.synth.traffic import Rules
 from womd_tools.synth.world import WorldConfig, simulate
 
-FORMAT_VERSION = 1
+# 2: the AV decides at the windows' current steps from what the cache holds (observation
+# model), commits for replan_s (5 s), rear collisions are the follower's.
+FORMAT_VERSION = 2
 WORLD_FILE = "world.json"
 DECISIONS_FILE = "av_decisions.parquet"
 
@@ -78,6 +81,7 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
             duration_s=float(raw["duration_s"]),
             layouts=layouts,
             replan_s=float(raw["replan_s"]),
+            first_decision_step=int(raw["first_decision_step"]),
             weights={str(k): float(v) for k, v in raw["weights"].items()},
             temperature=float(raw["temperature"]),
             vehicle_spacing_m=float(traffic["vehicle_spacing_m"]),
@@ -87,6 +91,7 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
             view_radius_m=float(traffic["view_radius_m"]),
             occlusion_share=float(traffic["occlusion_share"]),
             proposals=ProposalConfig(**raw["proposals"]),
+            observation=ObservationConfig(**raw["observation"]),
             rules=Rules(**raw["rules"]),
         )
     except (TypeError, ValueError) as err:
@@ -201,6 +206,14 @@ def run_synth(settings: SynthSettings) -> Path:
         "planted_weights": dict(settings.world.weights),
         "feature_names": list(FEATURE_NAMES),
         "choice_rule": "P(proposal) = exp(-w.f / temperature) / Z over valid proposals",
+        "observation": (
+            "at each decision (first_decision_step, then every replan_s) the AV sees what the "
+            "cache's window holds: the observation.num_agents nearest agents valid now within "
+            "observation.max_distance_m, whose futures it rolls out reactively under each "
+            "proposal (pedestrians: their own futures), the signals now, a red or amber stop "
+            "line on its route as a stopped obstacle; collisions with agents behind it in "
+            "its lane are not charged"
+        ),
         "shards": [{"file": j.path.name, "scenarios": len(j.indices)} for j in jobs],
         "num_steps": settings.world.num_steps,
         "current_index": settings.world.current_index,

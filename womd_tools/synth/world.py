@@ -1,13 +1,20 @@
 """One synthetic scenario: a road, reactive traffic, pedestrians, and an AV that chooses its
 behaviour by the max-ent rule from a planted linear cost.
 
-The AV replans every ``replan_s``: it builds Frenet proposals along its route (target speeds
-x keep/left/right, :mod:`womd_tools.behaviour.frenet`), rolls the traffic forward under each
-proposal at once (the traffic reacts to it), computes the paper's seven features of each
-proposal against that reacting traffic (:mod:`womd_tools.behaviour.features`), and draws one
-with probability proportional to ``exp(-w.f / temperature)``. Red and amber signals ahead of
-it enter the features as a stopped obstacle at the stop line, so the planted safety and
-headway weights make it stop for them.
+The AV decides at the windows' current steps (``first_decision_step`` = history steps - 1,
+then every ``replan_s``) and commits to its draw until the next decision: with the default
+``replan_s`` of 5 s (the proposal horizon) the logged 5 s future of a decision window *is*
+the proposal it chose; 1 s gives the receding-horizon driver (labels blend draws) for
+robustness experiments. At a decision it builds Frenet proposals along its route (target
+speeds x keep/left/right, :mod:`womd_tools.behaviour.frenet`), rolls the traffic forward
+under each proposal at once (the traffic reacts to it), computes the paper's seven features
+of each proposal (:mod:`womd_tools.behaviour.features`) against what the planner will see in
+the cache (:mod:`womd_tools.behaviour.observation`: the nearest ``num_agents`` agents it
+observes now, the signals now, a red or amber stop line as a stopped obstacle), and draws one
+with probability proportional to ``exp(-w.f / temperature)``.
+
+Agents are observed as the recorded tracks show them: within ``view_radius_m`` of the AV
+and not in one of their occlusion gaps (drawn when the scenario starts).
 """
 
 from __future__ import annotations
@@ -17,8 +24,27 @@ from functools import cache
 
 import numpy as np
 
-from womd_tools.behaviour.features import FEATURE_NAMES, Traffic, features, maxent_probabilities
-from womd_tools.behaviour.frenet import Lateral, Paths, ProposalConfig, Proposals, generate
+from womd_tools.behaviour.features import (
+    FEATURE_NAMES,
+    Traffic,
+    features,
+    maxent_probabilities,
+    with_obstacles,
+)
+from womd_tools.behaviour.frenet import (
+    Lateral,
+    Paths,
+    ProposalConfig,
+    Proposals,
+    generate,
+    proposal_speed_limit,
+)
+from womd_tools.behaviour.observation import (
+    STOP_LINE_SIZE_M,
+    ObservationConfig,
+    nearest_agents,
+    stop_line,
+)
 from womd_tools.scenario.enums import ObjectType, SignalState
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
 from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State, step, take_drivers
@@ -40,7 +66,8 @@ PLANTED_WEIGHTS = {
 class WorldConfig:
     duration_s: float = 20.0
     layouts: tuple[str, ...] = ("straight", "curved", "intersection", "merge")
-    replan_s: float = 1.0
+    replan_s: float = 5.0  # the AV commits to a draw this long (5 s: label = decision)
+    first_decision_step: int = 19  # the windows' first current step (history steps - 1)
     weights: dict[str, float] = field(default_factory=lambda: dict(PLANTED_WEIGHTS))
     temperature: float = 1.0  # the choice noise: 0 picks the cheapest proposal
     vehicle_spacing_m: float = 35.0  # mean distance between vehicles placed along a lane
@@ -50,6 +77,7 @@ class WorldConfig:
     view_radius_m: float = 90.0
     occlusion_share: float = 0.15  # agents that drop out of view once for 0.3-1.5 s
     proposals: ProposalConfig = field(default_factory=ProposalConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
     rules: Rules = field(default_factory=Rules)
 
     def __post_init__(self) -> None:
@@ -58,6 +86,19 @@ class WorldConfig:
             raise ValueError(f"synth weights lack {sorted(missing)}")
         if self.duration_s <= 1.0:
             raise ValueError("synth duration_s must be above 1 s")
+        if not DT <= self.replan_s <= self.proposals.horizon_s or self.first_decision_step < 0:
+            raise ValueError(
+                f"synth replan_s must lie in [{DT}, {self.proposals.horizon_s}] s (the "
+                f"proposal horizon), first_decision_step at least 0; got {self.replan_s}, "
+                f"{self.first_decision_step}"
+            )
+
+    def decides(self, step: int) -> bool:
+        """Whether the AV decides at ``step``: at 0 (to start moving), then at
+        ``first_decision_step`` and every ``replan_s`` after it."""
+        every = max(round(self.replan_s / DT), 1)
+        first = self.first_decision_step
+        return step == 0 or (step >= first and (step - first) % every == 0)
 
     @property
     def num_steps(self) -> int:
@@ -250,6 +291,18 @@ def _initial_state(
     )
 
 
+def _occlusions(rng: np.random.Generator, count: int, cfg: WorldConfig) -> np.ndarray:
+    """``(A, T)``: the steps at which each agent (vehicle slots, then pedestrians) is hidden:
+    a share of them drop out of view once for 0.3-1.5 s; never the AV."""
+    hidden = np.zeros((count, cfg.num_steps), bool)
+    for i in np.flatnonzero(rng.random(count) < cfg.occlusion_share).tolist():
+        if i == 0:
+            continue
+        start = int(rng.integers(0, cfg.num_steps))
+        hidden[i, start : start + int(rng.integers(3, 16))] = True
+    return hidden
+
+
 def _rule_positions(
     road: Road, table: RouteTable
 ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, ...]]:
@@ -316,6 +369,7 @@ class _World:
         )
         self.crossings, self.conflicts = _rule_positions(road, table)
         self.decide_phase = rng.integers(0, 10, capacity)
+        self.hidden = _occlusions(rng, capacity + len(self.peds), cfg)
 
     def advance(
         self,
@@ -406,7 +460,7 @@ class _World:
             speed0=st.v[0, :1],
             accel0=np.clip(st.accel[0, :1], -4, 3),
             d_rate0=st.d_rate[0, :1],
-            speed_limit=np.array([table.speed_limit[lane]]),
+            speed_limit=proposal_speed_limit(np.array([table.speed_limit[lane]]), st.v[0, :1]),
             left_offset=np.array([left]),
             right_offset=np.array([right]),
             cfg=self.cfg.proposals,
@@ -435,17 +489,56 @@ class _World:
             valid_t.append(rollout.active.copy())
         return agents, np.stack(xy_t, axis=2), np.stack(heading_t, axis=2), np.stack(valid_t, 2)
 
+    def observed(self, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """The agents the cache's window at ``t`` holds (:mod:`~womd_tools.behaviour.observation`):
+        vehicle slots and pedestrian indices, nearest first."""
+        st, cfg = self.state, self.cfg
+        n = st.s.shape[1]
+        xy_now, _ = self.pose(st)
+        positions = np.vstack([xy_now[0], self.peds[:, t]])
+        seen = np.concatenate([st.active[0], self.peds_shown[:, t]]) & ~self.hidden[:, t]
+        distance = np.linalg.norm(positions - positions[0], axis=-1)
+        seen &= distance <= min(cfg.view_radius_m, cfg.observation.max_distance_m)
+        seen[0] = False
+        picked = nearest_agents(distance[None], seen[None], cfg.observation.num_agents)[0]
+        picked = picked[picked >= 0]
+        return picked[picked < n], picked[picked >= n] - n
+
+    def stop_line(self, t: int, route: int) -> tuple[np.ndarray, float] | None:
+        """The red or amber stop line ahead on the AV's route now, as the cache's route
+        channels give it (a flagged waypoint whose lane's signal is red or amber)."""
+        st, table = self.state, self.table
+        xy = table.xy[route]
+        signal = np.zeros(len(xy), np.int64)
+        stop = np.zeros(len(xy), bool)
+        for k, lane in enumerate(table.signal_lane.tolist()):
+            at = table.offset[route, lane]
+            if np.isnan(at):
+                continue
+            point = min(round((at + table.lane_length[lane]) / SPACING), len(xy) - 1)
+            stop[point], signal[point] = True, self.signal_per_lane[t, k]
+        ahead = float(st.s[0, 0] + self.drivers.length[0] / 2)
+        return stop_line(xy, np.ones(len(xy), bool), signal, stop, ahead)
+
     def plan(self, t: int) -> tuple[np.ndarray, ...]:
-        """Proposals, their rollouts and the max-ent draw; returns the chosen (s, d, v, d')
-        for the next ``horizon`` steps."""
-        props, route, lane = self.proposals()
-        table, cfg = self.table, self.cfg
+        """Proposals, their rollouts and the max-ent draw against what the AV observes now;
+        returns the chosen (s, d, v, d') for the next ``horizon`` steps."""
+        props, route, _ = self.proposals()
+        cfg = self.cfg
         m = props.s.shape[1]
         d_rate = np.gradient(props.d[0], DT, axis=-1)
-        agents, xy, heading, valid_all = self.rollouts(props, t)
-        xy, heading, valid_others = xy[:, 1:], heading[:, 1:], valid_all[:, 1:]
-        size = np.stack([self.drivers.length[agents[1:]], self.drivers.width[agents[1:]]], axis=-1)
-        traffic = _with_fixed(xy, heading, valid_others, size, self._fixed_obstacles(t, route))
+        agents, xy, heading, valid = self.rollouts(props, t)
+        cars, peds = self.observed(t)
+        rows = np.searchsorted(agents, cars)  # every observed car is within the rollouts
+        size = np.stack([self.drivers.length[cars], self.drivers.width[cars]], axis=-1)
+        traffic = Traffic(
+            xy=xy[:, None, rows],
+            heading=heading[:, None, rows],
+            valid=valid[:, None, rows],
+            size=np.broadcast_to(size[None], (m, *size.shape)),
+            probability=np.ones((m, 1)),
+        )
+        traffic = with_obstacles(traffic, *self._known_futures(t, route, peds))
         f = features(
             props.xy[0][:, None],
             props.heading[0][:, None],
@@ -453,12 +546,11 @@ class _World:
             props.accel[0][:, None],
             props.jerk[0][:, None],
             props.lateral_accel[0][:, None],
-            np.full(m, table.speed_limit[lane]),
+            np.full(m, props.target_speed[0].max()),
             np.tile([[self.drivers.length[0], self.drivers.width[0]]], (m, 1)),
             traffic,
         )[:, 0]
         choice, p = self._draw(f @ cfg.weight_vector, props.valid[0])
-        valid_props = props.valid[0]
         self.last_decision = {
             "step": t,
             "choice": choice,
@@ -466,7 +558,7 @@ class _World:
             "lateral": int(props.lateral[choice]),
             "probability": float(p[choice]),
             "features": f.tolist(),
-            "valid": valid_props.tolist(),
+            "valid": props.valid[0].tolist(),
         }
         return props.s[0, choice], props.d[0, choice], props.speed[0, choice], d_rate[choice]
 
@@ -479,53 +571,24 @@ class _World:
         p = np.where(valid & (cost == cost[valid].min()), 1.0, 0.0)
         return int(np.argmax(p)), p
 
-    def _fixed_obstacles(self, t: int, route: int) -> tuple[np.ndarray, ...]:
-        """What the AV's features charge besides the rolled-out traffic, the same under every
-        proposal: pedestrians, and for red and amber ahead a stopped obstacle at the stop
-        line. ``(X, T, 2)`` positions, ``(X, T)`` headings and validity, ``(X, 2)`` sizes."""
-        st, table = self.state, self.table
+    def _known_futures(self, t: int, route: int, peds: np.ndarray) -> tuple[np.ndarray, ...]:
+        """What the features charge besides the rolled-out traffic, the same under every
+        proposal: the observed pedestrians' futures (they do not react to the AV) and a red
+        or amber stop line held over the horizon. ``(X, T, 2)`` positions, ``(X, T)``
+        headings and validity, ``(X, 2)`` sizes."""
         steps = slice(t + 1, t + 1 + self.horizon)
-        extra_xy = [self.peds[:, steps]]
-        extra_h = [np.zeros(self.peds[:, steps].shape[:2])]
-        extra_v = [self.peds_shown[:, steps]]
-        extra_size = [np.tile([[0.6, 0.6]], (len(self.peds), 1))]
-        for k, sl in enumerate(table.signal_lane.tolist()):
-            at = table.offset[route, sl]
-            if np.isnan(at):
-                continue
-            stop_s = at + table.lane_length[sl]
-            if stop_s < st.s[0, 0] + self.drivers.length[0] / 2:
-                continue
-            line_xy, line_h = table.pose(np.array([route]), np.array([stop_s + 0.5]), np.zeros(1))
-            red = np.isin(self.signal_per_lane[steps, k], (SignalState.STOP, SignalState.CAUTION))
-            extra_xy.append(np.repeat(line_xy[:, None], self.horizon, axis=1))
-            extra_h.append(np.repeat(line_h[:, None], self.horizon, axis=1))
-            extra_v.append(red[None])
-            extra_size.append(np.array([[1.0, LANE_WIDTH]]))
-        return tuple(np.concatenate(part) for part in (extra_xy, extra_h, extra_v, extra_size))
-
-
-def _with_fixed(
-    xy: np.ndarray,
-    heading: np.ndarray,
-    valid: np.ndarray,
-    size: np.ndarray,
-    fixed: tuple[np.ndarray, ...],
-) -> Traffic:
-    """The rollouts ``(M, A, T, ...)`` and the fixed obstacles, the latter repeated over the
-    M proposals, as the features' one-mode traffic."""
-    m = xy.shape[0]
-    fixed_xy, fixed_h, fixed_v, fixed_size = fixed
-    others_xy = np.concatenate([xy, np.broadcast_to(fixed_xy[None], (m, *fixed_xy.shape))], 1)
-    others_h = np.concatenate([heading, np.broadcast_to(fixed_h[None], (m, *fixed_h.shape))], 1)
-    others_v = np.concatenate([valid, np.broadcast_to(fixed_v[None], (m, *fixed_v.shape))], 1)
-    return Traffic(
-        xy=others_xy[:, None],
-        heading=others_h[:, None],
-        valid=others_v[:, None],
-        size=np.broadcast_to(np.concatenate([size, fixed_size])[None], (m, others_xy.shape[1], 2)),
-        probability=np.ones((m, 1)),
-    )
+        xy = [self.peds[peds, steps]]
+        heading = [np.zeros((len(peds), self.horizon))]
+        valid = [self.peds_shown[peds, steps]]
+        size = [np.tile([[0.6, 0.6]], (len(peds), 1))]
+        line = self.stop_line(t, route)
+        if line is not None:
+            centre, line_heading = line
+            xy.append(np.tile(centre, (1, self.horizon, 1)))
+            heading.append(np.full((1, self.horizon), line_heading))
+            valid.append(np.ones((1, self.horizon), bool))
+            size.append(np.array([STOP_LINE_SIZE_M]))
+        return tuple(np.concatenate(part) for part in (xy, heading, valid, size))
 
 
 def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldConfig) -> Recording:
@@ -536,7 +599,6 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
     x = np.zeros((n, n_steps))
     y, heading, vx, vy = (np.zeros((n, n_steps)) for _ in range(4))
     valid = np.zeros((n, n_steps), bool)
-    replan = max(round(cfg.replan_s / DT), 1)
     decisions = []
     plan: tuple[np.ndarray, ...] = ()
     since = 0
@@ -548,7 +610,7 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         valid[:, t] = world.state.active[0]
         if t == n_steps - 1:
             break
-        if t % replan == 0:
+        if cfg.decides(t):
             plan = world.plan(t)
             decisions.append(world.last_decision)
             since = 0
@@ -582,14 +644,10 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
             np.tile([[0.6, 0.6, 1.75]], (len(peds), 1)),
         ]
     )
-    # What a sensor sees: agents beyond the view radius and short occlusions are invalid.
+    # What a sensor sees (and the AV observed): agents beyond the view radius and in their
+    # occlusion gaps are invalid.
     distance = np.hypot(x - x[0], y - y[0])
-    valid &= distance <= cfg.view_radius_m
-    for i in np.flatnonzero(rng.random(len(valid)) < cfg.occlusion_share).tolist():
-        if i == 0:
-            continue
-        start = int(rng.integers(0, n_steps))
-        valid[i, start : start + int(rng.integers(3, 16))] = False
+    valid &= (distance <= cfg.view_radius_m) & ~world.hidden
     valid[0] = True
     keep = np.asarray(valid.any(axis=1))
     keep[0] = True
@@ -628,12 +686,13 @@ def reaction_to_av(
     keeps its lane at the speed limit instead of stopping: ``(N,)`` metres per agent
     rolled out (the world is simulated with the planted AV up to ``at_step``)."""
     world = _World(np.random.default_rng([seed, index]), layout, cfg)
-    replan = max(round(cfg.replan_s / DT), 1)
     plan: tuple[np.ndarray, ...] = ()
+    since = 0
     for t in range(at_step):
-        if t % replan == 0:
-            plan = world.plan(t)
-        world.state = world.advance(world.state, t, tuple(np.array([p[t % replan]]) for p in plan))
+        if cfg.decides(t):
+            plan, since = world.plan(t), 0
+        world.state = world.advance(world.state, t, tuple(np.array([p[since]]) for p in plan))
+        since += 1
     props, _, _ = world.proposals()
     keep = np.flatnonzero(props.lateral == Lateral.KEEP)
     fastest, stopping = keep[np.argmax(props.target_speed[0, keep])], keep[0]

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from womd_tools.behaviour.observation import nearest_agents
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.types import Scenario
 
@@ -86,12 +87,7 @@ def _select_agents(scenario: Scenario, steps: np.ndarray, cfg: WindowConfig) -> 
     kept_type = np.isin(tracks.types, np.asarray(cfg.agent_types, dtype=np.int8))
     eligible = tracks.valid[:, steps].T & kept_type[None, :] & (distance <= cfg.max_distance_m)
     eligible[:, sdc] = False
-    key = np.where(eligible, distance, np.inf)
-    order = np.argsort(key, axis=1, kind="stable")[:, : cfg.num_agents]  # (W, <=N)
-    chosen = np.take_along_axis(eligible, order, axis=1)
-    neighbours = np.where(chosen, order, -1)
-    pad = cfg.num_agents - neighbours.shape[1]
-    neighbours = np.pad(neighbours, ((0, 0), (0, pad)), constant_values=-1)
+    neighbours = nearest_agents(distance, eligible, cfg.num_agents)  # (W, N)
     av = np.full((steps.shape[0], 1), sdc)
     return np.concatenate([av, neighbours], axis=1).astype(np.int32)
 

@@ -64,12 +64,14 @@ def test_shards_parse_with_the_official_protos_and_our_reader(worlds):
 
 def test_world_json_records_settings_seed_and_planted_weights(worlds):
     world = json.loads((worlds / "short" / "world.json").read_text())
-    assert world["format_version"] == 1
+    assert world["format_version"] == 2
     assert world["settings"]["seed"] == 5
     assert world["planted_weights"] == WorldConfig().weights
     assert [s["scenarios"] for s in world["shards"]] == [2, 2]
     decisions = pl.read_parquet(worlds / "short" / "av_decisions.parquet")
-    assert decisions.height >= SHORT * 9
+    # 9.1 s (91 steps): a start at 0, then the windows' current steps 19 and 69 (every 5 s).
+    steps = decisions.group_by("scenario_id").agg(pl.col("step").sort()).get_column("step")
+    assert [list(s) for s in steps] == [[0, 19, 69]] * SHORT
     assert decisions.get_column("probability").is_between(0, 1).all()
 
 
@@ -162,7 +164,7 @@ def test_traffic_is_physically_plausible(worlds):
         assert overlaps == [], f"{record.scenario.scenario_id}: vehicles overlap {overlaps[:3]}"
 
 
-@pytest.mark.parametrize(("layout", "at_step"), [("straight", 30), ("merge", 30)])
+@pytest.mark.parametrize(("layout", "at_step"), [("straight", 19), ("merge", 19)])
 def test_traffic_reacts_to_the_av(layout, at_step, capsys):
     """Re-simulate one scene under two AV choices (keep the limit vs stop): followers and
     merging vehicles end up elsewhere, by a reported amount."""
