@@ -114,7 +114,9 @@ def planning_report(cfg: DictConfig) -> Path:
             ranker = group_option("ranker", name)
             if ranker.uses_predictions or not model_free_done:
                 rankers[name] = ranker
-        run = run_planning(folder, predictor, rankers, r.max_windows, r.test_filter)
+        run = run_planning(
+            folder, predictor, rankers, r.max_windows, r.test_filter, cfg.data.decision_every
+        )
         counts = f"{len(run.train)} IRL windows, {len(run.test)} test windows."
         test_rows = run.test.rows
         timings.update(run.timings_ms)

@@ -104,12 +104,19 @@ def fit_weights(
     seed: int = 0,
     lr: float = 1e-2,
     weight_decay: float = 1e-2,
+    decay_every: int = 50,
     objective: str = "maxent",
     margin: np.ndarray | None = None,
 ) -> np.ndarray:
     """Trains :class:`MaxEntIRL` (or its max-margin variant) for ``steps``; returns w."""
     L.seed_everything(seed, verbose=False)
-    module = MaxEntIRL(features.shape[-1], lr=lr, weight_decay=weight_decay, objective=objective)
+    module = MaxEntIRL(
+        features.shape[-1],
+        lr=lr,
+        weight_decay=weight_decay,
+        decay_every=decay_every,
+        objective=objective,
+    )
     trainer = L.Trainer(
         max_steps=steps,
         accelerator="cpu",

@@ -10,7 +10,9 @@ For a batch of windows (the tensor cache, AV frame):
 2. a predictor (:mod:`cpbp.planning.predictors`) - the other agents' futures under each
    proposal.
 3. :func:`proposal_features` - the paper's seven features of every proposal against those
-   predictions (expectations over modes), ``(B, M, 7)``.
+   predictions (expectations over modes) and a red or amber stop line ahead on the
+   reference route (:mod:`womd_tools.behaviour.observation`, as the synthetic AV sees it),
+   ``(B, M, 7)``.
 4. :func:`labels` - the proposal whose end point is closest to the logged AV future.
 
 Nothing about the AV's logged future reaches steps 1-3 except through the reference route
@@ -23,7 +25,7 @@ import numpy as np
 import torch
 
 from cpbp.planning.predictors import Predicted, _np
-from womd_tools.behaviour.features import Traffic, features
+from womd_tools.behaviour.features import Traffic, features, with_obstacles
 from womd_tools.behaviour.frenet import (
     Paths,
     ProposalConfig,
@@ -31,6 +33,7 @@ from womd_tools.behaviour.frenet import (
     generate,
     proposal_speed_limit,
 )
+from womd_tools.behaviour.observation import STOP_LINE_SIZE_M, arc_length, stop_line
 from womd_tools.cache.layout import (
     AgentChannel,
     LaneChangeChannel,
@@ -53,8 +56,11 @@ def proposals(batch: dict[str, torch.Tensor], cfg: ProposalConfig | None = None)
     fallback = np.stack([np.arange(route.shape[1]), np.zeros(route.shape[1])], -1)
     route_xy = route[..., [RouteChannel.X, RouteChannel.Y]]
     xy = np.where(route_valid[..., None], route_xy, fallback)  # straight ahead if none
-    route_valid = route_valid | ~route_valid.any(axis=1, keepdims=True)
-    paths = Paths.from_points(xy, route_valid, spacing=1.0)
+    has_route = route_valid.any(axis=1, keepdims=True)
+    heading = np.where(has_route, route[..., RouteChannel.HEADING], 0.0)
+    curvature = np.where(has_route, route[..., RouteChannel.CURVATURE], 0.0)
+    route_valid = route_valid | ~has_route
+    paths = Paths.from_points(xy, route_valid, 1.0, heading, curvature)
     s0, d0 = paths.project(np.zeros((len(b), 2)))
     history = _np(batch, "agent_history")[:, 0]  # (B, T_h, 5) the AV
     speed = np.hypot(history[..., AgentChannel.VX], history[..., AgentChannel.VY])
@@ -81,12 +87,41 @@ def proposals(batch: dict[str, torch.Tensor], cfg: ProposalConfig | None = None)
     )
 
 
+def stop_lines(batch: dict[str, torch.Tensor]) -> list[tuple[np.ndarray, float] | None]:
+    """Per window, the red or amber stop line ahead of the AV's front on its reference route
+    (:func:`womd_tools.behaviour.observation.stop_line`): centre and heading, or None."""
+    routes, valid = _np(batch, "routes"), batch["routes_valid"].numpy()
+    length = _np(batch, "agent_size")[:, 0, SizeChannel.LENGTH]
+    out: list[tuple[np.ndarray, float] | None] = []
+    for k, ref in enumerate(batch["av_reference_route"].numpy().astype(np.int64).tolist()):
+        if ref < 0 or not valid[k, 0, ref].any():
+            out.append(None)
+            continue
+        route, ok = routes[k, 0, ref], valid[k, 0, ref]
+        xy = route[:, [RouteChannel.X, RouteChannel.Y]]
+        here = int(np.argmin(np.where(ok, np.linalg.norm(xy, axis=-1), np.inf)))
+        out.append(
+            stop_line(
+                xy,
+                ok,
+                route[:, RouteChannel.SIGNAL_STATE].astype(np.int64),
+                route[:, RouteChannel.STOP_POINT] > 0.5,
+                arc_length(xy, ok)[here] + length[k] / 2,
+            )
+        )
+    return out
+
+
 def proposal_features(
     batch: dict[str, torch.Tensor], plans: Proposals, predicted: Predicted
 ) -> np.ndarray:
-    """``(B, M, 7)`` features; windows are scored one at a time (their proposals batched)."""
+    """``(B, M, 7)`` features against the predictions and the red or amber stop line ahead
+    (the observation model the synthetic world's AV decides from); windows are scored one at
+    a time (their proposals batched)."""
     size = _np(batch, "agent_size")
     footprint = size[..., [SizeChannel.LENGTH, SizeChannel.WIDTH]]  # (B, S, 2)
+    lines = stop_lines(batch)
+    t = plans.xy.shape[2]
     out = []
     for k in range(plans.xy.shape[0]):
         m = plans.xy.shape[1]
@@ -100,6 +135,16 @@ def proposal_features(
             size=np.broadcast_to(footprint[k, 1:][None], (m, size.shape[1] - 1, 2)),
             probability=predicted.probability[k],
         )
+        line = lines[k]
+        if line is not None:
+            centre, heading = line
+            traffic = with_obstacles(
+                traffic,
+                np.tile(centre, (1, t, 1)),
+                np.full((1, t), heading),
+                np.ones((1, t), bool),
+                np.array([STOP_LINE_SIZE_M]),
+            )
         f = features(
             plans.xy[k][:, None],
             plans.heading[k][:, None],

@@ -70,29 +70,43 @@ class MaxEntCost(LinearCost):
         batch_size: int = 64,
         lr: float = 1e-2,
         weight_decay: float = 1e-2,
+        decay_every: int = 50,
         seed: int = 0,
     ) -> None:
         super().__init__()
         self.steps, self.batch_size, self.lr = steps, batch_size, lr
-        self.weight_decay, self.seed = weight_decay, seed
+        self.weight_decay, self.decay_every, self.seed = weight_decay, decay_every, seed
 
     def margin(self, train: ScoredWindows) -> np.ndarray | None:
         """Per proposal, what the objective owes beyond the label (max-margin only)."""
         return None
 
     def fit(self, train: ScoredWindows) -> None:
+        self.fit_arrays(train.features, train.valid, train.label, self.margin(train))
+
+    def fit_arrays(
+        self,
+        features: np.ndarray,
+        valid: np.ndarray,
+        label: np.ndarray,
+        margin: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Fits on bare ``(W, M, F)`` features, ``(W, M)`` validity and ``(W,)`` labels;
+        returns (and keeps) the weights."""
         self.weights = fit_weights(
-            train.features,
-            train.valid,
-            train.label,
+            features,
+            valid,
+            label,
             steps=self.steps,
             batch_size=self.batch_size,
             lr=self.lr,
             weight_decay=self.weight_decay,
+            decay_every=self.decay_every,
             objective=self.objective,
             seed=self.seed,
-            margin=self.margin(train),
+            margin=margin,
         )
+        return self.weights
 
 
 class MaxMarginCost(MaxEntCost):

@@ -2,11 +2,15 @@
 once), each ranker fitted on the former and scored on the latter.
 
 ``train.py model=irl`` runs it with one ranker; ``evaluate.py report=planning`` with every
-ranker, once per prediction model. IRL windows are the train split's ``irl_eligible`` rows;
-test windows are the test split's ``irl_eligible`` rows too (the paper evaluates on windows
-filtered like the training ones: the AV at 3 m/s or more, a share of the windows without a
-possible lane change dropped), or all of its rows with ``test_filter="all"``; at most
-``max_windows`` of each.
+ranker, once per prediction model. Both take *decision windows* only: every
+``decision_every``-th window of a scenario (``window_index % decision_every == 0``), the
+windows whose logged future is one decision (the synthetic AV commits to each draw for
+5 s, every 5th window at the 1 s stride: ``data.decision_every=5``; a human decides
+continuously: 1). IRL windows are the train split's decision windows that are
+``irl_eligible``; test windows the test split's, filtered the same way (the paper evaluates
+on windows filtered like the training ones: the AV at 3 m/s or more, a share of the windows
+without a possible lane change dropped), or all of its decision windows with
+``test_filter="all"``; at most ``max_windows`` of each.
 """
 
 from __future__ import annotations
@@ -33,10 +37,22 @@ class PlanningRun:
     timings_ms: dict[str, float] = field(default_factory=dict)
 
 
-def irl_rows(split: CacheSplit, max_windows: int) -> np.ndarray:
-    rows: np.ndarray = np.flatnonzero(split.array("irl_eligible"))[:max_windows]
+def decision_rows(split: CacheSplit, decision_every: int, eligible_only: bool) -> np.ndarray:
+    """Rows of ``split`` that are decision windows (and ``irl_eligible`` if asked)."""
+    if decision_every < 1:
+        raise ConfigError(f"decision_every must be at least 1, got {decision_every}")
+    keys = split.store.keys()  # (scenario id, window index) per row
+    window_index = np.array([index for _, index in keys])
+    keep = window_index % decision_every == 0
+    if eligible_only:
+        keep &= split.array("irl_eligible").astype(bool)
+    rows: np.ndarray = np.flatnonzero(keep)
     if len(rows) == 0:
-        raise InputError(f"{split.store.folder}: no irl_eligible windows in split {split.split}")
+        what = "irl_eligible decision" if eligible_only else "decision"
+        raise InputError(
+            f"{split.store.folder}: no {what} windows (decision_every={decision_every}) "
+            f"in split {split.split}"
+        )
     return rows
 
 
@@ -46,16 +62,16 @@ def run_planning(
     rankers: Mapping[str, Ranker],
     max_windows: int,
     test_filter: str = "irl_eligible",
+    decision_every: int = 1,
 ) -> PlanningRun:
     if test_filter not in ("irl_eligible", "all"):
         raise ConfigError(f"test_filter {test_filter!r} is not irl_eligible or all")
     train_split, test_split = CacheSplit(folder, "train"), CacheSplit(folder, "test")
-    if test_filter == "all":
-        test_rows = np.arange(min(len(test_split), max_windows))
-    else:
-        test_rows = irl_rows(test_split, max_windows)
+    train_rows = decision_rows(train_split, decision_every, eligible_only=True)[:max_windows]
+    test_rows = decision_rows(test_split, decision_every, test_filter == "irl_eligible")
+    test_rows = test_rows[:max_windows]
     start = time.perf_counter()
-    train = score_windows(train_split, irl_rows(train_split, max_windows), predictor)
+    train = score_windows(train_split, train_rows, predictor)
     test = score_windows(test_split, test_rows, predictor)
     per_window = (time.perf_counter() - start) / (len(train) + len(test)) * 1000
     run = PlanningRun(train, test)

@@ -112,7 +112,12 @@ def train_irl(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
     predictor = make(cfg.prediction)
     ranker = make(cfg.ranker)
     run = run_planning(
-        folder, predictor, {ranker.name: ranker}, cfg.model.max_windows, cfg.model.test_filter
+        folder,
+        predictor,
+        {ranker.name: ranker},
+        cfg.model.max_windows,
+        cfg.model.test_filter,
+        decision_every=cfg.data.decision_every,
     )
     result = run.metrics[ranker.name]
     output_dir.mkdir(parents=True, exist_ok=True)

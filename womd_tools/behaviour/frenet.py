@@ -42,6 +42,20 @@ class ProposalConfig:
         return self.num_speeds * len(Lateral)
 
 
+SMOOTHING_M = 5.0  # the path's heading and curvature are averaged over this length
+
+
+def _box(values: np.ndarray, width: int) -> np.ndarray:
+    """A centred moving average of ``width`` samples along axis 1, ends held."""
+    if width <= 1:
+        return values
+    before, after = width // 2, width - 1 - width // 2
+    padded = np.pad(values, ((0, 0), (before, after)), mode="edge")
+    total = np.cumsum(np.pad(padded, ((0, 0), (1, 0))), axis=1)
+    out: np.ndarray = (total[:, width:] - total[:, :-width]) / width
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class Paths:
     """``B`` reference paths sampled every ``spacing`` metres from their start."""
@@ -53,8 +67,19 @@ class Paths:
     spacing: float
 
     @classmethod
-    def from_points(cls, xy: np.ndarray, valid: np.ndarray, spacing: float) -> Paths:
-        """``xy`` ``(B, P, 2)`` evenly spaced along each path, ``valid`` ``(B, P)`` a prefix."""
+    def from_points(
+        cls,
+        xy: np.ndarray,
+        valid: np.ndarray,
+        spacing: float,
+        heading: np.ndarray | None = None,
+        curvature: np.ndarray | None = None,
+    ) -> Paths:
+        """``xy`` ``(B, P, 2)`` evenly spaced along each path, ``valid`` ``(B, P)`` a prefix.
+
+        Heading and curvature come from the points' differences unless given ``(B, P)``:
+        differences of rounded points (the cache's float16 waypoints, ~0.06 m at 100 m) are
+        noise that the proposals' lateral terms turn into jerk and lateral acceleration."""
         xy = np.asarray(xy, dtype=np.float64)
         count = np.maximum(valid.sum(axis=1), 1)
         last = count - 1
@@ -66,10 +91,22 @@ class Paths:
         steps = np.arange(xy.shape[1])[None, :] - last[:, None]
         extended = xy[b, last][:, None, :] + steps[..., None] * spacing * tail_dir[:, None, :]
         xy = np.where(valid[..., None], xy, extended)
-        dx, dy = np.gradient(xy[..., 0], axis=1), np.gradient(xy[..., 1], axis=1)
-        heading = np.unwrap(np.arctan2(dy, dx), axis=1)
-        curvature = np.gradient(heading, axis=1) / spacing
-        return cls(xy, heading, curvature, last * spacing, spacing)
+        if heading is None or curvature is None:
+            dx, dy = np.gradient(xy[..., 0], axis=1), np.gradient(xy[..., 1], axis=1)
+            heading = np.unwrap(np.arctan2(dy, dx), axis=1)
+            curvature = np.gradient(heading, axis=1) / spacing
+        else:
+            # Past the end the path runs straight on: the last heading held, no curvature.
+            held = np.asarray(heading, dtype=np.float64)[b, last][:, None]
+            heading = np.unwrap(np.where(valid, heading, held), axis=1)
+            curvature = np.where(valid, np.asarray(curvature, dtype=np.float64), 0.0)
+        # Lane polylines turn at their vertices: the headings step and the curvature spikes
+        # there, and a lane-change proposal's speed (s' (1 - k d)) would jump with them.
+        # Averaged over SMOOTHING_M both describe the road, not its sampling.
+        width = max(1, round(SMOOTHING_M / spacing))
+        return cls(
+            xy, _box(heading, width), _box(curvature, width), last * spacing, spacing
+        )
 
     def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """x, y, heading, curvature at arc lengths ``s`` ``(B, ...)``."""

@@ -46,10 +46,15 @@ def nearest_agents(distance: np.ndarray, eligible: np.ndarray, count: int) -> np
     order = np.argsort(key, axis=1, kind="stable")[:, :count]
     chosen = np.take_along_axis(eligible, order, axis=1)
     picked = np.where(chosen, order, -1)
-    padded: np.ndarray = np.pad(
-        picked, ((0, 0), (0, count - picked.shape[1])), constant_values=-1
-    )
+    padded: np.ndarray = np.pad(picked, ((0, 0), (0, count - picked.shape[1])), constant_values=-1)
     return padded
+
+
+def arc_length(xy: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``(P,)`` distance along waypoints ``(P, 2)`` from the first, over valid steps only."""
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=-1) * (valid[1:] & valid[:-1])
+    arc: np.ndarray = np.concatenate([[0.0], np.cumsum(step)])
+    return arc
 
 
 def stop_line(
@@ -66,8 +71,7 @@ def stop_line(
     least ``ahead_of_arc_m`` count (the AV's front). Returns the obstacle's centre and
     heading.
     """
-    step = np.linalg.norm(np.diff(xy, axis=0), axis=-1) * (valid[1:] & valid[:-1])
-    arc = np.concatenate([[0.0], np.cumsum(step)])
+    arc = arc_length(xy, valid)
     red = np.isin(signal_state, np.asarray(RED_OR_AMBER, dtype=np.int64))
     hits = np.flatnonzero(valid & stop_point & red & (arc >= ahead_of_arc_m))
     if len(hits) == 0:

@@ -208,7 +208,8 @@ def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> Rout
     held = np.where(count >= 2, heading[np.arange(n), last_valid], lane_heading)
     beyond = np.arange(p)[None, :] >= np.maximum(count - 1, 0)[:, None]
     heading = np.where(beyond, held[:, None], heading)
-    curvature = np.diff(np.unwrap(heading, axis=1), axis=1, append=heading[:, -1:]) / cfg.spacing_m
+    unwrapped = np.unwrap(heading, axis=1)  # the last difference too: no ±2π at the end
+    curvature = np.diff(unwrapped, axis=1, append=unwrapped[:, -1:]) / cfg.spacing_m
     return RouteBatch(
         xy=np.stack([sx, sy], axis=-1),
         heading=heading,
