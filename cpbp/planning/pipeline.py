@@ -5,7 +5,7 @@ For a batch of windows (the tensor cache, AV frame):
 1. :func:`proposals` - the Frenet generator (``womd_tools.behaviour.frenet``) along the AV
    reference route (routes[slot 0, av_reference_route]); 10 target speeds in [0, limit]
    (the limit of the route's first waypoint, at least the current speed) x keep / left /
-   right, left and right where the window's lane-change flags allow, at +-3.7 m (the cache
+   right, left and right where the window's lane-change flags allow, at +-3.5 m (the cache
    holds no neighbour offsets). The start state comes from the AV's history only.
 2. a predictor (:mod:`cpbp.planning.predictors`) - the other agents' futures under each
    proposal.
@@ -42,7 +42,7 @@ from womd_tools.cache.layout import (
     SizeChannel,
 )
 
-LANE_OFFSET_M = 3.7  # the cache holds no neighbour-lane offsets: a typical lane width
+LANE_OFFSET_M = 3.5  # no neighbour-lane offsets in the cache: a typical lane width (the world's)
 
 
 def proposals(batch: dict[str, torch.Tensor], cfg: ProposalConfig | None = None) -> Proposals:

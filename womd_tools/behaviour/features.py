@@ -16,10 +16,12 @@ Decisions the paper leaves open, taken here:
   ``beside_m`` laterally; LD is the minimum lateral clearance (gap between the box sides).
 - Boxes are covered by three circles each along their length (radius half the width);
   a step is in collision when any pair of circles overlaps.
-- A collision with an agent *behind* the AV in its lane (longitudinal offset below 0,
-  lateral under ``lane_half_width``) is the follower's to avoid and is not charged
-  (``charge_rear=False``): the synthetic world's followers brake for the AV, while a
-  non-reactive prediction would have them drive into every braking proposal.
+- An agent that starts *behind* the AV (its centre behind the AV's at the first step, in
+  any lane) is a follower for the whole horizon: collisions with it are its to avoid, and it
+  is never a leader nor beside (``followers_yield=True``). In the synthetic world every agent brakes
+  for a body ahead of it that overlaps its path, the AV changing into its lane too; a
+  non-reactive prediction would instead drive it into every braking or merging proposal
+  and out in front of the AV, or alongside it.
 
 Shapes: plans ``(B, M, T, ...)``; predictions ``(B, K, N, T, 2)`` with headings, validity
 ``(B, K, N, T)``, mode probabilities ``(B, K)``, sizes ``(B, N, 2)`` (length, width).
@@ -48,7 +50,7 @@ class FeatureConfig:
     beside_m: float = 4.0
     circles: int = 3
     min_speed_mps: float = 1.0
-    charge_rear: bool = False
+    followers_yield: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,7 +108,8 @@ def features(
     probability = traffic.probability[:, None, :]  # (B, 1, K)
 
     gap = lon - (length + av_length) / 2
-    leader = valid & (gap > 0) & (np.abs(lat) < cfg.lane_half_width)
+    ahead = lon[..., :1] >= 0 if cfg.followers_yield else np.ones_like(lon[..., :1], bool)
+    leader = valid & ahead & (gap > 0) & (np.abs(lat) < cfg.lane_half_width)
     av_speed = np.maximum(speed, cfg.min_speed_mps)[:, :, None, None]
     time_gap = np.where(leader, gap / av_speed, np.inf)
     headway_per_mode = np.exp(-(np.min(time_gap, axis=(-1, -2)) ** 2))  # (B, M, K), 0 if none
@@ -114,7 +117,7 @@ def features(
 
     overlap = np.abs(lon) < (length + av_length) / 2
     clearance = np.abs(lat) - (width + av_width) / 2
-    beside = valid & overlap & (clearance > 0) & (clearance < cfg.beside_m)
+    beside = valid & ahead & overlap & (clearance > 0) & (clearance < cfg.beside_m)
     lateral_gap = np.where(beside, clearance, np.inf)
     lateral_per_mode = np.exp(-(np.min(lateral_gap, axis=(-1, -2)) ** 2))
     lateral = np.sum(probability * lateral_per_mode, axis=-1)
@@ -132,9 +135,7 @@ def features(
     diff = other[:, None, :, :, :, None, :, :] - av_circles[:, :, None, None, :, :, None, :]
     distance = np.sqrt(np.sum(diff**2, axis=-1))
     radius = (width + av_width)[..., None, None] / 2
-    colliding = valid & np.any(distance < radius, axis=(-1, -2))
-    if not cfg.charge_rear:
-        colliding &= ~((lon < 0) & (np.abs(lat) < cfg.lane_half_width))
+    colliding = valid & ahead & np.any(distance < radius, axis=(-1, -2))
     steps_in_collision = np.any(colliding, axis=-2).sum(axis=-1)  # (B, M, K)
     safety = np.sum(probability * steps_in_collision, axis=-1)
     return np.stack(

@@ -249,9 +249,14 @@ def generate(
     along = s_rate * np.clip(1 - k_r * d, 0.1, None)
     heading = h_r + np.arctan2(d_rate, along)
     speed = np.hypot(along, d_rate)
-    accel = np.gradient(speed, cfg.dt, axis=-1)
+    # Longitudinal acceleration and jerk of the arc-length profile itself: the same whatever
+    # the path's sampling (the Cartesian speed's second derivative amplifies curvature noise).
+    accel = np.gradient(s_rate, cfg.dt, axis=-1)
     jerk = np.gradient(accel, cfg.dt, axis=-1)
-    lateral_accel = speed * np.gradient(np.unwrap(heading, axis=-1), cfg.dt, axis=-1)
+    # Lateral acceleration in the path's frame: the centripetal s'^2 k of the path plus the
+    # offset's own d''. The path's curvature is accurate where its headings are not (the
+    # cache stores headings in float16, 0.004 rad apart near pi, curvature to 0.05 %).
+    lateral_accel = s_rate**2 * k_r + np.gradient(d_rate, cfg.dt, axis=-1)
     future = slice(1, None)
     return Proposals(
         xy=np.stack([x, y], axis=-1)[:, :, future],

@@ -69,7 +69,7 @@ class WorldConfig:
     replan_s: float = 5.0  # the AV commits to a draw this long (5 s: label = decision)
     first_decision_step: int = 19  # the windows' first current step (history steps - 1)
     weights: dict[str, float] = field(default_factory=lambda: dict(PLANTED_WEIGHTS))
-    temperature: float = 1.0  # the choice noise: 0 picks the cheapest proposal
+    temperature: float = 0.5  # the choice noise: 0 picks the cheapest proposal
     vehicle_spacing_m: float = 35.0  # mean distance between vehicles placed along a lane
     spawn_rate_per_s: float = 0.12  # arrivals per entry lane
     pedestrian_rate_per_s: float = 0.08  # per crosswalk
