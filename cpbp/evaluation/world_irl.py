@@ -23,7 +23,8 @@ def world_irl_report(cfg: DictConfig) -> StageResult:
     world = Path(cfg.report.world)
     result = world_stage(world, group_option("ranker", cfg.report.ranker))
     planted = planted_weights(world)
-    print(f"{result.fit_decisions} AV decisions of {world} fitted, {result.test_decisions} held out")
+    fitted, held = result.fit_decisions, result.test_decisions
+    print(f"{fitted} AV decisions of {world} fitted, {held} held out")
     print(f"{'feature':26s} {'planted':>8s} {'learned':>8s}")
     for name, w in zip(FEATURE_NAMES, planted, strict=True):
         print(f"{name:26s} {w:8.2f} {result.weights[name]:8.2f}")

@@ -21,7 +21,8 @@ Decisions the paper leaves open, taken here:
   is never a leader nor beside (``followers_yield=True``). In the synthetic world every agent brakes
   for a body ahead of it that overlaps its path, the AV changing into its lane too; a
   non-reactive prediction would instead drive it into every braking or merging proposal
-  and out in front of the AV, or alongside it.
+  and out in front of the AV, or alongside it. Likewise a collision at a step where the
+  agent's centre is behind the AV's (the AV has overtaken it) is not charged.
 
 Shapes: plans ``(B, M, T, ...)``; predictions ``(B, K, N, T, 2)`` with headings, validity
 ``(B, K, N, T)``, mode probabilities ``(B, K)``, sizes ``(B, N, 2)`` (length, width).
@@ -136,6 +137,8 @@ def features(
     distance = np.sqrt(np.sum(diff**2, axis=-1))
     radius = (width + av_width)[..., None, None] / 2
     colliding = valid & ahead & np.any(distance < radius, axis=(-1, -2))
+    if cfg.followers_yield:  # an agent the AV has overtaken follows it from then on
+        colliding &= lon >= 0
     steps_in_collision = np.any(colliding, axis=-2).sum(axis=-1)  # (B, M, K)
     safety = np.sum(probability * steps_in_collision, axis=-1)
     return np.stack(

@@ -45,6 +45,23 @@ class ProposalConfig:
 SMOOTHING_M = 5.0  # the path's heading and curvature are averaged over this length
 
 
+def headings_along(xy: np.ndarray) -> np.ndarray:
+    """``(B, P)`` headings of waypoints ``(B, P, 2)``: the direction of the central
+    difference (one-sided at the ends)."""
+    heading: np.ndarray = np.arctan2(
+        np.gradient(xy[..., 1], axis=1), np.gradient(xy[..., 0], axis=1)
+    )
+    return heading
+
+
+def curvature_along(heading: np.ndarray, spacing: float) -> np.ndarray:
+    """``(B, P)`` curvature: the forward difference of the unwrapped headings over the
+    spacing, the last repeated (no +-2 pi where a path's heading crosses +-pi)."""
+    unwrapped = np.unwrap(heading, axis=1)
+    curvature: np.ndarray = np.diff(unwrapped, axis=1, append=unwrapped[:, -1:]) / spacing
+    return curvature
+
+
 def _box(values: np.ndarray, width: int) -> np.ndarray:
     """A centred moving average of ``width`` samples along axis 1, ends held."""
     if width <= 1:
@@ -92,9 +109,8 @@ class Paths:
         extended = xy[b, last][:, None, :] + steps[..., None] * spacing * tail_dir[:, None, :]
         xy = np.where(valid[..., None], xy, extended)
         if heading is None or curvature is None:
-            dx, dy = np.gradient(xy[..., 0], axis=1), np.gradient(xy[..., 1], axis=1)
-            heading = np.unwrap(np.arctan2(dy, dx), axis=1)
-            curvature = np.gradient(heading, axis=1) / spacing
+            heading = np.unwrap(headings_along(xy), axis=1)
+            curvature = curvature_along(heading, spacing)
         else:
             # Past the end the path runs straight on: the last heading held, no curvature.
             held = np.asarray(heading, dtype=np.float64)[b, last][:, None]
@@ -104,9 +120,7 @@ class Paths:
         # there, and a lane-change proposal's speed (s' (1 - k d)) would jump with them.
         # Averaged over SMOOTHING_M both describe the road, not its sampling.
         width = max(1, round(SMOOTHING_M / spacing))
-        return cls(
-            xy, _box(heading, width), _box(curvature, width), last * spacing, spacing
-        )
+        return cls(xy, _box(heading, width), _box(curvature, width), last * spacing, spacing)
 
     def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """x, y, heading, curvature at arc lengths ``s`` ``(B, ...)``."""

@@ -147,7 +147,14 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
         agents.plans,
         batch,
         scenario.scenario_id,
+        av_track=(
+            np.stack(
+                [scenario.tracks.x[scenario.sdc_index], scenario.tracks.y[scenario.sdc_index]], -1
+            ),
+            scenario.tracks.valid[scenario.sdc_index],
+        ),
         spacing_m=cfg.routes.spacing_m,
+        route_length_m=cfg.routes.length_m,
         lane_change_horizon_m=cfg.lane_change_horizon_m,
         min_speed_mps=cfg.irl_min_speed_mps,
         keep_share=cfg.irl_keep_no_lane_change_share,

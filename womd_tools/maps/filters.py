@@ -28,10 +28,23 @@ def keep_share_hash(scenario_id: str, window_index: int) -> float:
     return int.from_bytes(digest[:8], "big") / 2**64
 
 
+def _driven(xy: np.ndarray, valid: np.ndarray, step: int, length_m: float) -> np.ndarray:
+    """The AV's logged positions after ``step`` until it has driven ``length_m`` (a route's
+    reach): the whole logged track, not only the window's 5 s, so that routes that agree
+    over the next 5 s and part later (straight on or turn) are told apart."""
+    after: np.ndarray = xy[step + 1 :][valid[step + 1 :]]
+    if len(after) == 0:
+        return after
+    travelled = np.cumsum(np.hypot(*np.diff(np.vstack([xy[step], after]), axis=0).T))
+    driven: np.ndarray = after[travelled <= length_m]
+    return driven
+
+
 def reference_route(
     batch: RouteBatch, rows: list[int], kinds: list[StartKind], future_xy: np.ndarray
 ) -> int:
-    """Index into ``rows`` of the own-lane route closest to the logged future, or -1."""
+    """Index into ``rows`` of the own-lane route closest to the logged future (mean distance
+    of its points to the route), or -1."""
     best, best_cost = -1, np.inf
     for j, (row, kind) in enumerate(zip(rows, kinds, strict=True)):
         if kind != StartKind.OWN_LANE or future_xy.shape[0] == 0:
@@ -54,13 +67,16 @@ def av_filters(
     batch: RouteBatch,
     scenario_id: str,
     *,
+    av_track: tuple[np.ndarray, np.ndarray],
     spacing_m: float,
+    route_length_m: float,
     lane_change_horizon_m: float,
     min_speed_mps: float,
     keep_share: float,
 ) -> dict[str, np.ndarray]:
     """``av_reference_route``, ``can_change_left`` / ``_right`` and ``irl_eligible``, ``(W,)``
-    each; ``av_rows[k]`` are the indices into ``plans`` / ``batch`` of window k's AV routes."""
+    each; ``av_rows[k]`` are the indices into ``plans`` / ``batch`` of window k's AV routes;
+    ``av_track`` the AV's whole logged track (``(T, 2)`` positions, ``(T,)`` validity)."""
     w = len(av_rows)
     out = {
         "av_reference_route": np.full(w, -1, np.int8),
@@ -69,11 +85,9 @@ def av_filters(
         "irl_eligible": np.zeros(w, bool),
     }
     within_horizon = np.arange(batch.valid.shape[1]) * spacing_m <= lane_change_horizon_m
+    track_xy, track_valid = av_track
     for k, rows in enumerate(av_rows):
-        valid = windows.future_valid[k, 0]
-        future_xy = np.stack(
-            [windows.future["x"][k, 0][valid], windows.future["y"][k, 0][valid]], axis=1
-        )
+        future_xy = _driven(track_xy, track_valid, int(windows.current_step[k]), route_length_m)
         ref = reference_route(batch, rows, [plans[i].start_kind for i in rows], future_xy)
         out["av_reference_route"][k] = ref
         if ref >= 0:

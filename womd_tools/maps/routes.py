@@ -16,6 +16,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from womd_tools.behaviour.frenet import curvature_along, headings_along
 from womd_tools.maps.lane_graph import LaneGraph
 from womd_tools.scenario.enums import LaneType, NeighborField, ObjectType
 
@@ -200,7 +201,7 @@ def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> Rout
     points = xy[seg] + t[:, None] * (xy[nxt] - xy[seg])
     valid = (s[None, :] <= length[:, None] + 1e-9).reshape(-1)
     sx, sy = points[:, 0].reshape(n, p), points[:, 1].reshape(n, p)
-    heading = np.arctan2(np.gradient(sy, axis=1), np.gradient(sx, axis=1))
+    heading = headings_along(np.stack([sx, sy], axis=-1))
     count = valid.reshape(n, p).sum(axis=1)
     # Past the end (and on routes too short for a direction) keep the last known heading.
     lane_heading = graph.heading[flat[first_of_route]]
@@ -208,8 +209,7 @@ def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> Rout
     held = np.where(count >= 2, heading[np.arange(n), last_valid], lane_heading)
     beyond = np.arange(p)[None, :] >= np.maximum(count - 1, 0)[:, None]
     heading = np.where(beyond, held[:, None], heading)
-    unwrapped = np.unwrap(heading, axis=1)  # the last difference too: no ±2π at the end
-    curvature = np.diff(unwrapped, axis=1, append=unwrapped[:, -1:]) / cfg.spacing_m
+    curvature = curvature_along(heading, cfg.spacing_m)
     return RouteBatch(
         xy=np.stack([sx, sy], axis=-1),
         heading=heading,

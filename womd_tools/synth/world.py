@@ -36,7 +36,9 @@ from womd_tools.behaviour.frenet import (
     Paths,
     ProposalConfig,
     Proposals,
+    curvature_along,
     generate,
+    headings_along,
     proposal_speed_limit,
 )
 from womd_tools.behaviour.observation import (
@@ -50,6 +52,7 @@ from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
 from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State, step, take_drivers
 
 DT = 0.1
+ROUTE_SPACING_M = 1.0  # the maps stage's maps.spacing_m
 ROLLOUT_RADIUS_M = 120.0  # agents farther from the AV cannot reach it within the horizon
 PLANTED_WEIGHTS = {
     "travel_efficiency": 3.0,
@@ -449,8 +452,15 @@ class _World:
         route = int(st.route[0, 0])
         q = int(table.lane_index(np.array(route), np.array(st.s[0, 0])))
         lane = int(table.lanes[route, q])
-        valid = np.ones((1, table.xy.shape[1]), bool)
-        paths = Paths.from_points(table.xy[route][None], valid, SPACING)
+        # The route as the maps stage gives it to the planner: waypoints every metre, their
+        # headings and curvature by the same functions.
+        every = round(ROUTE_SPACING_M / SPACING)
+        xy = table.xy[route][None, ::every]
+        heading = headings_along(xy)
+        valid = np.ones(xy.shape[:2], bool)
+        paths = Paths.from_points(
+            xy, valid, ROUTE_SPACING_M, heading, curvature_along(heading, ROUTE_SPACING_M)
+        )
         left = LANE_WIDTH if table.change[route, q, 0] >= 0 else np.nan
         right = -LANE_WIDTH if table.change[route, q, 1] >= 0 else np.nan
         props = generate(
@@ -550,7 +560,12 @@ class _World:
             np.tile([[self.drivers.length[0], self.drivers.width[0]]], (m, 1)),
             traffic,
         )[:, 0]
-        choice, p = self._draw(f @ cfg.weight_vector, props.valid[0])
+        valid = props.valid[0].copy()
+        if t < cfg.first_decision_step:
+            # The start-up decision keeps the lane: a change begun now would still be under
+            # way at the first window, whose reference lane would then be ambiguous.
+            valid &= props.lateral == Lateral.KEEP
+        choice, p = self._draw(f @ cfg.weight_vector, valid)
         self.last_decision = {
             "step": t,
             "choice": choice,
@@ -558,7 +573,7 @@ class _World:
             "lateral": int(props.lateral[choice]),
             "probability": float(p[choice]),
             "features": f.tolist(),
-            "valid": props.valid[0].tolist(),
+            "valid": valid.tolist(),
         }
         return props.s[0, choice], props.d[0, choice], props.speed[0, choice], d_rate[choice]
 
