@@ -16,6 +16,8 @@ progress: true
 replan_s: 5.0              # the AV commits to each draw this long; 5 s (the horizon): a decision
                            # window's logged future is its choice; 1.0: receding horizon
 first_decision_step: 19    # the windows' first current step (windows.history_steps - 1)
+safety_check_s: 1.0        # between decisions the AV checks its plan this often (the windows'
+                           # stride) and decides afresh if it would now collide
 temperature: 0.5           # choice noise: P ~ exp(-w.f / temperature); 0 = always the cheapest
                            # (1.0: the chosen proposal has P ~ 0.1, and recovering w needs ~4x the decisions)
 weights:                   # the planted linear cost over the paper's seven features

@@ -6,4 +6,4 @@ prepare: job=sample
 batch_size: 32
 num_workers: 0
 val_fraction: 0.0
-decision_every: 1             # IRL and planning windows: all (a human decides continuously)
+decisions: null               # IRL and planning windows: all (a human decides continuously)

@@ -5,4 +5,4 @@ prepare: job=synth_small      # the womd-prep job that makes the cache when it i
 batch_size: 32
 num_workers: 0
 val_fraction: 0.1
-decision_every: 5             # IRL and planning windows: every 5th (the world's AV commits 5 s)
+decisions: ${.root}/world/av_decisions.parquet   # the world's AV decision steps: IRL and planning use those windows

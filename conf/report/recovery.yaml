@@ -2,7 +2,7 @@
 # (cpbp/planning/recovery.py): a. the world's own records, b. the pipeline with logged
 # futures, c. the pipeline with a trained early-fusion CMP. Reuses what is already made.
 kind: recovery
-root: outputs/recovery     # per seed: seed=S/{world, windows, maps, cache, cmp}
+root: outputs/recovery     # per seed: seed_S/{world, windows, maps, cache, cmp}
 seeds: [1, 2, 3]
 num_scenarios: 200         # 20 s scenes: 3 decision windows each (the AV commits 5 s)
 duration_s: 20.0

@@ -29,7 +29,7 @@ from cpbp.planning.planner import Planner
 from cpbp.planning.rankers import LinearCost
 from cpbp.planning.run import run_planning
 from cpbp.planning.scored import METRICS
-from cpbp.training.run import ensure_cache
+from cpbp.training.run import decisions_file, ensure_cache
 from womd_tools.behaviour.features import FEATURE_NAMES
 from womd_tools.errors import ConfigError
 
@@ -115,7 +115,7 @@ def planning_report(cfg: DictConfig) -> Path:
             if ranker.uses_predictions or not model_free_done:
                 rankers[name] = ranker
         run = run_planning(
-            folder, predictor, rankers, r.max_windows, r.test_filter, cfg.data.decision_every
+            folder, predictor, rankers, r.max_windows, r.test_filter, decisions_file(cfg.data)
         )
         counts = f"{len(run.train)} IRL windows, {len(run.test)} test windows."
         test_rows = run.test.rows

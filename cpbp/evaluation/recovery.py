@@ -4,7 +4,7 @@ on several synthetic worlds, one per seed. Writes ``<out>/recovery.md`` and
 
 ``python evaluate.py report=recovery [report.seeds=[1,2,3]] [report.num_scenarios=200]``
 
-Per seed, under ``report.root/seed=S/``: the world (``womd-prep synth``), its windows, maps
+Per seed, under ``report.root/seed_S/``: the world (``womd-prep synth``), its windows, maps
 and cache (``womd-prep``), stage a and b, and, with ``report.cmp.train=true``, an
 early-fusion CMP network trained on the seed's cache (``train.py`` in a subprocess, its run
 folder ``cmp/``) for stage c. Everything already made is reused, so an interrupted report
@@ -37,36 +37,28 @@ SHORT |= {"max_lateral_acceleration": "lat", "headway": "HW", "lateral_distance"
 SHORT |= {"safety": "safety"}
 
 
-def _prepared(cfg: DictConfig, seed: int) -> tuple[Path, Path, int, int]:
-    """The seed's world and cache (made if missing), decision_every and the window stride."""
+def _prepared(cfg: DictConfig, seed: int) -> tuple[Path, Path]:
+    """The seed's world and cache folder (made if missing)."""
     r = cfg.report
-    root = Path(r.root) / f"seed={seed}"
+    root = Path(r.root) / f"seed_{seed}"
     world = root / "world"
-    synth = [f"out={world}", f"num_scenarios={r.num_scenarios}", f"duration_s={r.duration_s}"]
+    # Paths quoted: Hydra's override grammar reads a bare "=" in a value as an error.
+    synth = [f"out='{world}'", f"num_scenarios={r.num_scenarios}", f"duration_s={r.duration_s}"]
     synth += [f"seed={seed}", "progress=false", *r.synth]
-    settings = compose_synth(synth)
-    run_synth(settings)
+    run_synth(compose_synth(synth))
     stages = ["stage=windows", "+stages=[windows,maps,cache]", "progress=false"]
-    prep, _ = prepare([f"input={world}", f"out={root}", *stages, *r.prep])
-    stride, first = prep.windows.stride, prep.windows.history_steps - 1
-    commit_steps = round(settings.world.replan_s / 0.1)
-    if commit_steps % stride or settings.world.first_decision_step != first:
-        raise ConfigError(
-            f"the world decides every {commit_steps} steps from step "
-            f"{settings.world.first_decision_step}; the windows start at "
-            f"{first} every {stride}: decisions fall between windows"
-        )
-    return world, cache_dir(root, None), commit_steps // stride, stride
+    prepare([f"input='{world}'", f"out='{root}'", *stages, *r.prep])
+    return world, cache_dir(root, None)
 
 
 def _trained_cmp(cfg: DictConfig, seed: int) -> Path:
     """An early-fusion CMP checkpoint trained on the seed's cache (trained if missing)."""
-    run = Path(cfg.report.root) / f"seed={seed}" / "cmp"
+    run = Path(cfg.report.root) / f"seed_{seed}" / "cmp"
     checkpoint = run / "checkpoints" / "best.ckpt"
     if not checkpoint.is_file():
         command = [sys.executable, str(REPO / "train.py"), "model=cmp", "fusion=early"]
-        command += [f"data.root={run.parent}", "data.prepare=null", f"seed={seed}"]
-        command += [f"hydra.run.dir={run}", "test=false", *cfg.report.cmp.overrides]
+        command += [f"data.root='{run.parent}'", "data.prepare=null", f"seed={seed}"]
+        command += [f"hydra.run.dir='{run}'", "test=false", *cfg.report.cmp.overrides]
         print("stage c: " + " ".join(command[1:]), flush=True)
         subprocess.run(command, check=True, cwd=REPO)
     return checkpoint
@@ -74,18 +66,14 @@ def _trained_cmp(cfg: DictConfig, seed: int) -> Path:
 
 def _stages(cfg: DictConfig, seed: int) -> list[StageResult]:
     r = cfg.report
-    world, folder, decision_every, stride = _prepared(cfg, seed)
+    world, folder = _prepared(cfg, seed)
     ranker = group_option("ranker", r.ranker)
     predictors: dict[str, Predictor] = {"b": LoggedFuturePredictor()}
     if r.cmp.train:
         predictors["c"] = CMPPredictor(_trained_cmp(cfg, seed), conditional=True)
     results = [world_stage(world, ranker)]
     for stage, predictor in predictors.items():
-        results.append(
-            pipeline_stage(
-                stage, folder, world, predictor, ranker, r.max_windows, decision_every, stride
-            )
-        )
+        results.append(pipeline_stage(stage, folder, world, predictor, ranker, r.max_windows))
     return results
 
 
@@ -149,7 +137,7 @@ def recovery_report(cfg: DictConfig) -> dict[int, list[StageResult]]:
     by_seed = {int(seed): _stages(cfg, int(seed)) for seed in r.seeds}
     from cpbp.planning.recovery import planted_weights
 
-    planted = planted_weights(Path(r.root) / f"seed={r.seeds[0]}" / "world")
+    planted = planted_weights(Path(r.root) / f"seed_{r.seeds[0]}" / "world")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     text = [

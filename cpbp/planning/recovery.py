@@ -126,15 +126,13 @@ def pipeline_stage(
     predictor: Predictor,
     ranker: MaxEntCost,
     max_windows: int,
-    decision_every: int,
-    window_stride: int,
 ) -> StageResult:
     """Stage b or c: a planning run (cache -> proposals -> ``predictor`` -> features ->
     end-point labels) on the decision windows; the learned cost against the planted one on
     the same scored test windows."""
     planted = planted_weights(world)
     run = run_planning(
-        folder, predictor, {ranker.name: ranker}, max_windows, decision_every=decision_every
+        folder, predictor, {ranker.name: ranker}, max_windows, decisions=world / DECISIONS_FILE
     )
     test = run.test
     learned_scores = ranker.scores(test)
@@ -144,23 +142,21 @@ def pipeline_stage(
         per_window_metrics(planted_ranker.scores(test), test)["top3_accuracy"],
     )
     result = _result(name, ranker.weights, planted, hits, test.scenario, len(run.train))
-    result.extra["label_is_draw"] = label_is_draw(run.train, folder, world, window_stride)
+    result.extra["label_is_draw"] = label_is_draw(run.train, folder, world)
     return result
 
 
-def label_is_draw(scored: ScoredWindows, folder: Path, world: Path, window_stride: int) -> float:
+def label_is_draw(scored: ScoredWindows, folder: Path, world: Path) -> float:
     """Share of scored train decision windows whose end-point label is the proposal the
-    world's AV drew at that window's current step (``history_steps - 1 + window_stride *
-    window_index``); windows without a recorded decision are left out."""
+    world's AV drew at that window's current step."""
     table = pl.read_parquet(world / DECISIONS_FILE).select("scenario_id", "step", "choice")
     drawn = {(r["scenario_id"], r["step"]): r["choice"] for r in table.iter_rows(named=True)}
     split = CacheSplit(folder, "train")
-    keys = split.store.keys()
-    first, stride = split.layout.history_steps - 1, window_stride
+    keys, layout = split.store.keys(), split.layout
     same = [
         drawn[key] == label
         for row, label in zip(scored.rows.tolist(), scored.label.tolist(), strict=True)
-        if (key := (keys[row][0], first + stride * keys[row][1])) in drawn
+        if (key := (keys[row][0], layout.current_step(keys[row][1]))) in drawn
     ]
     if not same:
         raise InputError(f"{folder}: no scored window matches a decision of {world}")

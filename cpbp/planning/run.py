@@ -2,11 +2,11 @@
 once), each ranker fitted on the former and scored on the latter.
 
 ``train.py model=irl`` runs it with one ranker; ``evaluate.py report=planning`` with every
-ranker, once per prediction model. Both take *decision windows* only: every
-``decision_every``-th window of a scenario (``window_index % decision_every == 0``), the
-windows whose logged future is one decision (the synthetic AV commits to each draw for
-5 s, every 5th window at the 1 s stride: ``data.decision_every=5``; a human decides
-continuously: 1). IRL windows are the train split's decision windows that are
+ranker, once per prediction model. Both take *decision windows* only: windows whose logged
+future is one decision. A human decides continuously, so on WOMD every window is one
+(``decisions=None``); the synthetic AV commits to each draw (5 s, or until a safety check
+makes it decide afresh), and its ``av_decisions.parquet`` lists the steps it decided at
+(``data.decisions``). IRL windows are the train split's decision windows that are
 ``irl_eligible``; test windows the test split's, filtered the same way (the paper evaluates
 on windows filtered like the training ones: the AV at 3 m/s or more, a share of the windows
 without a possible lane change dropped), or all of its decision windows with
@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 
 from cpbp.data.cache import CacheSplit
 from cpbp.planning.predictors import Predictor
@@ -37,22 +38,28 @@ class PlanningRun:
     timings_ms: dict[str, float] = field(default_factory=dict)
 
 
-def decision_rows(split: CacheSplit, decision_every: int, eligible_only: bool) -> np.ndarray:
+def decision_steps(decisions: Path) -> set[tuple[str, int]]:
+    """``(scenario id, step)`` of every decision in a synthetic world's decisions table."""
+    if not decisions.is_file():
+        raise InputError(f"{decisions}: missing; data.decisions names a world's decisions")
+    table = pq.read_table(decisions, columns=["scenario_id", "step"])
+    ids, steps = table.column("scenario_id").to_pylist(), table.column("step").to_pylist()
+    return set(zip(ids, steps, strict=True))
+
+
+def decision_rows(split: CacheSplit, decisions: Path | None, eligible_only: bool) -> np.ndarray:
     """Rows of ``split`` that are decision windows (and ``irl_eligible`` if asked)."""
-    if decision_every < 1:
-        raise ConfigError(f"decision_every must be at least 1, got {decision_every}")
-    keys = split.store.keys()  # (scenario id, window index) per row
-    window_index = np.array([index for _, index in keys])
-    keep = window_index % decision_every == 0
+    keep = np.ones(len(split), bool)
+    if decisions is not None:
+        steps, layout = decision_steps(decisions), split.layout
+        keys = split.store.keys()  # (scenario id, window index) per row
+        keep = np.array([(sid, layout.current_step(i)) in steps for sid, i in keys], bool)
     if eligible_only:
         keep &= split.array("irl_eligible").astype(bool)
     rows: np.ndarray = np.flatnonzero(keep)
     if len(rows) == 0:
         what = "irl_eligible decision" if eligible_only else "decision"
-        raise InputError(
-            f"{split.store.folder}: no {what} windows (decision_every={decision_every}) "
-            f"in split {split.split}"
-        )
+        raise InputError(f"{split.store.folder}: no {what} windows in split {split.split}")
     return rows
 
 
@@ -62,13 +69,13 @@ def run_planning(
     rankers: Mapping[str, Ranker],
     max_windows: int,
     test_filter: str = "irl_eligible",
-    decision_every: int = 1,
+    decisions: Path | None = None,
 ) -> PlanningRun:
     if test_filter not in ("irl_eligible", "all"):
         raise ConfigError(f"test_filter {test_filter!r} is not irl_eligible or all")
     train_split, test_split = CacheSplit(folder, "train"), CacheSplit(folder, "test")
-    train_rows = decision_rows(train_split, decision_every, eligible_only=True)[:max_windows]
-    test_rows = decision_rows(test_split, decision_every, test_filter == "irl_eligible")
+    train_rows = decision_rows(train_split, decisions, eligible_only=True)[:max_windows]
+    test_rows = decision_rows(test_split, decisions, test_filter == "irl_eligible")
     test_rows = test_rows[:max_windows]
     start = time.perf_counter()
     train = score_windows(train_split, train_rows, predictor)

@@ -40,6 +40,13 @@ def ensure_cache(data: DictConfig) -> Path:
     return cache_dir(Path(data.root), data.config_hash)
 
 
+def decisions_file(data: DictConfig) -> Path | None:
+    """The data's decisions table (``data.decisions``: a synthetic world's), or None when
+    every window is a decision."""
+    path = data.get("decisions")
+    return None if path is None else Path(path)
+
+
 def checkpoint_callbacks(folder: Path) -> list[ModelCheckpoint]:
     """``best.ckpt`` (lowest ``val/min_ade``) and ``last.ckpt``, the state after every epoch:
     two callbacks, because one with a monitor writes ``last.ckpt`` only when its top-k file
@@ -117,7 +124,7 @@ def train_irl(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
         {ranker.name: ranker},
         cfg.model.max_windows,
         cfg.model.test_filter,
-        decision_every=cfg.data.decision_every,
+        decisions=decisions_file(cfg.data),
     )
     result = run.metrics[ranker.name]
     output_dir.mkdir(parents=True, exist_ok=True)

@@ -16,13 +16,15 @@ Decisions the paper leaves open, taken here:
   ``beside_m`` laterally; LD is the minimum lateral clearance (gap between the box sides).
 - Boxes are covered by three circles each along their length (radius half the width);
   a step is in collision when any pair of circles overlaps.
-- An agent that starts *behind* the AV (its centre behind the AV's at the first step, in
-  any lane) is a follower for the whole horizon: collisions with it are its to avoid, and it
-  is never a leader nor beside (``followers_yield=True``). In the synthetic world every agent brakes
+- An agent that starts *behind* the AV (its front behind the AV's rear at the first
+  step, in any lane) is a follower for the whole horizon: collisions with it are its to
+  avoid, and it is never a leader nor beside (``followers_yield=True``). Nor is an agent
+  that runs into the AV from behind in the AV's lane (centre behind the AV's, lateral
+  offset under ``lane_half_width``) at that step. In the synthetic world every agent brakes
   for a body ahead of it that overlaps its path, the AV changing into its lane too; a
   non-reactive prediction would instead drive it into every braking or merging proposal
-  and out in front of the AV, or alongside it. Likewise a collision at a step where the
-  agent's centre is behind the AV's (the AV has overtaken it) is not charged.
+  and out in front of the AV. An agent alongside at the start is always charged: changing
+  lanes into it is the AV's fault.
 
 Shapes: plans ``(B, M, T, ...)``; predictions ``(B, K, N, T, 2)`` with headings, validity
 ``(B, K, N, T)``, mode probabilities ``(B, K)``, sizes ``(B, N, 2)`` (length, width).
@@ -109,7 +111,8 @@ def features(
     probability = traffic.probability[:, None, :]  # (B, 1, K)
 
     gap = lon - (length + av_length) / 2
-    ahead = lon[..., :1] >= 0 if cfg.followers_yield else np.ones_like(lon[..., :1], bool)
+    follows = lon[..., :1] < -(length + av_length) / 2  # behind, no overlap, at the start
+    ahead = ~follows if cfg.followers_yield else np.ones_like(follows)
     leader = valid & ahead & (gap > 0) & (np.abs(lat) < cfg.lane_half_width)
     av_speed = np.maximum(speed, cfg.min_speed_mps)[:, :, None, None]
     time_gap = np.where(leader, gap / av_speed, np.inf)
@@ -137,8 +140,8 @@ def features(
     distance = np.sqrt(np.sum(diff**2, axis=-1))
     radius = (width + av_width)[..., None, None] / 2
     colliding = valid & ahead & np.any(distance < radius, axis=(-1, -2))
-    if cfg.followers_yield:  # an agent the AV has overtaken follows it from then on
-        colliding &= lon >= 0
+    if cfg.followers_yield:  # rear-ended in its own lane
+        colliding &= ~((lon < 0) & (np.abs(lat) < cfg.lane_half_width))
     steps_in_collision = np.any(colliding, axis=-2).sum(axis=-1)  # (B, M, K)
     safety = np.sum(probability * steps_in_collision, axis=-1)
     return np.stack(

@@ -28,7 +28,7 @@ from womd_tools.io.atomic import write_bytes_atomically
 
 LAYOUT_FILE = "layout.json"
 INDEX_FILE = "index.parquet"  # per shard: scenario_id and window_index of each row
-LAYOUT_VERSION = 2  # 2: time step and history / future lengths recorded
+LAYOUT_VERSION = 3  # 2: time step and history / future lengths recorded; 3: window stride
 
 
 class CacheError(WomdError, ValueError):
@@ -42,6 +42,7 @@ class Layout:
     time_step_s: float = TIME_STEP_S
     history_steps: int = 20
     future_steps: int = 50
+    window_stride: int = 10
     frame: str = "AV at the current step: x forward, y left; headings relative to the AV"
 
     @classmethod
@@ -63,6 +64,7 @@ class Layout:
                 float(raw["time_step_s"]),
                 int(raw["history_steps"]),
                 int(raw["future_steps"]),
+                int(raw["window_stride"]),
                 raw["frame"],
             )
         except (OSError, ValueError, KeyError, TypeError) as err:
@@ -72,6 +74,10 @@ class Layout:
         layout._check_channels(path)
         return layout
 
+    def current_step(self, window_index: int) -> int:
+        """The scenario step that is window ``window_index``'s current step."""
+        return self.history_steps - 1 + self.window_stride * window_index
+
     def write(self, folder: Path) -> None:
         raw = {
             "version": LAYOUT_VERSION,
@@ -80,6 +86,7 @@ class Layout:
             "time_step_s": self.time_step_s,
             "history_steps": self.history_steps,
             "future_steps": self.future_steps,
+            "window_stride": self.window_stride,
             "arrays": [asdict(spec) for spec in self.arrays.values()],
         }
         folder.mkdir(parents=True, exist_ok=True)

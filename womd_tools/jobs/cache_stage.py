@@ -106,6 +106,7 @@ def write_layout(settings: PrepSettings) -> None:
         arrays={spec.name: spec for spec in specs},
         history_steps=w.history_steps,
         future_steps=w.future_steps,
+        window_stride=w.stride,
     ).write(cache_root(settings))
 
 

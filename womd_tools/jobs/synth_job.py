@@ -82,6 +82,7 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
             layouts=layouts,
             replan_s=float(raw["replan_s"]),
             first_decision_step=int(raw["first_decision_step"]),
+            safety_check_s=float(raw["safety_check_s"]),
             weights={str(k): float(v) for k, v in raw["weights"].items()},
             temperature=float(raw["temperature"]),
             vehicle_spacing_m=float(traffic["vehicle_spacing_m"]),

@@ -1,11 +1,16 @@
 """One synthetic scenario: a road, reactive traffic, pedestrians, and an AV that chooses its
 behaviour by the max-ent rule from a planted linear cost.
 
-The AV decides at the windows' current steps (``first_decision_step`` = history steps - 1,
-then every ``replan_s``) and commits to its draw until the next decision: with the default
-``replan_s`` of 5 s (the proposal horizon) the logged 5 s future of a decision window *is*
-the proposal it chose; 1 s gives the receding-horizon driver (labels blend draws) for
-robustness experiments. At a decision it builds Frenet proposals along its route (target
+The AV decides at the windows' current steps (at 0 to start moving, at
+``first_decision_step`` = history steps - 1, then every ``replan_s``) and commits to its
+draw until the next decision: with the default ``replan_s`` of 5 s (the proposal horizon)
+the logged 5 s future of a decision window *is* the proposal it chose; 1 s gives the
+receding-horizon driver (labels blend draws) for robustness experiments. Every
+``safety_check_s`` (the windows' stride) it checks the rest of its plan against what it
+observes then, and decides afresh if that would collide (a queue or a cut-in it could not
+see at the last decision); ``av_decisions.parquet`` holds every decision with its step.
+
+At a decision it builds Frenet proposals along its route (target
 speeds x keep/left/right, :mod:`womd_tools.behaviour.frenet`), rolls the traffic forward
 under each proposal at once (the traffic reacts to it), computes the paper's seven features
 of each proposal (:mod:`womd_tools.behaviour.features`) against what the planner will see in
@@ -70,6 +75,7 @@ class WorldConfig:
     duration_s: float = 20.0
     layouts: tuple[str, ...] = ("straight", "curved", "intersection", "merge")
     replan_s: float = 5.0  # the AV commits to a draw this long (5 s: label = decision)
+    safety_check_s: float = 1.0  # and checks it this often, redrawing if it would collide
     first_decision_step: int = 19  # the windows' first current step (history steps - 1)
     weights: dict[str, float] = field(default_factory=lambda: dict(PLANTED_WEIGHTS))
     temperature: float = 0.5  # the choice noise: 0 picks the cheapest proposal
@@ -95,13 +101,6 @@ class WorldConfig:
                 f"proposal horizon), first_decision_step at least 0; got {self.replan_s}, "
                 f"{self.first_decision_step}"
             )
-
-    def decides(self, step: int) -> bool:
-        """Whether the AV decides at ``step``: at 0 (to start moving), then at
-        ``first_decision_step`` and every ``replan_s`` after it."""
-        every = max(round(self.replan_s / DT), 1)
-        first = self.first_decision_step
-        return step == 0 or (step >= first and (step - first) % every == 0)
 
     @property
     def num_steps(self) -> int:
@@ -373,6 +372,42 @@ class _World:
         self.crossings, self.conflicts = _rule_positions(road, table)
         self.decide_phase = rng.integers(0, 10, capacity)
         self.hidden = _occlusions(rng, capacity + len(self.peds), cfg)
+        self.plan: tuple[np.ndarray, ...] = ()  # the committed (s, d, v, d') of the AV
+        self.since = 0  # steps since the plan was drawn
+
+    def drive(self, t: int) -> tuple[np.ndarray, ...] | None:
+        """The AV's part of step ``t``: a new decision when one is due (see the module
+        docstring) or when, at a safety check, the committed plan would now collide; then
+        the plan's target for the step. Returns the decision's script when one was made."""
+        cfg, first = self.cfg, self.cfg.first_decision_step
+        due = t == 0 or t == first or (t > first and self.since >= round(cfg.replan_s / DT))
+        checked = t > 0 and (t - first) % max(round(cfg.safety_check_s / DT), 1) == 0
+        decided = None
+        if due or (checked and not self.plan_still_safe(t, self._rest_of_plan())):
+            self.plan, self.since = self.decide(t), 0
+            decided = self.plan
+        return decided
+
+    def _rest_of_plan(self) -> tuple[np.ndarray, ...]:
+        """The committed plan from now on, continued at its last speed and offset to a full
+        horizon (what lies just past the plan's end matters as much as what lies in it)."""
+        s, d, v, d_rate = (p[self.since :] for p in self.plan)
+        more = self.horizon - len(s)
+        if more <= 0:
+            return s, d, v, d_rate
+        ahead = s[-1] + v[-1] * DT * np.arange(1, more + 1)
+        return (
+            np.concatenate([s, ahead]),
+            np.concatenate([d, np.full(more, d[-1])]),
+            np.concatenate([v, np.full(more, v[-1])]),
+            np.concatenate([d_rate, np.zeros(more)]),
+        )
+
+    def av_target(self) -> tuple[np.ndarray, ...]:
+        """The committed plan's (s, d, v, d') for the current step, and the clock moves on."""
+        target = tuple(np.array([p[self.since]]) for p in self.plan)
+        self.since += 1
+        return target
 
     def advance(
         self,
@@ -477,12 +512,12 @@ class _World:
         )
         return props, route, lane
 
-    def rollouts(self, props: Proposals, t: int) -> tuple[np.ndarray, ...]:
-        """The traffic under each proposal at once: agent indices (the AV first) and their
-        ``(M, A, T, 2)`` positions, headings and validity over the horizon."""
+    def rollouts(self, script: tuple[np.ndarray, ...], t: int) -> tuple[np.ndarray, ...]:
+        """The traffic under each of ``M`` AV scripts at once (``s, d, v, d'``, each
+        ``(M, K)``): agent indices (the AV first) and their ``(M, A, K, 2)`` positions,
+        headings and validity over the script's ``K`` steps."""
         st = self.state
-        m = props.s.shape[1]
-        d_rate = np.gradient(props.d[0], DT, axis=-1)
+        m, steps = script[0].shape
         # Only the agents that can matter within the horizon are rolled out.
         xy_now, _ = self.pose(st)
         near = st.active[0] & (np.linalg.norm(xy_now[0] - xy_now[0, 0], axis=-1) < ROLLOUT_RADIUS_M)
@@ -490,14 +525,19 @@ class _World:
         agents = np.flatnonzero(near)
         rollout = st.take(agents).tile(m)
         xy_t, heading_t, valid_t = [], [], []
-        for k in range(self.horizon):
-            scripted = (props.s[0, :, k], props.d[0, :, k], props.speed[0, :, k], d_rate[:, k])
-            rollout = self.advance(rollout, t + k, scripted, agents)
+        for k in range(steps):
+            rollout = self.advance(rollout, t + k, tuple(part[:, k] for part in script), agents)
             xy, heading = self.pose(rollout)
             xy_t.append(xy)
             heading_t.append(heading)
             valid_t.append(rollout.active.copy())
         return agents, np.stack(xy_t, axis=2), np.stack(heading_t, axis=2), np.stack(valid_t, 2)
+
+    @staticmethod
+    def script(props: Proposals) -> tuple[np.ndarray, ...]:
+        """The proposals as AV scripts ``(s, d, v, d')``, each ``(M, T)``."""
+        d_rate = np.gradient(props.d[0], DT, axis=-1)
+        return props.s[0], props.d[0], props.speed[0], d_rate
 
     def observed(self, t: int) -> tuple[np.ndarray, np.ndarray]:
         """The agents the cache's window at ``t`` holds (:mod:`~womd_tools.behaviour.observation`):
@@ -530,25 +570,14 @@ class _World:
         ahead = float(st.s[0, 0] + self.drivers.length[0] / 2)
         return stop_line(xy, np.ones(len(xy), bool), signal, stop, ahead)
 
-    def plan(self, t: int) -> tuple[np.ndarray, ...]:
+    def decide(self, t: int) -> tuple[np.ndarray, ...]:
         """Proposals, their rollouts and the max-ent draw against what the AV observes now;
         returns the chosen (s, d, v, d') for the next ``horizon`` steps."""
         props, route, _ = self.proposals()
         cfg = self.cfg
         m = props.s.shape[1]
-        d_rate = np.gradient(props.d[0], DT, axis=-1)
-        agents, xy, heading, valid = self.rollouts(props, t)
-        cars, peds = self.observed(t)
-        rows = np.searchsorted(agents, cars)  # every observed car is within the rollouts
-        size = np.stack([self.drivers.length[cars], self.drivers.width[cars]], axis=-1)
-        traffic = Traffic(
-            xy=xy[:, None, rows],
-            heading=heading[:, None, rows],
-            valid=valid[:, None, rows],
-            size=np.broadcast_to(size[None], (m, *size.shape)),
-            probability=np.ones((m, 1)),
-        )
-        traffic = with_obstacles(traffic, *self._known_futures(t, route, peds))
+        script = self.script(props)
+        traffic, _, _ = self._observed_traffic(t, route, script)
         f = features(
             props.xy[0][:, None],
             props.heading[0][:, None],
@@ -575,7 +604,49 @@ class _World:
             "features": f.tolist(),
             "valid": valid.tolist(),
         }
-        return props.s[0, choice], props.d[0, choice], props.speed[0, choice], d_rate[choice]
+        return tuple(part[choice] for part in script)
+
+    def _observed_traffic(
+        self, t: int, route: int, script: tuple[np.ndarray, ...]
+    ) -> tuple[Traffic, np.ndarray, np.ndarray]:
+        """What the features charge under each AV script: the observed agents' reactive
+        rollouts, the observed pedestrians' futures and a red or amber stop line; and the
+        AV's own ``(M, K, 2)`` positions and headings under the scripts."""
+        m, steps = script[0].shape
+        agents, xy, heading, valid = self.rollouts(script, t)
+        cars, peds = self.observed(t)
+        rows = np.searchsorted(agents, cars)  # every observed car is within the rollouts
+        size = np.stack([self.drivers.length[cars], self.drivers.width[cars]], axis=-1)
+        traffic = Traffic(
+            xy=xy[:, None, rows],
+            heading=heading[:, None, rows],
+            valid=valid[:, None, rows],
+            size=np.broadcast_to(size[None], (m, *size.shape)),
+            probability=np.ones((m, 1)),
+        )
+        traffic = with_obstacles(traffic, *self._known_futures(t, route, peds, steps))
+        return traffic, xy[:, 0], heading[:, 0]
+
+    def plan_still_safe(self, t: int, rest: tuple[np.ndarray, ...]) -> bool:
+        """Whether the rest of the committed plan (``s, d, v, d'`` from ``t`` on) is free
+        of collisions with what the AV observes now (the safety feature is 0)."""
+        script = tuple(part[None] for part in rest)  # in the route of its decision
+        route = int(self.state.route[0, 0])
+        traffic, xy, heading = self._observed_traffic(t, route, script)
+        steps = script[0].shape[1]
+        zeros = np.zeros((1, 1, steps))
+        f = features(
+            xy[None],
+            heading[None],
+            script[2][None],
+            zeros,
+            zeros,
+            zeros,
+            np.ones(1),
+            np.array([[self.drivers.length[0], self.drivers.width[0]]]),
+            traffic,
+        )
+        return bool(f[0, 0, FEATURE_NAMES.index("safety")] == 0)
 
     def _draw(self, cost: np.ndarray, valid: np.ndarray) -> tuple[int, np.ndarray]:
         """The max-ent draw over proposals (the cheapest at temperature 0): index, P."""
@@ -586,22 +657,24 @@ class _World:
         p = np.where(valid & (cost == cost[valid].min()), 1.0, 0.0)
         return int(np.argmax(p)), p
 
-    def _known_futures(self, t: int, route: int, peds: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _known_futures(
+        self, t: int, route: int, peds: np.ndarray, steps: int
+    ) -> tuple[np.ndarray, ...]:
         """What the features charge besides the rolled-out traffic, the same under every
         proposal: the observed pedestrians' futures (they do not react to the AV) and a red
         or amber stop line held over the horizon. ``(X, T, 2)`` positions, ``(X, T)``
         headings and validity, ``(X, 2)`` sizes."""
-        steps = slice(t + 1, t + 1 + self.horizon)
-        xy = [self.peds[peds, steps]]
-        heading = [np.zeros((len(peds), self.horizon))]
-        valid = [self.peds_shown[peds, steps]]
+        future = slice(t + 1, t + 1 + steps)
+        xy = [self.peds[peds, future]]
+        heading = [np.zeros((len(peds), steps))]
+        valid = [self.peds_shown[peds, future]]
         size = [np.tile([[0.6, 0.6]], (len(peds), 1))]
         line = self.stop_line(t, route)
         if line is not None:
             centre, line_heading = line
-            xy.append(np.tile(centre, (1, self.horizon, 1)))
-            heading.append(np.full((1, self.horizon), line_heading))
-            valid.append(np.ones((1, self.horizon), bool))
+            xy.append(np.tile(centre, (1, steps, 1)))
+            heading.append(np.full((1, steps), line_heading))
+            valid.append(np.ones((1, steps), bool))
             size.append(np.array([STOP_LINE_SIZE_M]))
         return tuple(np.concatenate(part) for part in (xy, heading, valid, size))
 
@@ -615,8 +688,6 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
     y, heading, vx, vy = (np.zeros((n, n_steps)) for _ in range(4))
     valid = np.zeros((n, n_steps), bool)
     decisions = []
-    plan: tuple[np.ndarray, ...] = ()
-    since = 0
     for t in range(n_steps):
         xy, h = world.pose(world.state)
         x[:, t], y[:, t], heading[:, t] = xy[0, :, 0], xy[0, :, 1], h[0]
@@ -625,13 +696,9 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         valid[:, t] = world.state.active[0]
         if t == n_steps - 1:
             break
-        if cfg.decides(t):
-            plan = world.plan(t)
+        if world.drive(t) is not None:
             decisions.append(world.last_decision)
-            since = 0
-        scripted = tuple(np.array([p[since]]) for p in plan)
-        world.state = world.advance(world.state, t, scripted)
-        since += 1
+        world.state = world.advance(world.state, t, world.av_target())
         world.spawn(t)
 
     # Pedestrians join the tracks after the vehicles.
@@ -701,17 +768,13 @@ def reaction_to_av(
     keeps its lane at the speed limit instead of stopping: ``(N,)`` metres per agent
     rolled out (the world is simulated with the planted AV up to ``at_step``)."""
     world = _World(np.random.default_rng([seed, index]), layout, cfg)
-    plan: tuple[np.ndarray, ...] = ()
-    since = 0
     for t in range(at_step):
-        if cfg.decides(t):
-            plan, since = world.plan(t), 0
-        world.state = world.advance(world.state, t, tuple(np.array([p[since]]) for p in plan))
-        since += 1
+        world.drive(t)
+        world.state = world.advance(world.state, t, world.av_target())
     props, _, _ = world.proposals()
     keep = np.flatnonzero(props.lateral == Lateral.KEEP)
     fastest, stopping = keep[np.argmax(props.target_speed[0, keep])], keep[0]
-    _, xy, _, valid = world.rollouts(props, at_step)
+    _, xy, _, valid = world.rollouts(world.script(props), at_step)
     both = valid[fastest, 1:, -1] & valid[stopping, 1:, -1]
     moved: np.ndarray = np.linalg.norm(xy[fastest, 1:, -1] - xy[stopping, 1:, -1], axis=-1)
     reacted: np.ndarray = moved[both]

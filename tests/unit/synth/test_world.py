@@ -10,6 +10,7 @@ import numpy as np
 import polars as pl
 import pytest
 
+from womd_tools.behaviour.features import FEATURE_NAMES
 from womd_tools.cli.main import main
 from womd_tools.io import TFRecordReader
 from womd_tools.jobs.synth_job import scenario_id
@@ -144,7 +145,19 @@ def _box_overlaps(tracks, t: int, margin: float = 0.3) -> list[tuple[int, int]]:
     return found
 
 
+def _unavoidable(decisions: pl.DataFrame, scenario_id: str, step: int) -> bool:
+    """Whether every proposal of the AV's decision governing ``step`` was, by its own
+    features, in collision (a cut-in too close to escape)."""
+    governing = decisions.filter(
+        (pl.col("scenario_id") == scenario_id) & (pl.col("step") <= step)
+    ).sort("step")[-1]
+    features = np.asarray(governing.get_column("features")[0].to_list())
+    valid = np.asarray(governing.get_column("valid")[0].to_list())
+    return bool(features[valid, FEATURE_NAMES.index("safety")].min() > 0)
+
+
 def test_traffic_is_physically_plausible(worlds):
+    decisions = pl.read_parquet(worlds / "long" / "av_decisions.parquet")
     for record in _records(worlds / "long"):
         tracks = record.scenario.tracks
         movers = tracks.types != ObjectType.PEDESTRIAN
@@ -158,10 +171,16 @@ def test_traffic_is_physically_plausible(worlds):
         assert np.percentile(np.abs(jerk[pair[:, 1:] & pair[:, :-1]]), 95) < 10.0
         walking = np.hypot(tracks.vx, tracks.vy)[tracks.valid & ~movers[:, None]]
         assert walking.size == 0 or walking.max() < 2.5
+        sid = record.scenario.scenario_id
         overlaps = [
-            p for t in range(0, record.scenario.num_steps, 5) for p in _box_overlaps(tracks, t)
+            (t, p)
+            for t in range(0, record.scenario.num_steps, 5)
+            for p in _box_overlaps(tracks, t)
+            # The AV in a collision it could not avoid (every proposal collides) is an
+            # outcome of the traffic, not of the AV; any other overlap is a defect.
+            if not (0 in p and _unavoidable(decisions, sid, t))
         ]
-        assert overlaps == [], f"{record.scenario.scenario_id}: vehicles overlap {overlaps[:3]}"
+        assert overlaps == [], f"{sid}: vehicles overlap (step, pair) {overlaps[:3]}"
 
 
 @pytest.mark.parametrize(("layout", "at_step"), [("straight", 19), ("merge", 19)])

@@ -49,7 +49,7 @@ def test_stage_a_recovers_the_planted_weights_from_the_worlds_decisions(world_ca
 
 def test_stage_b_recovers_them_through_the_pipeline_and_labels_are_draws(world_cache):
     world, folder = world_cache
-    result = pipeline_stage("b", folder, world, LoggedFuturePredictor(), _ranker(), 5000, 5, 10)
+    result = pipeline_stage("b", folder, world, LoggedFuturePredictor(), _ranker(), 5000)
     assert result.extra["label_is_draw"] >= 0.9, result.extra
     assert result.cosine >= 0.9, result
     learned = np.array(list(result.weights.values()))
