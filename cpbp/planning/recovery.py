@@ -149,10 +149,10 @@ def pipeline_stage(
 def label_is_draw(scored: ScoredWindows, folder: Path, world: Path) -> float:
     """Share of scored train decision windows whose end-point label is the proposal the
     world's AV drew at that window's current step."""
-    table = pl.read_parquet(world / DECISIONS_FILE).select("scenario_id", "step", "choice")
-    drawn = {(r["scenario_id"], r["step"]): r["choice"] for r in table.iter_rows(named=True)}
     split = CacheSplit(folder, "train")
     keys, layout = split.store.keys(), split.layout
+    table = pl.read_parquet(world / DECISIONS_FILE).select("scenario_id", "step", "choice")
+    drawn = {(r["scenario_id"], r["step"]): r["choice"] for r in table.iter_rows(named=True)}
     same = [
         drawn[key] == label
         for row, label in zip(scored.rows.tolist(), scored.label.tolist(), strict=True)

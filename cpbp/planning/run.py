@@ -39,7 +39,12 @@ class PlanningRun:
 
 
 def decision_steps(decisions: Path) -> set[tuple[str, int]]:
-    """``(scenario id, step)`` of every decision in a synthetic world's decisions table."""
+    """``(scenario id, step)`` of every decision in a synthetic world's decisions table.
+
+    All of them, also those a safety check redrew within the horizon (their logged futures
+    blend two draws): leaving those out would select decisions by what happened after them,
+    and the choices that ran into trouble are not a random share (on a 200-scenario world
+    the planted weights' cosine to the max-ent fit fell from 0.997 to 0.915)."""
     if not decisions.is_file():
         raise InputError(f"{decisions}: missing; data.decisions names a world's decisions")
     table = pq.read_table(decisions, columns=["scenario_id", "step"])

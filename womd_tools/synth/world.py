@@ -57,6 +57,7 @@ from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
 from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State, step, take_drivers
 
 DT = 0.1
+CHECK_BEYOND_PLAN_S = 5.0  # a safety check looks this far past the plan's end (at most to 5 s)
 ROUTE_SPACING_M = 1.0  # the maps stage's maps.spacing_m
 ROLLOUT_RADIUS_M = 120.0  # agents farther from the AV cannot reach it within the horizon
 PLANTED_WEIGHTS = {
@@ -392,7 +393,7 @@ class _World:
         """The committed plan from now on, continued at its last speed and offset to a full
         horizon (what lies just past the plan's end matters as much as what lies in it)."""
         s, d, v, d_rate = (p[self.since :] for p in self.plan)
-        more = self.horizon - len(s)
+        more = min(self.horizon - len(s), round(CHECK_BEYOND_PLAN_S / DT))
         if more <= 0:
             return s, d, v, d_rate
         ahead = s[-1] + v[-1] * DT * np.arange(1, more + 1)
