@@ -19,7 +19,7 @@ first_decision_step: 19    # the windows' first current step (windows.history_st
 safety_check_s: 1.0        # between decisions the AV checks its plan this often (the windows'
                            # stride) and decides afresh if it would now collide
 temperature: 0.5           # choice noise: P ~ exp(-w.f / temperature); 0 = always the cheapest
-                           # (1.0: the chosen proposal has P ~ 0.1, and recovering w needs ~4x the decisions)
+                           # (at 1.0 the chosen proposal has P ~ 0.1: IRL needs far more decisions)
 weights:                   # the planted linear cost over the paper's seven features
   travel_efficiency: 3.0
   max_acceleration: 1.0

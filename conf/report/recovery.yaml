@@ -4,7 +4,7 @@
 kind: recovery
 root: outputs/recovery     # per seed: seed_S/{world, windows, maps, cache, cmp}
 seeds: [1, 2, 3]
-num_scenarios: 200         # 20 s scenes: 3 decision windows each (the AV commits 5 s)
+num_scenarios: 200         # 20 s scenes: about 5 AV decisions each
 duration_s: 20.0
 synth: []                  # more womd-prep synth overrides (executor=process, replan_s=...)
 prep: []                   # more womd-prep overrides (executor=process, ...)
