@@ -87,20 +87,22 @@ TARGETS = {"a": 0.98, "b": 0.95, "c": 0.9}
 
 def _summary(by_seed: dict[int, list[StageResult]]) -> list[str]:
     lines = [
-        "| stage | seeds | decisions fitted (mean) | cosine mean ± sd (min) | target | all signs "
-        "right | top-3 learned | top-3 planted | label = draw |",
-        "|---|---:|---:|---|---:|---|---:|---:|---:|",
+        "| stage | seeds | decisions fitted (mean) | cosine mean ± sd (min) | target | cosine, "
+        "acc + jerk summed | all signs right | top-3 learned | top-3 planted | label = draw |",
+        "|---|---:|---:|---|---:|---|---|---:|---:|---:|",
     ]
     for stage in STAGES:
         rows = [s for results in by_seed.values() for s in results if s.stage == stage]
         if not rows:
             continue
         cos = np.array([s.cosine for s in rows])
+        merged = np.array([s.cosine_merged for s in rows])
         draw = [s.extra["label_is_draw"] for s in rows if "label_is_draw" in s.extra]
         lines.append(
             f"| {stage}: {STAGES[stage]} | {len(rows)} | "
             f"{np.mean([s.fit_decisions for s in rows]):.0f} | "
             f"{cos.mean():.3f} ± {cos.std():.3f} ({cos.min():.3f}) | ≥ {TARGETS[stage]} | "
+            f"{merged.mean():.3f} ± {merged.std():.3f} ({merged.min():.3f}) | "
             f"{sum(s.signs_right for s in rows)} of {len(rows)} | "
             f"{100 * np.mean([s.top3_learned for s in rows]):.1f} % | "
             f"{100 * np.mean([s.top3_planted for s in rows]):.1f} % | "

@@ -44,6 +44,7 @@ class StageResult:
     test_decisions: int
     weights: dict[str, float]
     cosine: float
+    cosine_merged: float  # acceleration and jerk weights summed (see merged_cosine)
     signs_right: bool
     top3_learned: float
     top3_planted: float
@@ -62,6 +63,20 @@ def planted_weights(world: Path) -> np.ndarray:
 
 def cosine(a: np.ndarray, b: np.ndarray) -> float:
     return float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+
+
+def merged_cosine(a: np.ndarray, b: np.ndarray) -> float:
+    """The cosine with the acceleration and jerk weights summed: their features correlate
+    about 0.86 within a decision (both follow the speed change), so a few hundred decisions
+    fix their sum far better than their split."""
+    acc, jerk = FEATURE_NAMES.index("max_acceleration"), FEATURE_NAMES.index("max_jerk")
+
+    def merge(w: np.ndarray) -> np.ndarray:
+        out = np.delete(w, jerk)
+        out[acc] = w[acc] + w[jerk]
+        return out
+
+    return cosine(merge(a), merge(b))
 
 
 def _top3(
@@ -88,6 +103,7 @@ def _result(
         test_decisions=len(learned_hits),
         weights=dict(zip(FEATURE_NAMES, learned.round(4).tolist(), strict=True)),
         cosine=cosine(learned, planted),
+        cosine_merged=merged_cosine(learned, planted),
         signs_right=bool((np.sign(learned) == np.sign(planted)).all()),
         top3_learned=float(learned_hits.mean()),
         top3_planted=float(planted_hits.mean()),

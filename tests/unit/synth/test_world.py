@@ -70,9 +70,15 @@ def test_world_json_records_settings_seed_and_planted_weights(worlds):
     assert world["planted_weights"] == WorldConfig().weights
     assert [s["scenarios"] for s in world["shards"]] == [2, 2]
     decisions = pl.read_parquet(worlds / "short" / "av_decisions.parquet")
-    # 9.1 s (91 steps): a start at 0, then the windows' current steps 19 and 69 (every 5 s).
-    steps = decisions.group_by("scenario_id").agg(pl.col("step").sort()).get_column("step")
-    assert [list(s) for s in steps] == [[0, 19, 69]] * SHORT
+    # A start at 0, the first window's current step 19, then every 5 s or sooner after a
+    # safety check: always on the windows' steps (19 + 10 k) and never more than 5 s apart.
+    by_scenario = decisions.group_by("scenario_id").agg(pl.col("step").sort())
+    assert by_scenario.height == SHORT
+    for steps in by_scenario.get_column("step").to_list():
+        assert steps[:2] == [0, 19]
+        assert all((t - 19) % 10 == 0 for t in steps[1:]), steps
+        assert all(0 < b - a <= 50 for a, b in itertools.pairwise(steps[1:])), steps
+        assert 90 - steps[-1] <= 50, steps  # 91 steps: no stretch without a decision
     assert decisions.get_column("probability").is_between(0, 1).all()
 
 
