@@ -1,7 +1,7 @@
 # Maximum-entropy IRL of the linear cost, fitted to convergence. The paper's optimiser
 # (ranker=maxent_paper: 500 Adam steps at lr 1e-2 from w = 1, weight decay 1e-2) stops
 # short and shrinks the weights at this project's data sizes: on 400 decisions of a
-# 100-scenario world (seed 1) it reaches cosine 0.948 to the planted weights, this one 0.988.
+# 100-scenario world (seed 1) it reaches cosine 0.938 to the planted weights, this one 0.988.
 _target_: cpbp.planning.rankers.MaxEntCost
 steps: 2000
 batch_size: 64
