@@ -6,6 +6,7 @@ generated from the ``pyarrow`` schemas. The wording lives in ``data_cards/templa
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Sequence
@@ -21,6 +22,7 @@ from womd_tools.jobs.config import REPO_ROOT, PrepSettings
 from womd_tools.jobs.manifest import CODE_VERSION, read_entries
 from womd_tools.jobs.stage import Stage
 from womd_tools.jobs.summary import StageSummary
+from womd_tools.jobs.synth_job import WORLD_FILE
 from womd_tools.maps.routes import NoRouteReason
 from womd_tools.tables.schemas import QUARANTINE_SCHEMA, maps_schema, windows_schema
 
@@ -185,6 +187,40 @@ def _draw(
     )
 
 
+def _world_section(inputs: tuple[str, ...]) -> str:
+    """What a synthetic input world is (its ``world.json``): the planted cost, the choice
+    rule and what its AV observes; empty for WOMD inputs."""
+    for given in inputs:
+        path = Path(given) / WORLD_FILE
+        if "://" in given or not path.is_file():
+            continue
+        world = json.loads(path.read_text())
+        settings = world["settings"]["world"]
+        weights = ", ".join(f"{k} {v:g}" for k, v in world["planted_weights"].items())
+        return "\n".join(
+            [
+                "",
+                "## The synthetic world",
+                "",
+                f"`{given}` was made by `womd-prep synth` (format version "
+                f"{world['format_version']}, seed {world['settings']['seed']}): its AV draws "
+                "its behaviour from a planted cost, the truth `evaluate.py report=recovery` "
+                "checks the learned cost against.",
+                "",
+                f"- **Planted weights**: {weights}.",
+                f"- **Choice rule**: {world['choice_rule']}; temperature "
+                f"{settings['temperature']:g}.",
+                f"- **When it decides**: at step 0, at step {settings['first_decision_step']}, "
+                f"then every {settings['replan_s']:g} s, committing to its draw; every "
+                f"{settings['safety_check_s']:g} s it redraws if its plan would collide. "
+                "`av_decisions.parquet` beside `world.json` lists every decision.",
+                f"- **What it observes**: {world['observation']}.",
+                "",
+            ]
+        )
+    return ""
+
+
 def _fields(
     settings: PrepSettings, windows: pl.DataFrame, funnel: list[tuple[str, int]]
 ) -> dict[str, object]:
@@ -213,6 +249,7 @@ def _fields(
         "records": sum(e.records for e in entries.values()),
         "bad_records": sum(e.bad_records for e in entries.values()),
         "split_rows": split_rows,
+        "source_world": _world_section(settings.inputs),
         "history_steps": w.history_steps,
         "future_steps": w.future_steps,
         "stride": w.stride,

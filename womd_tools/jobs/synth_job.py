@@ -208,12 +208,13 @@ def run_synth(settings: SynthSettings) -> Path:
         "feature_names": list(FEATURE_NAMES),
         "choice_rule": "P(proposal) = exp(-w.f / temperature) / Z over valid proposals",
         "observation": (
-            "at each decision (first_decision_step, then every replan_s) the AV sees what the "
-            "cache's window holds: the observation.num_agents nearest agents valid now within "
-            "observation.max_distance_m, whose futures it rolls out reactively under each "
-            "proposal (pedestrians: their own futures), the signals now, a red or amber stop "
-            "line on its route as a stopped obstacle; collisions with agents behind it in "
-            "its lane are not charged"
+            "at each decision the AV sees what the cache's window at that step holds: the "
+            "observation.num_agents nearest agents valid now within "
+            "observation.max_distance_m (reactive rollouts of them under each proposal; "
+            "pedestrians by their own futures), the signals now held over the horizon, and a "
+            "red or amber stop line on its route as a stopped obstacle. An agent that starts "
+            "behind it is a follower (no safety, headway or lateral-distance cost), nor is a "
+            "collision from behind in its lane charged"
         ),
         "shards": [{"file": j.path.name, "scenarios": len(j.indices)} for j in jobs],
         "num_steps": settings.world.num_steps,
