@@ -57,7 +57,6 @@ from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
 from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State, step, take_drivers
 
 DT = 0.1
-CHECK_BEYOND_PLAN_S = 5.0  # a safety check looks this far past the plan's end (at most to 5 s)
 ROUTE_SPACING_M = 1.0  # the maps stage's maps.spacing_m
 ROLLOUT_RADIUS_M = 120.0  # agents farther from the AV cannot reach it within the horizon
 PLANTED_WEIGHTS = {
@@ -101,6 +100,13 @@ class WorldConfig:
                 f"synth replan_s must lie in [{DT}, {self.proposals.horizon_s}] s (the "
                 f"proposal horizon), first_decision_step at least 0; got {self.replan_s}, "
                 f"{self.first_decision_step}"
+            )
+        if self.safety_check_s < DT:
+            raise ValueError(f"synth safety_check_s must be at least {DT} s")
+        if min(self.view_radius_m, self.observation.max_distance_m) > ROLLOUT_RADIUS_M:
+            raise ValueError(
+                f"synth: the AV observes agents up to {ROLLOUT_RADIUS_M} m away (the rollout "
+                "radius); lower view_radius_m or observation.max_distance_m"
             )
 
     @property
@@ -376,24 +382,23 @@ class _World:
         self.plan: tuple[np.ndarray, ...] = ()  # the committed (s, d, v, d') of the AV
         self.since = 0  # steps since the plan was drawn
 
-    def drive(self, t: int) -> tuple[np.ndarray, ...] | None:
-        """The AV's part of step ``t``: a new decision when one is due (see the module
-        docstring) or when, at a safety check, the committed plan would now collide; then
-        the plan's target for the step. Returns the decision's script when one was made."""
+    def drive(self, t: int) -> bool:
+        """Whether the AV decides at step ``t``, and if so the decision: when one is due
+        (see the module docstring) or when, at a safety check, the committed plan would now
+        collide."""
         cfg, first = self.cfg, self.cfg.first_decision_step
         due = t == 0 or t == first or (t > first and self.since >= round(cfg.replan_s / DT))
-        checked = t > 0 and (t - first) % max(round(cfg.safety_check_s / DT), 1) == 0
-        decided = None
+        checked = t > 0 and (t - first) % round(cfg.safety_check_s / DT) == 0
         if due or (checked and not self.plan_still_safe(t, self._rest_of_plan())):
             self.plan, self.since = self.decide(t), 0
-            decided = self.plan
-        return decided
+            return True
+        return False
 
     def _rest_of_plan(self) -> tuple[np.ndarray, ...]:
         """The committed plan from now on, continued at its last speed and offset to a full
         horizon (what lies just past the plan's end matters as much as what lies in it)."""
         s, d, v, d_rate = (p[self.since :] for p in self.plan)
-        more = min(self.horizon - len(s), round(CHECK_BEYOND_PLAN_S / DT))
+        more = self.horizon - len(s)
         if more <= 0:
             return s, d, v, d_rate
         ahead = s[-1] + v[-1] * DT * np.arange(1, more + 1)
@@ -697,7 +702,7 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         valid[:, t] = world.state.active[0]
         if t == n_steps - 1:
             break
-        if world.drive(t) is not None:
+        if world.drive(t):
             decisions.append(world.last_decision)
         world.state = world.advance(world.state, t, world.av_target())
         world.spawn(t)
