@@ -24,7 +24,7 @@ from omegaconf import DictConfig
 
 from cpbp.parts import group_option
 from cpbp.planning.predictors import CMPPredictor, LoggedFuturePredictor, Predictor
-from cpbp.planning.recovery import StageResult, pipeline_stage, world_stage
+from cpbp.planning.recovery import StageResult, pipeline_stage, planted_weights, world_stage
 from womd_tools.behaviour.features import FEATURE_NAMES
 from womd_tools.cache.store import cache_dir
 from womd_tools.errors import ConfigError
@@ -32,9 +32,15 @@ from womd_tools.jobs.prepare import prepare
 from womd_tools.jobs.synth_job import compose_synth, run_synth
 
 REPO = Path(__file__).resolve().parents[2]
-SHORT = {"travel_efficiency": "travel", "max_acceleration": "acc", "max_jerk": "jerk"}
-SHORT |= {"max_lateral_acceleration": "lat", "headway": "HW", "lateral_distance": "LD"}
-SHORT |= {"safety": "safety"}
+SHORT = {
+    "travel_efficiency": "travel",
+    "max_acceleration": "acc",
+    "max_jerk": "jerk",
+    "max_lateral_acceleration": "lat",
+    "headway": "HW",
+    "lateral_distance": "LD",
+    "safety": "safety",
+}
 
 
 def _prepared(cfg: DictConfig, seed: int) -> tuple[Path, Path]:
@@ -137,8 +143,6 @@ def recovery_report(cfg: DictConfig) -> dict[int, list[StageResult]]:
     if not r.seeds:
         raise ConfigError("report.seeds is empty")
     by_seed = {int(seed): _stages(cfg, int(seed)) for seed in r.seeds}
-    from cpbp.planning.recovery import planted_weights
-
     planted = planted_weights(Path(r.root) / f"seed_{r.seeds[0]}" / "world")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -32,9 +32,7 @@ from cpbp.planning.run import run_planning
 from cpbp.planning.scored import ScoredWindows, bootstrap_interval, per_window_metrics
 from womd_tools.behaviour.features import FEATURE_NAMES
 from womd_tools.errors import InputError
-
-DECISIONS_FILE = "av_decisions.parquet"
-WORLD_FILE = "world.json"
+from womd_tools.jobs.synth_job import DECISIONS_FILE, WORLD_FILE
 
 
 @dataclass
