@@ -18,6 +18,8 @@ replan_s: 5.0              # the AV commits to each draw this long; 5 s (the hor
 first_decision_step: 19    # the windows' first current step (windows.history_steps - 1)
 safety_check_s: 1.0        # between decisions the AV checks its plan this often (the windows'
                            # stride) and decides afresh if it would now collide
+counterfactuals: 5         # per decision window, the rollouts under this many other proposals
+                           # (and the chosen one) go to counterfactuals.parquet
 temperature: 0.5           # choice noise: P ~ exp(-w.f / temperature); 0 = always the cheapest
                            # (at 1.0 the chosen proposal has P ~ 0.1: IRL needs far more decisions)
 weights:                   # the planted linear cost over the paper's seven features

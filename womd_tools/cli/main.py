@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 
-from womd_tools.cli import inspect_cmd, render_cmd, stage_cmd, synth_cmd
+from womd_tools.cli import inspect_cmd, interaction_cmd, render_cmd, stage_cmd, synth_cmd
 from womd_tools.errors import WomdError
 
 USAGE = """\
@@ -26,6 +26,9 @@ commands:
   synth out=DIR num_scenarios=N duration_s=20 seed=S [key=value...]
         write a synthetic world: TFRecord shards of Scenario protos with reactive traffic
         and an AV driven by a planted cost (settings: conf/synth.yaml).
+  interaction WORLD [--json]
+        how much a synthetic world's agents react to the AV's plan: the plan's share of
+        their 5 s residual variance, all agents and the interacting ones.
   job=NAME key=value...
         run the chain of stages that jobs/NAME.yaml names, with overrides.
   stage=windows|maps|cache|card input=PATH... out=DIR key=value...
@@ -42,6 +45,7 @@ COMMANDS: dict[str, Command] = {
     "inspect": inspect_cmd.main,
     "render": render_cmd.main,
     "synth": synth_cmd.main,
+    "interaction": interaction_cmd.main,
 }
 
 

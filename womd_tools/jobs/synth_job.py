@@ -2,11 +2,14 @@
 
 Writes ``<out>/synthetic.tfrecord-SSSSS-of-NNNNN`` (each written under a temporary name and
 renamed when complete), ``<out>/av_decisions.parquet`` (every AV decision: the features of
-all proposals, which one was drawn and its probability: ground truth for cost learning) and
-``<out>/world.json`` (settings, seed, format version, planted weights, shards), last. The
-same settings and seed give the same bytes. A rerun with the same settings finds
-``world.json`` and does nothing; other settings on the same ``out`` are refused unless
-``force=true``.
+all proposals, which one was drawn and its probability: ground truth for cost learning; and
+how much the observed agents' futures depend on the proposal), ``<out>/counterfactuals.parquet``
+(at each decision window, the observed agents' futures under the chosen and ``counterfactuals``
+other proposals, in the window's AV frame, agents by track id: ground truth for prediction
+under plans the AV did not take) and ``<out>/world.json`` (settings, seed, format version,
+planted weights, shards), last. The same settings and seed give the same bytes. A rerun
+with the same settings finds ``world.json`` and does nothing; other settings on the same
+``out`` are refused unless ``force=true``.
 """
 
 from __future__ import annotations
@@ -38,9 +41,11 @@ from womd_tools.synth.world import WorldConfig, simulate
 
 # 2: the AV decides at the windows' current steps from what the cache holds (observation
 # model), commits for replan_s (5 s), rear collisions are the follower's.
-FORMAT_VERSION = 2
+# 3: decisions carry reaction statistics; counterfactuals.parquet.
+FORMAT_VERSION = 3
 WORLD_FILE = "world.json"
 DECISIONS_FILE = "av_decisions.parquet"
+COUNTERFACTUALS_FILE = "counterfactuals.parquet"
 
 
 @dataclass(frozen=True)
@@ -91,6 +96,7 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
             cyclists=int(traffic["cyclists"]),
             view_radius_m=float(traffic["view_radius_m"]),
             occlusion_share=float(traffic["occlusion_share"]),
+            counterfactuals=int(raw["counterfactuals"]),
             proposals=ProposalConfig(**raw["proposals"]),
             observation=ObservationConfig(**raw["observation"]),
             rules=Rules(**raw["rules"]),
@@ -122,9 +128,13 @@ class ShardJob:
     world: WorldConfig
 
 
-def write_shard(job: ShardJob) -> tuple[Path, list[dict[str, Any]]]:
-    """Simulates the shard's scenarios and writes them; returns the shard's AV decisions."""
-    rows = []
+ShardRows = tuple[list[dict[str, Any]], list[dict[str, Any]]]
+
+
+def write_shard(job: ShardJob) -> tuple[Path, ShardRows]:
+    """Simulates the shard's scenarios and writes them; returns the shard's AV decisions
+    and counterfactual rows."""
+    rows, counterfactual_rows = [], []
     tmp = temporary_name(job.path)
     with TFRecordWriter(tmp) as writer:
         for index in job.indices:
@@ -132,11 +142,27 @@ def write_shard(job: ShardJob) -> tuple[Path, list[dict[str, Any]]]:
             sid = scenario_id(job.seed, index)
             recording = simulate(index, sid, layout, job.seed, job.world)
             frame_rng = np.random.default_rng([job.seed, index, 1])
-            writer.write(scenario_message(recording, frame_rng).SerializeToString())
+            message = scenario_message(recording, frame_rng)
+            writer.write(message.SerializeToString())
             for decision in recording.decisions:
                 rows.append({"scenario_id": sid, "layout": layout, **decision})
+            track_ids = np.array([track.id for track in message.tracks], np.int64)
+            for cf in recording.counterfactuals:
+                for k, proposal in enumerate(cf.proposals.tolist()):
+                    counterfactual_rows.append(
+                        {
+                            "scenario_id": sid,
+                            "step": cf.step,
+                            "proposal": proposal,
+                            "chosen": k == 0,
+                            "plan": cf.plan[k].astype(np.float32).tolist(),
+                            "agent_id": track_ids[cf.agents].tolist(),
+                            "future_xy": cf.xy[k].astype(np.float32).tolist(),
+                            "future_valid": cf.valid[k].tolist(),
+                        }
+                    )
     tmp.rename(job.path)
-    return job.path, rows
+    return job.path, (rows, counterfactual_rows)
 
 
 def _decisions_table(rows: list[dict[str, Any]]) -> pa.Table:
@@ -151,8 +177,37 @@ def _decisions_table(rows: list[dict[str, Any]]) -> pa.Table:
             ("probability", pa.float32()),
             ("features", pa.list_(pa.list_(pa.float32(), len(FEATURE_NAMES)))),
             ("valid", pa.list_(pa.bool_())),
+            # Per observed agent valid at the horizon under every valid proposal: its type,
+            # the P-weighted mean residual against constant velocity there, the P-weighted
+            # variance of that residual over the proposals, and the span of its positions
+            # (womd_tools.synth.interaction).
+            ("reaction_kind", pa.list_(pa.int8())),
+            ("reaction_residual", pa.list_(pa.list_(pa.float32(), 2))),
+            ("reaction_variance", pa.list_(pa.float32())),
+            ("reaction_span", pa.list_(pa.float32())),
+            # The same over the valid proposals taken alike (the planner's candidates).
+            ("reaction_residual_any", pa.list_(pa.list_(pa.float32(), 2))),
+            ("reaction_variance_any", pa.list_(pa.float32())),
         ],
         metadata={"feature_names": json.dumps(FEATURE_NAMES)},
+    )
+    return pa.Table.from_pylist(rows, schema=schema)
+
+
+def _counterfactuals_table(rows: list[dict[str, Any]], steps: int) -> pa.Table:
+    """One row per (decision window, proposal): the plan (x, y, heading, speed) and the
+    observed agents' futures (x, y) under it, all in the window's AV frame."""
+    schema = pa.schema(
+        [
+            ("scenario_id", pa.string()),
+            ("step", pa.int16()),
+            ("proposal", pa.int16()),
+            ("chosen", pa.bool_()),
+            ("plan", pa.list_(pa.list_(pa.float32(), 4), steps)),
+            ("agent_id", pa.list_(pa.int64())),
+            ("future_xy", pa.list_(pa.list_(pa.list_(pa.float32(), 2), steps))),
+            ("future_valid", pa.list_(pa.list_(pa.bool_(), steps))),
+        ]
     )
     return pa.Table.from_pylist(rows, schema=schema)
 
@@ -189,17 +244,23 @@ def run_synth(settings: SynthSettings) -> Path:
     for stale in out.glob("synthetic.tfrecord-*"):
         if stale not in {j.path for j in jobs}:
             stale.unlink()
-    results: dict[Path, list[dict[str, Any]]] = {}
+    results: dict[Path, ShardRows] = {}
     bar = tqdm(total=n, desc="synth", unit="shard", disable=not settings.progress, file=sys.stderr)
     with bar:
         for path, rows in settings.pool.run(write_shard, jobs):
             results[path] = rows
             bar.update(1)
-    # Process pools finish in any order; the decisions table follows shard order.
-    ordered = [row for job in jobs for row in results[job.path]]
-    sink = pa.BufferOutputStream()
-    pq.write_table(_decisions_table(ordered), sink, compression="zstd")
-    write_bytes_atomically(out / DECISIONS_FILE, sink.getvalue().to_pybytes())
+    # Process pools finish in any order; the tables follow shard order.
+    decisions = [row for job in jobs for row in results[job.path][0]]
+    counterfactuals = [row for job in jobs for row in results[job.path][1]]
+    steps = settings.world.proposals.num_steps
+    for name, table in (
+        (DECISIONS_FILE, _decisions_table(decisions)),
+        (COUNTERFACTUALS_FILE, _counterfactuals_table(counterfactuals, steps)),
+    ):
+        sink = pa.BufferOutputStream()
+        pq.write_table(table, sink, compression="zstd")
+        write_bytes_atomically(out / name, sink.getvalue().to_pybytes())
     world = {
         "format_version": FORMAT_VERSION,
         "generator": "womd_tools.synth",

@@ -88,6 +88,7 @@ class WorldConfig:
     proposals: ProposalConfig = field(default_factory=ProposalConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     rules: Rules = field(default_factory=Rules)
+    counterfactuals: int = 5  # proposals besides the chosen one whose rollouts are stored
 
     def __post_init__(self) -> None:
         missing = set(FEATURE_NAMES) - set(self.weights)
@@ -101,6 +102,8 @@ class WorldConfig:
                 f"proposal horizon), first_decision_step at least 0; got {self.replan_s}, "
                 f"{self.first_decision_step}"
             )
+        if self.counterfactuals < 0:
+            raise ValueError("synth counterfactuals must be at least 0")
         if self.safety_check_s < DT:
             raise ValueError(f"synth safety_check_s must be at least {DT} s")
         if min(self.view_radius_m, self.observation.max_distance_m) > ROLLOUT_RADIUS_M:
@@ -143,7 +146,22 @@ class Recording:
     signal_states: np.ndarray  # (T, S)
     tracks_to_predict: list[int]
     current_index: int
-    decisions: list[dict[str, object]]
+    decisions: list[dict[str, object]]  # with each decision's reaction statistics
+    counterfactuals: list[Counterfactual] = field(default_factory=list)
+
+
+@dataclass
+class Counterfactual:
+    """At one decision step: the other observed agents' futures under ``K`` of the AV's
+    proposals (the chosen one first), in the AV frame of that step as the cache holds it.
+    ``agents`` are recording track indices."""
+
+    step: int
+    proposals: np.ndarray  # (K,) proposal indices
+    plan: np.ndarray  # (K, T, 4) x, y, heading, speed
+    agents: np.ndarray  # (N,)
+    xy: np.ndarray  # (K, N, T, 2)
+    valid: np.ndarray  # (K, N, T)
 
 
 @cache
@@ -332,10 +350,19 @@ def _rule_positions(
 
 
 class _World:
-    """The scenario being simulated; ``state`` is the real world (batch of one)."""
+    """The scenario being simulated; ``state`` is the real world (batch of one).
+    ``side_rng`` draws what only the stored extras need (which counterfactuals), so that
+    the scenario itself does not depend on them."""
 
-    def __init__(self, rng: np.random.Generator, layout: str, cfg: WorldConfig) -> None:
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        layout: str,
+        cfg: WorldConfig,
+        side_rng: np.random.Generator | None = None,
+    ) -> None:
         self.cfg, self.rng = cfg, rng
+        self.side_rng = side_rng or np.random.default_rng(0)
         self.road, self.table = _road(layout)
         road, table = self.road, self.table
         self.horizon = cfg.proposals.num_steps
@@ -381,6 +408,8 @@ class _World:
         self.hidden = _occlusions(rng, capacity + len(self.peds), cfg)
         self.plan: tuple[np.ndarray, ...] = ()  # the committed (s, d, v, d') of the AV
         self.since = 0  # steps since the plan was drawn
+        self.last_decision: dict[str, object] = {}
+        self.last_counterfactual: dict[str, np.ndarray] = {}
 
     def drive(self, t: int) -> bool:
         """Whether the AV decides at step ``t``, and if so the decision: when one is due
@@ -583,7 +612,7 @@ class _World:
         cfg = self.cfg
         m = props.s.shape[1]
         script = self.script(props)
-        traffic, _, _ = self._observed_traffic(t, route, script)
+        traffic, _, _, cars, peds = self._observed_traffic(t, route, script)
         f = features(
             props.xy[0][:, None],
             props.heading[0][:, None],
@@ -609,15 +638,94 @@ class _World:
             "probability": float(p[choice]),
             "features": f.tolist(),
             "valid": valid.tolist(),
+            **self._reaction(t, traffic, cars, peds, p, valid),
         }
+        self.last_counterfactual = self._counterfactual(props, traffic, cars, peds, choice, valid)
         return tuple(part[choice] for part in script)
+
+    def _reaction(
+        self,
+        t: int,
+        traffic: Traffic,
+        cars: np.ndarray,
+        peds: np.ndarray,
+        p: np.ndarray,
+        valid: np.ndarray,
+    ) -> dict[str, list[float] | list[int]]:
+        """How much the observed agents' positions at the horizon depend on the AV's
+        proposal (:mod:`womd_tools.synth.interaction` sums these up): per agent valid there
+        under every valid proposal, the residual against constant velocity (its
+        ``p``-weighted mean over proposals), the ``p``-weighted variance of that residual
+        over the proposals, the span (largest distance between two proposals' positions),
+        and the mean and variance over the valid proposals taken alike (``_any``)."""
+        n = len(cars) + len(peds)
+        end = traffic.xy[valid, 0, :n, -1]  # (M_valid, N, 2)
+        ok = traffic.valid[valid, 0, :n, -1].all(axis=0)
+        xy_now, heading_now = self.pose(self.state)
+        car_velocity = self.state.v[0, cars, None] * np.stack(
+            [np.cos(heading_now[0, cars]), np.sin(heading_now[0, cars])], axis=-1
+        )
+        ped_velocity = (self.peds[peds, t] - self.peds[peds, max(t - 1, 0)]) / DT
+        start = np.concatenate([xy_now[0, cars], self.peds[peds, t]])
+        velocity = np.concatenate([car_velocity, ped_velocity])
+        horizon_s = traffic.xy.shape[3] * DT
+        residual = end - (start + velocity * horizon_s)
+
+        def moments(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            mean = (w[:, None, None] * residual).sum(axis=0)  # (N, 2)
+            return mean, (w[:, None] * ((residual - mean) ** 2).sum(axis=-1)).sum(axis=0)
+
+        mean, variance = moments(p[valid])
+        mean_any, variance_any = moments(np.full(len(end), 1.0 / len(end)))
+        span = np.linalg.norm(end[:, None] - end[None], axis=-1).max(axis=(0, 1))
+        kinds = np.concatenate(
+            [np.array(self.kinds)[cars], np.full(len(peds), ObjectType.PEDESTRIAN)]
+        ).astype(np.int64)
+        return {
+            "reaction_kind": kinds[ok].tolist(),
+            "reaction_residual": mean[ok].tolist(),
+            "reaction_variance": variance[ok].tolist(),
+            "reaction_span": span[ok].tolist(),
+            "reaction_residual_any": mean_any[ok].tolist(),
+            "reaction_variance_any": variance_any[ok].tolist(),
+        }
+
+    def _counterfactual(
+        self,
+        props: Proposals,
+        traffic: Traffic,
+        cars: np.ndarray,
+        peds: np.ndarray,
+        choice: int,
+        valid: np.ndarray,
+    ) -> dict[str, np.ndarray]:
+        """The chosen proposal and ``counterfactuals`` other valid ones drawn at random, with
+        the observed agents' futures under each, in the road frame (world indices: vehicle
+        slots, then ``n + pedestrian``)."""
+        others = np.flatnonzero(valid)
+        others = others[others != choice]
+        count = min(self.cfg.counterfactuals, len(others))
+        picked = np.concatenate(
+            [[choice], np.sort(self.side_rng.choice(others, size=count, replace=False))]
+        ).astype(np.int64)
+        n = len(cars) + len(peds)
+        return {
+            "proposals": picked,
+            "plan_xy": props.xy[0, picked],
+            "plan_heading": props.heading[0, picked],
+            "plan_speed": props.speed[0, picked],
+            "agents": np.concatenate([cars, self.state.s.shape[1] + peds]),
+            "xy": traffic.xy[picked, 0, :n],
+            "valid": traffic.valid[picked, 0, :n],
+        }
 
     def _observed_traffic(
         self, t: int, route: int, script: tuple[np.ndarray, ...]
-    ) -> tuple[Traffic, np.ndarray, np.ndarray]:
+    ) -> tuple[Traffic, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """What the features charge under each AV script: the observed agents' reactive
-        rollouts, the observed pedestrians' futures and a red or amber stop line; and the
-        AV's own ``(M, K, 2)`` positions and headings under the scripts."""
+        rollouts, the observed pedestrians' futures and a red or amber stop line (the
+        traffic's agents in that order); the AV's own ``(M, K, 2)`` positions and headings
+        under the scripts; the observed vehicle slots and pedestrians."""
         m, steps = script[0].shape
         agents, xy, heading, valid = self.rollouts(script, t)
         cars, peds = self.observed(t)
@@ -631,14 +739,14 @@ class _World:
             probability=np.ones((m, 1)),
         )
         traffic = with_obstacles(traffic, *self._known_futures(t, route, peds, steps))
-        return traffic, xy[:, 0], heading[:, 0]
+        return traffic, xy[:, 0], heading[:, 0], cars, peds
 
     def plan_still_safe(self, t: int, rest: tuple[np.ndarray, ...]) -> bool:
         """Whether the rest of the committed plan (``s, d, v, d'`` from ``t`` on) is free
         of collisions with what the AV observes now (the safety feature is 0)."""
         script = tuple(part[None] for part in rest)  # in the route of its decision
         route = int(self.state.route[0, 0])
-        traffic, xy, heading = self._observed_traffic(t, route, script)
+        traffic, xy, heading, _, _ = self._observed_traffic(t, route, script)
         steps = script[0].shape[1]
         zeros = np.zeros((1, 1, steps))
         f = features(
@@ -687,13 +795,14 @@ class _World:
 
 def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldConfig) -> Recording:
     rng = np.random.default_rng([seed, index])
-    world = _World(rng, layout, cfg)
+    world = _World(rng, layout, cfg, side_rng=np.random.default_rng([seed, index, 2]))
     n_steps = cfg.num_steps
     n = world.state.s.shape[1]
     x = np.zeros((n, n_steps))
     y, heading, vx, vy = (np.zeros((n, n_steps)) for _ in range(4))
     valid = np.zeros((n, n_steps), bool)
     decisions = []
+    counterfactuals: list[tuple[int, dict[str, np.ndarray]]] = []
     for t in range(n_steps):
         xy, h = world.pose(world.state)
         x[:, t], y[:, t], heading[:, t] = xy[0, :, 0], xy[0, :, 1], h[0]
@@ -704,6 +813,8 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
             break
         if world.drive(t):
             decisions.append(world.last_decision)
+            if t >= cfg.first_decision_step:  # a window's current step
+                counterfactuals.append((t, world.last_counterfactual))
         world.state = world.advance(world.state, t, world.av_target())
         world.spawn(t)
 
@@ -747,6 +858,7 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         predict = [int(i) for i in close if i != 0][:8]
     order = np.flatnonzero(keep)
     remap = {int(old): new for new, old in enumerate(order)}
+    av_pose = (x[0], y[0], heading[0])
     return Recording(
         scenario_id=scenario_id,
         layout=layout,
@@ -764,6 +876,36 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         tracks_to_predict=[remap[i] for i in predict],
         current_index=cfg.current_index,
         decisions=decisions,
+        counterfactuals=[_in_av_frame(t, c, av_pose, remap) for t, c in counterfactuals],
+    )
+
+
+def _in_av_frame(
+    t: int,
+    raw: dict[str, np.ndarray],
+    av_pose: tuple[np.ndarray, np.ndarray, np.ndarray],
+    remap: dict[int, int],
+) -> Counterfactual:
+    """A decision's counterfactuals in the AV frame at step ``t`` (origin at the AV, x along
+    its recorded heading, as the cache stage puts every window), agents by track index."""
+    x0, y0, h0 = (float(part[t]) for part in av_pose)
+    c, s = np.cos(h0), np.sin(h0)
+
+    def frame(xy: np.ndarray) -> np.ndarray:
+        dx, dy = xy[..., 0] - x0, xy[..., 1] - y0
+        return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+
+    heading = np.angle(np.exp(1j * (raw["plan_heading"] - h0)))
+    plan = np.concatenate(
+        [frame(raw["plan_xy"]), heading[..., None], raw["plan_speed"][..., None]], axis=-1
+    )
+    return Counterfactual(
+        step=t,
+        proposals=raw["proposals"],
+        plan=plan,
+        agents=np.array([remap[int(i)] for i in raw["agents"]], np.int64),
+        xy=frame(raw["xy"]),
+        valid=raw["valid"],
     )
 
 

@@ -13,7 +13,7 @@ import pytest
 from womd_tools.behaviour.features import FEATURE_NAMES
 from womd_tools.cli.main import main
 from womd_tools.io import TFRecordReader
-from womd_tools.jobs.synth_job import scenario_id
+from womd_tools.jobs.synth_job import FORMAT_VERSION, scenario_id
 from womd_tools.scenario.enums import ObjectType, SignalState
 from womd_tools.scenario.protos import scenario_pb2
 from womd_tools.scenario.reader import read_scenarios
@@ -65,7 +65,7 @@ def test_shards_parse_with_the_official_protos_and_our_reader(worlds):
 
 def test_world_json_records_settings_seed_and_planted_weights(worlds):
     world = json.loads((worlds / "short" / "world.json").read_text())
-    assert world["format_version"] == 2
+    assert world["format_version"] == FORMAT_VERSION
     assert world["settings"]["seed"] == 5
     assert world["planted_weights"] == WorldConfig().weights
     assert [s["scenarios"] for s in world["shards"]] == [2, 2]
