@@ -7,3 +7,4 @@ batch_size: 32
 num_workers: 0
 val_fraction: 0.0
 decisions: null               # IRL and planning windows: all (a human decides continuously)
+counterfactuals: null         # no counterfactual ground truth for real logs

@@ -2,8 +2,10 @@
 
 Batches are gathered whole: the sampler hands the dataset a list of indices and
 :meth:`CacheSplit.batch` fetches them with one fancy index per shard, so there is no Python
-loop per sample and no collate step. Validation windows are a deterministic share of the
-``train`` split (by a seeded permutation), the test split is the cache's ``test``. Under a
+loop per sample and no collate step. Validation holds the windows of a deterministic share
+of the ``train`` split's *scenarios* (by a seeded permutation): windows of one scenario
+overlap by up to 6 s, so a window-level share would validate on scenes the network trained
+on. The test split is the cache's ``test`` (the prep job splits by scenario too). Under a
 distributed strategy each rank takes every ``world_size``-th window of each split (the
 trainer runs with ``use_distributed_sampler=false``).
 """
@@ -26,6 +28,23 @@ def _share(indices: np.ndarray, rank: int, world: int) -> np.ndarray:
     even = len(indices) - len(indices) % world
     share: np.ndarray = indices[:even][rank::world]
     return share
+
+
+def scenario_split(
+    split: CacheSplit, fraction: float, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``split`` in (1 - ``fraction``, ``fraction``) of its scenarios (at least one
+    held out), drawn by a seeded permutation of the sorted scenario ids: no scenario is on
+    both sides."""
+    scenario = np.array([sid for sid, _ in split.store.keys()])
+    names, of_row = np.unique(scenario, return_inverse=True)
+    order = np.random.default_rng(seed).permutation(len(names))
+    held_out = np.zeros(len(names), bool)
+    # At least one scenario when asked for any and there are two to share.
+    count = max(round(len(names) * fraction), int(fraction > 0 and len(names) > 1))
+    held_out[order[:count]] = True
+    rows = np.arange(len(scenario))
+    return rows[~held_out[of_row]], rows[held_out[of_row]]
 
 
 class WindowBatches(Dataset[dict[str, torch.Tensor]]):
@@ -60,10 +79,9 @@ class CacheDataModule(L.LightningDataModule):
         folder = cache_dir(Path(self.root), self.config_hash)
         train = CacheSplit(folder, "train")
         self.layout = train.layout
-        order = np.random.default_rng(self.seed).permutation(len(train))
-        cut = round(len(train) * self.val_fraction)
-        self.train_set = WindowBatches(train, np.sort(order[cut:]))
-        self.val_set = WindowBatches(train, np.sort(order[:cut]))
+        train_rows, val_rows = scenario_split(train, self.val_fraction, self.seed)
+        self.train_set = WindowBatches(train, train_rows)
+        self.val_set = WindowBatches(train, val_rows)
         test = CacheSplit(folder, "test")
         self.test_set = WindowBatches(test, np.arange(len(test)))
         rank, world = self._rank_and_world()

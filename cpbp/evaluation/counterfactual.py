@@ -40,6 +40,15 @@ class Counterfactuals:
     def __len__(self) -> int:
         return len(self.rows)
 
+    def restricted_to(self, rows: np.ndarray) -> Counterfactuals:
+        """The windows among cache rows ``rows`` (a data module's split), with ``rows``
+        renumbered to positions in ``rows``: what ``WindowBatches`` indexes by."""
+        position = {int(r): i for i, r in enumerate(np.asarray(rows).tolist())}
+        keep = np.array([int(r) in position for r in self.rows.tolist()], bool)
+        picked = [getattr(self, f)[keep] for f in self.__dataclass_fields__]
+        picked[0] = np.array([position[int(r)] for r in self.rows[keep].tolist()], np.int64)
+        return Counterfactuals(*picked)
+
     def interacting(self) -> np.ndarray:
         """``(W, S)`` agents whose positions under the stored plans lie more than
         ``INTERACTING_SPAN_M`` apart at some step where all of them are valid."""
@@ -48,8 +57,8 @@ class Counterfactuals:
         xy = np.where(stored[..., None], self.future, np.nan)  # (W, K, S, T, 2)
         gaps = np.linalg.norm(xy[:, :, None] - xy[:, None], axis=-1)  # (W, K, K, S, T)
         span = np.nan_to_num(np.nanmax(gaps, axis=(1, 2)))
-        out: np.ndarray = (np.where(everywhere, span, 0.0) > INTERACTING_SPAN_M).any(-1)
-        return out
+        out = (np.where(everywhere, span, 0.0) > INTERACTING_SPAN_M).any(axis=-1)
+        return np.asarray(out)
 
 
 def load(path: Path, prep_out: Path, split: CacheSplit) -> Counterfactuals:

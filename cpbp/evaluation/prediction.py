@@ -4,81 +4,219 @@
 
 For each checkpoint (its fusion is read from the checkpoint): joint minADE and minFDE over
 the valid agents of every window of the split, averaged over windows, with the plan the AV
-actually drove (as the paper evaluates conditional prediction). Writes
-``<out>/prediction.md`` (a table) and ``<out>/prediction.png`` (bars, like the paper's Fig. 4).
+actually drove (as the paper evaluates conditional prediction). Where the data has
+counterfactual ground truth (``data.counterfactuals``: a synthetic world's), also under the
+stored plans the AV did *not* take at its decision windows (what planning consumes), and both
+for the interacting agents alone (:mod:`cpbp.evaluation.counterfactual`). Checkpoints of the
+same fusion (seeds) are summarised as mean and 95 % t-interval. Writes ``<out>/prediction.md``
+(the table), ``<out>/prediction.json`` (every checkpoint's figures) and
+``<out>/prediction.png`` (bars, like the paper's Fig. 4).
 """
 
 from __future__ import annotations
 
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import matplotlib
+import numpy as np
 import torch
 from omegaconf import DictConfig
 
 from cpbp.data.module import CacheDataModule
+from cpbp.evaluation import counterfactual
 from cpbp.models.checkpoint import load_network
-from cpbp.models.objectives import min_ade_fde, targets
+from cpbp.models.cmp import CMP
+from cpbp.models.objectives import Targets, min_ade_fde, targets
 from cpbp.training.run import ensure_cache
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+# Student's t 97.5 % quantiles by degrees of freedom (the normal's beyond the table).
+T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+METRICS = (
+    ("logged", "all"),
+    ("logged", "interacting"),
+    ("counterfactual", "all"),
+    ("counterfactual", "interacting"),
+)
+
+
+@dataclass
+class _Mean:
+    """Sums of per-window minADE / minFDE (NaN windows skipped)."""
+
+    sums: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    counts: dict[str, int] = field(default_factory=lambda: defaultdict(int))
+
+    def add(self, name: str, ade: torch.Tensor, fde: torch.Tensor) -> None:
+        for metric, values in (("min_ade", ade), ("min_fde", fde)):
+            self.sums[f"{name}_{metric}"] += float(values.nansum())
+            self.counts[f"{name}_{metric}"] += int((~values.isnan()).sum())
+
+    def result(self) -> dict[str, float]:
+        return {k: self.sums[k] / self.counts[k] for k in self.sums if self.counts[k]} | {
+            f"{k}_windows": self.counts[k] for k in self.counts if k.endswith("min_ade")
+        }
+
+
+def _masked(target: Targets, agents: torch.Tensor) -> Targets:
+    """``target`` restricted to ``agents`` ``(B, N)``."""
+    return Targets(target.displacement, target.valid & agents[..., None])
+
 
 @torch.no_grad()
-def evaluate(checkpoint: Path, data: CacheDataModule, split: str = "test") -> dict[str, Any]:
+def evaluate(
+    checkpoint: Path,
+    data: CacheDataModule,
+    split: str = "test",
+    cf: counterfactual.Counterfactuals | None = None,
+) -> dict[str, Any]:
+    """The checkpoint's figures on ``split``; with ``cf`` (the split's decision windows,
+    rows of ``data``'s cache split) also at those windows under the plans not taken and
+    for the interacting agents."""
     network = load_network(checkpoint)
     data.layout.require(future_steps=network.cfg.future_steps, time_step_s=network.cfg.time_step_s)
     loader = data.test_dataloader() if split == "test" else data.val_dataloader()
-    ade_sum = fde_sum = 0.0
-    ade_n = fde_n = 0
+    means = _Mean()
     for batch in loader:
-        ade, fde = min_ade_fde(network(batch), targets(batch))
-        ade_sum += float(ade.nansum())
-        fde_sum += float(fde.nansum())
-        ade_n += int((~ade.isnan()).sum())
-        fde_n += int((~fde.isnan()).sum())
-    return {
-        "fusion": network.fusion.name,
-        "windows": ade_n,
-        "min_ade": ade_sum / max(ade_n, 1),
-        "min_fde": fde_sum / max(fde_n, 1),
-    }
+        means.add("logged_all", *min_ade_fde(network(batch), targets(batch)))
+    if cf is not None and len(cf):
+        _counterfactual_metrics(network, data, split, cf, means)
+    return {"checkpoint": str(checkpoint), "fusion": network.fusion.name, **means.result()}
+
+
+def _counterfactual_metrics(
+    network: CMP,
+    data: CacheDataModule,
+    split: str,
+    cf: counterfactual.Counterfactuals,
+    means: _Mean,
+) -> None:
+    source = data.test_set if split == "test" else data.val_set
+    interacting = torch.from_numpy(cf.interacting()[:, 1:])
+    size = data.batch_size
+    for start in range(0, len(cf), size):
+        part = slice(start, start + size)
+        batch = source[cf.rows[part].tolist()]
+        logged = targets(batch)
+        agents = interacting[part]
+        means.add("logged_interacting", *min_ade_fde(network(batch), _masked(logged, agents)))
+        current = batch["agent_history"][:, 1:, -1, None, :2].float()
+        alive = batch["agent_history_valid"][:, 1:, -1, None].bool()
+        for k in range(cf.plan.shape[1]):
+            taken = torch.from_numpy(cf.chosen[part, k] | ~cf.plan_valid[part, k])
+            if bool(taken.all()):
+                continue
+            plan = torch.from_numpy(cf.plan[part, k])
+            prediction = network(batch, plan)
+            valid = torch.from_numpy(cf.future_valid[part, k, 1:]) & alive & ~taken[:, None, None]
+            target = Targets(torch.from_numpy(cf.future[part, k, 1:]) - current, valid)
+            means.add("counterfactual_all", *min_ade_fde(prediction, target))
+            means.add(
+                "counterfactual_interacting", *min_ade_fde(prediction, _masked(target, agents))
+            )
+
+
+def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per fusion: every figure's mean over its checkpoints and the 95 % t-interval's
+    half-width (0 for a single checkpoint)."""
+    by_fusion: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for r in rows:
+        by_fusion[str(r["fusion"])].append(r)
+    out = []
+    for fusion, members in by_fusion.items():
+        summary: dict[str, Any] = {"fusion": fusion, "runs": len(members)}
+        keys = [k for k in members[0] if k.endswith(("min_ade", "min_fde", "windows"))]
+        for key in keys:
+            values = np.array([float(m[key]) for m in members if key in m])
+            summary[key] = float(values.mean())
+            n = len(values)
+            t = T_975.get(n - 1, 1.96)
+            half = t * values.std(ddof=1) / np.sqrt(n) if n > 1 else 0.0
+            summary[f"{key}_ci"] = float(half)
+        out.append(summary)
+    return out
 
 
 def report(rows: list[dict[str, Any]], out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
-    lines = ["| fusion | windows | minADE (m) | minFDE (m) |", "|---|---:|---:|---:|"]
-    for r in rows:
-        lines.append(
-            f"| {r['fusion']} | {r['windows']} | {r['min_ade']:.3f} | {r['min_fde']:.3f} |"
-        )
+    (out / "prediction.json").write_text(json.dumps(rows, indent=1))
+    summary = summarise(rows)
+    present = [(f, a) for f, a in METRICS if f"{f}_{a}_min_ade" in summary[0]]
+    header = "| fusion | runs |" + "".join(
+        f" {f} minADE, {a} (m) | {f} minFDE, {a} (m) |" for f, a in present
+    )
+    lines = [header, "|---|---:|" + "---:|---:|" * len(present)]
+    for r in summary:
+        cells = []
+        for f, a in present:
+            for metric in ("min_ade", "min_fde"):
+                key = f"{f}_{a}_{metric}"
+                ci = f" ± {r[key + '_ci']:.3f}" if r["runs"] > 1 else ""
+                cells.append(f"{r[key]:.3f}{ci}")
+        lines.append(f"| {r['fusion']} | {r['runs']} | " + " | ".join(cells) + " |")
+    counts = ", ".join(f"{f} {a}: {summary[0][f'{f}_{a}_min_ade_windows']}" for f, a in present)
+    lines += ["", f"Windows (or window-plans) scored: {counts}."]
+    if any(r["runs"] > 1 for r in summary):
+        lines.append("Mean over the runs of each fusion ± the 95 % t-interval's half-width.")
     table = out / "prediction.md"
     table.write_text("\n".join(lines) + "\n")
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
-    names = [str(r["fusion"]) for r in rows]
-    for ax, key, title in zip(axes, ("min_ade", "min_fde"), ("minADE", "minFDE"), strict=True):
-        ax.bar(names, [r[key] for r in rows], color="#3b6ea8")
-        ax.set_title(f"{title} (m), joint, K modes")
-        for i, r in enumerate(rows):
-            ax.annotate(f"{r[key]:.2f}", (i, r[key]), ha="center", va="bottom", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "prediction.png", dpi=110)
-    plt.close(fig)
+    _chart(summary, present, out / "prediction.png")
     return table
 
 
+def _chart(summary: list[dict[str, Any]], present: list[tuple[str, str]], path: Path) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(4 + 2 * len(present), 3.4))
+    names = [str(r["fusion"]) for r in summary]
+    width = 0.8 / len(present)
+    for ax, metric, title in zip(axes, ("min_ade", "min_fde"), ("minADE", "minFDE"), strict=True):
+        for j, (f, a) in enumerate(present):
+            key = f"{f}_{a}_{metric}"
+            x = np.arange(len(names)) + (j - (len(present) - 1) / 2) * width
+            ax.bar(
+                x,
+                [r[key] for r in summary],
+                width,
+                yerr=[r[key + "_ci"] for r in summary],
+                label=f"{f}, {a}",
+            )
+        ax.set_xticks(np.arange(len(names)), names)
+        ax.set_title(f"{title} (m), joint, K modes")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def prediction_report(cfg: DictConfig) -> Path:
-    ensure_cache(cfg.data)
+    folder = ensure_cache(cfg.data)
     r = cfg.report
     data = CacheDataModule(
         cfg.data.root, cfg.data.config_hash, r.batch_size, 0, cfg.data.val_fraction, cfg.seed
     )
     data.setup()
-    rows = [evaluate(Path(c), data, r.split) for c in r.checkpoints]
+    cf = _counterfactuals(cfg.data, data, folder, r.split)
+    rows = [evaluate(Path(c), data, r.split, cf) for c in r.checkpoints]
     out = Path(cfg.out)
     table = report(rows, out)
     print(table.read_text(), end="")
     print(f"wrote {table} and {out / 'prediction.png'}")
     return table
+
+
+def _counterfactuals(
+    data_cfg: DictConfig, data: CacheDataModule, folder: Path, split: str
+) -> counterfactual.Counterfactuals | None:
+    """The split's counterfactuals (rows of its cache split), or None when the data has
+    none (``data.counterfactuals: null``, e.g. real WOMD)."""
+    path = data_cfg.get("counterfactuals")
+    if path is None:
+        return None
+    source = data.test_set if split == "test" else data.val_set
+    cf = counterfactual.load(Path(path), Path(data_cfg.root), source.split.store)
+    return cf.restricted_to(source.indices)

@@ -92,7 +92,7 @@ def test_batched_plan_inference_equals_one_plan_at_a_time(split):
 
 
 def test_loader_batches_without_a_python_loop_per_sample(synth_cache):
-    data = CacheDataModule(str(synth_cache), batch_size=4, val_fraction=0.25)
+    data = CacheDataModule(str(synth_cache), batch_size=4, val_fraction=0.5)
     data.setup()
     loader = data.train_dataloader()
     first = next(iter(loader))
@@ -103,6 +103,10 @@ def test_loader_batches_without_a_python_loop_per_sample(synth_cache):
     assert len(data.train_set) + len(data.val_set) == len(
         CacheSplit(cache_dir(synth_cache), "train")
     )
+    # Validation holds whole scenarios: none of its windows' scenes is trained on.
+    keys = data.train_set.split.store.keys()
+    scenes = [{keys[i][0] for i in part.indices} for part in (data.train_set, data.val_set)]
+    assert scenes[0] and scenes[1] and not scenes[0] & scenes[1]
 
 
 def _config(synth_cache, *overrides):
@@ -148,7 +152,7 @@ def test_last_ckpt_is_the_last_state_and_resumes_there(synth_cache, tmp_path):
     """Two epochs where the second does not improve (learning rate 0: the same validation
     score twice): ``best.ckpt`` stays at epoch 0, ``last.ckpt`` is step 2x, and resuming
     from it continues there."""
-    worse = ["experiment=smoke", "trainer.max_epochs=2", "model.lr=0"]
+    worse = ["experiment=smoke", "trainer.max_epochs=2", "model.lr=0", "data.batch_size=4"]
     train(_config(synth_cache, *worse), tmp_path / "a")
     folder = tmp_path / "a" / "checkpoints"
     assert sorted(p.name for p in folder.iterdir()) == ["best.ckpt", "last.ckpt"]
@@ -158,7 +162,7 @@ def test_last_ckpt_is_the_last_state_and_resumes_there(synth_cache, tmp_path):
     assert (last["epoch"], last["global_step"]) == (1, 2 * steps_per_epoch)
     assert best["global_step"] == steps_per_epoch  # the second epoch did not improve
     resumed = _config(
-        synth_cache, *worse[:1], f"ckpt_path={folder / 'last.ckpt'}", "trainer.max_epochs=3"
+        synth_cache, worse[0], worse[3], f"ckpt_path={folder / 'last.ckpt'}", "trainer.max_epochs=3"
     )
     with pytest.warns(UserWarning, match="exists and is not empty"):
         train(resumed, tmp_path / "a")

@@ -28,6 +28,7 @@ def test_two_steps_of_ddp_on_cpu_with_gloo(synth_cache, tmp_path):
         "trainer=ddp",
         "experiment=smoke",
         "+trainer.max_steps=2",
+        "data.batch_size=2",  # two steps within the one train scenario's windows per rank
         f"data.root={synth_cache}",
         "data.prepare=null",
         "logger.tensorboard=false",
