@@ -30,13 +30,12 @@ def _share(indices: np.ndarray, rank: int, world: int) -> np.ndarray:
     return share
 
 
-def scenario_split(
-    split: CacheSplit, fraction: float, seed: int
-) -> tuple[np.ndarray, np.ndarray]:
+def scenario_split(split: CacheSplit, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Rows of ``split`` in (1 - ``fraction``, ``fraction``) of its scenarios (at least one
     held out), drawn by a seeded permutation of the sorted scenario ids: no scenario is on
     both sides."""
-    scenario = np.array([sid for sid, _ in split.store.keys()])
+    windows = split.store.keys()  # (scenario_id, window_index) per row
+    scenario = np.array([sid for sid, _ in windows])
     names, of_row = np.unique(scenario, return_inverse=True)
     order = np.random.default_rng(seed).permutation(len(names))
     held_out = np.zeros(len(names), bool)

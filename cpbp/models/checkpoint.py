@@ -26,7 +26,8 @@ def load_network(checkpoint: str | Path) -> CMP:
         raise CheckpointError(f"{path}: no such checkpoint")
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
-        config = CMPConfig(**raw["hyper_parameters"]["model"])
+        # Checkpoints from before map_tokens existed were trained on pooled tokens.
+        config = CMPConfig(**{"map_tokens": "pooled", **raw["hyper_parameters"]["model"]})
         state = {k[4:]: v for k, v in raw["state_dict"].items() if k.startswith("net.")}
     except (RuntimeError, KeyError, TypeError, ValueError, OSError) as err:
         raise CheckpointError(f"{path}: not a CMP training checkpoint ({err})") from err

@@ -1,8 +1,11 @@
 """The conditional motion prediction (CMP) network of the paper.
 
 Scene encoding (plan-independent): per-type two-layer LSTMs over each agent's history; MLP
-encoders of each agent's routes and crosswalks (max-pooled over their points) as map
-tokens; a two-layer agent-agent Transformer, after which the AV is dropped, giving (N, D).
+encoders of each agent's route waypoints and crosswalk points as map tokens, one per point
+(every ``route_stride``-th waypoint; ``map_tokens=points``, so that the plan-conditioned
+query can pick out *where* along a route the interaction happens, as DIPP's Agent2Map) or
+one max-pooled token per route and crosswalk (``map_tokens=pooled``, for the ablation); a
+two-layer agent-agent Transformer, after which the AV is dropped, giving (N, D).
 Plan encoding: MLP + positional encoding + one self-attention layer, (T_f, D). Fusion
 (:mod:`cpbp.models.fusion`): the plan influence is a cross-attention with agent features as
 query and the plan encoding as key/value, (N, D); ``early`` adds it to the query of the
@@ -52,9 +55,16 @@ class CMPConfig:
     future_steps: int = 50
     fusion: str = "early"  # a fusion's name or its class path (conf/fusion/*.yaml _target_)
     time_step_s: float = TIME_STEP_S
+    map_tokens: str = "points"  # points | pooled
+    route_stride: int = 5
 
     def __post_init__(self) -> None:
         fusion_class(self.fusion)  # refuses an unknown fusion when the config is made
+        if self.map_tokens not in ("points", "pooled") or self.route_stride < 1:
+            raise ValueError(
+                f"map_tokens must be points or pooled and route_stride at least 1, got "
+                f"{self.map_tokens!r}, {self.route_stride}"
+            )
 
 
 @dataclass
@@ -194,18 +204,12 @@ class CMP(nn.Module):
         agent_valid = batch["agent_valid"].bool()
         agents = self.interaction(agents, src_key_padding_mask=~agent_valid)[:, 1:]
 
-        routes = self.route_mlp(route_features(batch["routes"]))  # (B, S, R, P, D)
-        route_tokens = _pool(routes, batch["routes_valid"].bool()) + self.token_kind.weight[0]
-        route_valid = batch["routes_valid"].bool().any(-1)
-        cross = self.crosswalk_mlp(batch["crosswalks"].float() / POSITION_SCALE)
-        point_valid = batch["crosswalks_valid"].bool()[..., None].expand(cross.shape[:-1])
-        cross_tokens = _pool(cross, point_valid) + self.token_kind.weight[1]
+        route_tokens, route_valid, cross_tokens, cross_valid = self._map_tokens(batch)
         null = self.token_kind.weight[2].expand(b, s, 1, -1)
         tokens = torch.cat([route_tokens, cross_tokens, null], dim=2)[:, 1:]
-        valid = torch.cat(
-            [route_valid, batch["crosswalks_valid"].bool(), torch.ones_like(route_valid[..., :1])],
-            dim=2,
-        )[:, 1:]
+        valid = torch.cat([route_valid, cross_valid, torch.ones_like(route_valid[..., :1])], dim=2)[
+            :, 1:
+        ]
         return Scene(
             agents=agents,
             agent_valid=agent_valid[:, 1:],
@@ -216,6 +220,32 @@ class CMP(nn.Module):
             velocity=(
                 history[:, 1:, -1, 3:5] * batch["agent_history_valid"][:, 1:, -1, None]
             ).float(),
+        )
+
+    def _map_tokens(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """Route and crosswalk tokens ``(B, S, L, D)`` of every agent and their validity."""
+        if self.cfg.map_tokens == "pooled":
+            routes, route_valid = batch["routes"], batch["routes_valid"].bool()
+        else:
+            stride = self.cfg.route_stride
+            routes, route_valid = (
+                batch["routes"][..., ::stride, :],
+                batch["routes_valid"][..., ::stride].bool(),
+            )
+        encoded = self.route_mlp(route_features(routes))  # (B, S, R, P, D)
+        cross = self.crosswalk_mlp(batch["crosswalks"].float() / POSITION_SCALE)
+        point_valid = batch["crosswalks_valid"].bool()[..., None].expand(cross.shape[:-1])
+        if self.cfg.map_tokens == "pooled":
+            route_tokens, route_valid = _pool(encoded, route_valid), route_valid.any(-1)
+            cross_tokens, cross_valid = _pool(cross, point_valid), point_valid.any(-1)
+        else:
+            route_tokens, route_valid = encoded.flatten(2, 3), route_valid.flatten(2, 3)
+            cross_tokens, cross_valid = cross.flatten(2, 3), point_valid.flatten(2, 3)
+        return (
+            route_tokens + self.token_kind.weight[0],
+            route_valid,
+            cross_tokens + self.token_kind.weight[1],
+            cross_valid,
         )
 
     # -- plan -----------------------------------------------------------------------------

@@ -22,7 +22,16 @@ from cpbp.data.module import CacheDataModule
 from cpbp.parts import make
 from cpbp.training.cmp_module import CMPModule
 
-NETWORK_KEYS = ("dim", "modes", "heads", "ff", "dropout", "future_steps")
+NETWORK_KEYS = (
+    "dim",
+    "modes",
+    "heads",
+    "ff",
+    "dropout",
+    "future_steps",
+    "map_tokens",
+    "route_stride",
+)
 
 
 def ensure_cache(data: DictConfig) -> Path:

@@ -32,9 +32,10 @@ def batch(split):
     return split.batch(np.arange(min(8, len(split))))
 
 
+@pytest.mark.parametrize("map_tokens", ["points", "pooled"])
 @pytest.mark.parametrize("fusion", FUSIONS)
-def test_output_shapes_for_every_fusion(batch, fusion):
-    net = CMP(CMPConfig(**TINY, fusion=fusion))
+def test_output_shapes_for_every_fusion(batch, fusion, map_tokens):
+    net = CMP(CMPConfig(**TINY, fusion=fusion, map_tokens=map_tokens))
     out = net(batch)
     b = batch["agent_history"].shape[0]
     assert out.mean.shape == (b, 3, 10, 50, 2)
@@ -80,9 +81,10 @@ def test_a_different_plan_changes_predictions_only_with_fusion(batch, fusion, se
     assert (not torch.allclose(a, b)) is sensitive
 
 
-def test_batched_plan_inference_equals_one_plan_at_a_time(split):
+@pytest.mark.parametrize("map_tokens", ["points", "pooled"])
+def test_batched_plan_inference_equals_one_plan_at_a_time(split, map_tokens):
     torch.manual_seed(0)
-    net = CMP(CMPConfig(**TINY, fusion="early_late")).eval()
+    net = CMP(CMPConfig(**TINY, fusion="early_late", map_tokens=map_tokens)).eval()
     window = split.batch([0])
     plans = split.batch(np.arange(6) % len(split))["plan_target"]
     batched = net.predict_plans(window, plans, batched=True)
@@ -106,7 +108,9 @@ def test_loader_batches_without_a_python_loop_per_sample(synth_cache):
     # Validation holds whole scenarios: none of its windows' scenes is trained on.
     keys = data.train_set.split.store.keys()
     scenes = [{keys[i][0] for i in part.indices} for part in (data.train_set, data.val_set)]
-    assert scenes[0] and scenes[1] and not scenes[0] & scenes[1]
+    assert scenes[0]
+    assert scenes[1]
+    assert not scenes[0] & scenes[1]
 
 
 def _config(synth_cache, *overrides):
