@@ -55,6 +55,9 @@ rules:
   crosswalk_radius_m: 3.5
   crosswalk_anticipation_s: 4.0
   yield_decel: 4.0
+  pedestrian_gap_s: 3.0        # pedestrians wait at the kerb while a vehicle (the AV too) is due this soon
+  pedestrian_max_wait_s: 6.0   # and after waiting this long go when every vehicle coming can stop
   politeness: 0.3
   change_threshold: 0.4
   safe_decel: 3.0
+  cut_in_anticipation_s: 1.5   # followers yield to a vehicle cutting in this long before it is in their lane

@@ -8,3 +8,4 @@ num_workers: 0
 val_fraction: 0.0
 decisions: null               # IRL and planning windows: all (a human decides continuously)
 counterfactuals: null         # no counterfactual ground truth for real logs
+counterfactual_training: false

@@ -7,3 +7,4 @@ num_workers: 0
 val_fraction: 0.1
 decisions: ${.root}/world/av_decisions.parquet   # the world's AV decision steps: IRL and planning use those windows
 counterfactuals: ${.root}/world/counterfactuals.parquet   # futures under plans not taken (evaluate.py report=prediction)
+counterfactual_training: false   # true: train also on each training window's counterfactual plans and futures

@@ -12,3 +12,4 @@ route_stride: 5      # map_tokens=points: every 5th waypoint (5 m apart) is a to
 lr: 2.0e-4
 lr_step_epochs: 5
 lr_gamma: 0.5
+early_stopping_patience: null   # stop after this many epochs without a better val/min_ade; null: off

@@ -13,6 +13,7 @@ trainer runs with ``use_distributed_sampler=false``).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import lightning as L
 import numpy as np
@@ -20,6 +21,9 @@ import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
 
 from cpbp.data.cache import CacheSplit, cache_dir
+
+if TYPE_CHECKING:
+    from cpbp.evaluation.counterfactual import Counterfactuals
 
 
 def _share(indices: np.ndarray, rank: int, world: int) -> np.ndarray:
@@ -55,8 +59,66 @@ class WindowBatches(Dataset[dict[str, torch.Tensor]]):
     def __len__(self) -> int:
         return len(self.indices)
 
+    def share(self, rank: int, world: int) -> None:
+        self.indices = _share(self.indices, rank, world)
+
     def __getitem__(self, positions: list[int]) -> dict[str, torch.Tensor]:
         return self.split.batch(self.indices[np.asarray(positions, dtype=np.int64)])
+
+
+class CounterfactualBatches(Dataset[dict[str, torch.Tensor]]):
+    """Training samples from a synthetic world's counterfactual rollouts: a window with a
+    stored plan the AV did not take as ``plan_target`` and the other agents' futures under
+    that plan as ``agent_future`` (positions; the loss reads nothing else). ``cf`` rows are
+    rows of ``split``."""
+
+    def __init__(self, split: CacheSplit, cf: Counterfactuals) -> None:
+        self.split, self.cf = split, cf
+        taken = cf.chosen | ~cf.plan_valid
+        self.window, self.plan = np.nonzero(~taken)
+
+    def __len__(self) -> int:
+        return len(self.window)
+
+    def share(self, rank: int, world: int) -> None:
+        keep = _share(np.arange(len(self.window)), rank, world)
+        self.window, self.plan = self.window[keep], self.plan[keep]
+
+    def __getitem__(self, positions: list[int]) -> dict[str, torch.Tensor]:
+        w, k = self.window[positions], self.plan[positions]
+        batch = self.split.batch(self.cf.rows[w])
+        batch["plan_target"] = torch.from_numpy(self.cf.plan[w, k])
+        future = batch["agent_future"].clone()
+        future[:, 1:, :, :2] = torch.from_numpy(self.cf.future[w, k, 1:])
+        batch["agent_future"] = future
+        valid = batch["agent_future_valid"].clone()
+        valid[:, 1:] = torch.from_numpy(self.cf.future_valid[w, k, 1:])
+        batch["agent_future_valid"] = valid
+        return batch
+
+
+class MixedBatches(Dataset[dict[str, torch.Tensor]]):
+    """The logged windows followed by counterfactual samples, fetched together."""
+
+    def __init__(self, logged: WindowBatches, extra: CounterfactualBatches) -> None:
+        self.logged, self.extra = logged, extra
+
+    def __len__(self) -> int:
+        return len(self.logged) + len(self.extra)
+
+    def share(self, rank: int, world: int) -> None:
+        self.logged.share(rank, world)
+        self.extra.share(rank, world)
+
+    def __getitem__(self, positions: list[int]) -> dict[str, torch.Tensor]:
+        at = np.asarray(positions, dtype=np.int64)
+        n = len(self.logged)
+        parts = [
+            data[list(rows)]
+            for data, rows in ((self.logged, at[at < n]), (self.extra, at[at >= n] - n))
+            if len(rows)
+        ]
+        return {name: torch.cat([p[name] for p in parts]) for name in parts[0]}
 
 
 class CacheDataModule(L.LightningDataModule):
@@ -68,25 +130,34 @@ class CacheDataModule(L.LightningDataModule):
         num_workers: int = 0,
         val_fraction: float = 0.1,
         seed: int = 0,
+        counterfactuals: str | None = None,
     ) -> None:
+        """``counterfactuals``: a synthetic world's ``counterfactuals.parquet`` whose
+        samples of the training windows join the training set (``data.counterfactual_training``)."""
         super().__init__()
         self.root, self.config_hash = root, config_hash
         self.batch_size, self.num_workers = batch_size, num_workers
         self.val_fraction, self.seed = val_fraction, seed
+        self.counterfactuals = counterfactuals
 
     def setup(self, stage: str | None = None) -> None:
         folder = cache_dir(Path(self.root), self.config_hash)
         train = CacheSplit(folder, "train")
         self.layout = train.layout
         train_rows, val_rows = scenario_split(train, self.val_fraction, self.seed)
-        self.train_set = WindowBatches(train, train_rows)
+        self.train_set: WindowBatches | MixedBatches = WindowBatches(train, train_rows)
         self.val_set = WindowBatches(train, val_rows)
+        if self.counterfactuals is not None:
+            from cpbp.evaluation.counterfactual import load
+
+            cf = load(Path(self.counterfactuals), Path(self.root), train.store).among(train_rows)
+            self.train_set = MixedBatches(self.train_set, CounterfactualBatches(train, cf))
         test = CacheSplit(folder, "test")
         self.test_set = WindowBatches(test, np.arange(len(test)))
         rank, world = self._rank_and_world()
         if world > 1:
             for data in (self.train_set, self.val_set, self.test_set):
-                data.indices = _share(data.indices, rank, world)
+                data.share(rank, world)
 
     def _rank_and_world(self) -> tuple[int, int]:
         trainer = getattr(self, "trainer", None)
@@ -94,7 +165,9 @@ class CacheDataModule(L.LightningDataModule):
             return 0, 1
         return int(trainer.global_rank), int(trainer.world_size)
 
-    def _loader(self, data: WindowBatches, shuffle: bool) -> DataLoader[dict[str, torch.Tensor]]:
+    def _loader(
+        self, data: WindowBatches | MixedBatches, shuffle: bool
+    ) -> DataLoader[dict[str, torch.Tensor]]:
         generator = torch.Generator().manual_seed(self.seed)
         base = (
             RandomSampler(range(len(data)), generator=generator)

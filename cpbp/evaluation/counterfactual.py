@@ -14,8 +14,10 @@ An agent *interacts* in a window when its stored futures end more than
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -40,14 +42,18 @@ class Counterfactuals:
     def __len__(self) -> int:
         return len(self.rows)
 
+    def among(self, rows: np.ndarray) -> Counterfactuals:
+        """The windows whose cache rows are among ``rows``."""
+        keep = np.isin(self.rows, rows)
+        return Counterfactuals(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
+
     def restricted_to(self, rows: np.ndarray) -> Counterfactuals:
         """The windows among cache rows ``rows`` (a data module's split), with ``rows``
         renumbered to positions in ``rows``: what ``WindowBatches`` indexes by."""
+        picked = self.among(rows)
         position = {int(r): i for i, r in enumerate(np.asarray(rows).tolist())}
-        keep = np.array([int(r) in position for r in self.rows.tolist()], bool)
-        picked = [getattr(self, f)[keep] for f in self.__dataclass_fields__]
-        picked[0] = np.array([position[int(r)] for r in self.rows[keep].tolist()], np.int64)
-        return Counterfactuals(*picked)
+        renumbered = np.array([position[int(r)] for r in picked.rows.tolist()], np.int64)
+        return replace(picked, rows=renumbered)
 
     def interacting(self) -> np.ndarray:
         """``(W, S)`` agents whose positions under the stored plans lie more than
@@ -127,4 +133,72 @@ def _empty(t: int, s: int) -> Counterfactuals:
         chosen=np.zeros((0, 0), bool),
         future=np.zeros((0, 0, s, t, 2), np.float32),
         future_valid=np.zeros((0, 0, s, t), bool),
+    )
+
+
+@dataclass(frozen=True)
+class FollowerResponse:
+    """For each follower of the AV at a decision window (an agent behind it in its lane,
+    moving), how far it travels along the AV's heading within the horizon under the
+    slowest and the fastest stored plan: as predicted (the most likely mode) and as the
+    world rolled it out."""
+
+    predicted_slow: np.ndarray
+    predicted_fast: np.ndarray
+    true_slow: np.ndarray
+    true_fast: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.true_slow)
+
+
+def followers(batch: dict[str, Any]) -> np.ndarray:
+    """``(B, N)`` other agents valid now 3-40 m behind the AV within half a lane of its
+    line, heading its way at more than 2 m/s."""
+    now = np.asarray(batch["agent_history"][:, 1:, -1], np.float64)
+    alive = np.asarray(batch["agent_history_valid"][:, 1:, -1], bool)
+    x, y, heading = now[..., 0], now[..., 1], now[..., 2]
+    speed = np.hypot(now[..., 3], now[..., 4])
+    out: np.ndarray = (
+        alive & (x < -3) & (x > -40) & (np.abs(y) < 1.75) & (np.cos(heading) > 0.9) & (speed > 2)
+    )
+    return out
+
+
+def follower_response(
+    predict: Callable[[dict[str, Any], np.ndarray], np.ndarray],
+    windows: Callable[[np.ndarray], dict[str, Any]],
+    cf: Counterfactuals,
+    min_speed_gap: float = 3.0,
+) -> FollowerResponse:
+    """``predict(batch, plan)`` gives ``(B, N, T, 2)`` predicted displacements of the other
+    agents under ``plan`` ``(B, T, 4)``; ``windows(rows)`` the batch of cf's rows. Windows
+    whose slowest and fastest stored plans end less than ``min_speed_gap`` m/s apart are
+    left out."""
+    final_speed = np.where(cf.plan_valid, cf.plan[:, :, -1, 3], np.nan)
+    spread = (
+        np.nan_to_num(np.nanmax(final_speed, 1) - np.nanmin(final_speed, 1))
+        if len(cf)
+        else np.zeros(0)
+    )
+    usable = np.flatnonzero(spread >= min_speed_gap)
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in FollowerResponse.__dataclass_fields__}
+    for start in range(0, len(usable), 32):
+        chunk = usable[start : start + 32]
+        batch = windows(cf.rows[chunk])
+        current_x = np.asarray(batch["agent_history"][:, 1:, -1, 0], np.float64)
+        plans = {
+            "slow": np.nanargmin(final_speed[chunk], axis=1),
+            "fast": np.nanargmax(final_speed[chunk], axis=1),
+        }
+        known = followers(batch)  # a follower counts where both of its futures are known
+        for k in plans.values():
+            known &= cf.future_valid[chunk, k, 1:, -1]
+        for name, k in plans.items():
+            predicted = predict(batch, cf.plan[chunk, k])[..., -1, 0]  # (B, N) along the AV's x
+            truth = cf.future[chunk, k, 1:, -1, 0] - current_x
+            parts[f"predicted_{name}"].append(predicted[known])
+            parts[f"true_{name}"].append(truth[known])
+    return FollowerResponse(
+        **{k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
     )

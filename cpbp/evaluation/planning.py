@@ -16,6 +16,7 @@ predictions (IDM + MOBIL) run once, beside the first prediction model.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import matplotlib
@@ -144,6 +145,8 @@ def planning_report(cfg: DictConfig) -> Path:
         lines += _pictures(out, CacheSplit(folder, "test"), test_rows[: r.pictures], planner)
     report = out / "planning.md"
     report.write_text("\n".join(lines))
+    figures = {f"{kind}/{ranker}": m for (kind, ranker), m in results.items()}
+    (out / "planning.json").write_text(json.dumps(figures, indent=1))
     _bars(
         out / "by_prediction.png",
         "max-ent cost, by prediction model (Fig. 8)",

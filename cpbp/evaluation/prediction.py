@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -85,9 +86,34 @@ def evaluate(
     means = _Mean()
     for batch in loader:
         means.add("logged_all", *min_ade_fde(network(batch), targets(batch)))
+    row: dict[str, Any] = {"checkpoint": str(checkpoint), "fusion": network.fusion.name}
     if cf is not None and len(cf):
         _counterfactual_metrics(network, data, split, cf, means)
-    return {"checkpoint": str(checkpoint), "fusion": network.fusion.name, **means.result()}
+        source = data.test_set if split == "test" else data.val_set
+        response = counterfactual.follower_response(
+            most_likely(network), lambda rows: source[rows.tolist()], cf
+        )
+        if len(response):
+            row["follower_gap_predicted_m"] = float(
+                (response.predicted_fast - response.predicted_slow).mean()
+            )
+            row["follower_gap_true_m"] = float((response.true_fast - response.true_slow).mean())
+            row["followers"] = len(response)
+    return row | means.result()
+
+
+def most_likely(network: CMP) -> Callable[[dict[str, Any], np.ndarray], np.ndarray]:
+    """``predict(batch, plans)``: the network's most likely mode's ``(B, N, T, 2)``
+    displacements under ``plans`` ``(B, T, 4)``."""
+
+    def predict(batch: dict[str, Any], plans: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            out = network(batch, torch.as_tensor(plans, dtype=torch.float32))
+        k = out.logits.argmax(-1)
+        mean: np.ndarray = out.mean[torch.arange(len(k)), k].numpy()
+        return mean
+
+    return predict
 
 
 def _counterfactual_metrics(
@@ -131,7 +157,11 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for fusion, members in by_fusion.items():
         summary: dict[str, Any] = {"fusion": fusion, "runs": len(members)}
-        keys = [k for k in members[0] if k.endswith(("min_ade", "min_fde", "windows"))]
+        keys = [
+            k
+            for k in members[0]
+            if k.endswith(("min_ade", "min_fde", "windows")) or k.startswith("follower")
+        ]
         for key in keys:
             values = np.array([float(m[key]) for m in members if key in m])
             summary[key] = float(values.mean())
@@ -162,6 +192,21 @@ def report(rows: list[dict[str, Any]], out: Path) -> Path:
         lines.append(f"| {r['fusion']} | {r['runs']} | " + " | ".join(cells) + " |")
     counts = ", ".join(f"{f} {a}: {summary[0][f'{f}_{a}_min_ade_windows']}" for f, a in present)
     lines += ["", f"Windows (or window-plans) scored: {counts}."]
+    if "followers" in summary[0]:
+        lines += [
+            "",
+            "The AV's followers (3-40 m behind in its lane) under the fastest vs the slowest "
+            "stored plan of a decision window: how much farther they travel in 5 s.",
+            "",
+            "| fusion | followers | predicted (m) | true (m) |",
+            "|---|---:|---:|---:|",
+        ]
+        for r in summary:
+            lines.append(
+                f"| {r['fusion']} | {r.get('followers', 0):.0f} | "
+                f"{r.get('follower_gap_predicted_m', float('nan')):.2f} | "
+                f"{r.get('follower_gap_true_m', float('nan')):.2f} |"
+            )
     if any(r["runs"] > 1 for r in summary):
         lines.append("Mean over the runs of each fusion ± the 95 % t-interval's half-width.")
     table = out / "prediction.md"

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
-from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint
+from lightning.pytorch.callbacks import EarlyStopping, LearningRateMonitor, ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger, Logger, TensorBoardLogger
 from omegaconf import DictConfig, OmegaConf
 
@@ -21,6 +21,7 @@ from cpbp.data.cache import CacheError, cache_dir
 from cpbp.data.module import CacheDataModule
 from cpbp.parts import make
 from cpbp.training.cmp_module import CMPModule
+from womd_tools.errors import ConfigError
 
 NETWORK_KEYS = (
     "dim",
@@ -84,8 +85,16 @@ def build(cfg: DictConfig, output_dir: Path) -> tuple[L.Trainer, CMPModule, Cach
         lr_gamma=cfg.model.lr_gamma,
     )
     d = cfg.data
+    extra = None
+    if d.get("counterfactual_training"):
+        if d.get("counterfactuals") is None:
+            raise ConfigError(
+                "data.counterfactual_training=true needs data.counterfactuals (a synthetic "
+                "world's counterfactuals.parquet)"
+            )
+        extra = str(d.counterfactuals)
     data = CacheDataModule(
-        d.root, d.config_hash, d.batch_size, d.num_workers, d.val_fraction, cfg.seed
+        d.root, d.config_hash, d.batch_size, d.num_workers, d.val_fraction, cfg.seed, extra
     )
     loggers: list[Logger] = []
     if cfg.logger.csv:
@@ -93,6 +102,9 @@ def build(cfg: DictConfig, output_dir: Path) -> tuple[L.Trainer, CMPModule, Cach
     if cfg.logger.tensorboard:
         loggers.append(TensorBoardLogger(output_dir, name="tensorboard"))
     callbacks: list[Any] = checkpoint_callbacks(output_dir / "checkpoints")
+    patience = cfg.model.get("early_stopping_patience")
+    if patience is not None:
+        callbacks.append(EarlyStopping(monitor="val/min_ade", mode="min", patience=int(patience)))
     if loggers:
         callbacks.append(LearningRateMonitor(logging_interval="epoch"))
     trainer_args: dict[str, Any] = OmegaConf.to_container(cfg.trainer, resolve=True)  # type: ignore[assignment]

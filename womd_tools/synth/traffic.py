@@ -10,7 +10,8 @@ its lanes ahead, the AV included, so followers brake when the AV brakes or cuts 
 on a yielding lane (an on-ramp, a permissive left turn) stops short of the conflict point
 while a priority vehicle, the AV included, would reach it within ``gap_s`` of its own arrival,
 so it goes or waits depending on what the AV does; vehicles stop for red (and for amber when
-they can) and for pedestrians on crosswalks ahead.
+they can) and for pedestrians on crosswalks ahead, who in turn wait for a gap in the
+traffic, the AV included (:mod:`womd_tools.synth.pedestrians`).
 """
 
 from __future__ import annotations
@@ -184,9 +185,12 @@ class Rules:
     crosswalk_radius_m: float = 3.5
     crosswalk_anticipation_s: float = 4.0  # drivers see a pedestrian coming this early
     yield_decel: float = 4.0  # the hardest braking a driver accepts to yield to one
+    pedestrian_gap_s: float = 3.0  # a pedestrian waits while a vehicle is due this soon
+    pedestrian_max_wait_s: float = 6.0  # then goes when every vehicle coming can stop
     politeness: float = 0.3
     change_threshold: float = 0.4  # m/s^2 advantage a lane change must bring
     safe_decel: float = 3.0
+    cut_in_anticipation_s: float = 1.5  # a vehicle cutting in is followed this early (0: once in)
 
 
 def _occupancy(table: RouteTable, state: State) -> tuple[np.ndarray, ...]:
@@ -227,10 +231,12 @@ def _positions_on(table: RouteTable, routes: np.ndarray, occ: tuple[np.ndarray, 
 
 
 def _nearby_in_front(
-    table: RouteTable, drivers: Drivers, state: State, not_self: np.ndarray
+    table: RouteTable, drivers: Drivers, state: State, not_self: np.ndarray, anticipation_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Gap to and speed (along the follower) of the nearest agent within 15 m ahead whose
-    body overlaps the follower's path laterally, ``(M, A)``."""
+    body overlaps the follower's path laterally, or will within ``anticipation_s`` at its
+    present lateral rate (a vehicle cutting in is yielded to before it is in the lane),
+    ``(M, A)``."""
     xy, heading = table.pose(state.route, state.s, state.d)
     rel = xy[:, None, :, :] - xy[:, :, None, :]  # (M, A_i, A_j, 2)
     c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
@@ -238,7 +244,11 @@ def _nearby_in_front(
     lat = -rel[..., 0] * s + rel[..., 1] * c
     half = (drivers.width[:, None] + drivers.width[None, :]) / 2 + 0.5
     gap = lon - (drivers.length[:, None] + drivers.length[None, :]) / 2
-    ahead = state.active[:, None, :] & not_self & (lon > 0) & (gap < 15.0) & (np.abs(lat) < half)
+    # Lateral rates are along each path's normal; neighbours' paths run alongside.
+    lat_rate = state.d_rate[:, None, :] - state.d_rate[:, :, None]
+    coming = np.abs(lat + lat_rate * anticipation_s) < half
+    overlapping = (np.abs(lat) < half) | (coming & (np.abs(lat) < half + LANE_WIDTH))
+    ahead = state.active[:, None, :] & not_self & (lon > 0) & (gap < 15.0) & overlapping
     gap = np.where(ahead, gap, np.inf)
     j = np.argmin(gap, axis=-1)
     along = np.cos(np.take_along_axis(heading, j, -1) - heading)
@@ -280,7 +290,7 @@ def step(
     state: State,
     *,
     signal: np.ndarray,  # (S,) SignalState of each signal lane now
-    blocked_crossings: np.ndarray,  # (E,) a pedestrian is on the crossing now
+    blocked_crossings: np.ndarray,  # (M, E) a pedestrian is on the crossing or about to be
     crossings: tuple[np.ndarray, np.ndarray],  # lane positions (E,), arcs (E,)
     conflicts: tuple[np.ndarray, ...],  # yielding lane, arc, priority lane, arc (C,)
     scripted: tuple[np.ndarray, ...] | None,
@@ -295,7 +305,7 @@ def step(
     stop lines, occupied crosswalks, conflicts where priority traffic is due); then lane
     changes are decided and the motion is integrated."""
     occ = _occupancy(table, state)
-    gap, v_lead = _gap_to_leader(table, drivers, state, occ)
+    gap, v_lead = _gap_to_leader(table, road_rules, drivers, state, occ)
     front = state.s + drivers.length / 2
     for at, when in _rule_obstacles(
         table, road_rules, drivers, state, front, signal, blocked_crossings, crossings, conflicts
@@ -311,7 +321,11 @@ def step(
 
 
 def _gap_to_leader(
-    table: RouteTable, drivers: Drivers, state: State, occ: tuple[np.ndarray, ...]
+    table: RouteTable,
+    road_rules: Rules,
+    drivers: Drivers,
+    state: State,
+    occ: tuple[np.ndarray, ...],
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(M, A)`` gap to and speed of what each agent follows, before the rules."""
     not_self = ~np.eye(state.s.shape[1], dtype=bool)[None]
@@ -320,7 +334,9 @@ def _gap_to_leader(
     v_lead = np.take_along_axis(state.v, j, axis=-1)
     # Whoever is right in front, whatever lane it is on: a vehicle that turned off into a
     # sibling connector, one merging or crossing, one cutting in. Lanes alone miss these.
-    near_gap, near_v = _nearby_in_front(table, drivers, state, not_self)
+    near_gap, near_v = _nearby_in_front(
+        table, drivers, state, not_self, road_rules.cut_in_anticipation_s
+    )
     closer = near_gap < gap
     return np.where(closer, near_gap, gap), np.where(closer, near_v, v_lead)
 
@@ -354,7 +370,7 @@ def _rule_obstacles(
         at = table.offset[state.route][..., lanes_e] + arcs_e - road_rules.crosswalk_radius_m
         # Too close to stop in comfort: go on (the pedestrian is not on the lane yet).
         can_stop = (at - front[..., None]) > state.v[..., None] ** 2 / (2 * road_rules.yield_decel)
-        out.append((at, blocked_crossings & can_stop))
+        out.append((at, blocked_crossings[:, None, :] & can_stop))
     if conflicts[0].size:
         stop_at = _conflict_stops(table, road_rules, drivers, state, front, conflicts)
         if stop_at is not None:

@@ -52,7 +52,9 @@ from womd_tools.behaviour.observation import (
     nearest_agents,
     stop_line,
 )
-from womd_tools.scenario.enums import ObjectType, SignalState
+from womd_tools.scenario.enums import ObjectType
+from womd_tools.synth import pedestrians
+from womd_tools.synth.pedestrians import Crossings, WalkerState
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
 from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State, step, take_drivers
 
@@ -235,58 +237,6 @@ def _place_traffic(
     return [p for p in placed if p not in riders], riders
 
 
-def _pedestrians(
-    rng: np.random.Generator, road: Road, cfg: WorldConfig, total_steps: int, signal_start: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Positions ``(P, T, 2)`` and validity of pedestrians crossing at the crosswalks: they
-    wait at the kerb, cross at walking pace (on their green where signals rule), and stay
-    a few seconds on the far side."""
-    time = np.arange(total_steps) * DT
-    positions, valid = [], []
-    for _, start, end, phase in road.walkways:
-        count = rng.poisson(cfg.pedestrian_rate_per_s * total_steps * DT) + 1
-        states = road.signal_states(time, signal_start)
-        for _ in range(count):
-            t0 = rng.uniform(-5.0, total_steps * DT)
-            if phase is not None:
-                green = np.flatnonzero((states[:, phase] == SignalState.GO) & (time >= t0))
-                if green.size == 0:
-                    continue
-                t0 = time[green[0]] + rng.uniform(0.0, 2.0)
-            a, b = (start, end) if rng.random() < 0.5 else (end, start)
-            speed = rng.uniform(1.1, 1.6)
-            length = float(np.linalg.norm(b - a))
-            u = np.clip((time - t0) * speed / length, 0.0, 1.0)
-            side = rng.normal(0, 0.4, 2)
-            path = a + u[:, None] * (b - a) + side
-            wait = rng.uniform(1.0, 5.0)
-            shown = (time >= t0 - wait) & (time <= t0 + length / speed + rng.uniform(1, 4))
-            if shown.any():
-                positions.append(path)
-                valid.append(shown)
-    if not positions:
-        return np.zeros((0, total_steps, 2)), np.zeros((0, total_steps), bool)
-    return np.stack(positions), np.stack(valid)
-
-
-def _blocked(
-    road: Road, peds: np.ndarray, shown: np.ndarray, radius: float, anticipation_steps: int
-) -> np.ndarray:
-    """``(T, E)``: a pedestrian is, or within ``anticipation_steps`` will be, within
-    ``radius`` of each lane's crosswalk crossing: drivers see people at the kerb coming."""
-    steps = shown.shape[1] if shown.ndim == 2 else 0
-    if not road.crossings or len(peds) == 0:
-        return np.zeros((steps, len(road.crossings)), bool)
-    points = np.stack([c.point for c in road.crossings])  # (E, 2)
-    d = np.linalg.norm(peds[:, :, None, :] - points[None, None], axis=-1)  # (P, T, E)
-    now = np.any((d < radius) & shown[..., None], axis=0).astype(np.int64)
-    # Any occupation within [t, t + anticipation]: a running sum over a forward window.
-    padded = np.vstack([now, np.zeros((anticipation_steps, now.shape[1]), np.int64)])
-    total = np.cumsum(np.vstack([np.zeros((1, now.shape[1]), np.int64), padded]), axis=0)
-    window: np.ndarray = (total[anticipation_steps + 1 :] - total[:steps]) > 0
-    return window
-
-
 def _initial_state(
     rng: np.random.Generator,
     table: RouteTable,
@@ -330,23 +280,30 @@ def _occlusions(rng: np.random.Generator, count: int, cfg: WorldConfig) -> np.nd
     return hidden
 
 
-def _rule_positions(
-    road: Road, table: RouteTable
-) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, ...]]:
-    """Crossings (lane position, arc) and conflicts (yielding lane, arc, priority lane, arc)
-    in the route table's lane positions, as the traffic step takes them."""
+def _conflicts(road: Road, table: RouteTable) -> tuple[np.ndarray, ...]:
+    """Conflicts (yielding lane, arc, priority lane, arc) in the route table's lane
+    positions, as the traffic step takes them."""
     pos = {int(lane_id): i for i, lane_id in enumerate(table.lane_ids)}
-    crossings = (
-        np.array([pos[c.lane] for c in road.crossings], np.int64),
-        np.array([c.s for c in road.crossings]),
-    )
-    conflicts = (
+    return (
         np.array([pos[c.yielding] for c in road.conflicts], np.int64),
         np.array([c.s_yielding for c in road.conflicts]),
         np.array([pos[c.priority] for c in road.conflicts], np.int64),
         np.array([c.s_priority for c in road.conflicts]),
     )
-    return crossings, conflicts
+
+
+@dataclass(frozen=True)
+class Rollouts:
+    """The world under ``M`` AV scripts over ``K`` steps: the vehicles rolled out (the AV
+    first) with ``(M, A, K, 2)`` positions, headings and validity, and every pedestrian's
+    ``(M, P, K, 2)`` positions and whether it is in the scene."""
+
+    agents: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    valid: np.ndarray
+    ped_xy: np.ndarray
+    ped_shown: np.ndarray
 
 
 class _World:
@@ -393,19 +350,14 @@ class _World:
         self.entries = entries
         self.next_spawn = len(starts)
         self.state = _initial_state(rng, table, self.drivers, starts, capacity)
-        self.peds, self.peds_shown = _pedestrians(
-            rng, road, cfg, self.total_steps, self.signal_start
+        self.walkers = pedestrians.draw_walkers(
+            rng, road, cfg.pedestrian_rate_per_s, self.total_steps, DT, self.signal_start
         )
-        self.blocked = _blocked(
-            road,
-            self.peds,
-            self.peds_shown,
-            cfg.rules.crosswalk_radius_m,
-            round(cfg.rules.crosswalk_anticipation_s / DT),
-        )
-        self.crossings, self.conflicts = _rule_positions(road, table)
+        self.walking = pedestrians.initial_state(self.walkers)  # the real world's pedestrians
+        self.crossings = Crossings.of(road, table)
+        self.conflicts = _conflicts(road, table)
         self.decide_phase = rng.integers(0, 10, capacity)
-        self.hidden = _occlusions(rng, capacity + len(self.peds), cfg)
+        self.hidden = _occlusions(rng, capacity + len(self.walkers), cfg)
         self.plan: tuple[np.ndarray, ...] = ()  # the committed (s, d, v, d') of the AV
         self.since = 0  # steps since the plan was drawn
         self.last_decision: dict[str, object] = {}
@@ -447,26 +399,33 @@ class _World:
     def advance(
         self,
         state: State,
+        walking: WalkerState,
         t: int,
         scripted: tuple[np.ndarray, ...] | None,
         agents: np.ndarray | None = None,
-    ) -> State:
-        """One step of ``state`` (of all agents, or of the subset ``agents``)."""
+    ) -> tuple[State, WalkerState]:
+        """One step of ``state`` (of all vehicles, or of the subset ``agents``) and of the
+        pedestrians, who react to those vehicles."""
         drivers = self.drivers if agents is None else take_drivers(self.drivers, agents)
         phase = self.decide_phase if agents is None else self.decide_phase[agents]
-        return step(
+        rules, crossings = self.cfg.rules, self.crossings
+        moved = step(
             self.table,
-            self.cfg.rules,
+            rules,
             drivers,
             state,
             signal=self.signal_per_lane[t],
-            blocked_crossings=self.blocked[t] if self.blocked.size else np.zeros(0, bool),
-            crossings=self.crossings,
+            blocked_crossings=pedestrians.blocked(self.walkers, walking, crossings, rules),
+            crossings=(crossings.lane, crossings.arc),
             conflicts=self.conflicts,
             scripted=scripted,
             decide_changes=(t + phase) % 10 == 0,
             dt=DT,
         )
+        walked = pedestrians.step(
+            self.walkers, walking, state, drivers, self.table, crossings, rules, t * DT, DT
+        )
+        return moved, walked
 
     def pose(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         xy, path_heading = self.table.pose(state.route, state.s, state.d)
@@ -547,10 +506,9 @@ class _World:
         )
         return props, route, lane
 
-    def rollouts(self, script: tuple[np.ndarray, ...], t: int) -> tuple[np.ndarray, ...]:
-        """The traffic under each of ``M`` AV scripts at once (``s, d, v, d'``, each
-        ``(M, K)``): agent indices (the AV first) and their ``(M, A, K, 2)`` positions,
-        headings and validity over the script's ``K`` steps."""
+    def rollouts(self, script: tuple[np.ndarray, ...], t: int) -> Rollouts:
+        """The traffic and the pedestrians under each of ``M`` AV scripts at once (``s, d,
+        v, d'``, each ``(M, K)``) over the script's ``K`` steps."""
         st = self.state
         m, steps = script[0].shape
         # Only the agents that can matter within the horizon are rolled out.
@@ -558,15 +516,25 @@ class _World:
         near = st.active[0] & (np.linalg.norm(xy_now[0] - xy_now[0, 0], axis=-1) < ROLLOUT_RADIUS_M)
         near[0] = True
         agents = np.flatnonzero(near)
-        rollout = st.take(agents).tile(m)
-        xy_t, heading_t, valid_t = [], [], []
+        rollout, walking = st.take(agents).tile(m), self.walking.tile(m)
+        xy_t, heading_t, valid_t, ped_t, shown_t = [], [], [], [], []
         for k in range(steps):
-            rollout = self.advance(rollout, t + k, tuple(part[:, k] for part in script), agents)
+            scripted = tuple(part[:, k] for part in script)
+            rollout, walking = self.advance(rollout, walking, t + k, scripted, agents)
             xy, heading = self.pose(rollout)
             xy_t.append(xy)
             heading_t.append(heading)
             valid_t.append(rollout.active.copy())
-        return agents, np.stack(xy_t, axis=2), np.stack(heading_t, axis=2), np.stack(valid_t, 2)
+            ped_t.append(pedestrians.positions(self.walkers, walking))
+            shown_t.append(pedestrians.shown(self.walkers, walking, (t + k + 1) * DT))
+        return Rollouts(
+            agents,
+            np.stack(xy_t, axis=2),
+            np.stack(heading_t, axis=2),
+            np.stack(valid_t, axis=2),
+            np.stack(ped_t, axis=2),
+            np.stack(shown_t, axis=2),
+        )
 
     @staticmethod
     def script(props: Proposals) -> tuple[np.ndarray, ...]:
@@ -580,8 +548,9 @@ class _World:
         st, cfg = self.state, self.cfg
         n = st.s.shape[1]
         xy_now, _ = self.pose(st)
-        positions = np.vstack([xy_now[0], self.peds[:, t]])
-        seen = np.concatenate([st.active[0], self.peds_shown[:, t]]) & ~self.hidden[:, t]
+        walkers_now = pedestrians.shown(self.walkers, self.walking, t * DT)[0]
+        positions = np.vstack([xy_now[0], pedestrians.positions(self.walkers, self.walking)[0]])
+        seen = np.concatenate([st.active[0], walkers_now]) & ~self.hidden[:, t]
         distance = np.linalg.norm(positions - positions[0], axis=-1)
         seen &= distance <= min(cfg.view_radius_m, cfg.observation.max_distance_m)
         seen[0] = False
@@ -665,8 +634,9 @@ class _World:
         car_velocity = self.state.v[0, cars, None] * np.stack(
             [np.cos(heading_now[0, cars]), np.sin(heading_now[0, cars])], axis=-1
         )
-        ped_velocity = (self.peds[peds, t] - self.peds[peds, max(t - 1, 0)]) / DT
-        start = np.concatenate([xy_now[0, cars], self.peds[peds, t]])
+        ped_velocity = pedestrians.velocity(self.walkers, self.walking)[0, peds]
+        ped_now = pedestrians.positions(self.walkers, self.walking)[0, peds]
+        start = np.concatenate([xy_now[0, cars], ped_now])
         velocity = np.concatenate([car_velocity, ped_velocity])
         horizon_s = traffic.xy.shape[3] * DT
         residual = end - (start + velocity * horizon_s)
@@ -722,24 +692,31 @@ class _World:
     def _observed_traffic(
         self, t: int, route: int, script: tuple[np.ndarray, ...]
     ) -> tuple[Traffic, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """What the features charge under each AV script: the observed agents' reactive
-        rollouts, the observed pedestrians' futures and a red or amber stop line (the
-        traffic's agents in that order); the AV's own ``(M, K, 2)`` positions and headings
-        under the scripts; the observed vehicle slots and pedestrians."""
+        """What the features charge under each AV script: the observed vehicles' and
+        pedestrians' reactive rollouts and a red or amber stop line (the traffic's agents in
+        that order); the AV's own ``(M, K, 2)`` positions and headings under the scripts;
+        the observed vehicle slots and pedestrians."""
         m, steps = script[0].shape
-        agents, xy, heading, valid = self.rollouts(script, t)
+        world = self.rollouts(script, t)
         cars, peds = self.observed(t)
-        rows = np.searchsorted(agents, cars)  # every observed car is within the rollouts
-        size = np.stack([self.drivers.length[cars], self.drivers.width[cars]], axis=-1)
+        rows = np.searchsorted(world.agents, cars)  # every observed car is within the rollouts
+        size = np.concatenate(
+            [
+                np.stack([self.drivers.length[cars], self.drivers.width[cars]], axis=-1),
+                np.full((len(peds), 2), pedestrians.SIZE_M),
+            ]
+        )
         traffic = Traffic(
-            xy=xy[:, None, rows],
-            heading=heading[:, None, rows],
-            valid=valid[:, None, rows],
+            xy=np.concatenate([world.xy[:, rows], world.ped_xy[:, peds]], axis=1)[:, None],
+            heading=np.concatenate(
+                [world.heading[:, rows], np.zeros((m, len(peds), steps))], axis=1
+            )[:, None],
+            valid=np.concatenate([world.valid[:, rows], world.ped_shown[:, peds]], axis=1)[:, None],
             size=np.broadcast_to(size[None], (m, *size.shape)),
             probability=np.ones((m, 1)),
         )
-        traffic = with_obstacles(traffic, *self._known_futures(t, route, peds, steps))
-        return traffic, xy[:, 0], heading[:, 0], cars, peds
+        traffic = with_obstacles(traffic, *self._stop_line_obstacle(t, route, steps))
+        return traffic, world.xy[:, 0], world.heading[:, 0], cars, peds
 
     def plan_still_safe(self, t: int, rest: tuple[np.ndarray, ...]) -> bool:
         """Whether the rest of the committed plan (``s, d, v, d'`` from ``t`` on) is free
@@ -771,26 +748,25 @@ class _World:
         p = np.where(valid & (cost == cost[valid].min()), 1.0, 0.0)
         return int(np.argmax(p)), p
 
-    def _known_futures(
-        self, t: int, route: int, peds: np.ndarray, steps: int
-    ) -> tuple[np.ndarray, ...]:
-        """What the features charge besides the rolled-out traffic, the same under every
-        proposal: the observed pedestrians' futures (they do not react to the AV) and a red
-        or amber stop line held over the horizon. ``(X, T, 2)`` positions, ``(X, T)``
-        headings and validity, ``(X, 2)`` sizes."""
-        future = slice(t + 1, t + 1 + steps)
-        xy = [self.peds[peds, future]]
-        heading = [np.zeros((len(peds), steps))]
-        valid = [self.peds_shown[peds, future]]
-        size = [np.tile([[0.6, 0.6]], (len(peds), 1))]
+    def _stop_line_obstacle(self, t: int, route: int, steps: int) -> tuple[np.ndarray, ...]:
+        """A red or amber stop line on the route now, held over the horizon as a stopped
+        obstacle under every proposal (none when there is none): ``(X, T, 2)`` positions,
+        ``(X, T)`` headings and validity, ``(X, 2)`` sizes."""
         line = self.stop_line(t, route)
-        if line is not None:
-            centre, line_heading = line
-            xy.append(np.tile(centre, (1, steps, 1)))
-            heading.append(np.full((1, steps), line_heading))
-            valid.append(np.ones((1, steps), bool))
-            size.append(np.array([STOP_LINE_SIZE_M]))
-        return tuple(np.concatenate(part) for part in (xy, heading, valid, size))
+        if line is None:
+            return (
+                np.zeros((0, steps, 2)),
+                np.zeros((0, steps)),
+                np.zeros((0, steps), bool),
+                np.zeros((0, 2)),
+            )
+        centre, line_heading = line
+        return (
+            np.tile(centre, (1, steps, 1)),
+            np.full((1, steps), line_heading),
+            np.ones((1, steps), bool),
+            np.array([STOP_LINE_SIZE_M]),
+        )
 
 
 def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldConfig) -> Recording:
@@ -801,6 +777,8 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
     x = np.zeros((n, n_steps))
     y, heading, vx, vy = (np.zeros((n, n_steps)) for _ in range(4))
     valid = np.zeros((n, n_steps), bool)
+    peds = np.zeros((len(world.walkers), n_steps, 2))
+    shown = np.zeros((len(world.walkers), n_steps), bool)
     decisions = []
     counterfactuals: list[tuple[int, dict[str, np.ndarray]]] = []
     for t in range(n_steps):
@@ -809,19 +787,19 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         speed = world.state.v[0]
         vx[:, t], vy[:, t] = speed * np.cos(h[0]), speed * np.sin(h[0])
         valid[:, t] = world.state.active[0]
+        peds[:, t] = pedestrians.positions(world.walkers, world.walking)[0]
+        shown[:, t] = pedestrians.shown(world.walkers, world.walking, t * DT)[0]
         if t == n_steps - 1:
             break
         if world.drive(t):
             decisions.append(world.last_decision)
             if t >= cfg.first_decision_step:  # a window's current step
                 counterfactuals.append((t, world.last_counterfactual))
-        world.state = world.advance(world.state, t, world.av_target())
+        world.state, world.walking = world.advance(world.state, world.walking, t, world.av_target())
         world.spawn(t)
 
     # Pedestrians join the tracks after the vehicles.
-    peds = world.peds[:, :n_steps]
-    shown = world.peds_shown[:, :n_steps]
-    ped_v = np.gradient(peds, DT, axis=1) if peds.shape[1] > 1 else np.zeros_like(peds)
+    ped_v = np.asarray(np.gradient(peds, DT, axis=1)) if n_steps > 1 else np.zeros_like(peds)
     ped_heading = np.arctan2(ped_v[..., 1], ped_v[..., 0])
     x = np.vstack([x, peds[..., 0]])
     y = np.vstack([y, peds[..., 1]])
@@ -918,11 +896,12 @@ def reaction_to_av(
     world = _World(np.random.default_rng([seed, index]), layout, cfg)
     for t in range(at_step):
         world.drive(t)
-        world.state = world.advance(world.state, t, world.av_target())
+        world.state, world.walking = world.advance(world.state, world.walking, t, world.av_target())
     props, _, _ = world.proposals()
     keep = np.flatnonzero(props.lateral == Lateral.KEEP)
     fastest, stopping = keep[np.argmax(props.target_speed[0, keep])], keep[0]
-    _, xy, _, valid = world.rollouts(world.script(props), at_step)
+    rolled = world.rollouts(world.script(props), at_step)
+    xy, valid = rolled.xy, rolled.valid
     both = valid[fastest, 1:, -1] & valid[stopping, 1:, -1]
     moved: np.ndarray = np.linalg.norm(xy[fastest, 1:, -1] - xy[stopping, 1:, -1], axis=-1)
     reacted: np.ndarray = moved[both]

@@ -1,0 +1,240 @@
+"""Pedestrians who cross by the traffic: they wait at the kerb for a gap and go when the
+vehicles coming (the AV included) leave one, and vehicles yield to those on the crossing.
+
+Each pedestrian wants to start crossing at a drawn time (on its green where signals rule),
+shows up at the kerb a few seconds before it, and from then on starts as soon as no vehicle
+would reach the crosswalk within ``Rules.pedestrian_gap_s`` (one already on it counts too).
+After waiting ``Rules.pedestrian_max_wait_s`` it steps out whenever every vehicle coming can
+still stop at ``Rules.yield_decel``. Once started it walks across at its own pace and stays a
+few seconds on the far side. So a pedestrian crosses now or later depending on how the AV
+approaches: braking early opens the gap, keeping speed closes it.
+
+Vehicles stop for a crossing that a pedestrian who has started is on or will reach within
+``Rules.crosswalk_anticipation_s``; not for one still waiting (who waits for them).
+The state carries a leading batch axis ``M`` like the traffic's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from womd_tools.scenario.enums import SignalState
+from womd_tools.synth.roads import Road
+from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State
+
+SIZE_M = 0.6  # length and width of a pedestrian's box
+
+
+@dataclass(frozen=True)
+class Walkers:
+    """Per pedestrian constants ``(P,)``."""
+
+    start: np.ndarray  # (P, 2) the kerb it starts from (its own offset from the line included)
+    end: np.ndarray  # (P, 2)
+    speed: np.ndarray
+    wants_at: np.ndarray  # time it would start crossing with no traffic
+    arrives_at: np.ndarray  # time it shows up at the kerb
+    linger_s: np.ndarray  # it stays this long on the far side
+    walkway: np.ndarray  # index into the road's walkways
+
+    def __len__(self) -> int:
+        return len(self.speed)
+
+    @property
+    def length(self) -> np.ndarray:
+        out: np.ndarray = np.linalg.norm(self.end - self.start, axis=-1)
+        return out
+
+    @property
+    def direction(self) -> np.ndarray:
+        out: np.ndarray = (self.end - self.start) / np.maximum(self.length, 1e-6)[:, None]
+        return out
+
+
+@dataclass(frozen=True)
+class WalkerState:
+    """``(M, P)``: progress along the crossing (0 to 1), when it started and finished."""
+
+    progress: np.ndarray
+    started_at: np.ndarray  # inf until started
+    finished_at: np.ndarray  # inf until across
+
+    def tile(self, m: int) -> WalkerState:
+        return WalkerState(
+            *(np.repeat(getattr(self, f), m, axis=0) for f in self.__dataclass_fields__)
+        )
+
+    def take(self, walkers: np.ndarray) -> WalkerState:
+        return WalkerState(*(getattr(self, f)[:, walkers] for f in self.__dataclass_fields__))
+
+
+def draw_walkers(
+    rng: np.random.Generator,
+    road: Road,
+    rate_per_s: float,
+    total_steps: int,
+    dt: float,
+    signal_start: float,
+) -> Walkers:
+    """Pedestrians at every walkway: a Poisson count over the scenario, each wanting to start
+    at a uniform time (the first moment of its green plus up to 2 s where signals rule)."""
+    time = np.arange(total_steps) * dt
+    rows: list[tuple[np.ndarray, np.ndarray, float, float, float, float, int]] = []
+    for w, (_, start, end, phase) in enumerate(road.walkways):
+        count = rng.poisson(rate_per_s * total_steps * dt) + 1
+        states = road.signal_states(time, signal_start)
+        for _ in range(count):
+            t0 = rng.uniform(-5.0, total_steps * dt)
+            if phase is not None:
+                green = np.flatnonzero((states[:, phase] == SignalState.GO) & (time >= t0))
+                if green.size == 0:
+                    continue
+                t0 = time[green[0]] + rng.uniform(0.0, 2.0)
+            a, b = (start, end) if rng.random() < 0.5 else (end, start)
+            speed = rng.uniform(1.1, 1.6)
+            side = rng.normal(0, 0.4, 2)
+            wait = rng.uniform(1.0, 5.0)
+            linger = rng.uniform(1.0, 4.0)
+            if t0 - wait <= time[-1]:
+                rows.append((a + side, b + side, speed, t0, t0 - wait, linger, w))
+    if not rows:
+        empty = np.zeros(0)
+        return Walkers(
+            np.zeros((0, 2)), np.zeros((0, 2)), empty, empty, empty, empty, np.zeros(0, np.int64)
+        )
+    start, end, speed, wants, arrives, linger, walkway = zip(*rows, strict=True)
+    return Walkers(
+        start=np.array(start),
+        end=np.array(end),
+        speed=np.array(speed),
+        wants_at=np.array(wants),
+        arrives_at=np.array(arrives),
+        linger_s=np.array(linger),
+        walkway=np.array(walkway, np.int64),
+    )
+
+
+def initial_state(walkers: Walkers) -> WalkerState:
+    n = len(walkers)
+    return WalkerState(np.zeros((1, n)), np.full((1, n), np.inf), np.full((1, n), np.inf))
+
+
+def positions(walkers: Walkers, state: WalkerState) -> np.ndarray:
+    """``(M, P, 2)``."""
+    out: np.ndarray = walkers.start + state.progress[..., None] * (walkers.end - walkers.start)
+    return out
+
+
+def shown(walkers: Walkers, state: WalkerState, time_s: float) -> np.ndarray:
+    """``(M, P)`` whether each pedestrian is in the scene at ``time_s``."""
+    out: np.ndarray = (time_s >= walkers.arrives_at) & (
+        time_s <= state.finished_at + walkers.linger_s
+    )
+    return out
+
+
+def velocity(walkers: Walkers, state: WalkerState) -> np.ndarray:
+    """``(M, P, 2)``: walking speed along the crossing while on it, else zero."""
+    walking = np.isfinite(state.started_at) & ~np.isfinite(state.finished_at)
+    out: np.ndarray = (walking * walkers.speed)[..., None] * walkers.direction
+    return out
+
+
+@dataclass(frozen=True)
+class Crossings:
+    """Where lanes cross walkways, in the route table's lane positions ``(E,)``."""
+
+    lane: np.ndarray
+    arc: np.ndarray  # along the lane
+    walkway: np.ndarray  # index into the road's walkways
+    point: np.ndarray  # (E, 2)
+
+    @classmethod
+    def of(cls, road: Road, table: RouteTable) -> Crossings:
+        pos = {int(lane_id): i for i, lane_id in enumerate(table.lane_ids)}
+        walkway = {crosswalk: w for w, (crosswalk, *_) in enumerate(road.walkways)}
+        c = road.crossings
+        return cls(
+            lane=np.array([pos[x.lane] for x in c], np.int64),
+            arc=np.array([x.s for x in c]),
+            walkway=np.array([walkway[x.crosswalk] for x in c], np.int64),
+            point=np.stack([x.point for x in c]) if c else np.zeros((0, 2)),
+        )
+
+
+def blocked(walkers: Walkers, state: WalkerState, crossings: Crossings, rules: Rules) -> np.ndarray:
+    """``(M, E)``: a pedestrian who has started is within ``crosswalk_radius_m`` of the
+    crossing now or will be within ``crosswalk_anticipation_s``."""
+    m = state.progress.shape[0]
+    if not len(walkers) or not len(crossings.lane):
+        return np.zeros((m, len(crossings.lane)), bool)
+    walking = np.isfinite(state.started_at) & ~np.isfinite(state.finished_at)  # (M, P)
+    ahead = np.minimum(
+        state.progress
+        + walkers.speed * rules.crosswalk_anticipation_s / np.maximum(walkers.length, 1e-6),
+        1.0,
+    )
+    a = positions(walkers, state)  # (M, P, 2) now
+    b = positions(walkers, replace(state, progress=ahead))  # where it will be
+    # Distance from each crossing point to the segment the pedestrian walks next.
+    seg = b - a
+    rel = crossings.point[None, None] - a[:, :, None]  # (M, P, E, 2)
+    along = np.clip(
+        (rel * seg[:, :, None]).sum(-1) / np.maximum((seg**2).sum(-1), 1e-9)[..., None], 0.0, 1.0
+    )
+    nearest = a[:, :, None] + along[..., None] * seg[:, :, None]
+    close = (
+        np.linalg.norm(nearest - crossings.point[None, None], axis=-1) < rules.crosswalk_radius_m
+    )
+    same_walkway = walkers.walkway[:, None] == crossings.walkway[None, :]  # (P, E)
+    out: np.ndarray = (close & same_walkway[None] & walking[..., None]).any(axis=1)
+    return out
+
+
+def step(
+    walkers: Walkers,
+    state: WalkerState,
+    traffic: State,
+    drivers: Drivers,
+    table: RouteTable,
+    crossings: Crossings,
+    rules: Rules,
+    time_s: float,
+    dt: float,
+) -> WalkerState:
+    """One step: who starts (the module docstring's gap rule) and how far everyone walks."""
+    if not len(walkers):
+        return state
+    m = state.progress.shape[0]
+    threat = np.zeros((m, len(walkers)), bool)
+    if len(crossings.lane):
+        front = traffic.s + drivers.length / 2
+        at = table.offset[traffic.route][..., crossings.lane] + crossings.arc  # (M, A, E)
+        distance = at - front[..., None]
+        speed = np.maximum(traffic.v, 0.1)[..., None]
+        on_it = (distance < 0) & (distance > -(drivers.length[:, None] + 1.0))
+        coming = (distance >= 0) & (distance < 60.0) & (distance / speed < rules.pedestrian_gap_s)
+        cannot_stop = distance < traffic.v[..., None] ** 2 / (2 * rules.yield_decel) + 2.0
+        waited = (
+            time_s - np.maximum(walkers.wants_at, walkers.arrives_at) > rules.pedestrian_max_wait_s
+        )
+        active = traffic.active[..., None]
+        by_crossing = (active & (on_it | coming)).any(axis=1)  # (M, E) a gap is missing
+        hard = (active & (on_it | (coming & cannot_stop))).any(axis=1)  # even a bold walker waits
+        member = walkers.walkway[:, None] == crossings.walkway[None, :]  # (P, E)
+        threat_gap = (by_crossing[:, None, :] & member[None]).any(-1)
+        threat_hard = (hard[:, None, :] & member[None]).any(-1)
+        threat = np.where(waited[None], threat_hard, threat_gap)
+    ready = (time_s >= walkers.wants_at) & (time_s >= walkers.arrives_at)
+    starts = ~np.isfinite(state.started_at) & ready[None] & ~threat
+    started_at = np.where(starts, time_s, state.started_at)
+    walking = np.isfinite(started_at) & ~np.isfinite(state.finished_at)
+    progress = np.where(
+        walking,
+        np.minimum(state.progress + walkers.speed * dt / np.maximum(walkers.length, 1e-6), 1.0),
+        state.progress,
+    )
+    finished_at = np.where(walking & (progress >= 1.0), time_s + dt, state.finished_at)
+    return WalkerState(progress, started_at, finished_at)
