@@ -1,0 +1,99 @@
+"""Counterfactual ground truth joined to the cache: the chosen plan's rollout is the logged
+future, the other plans differ, and training samples carry them."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from cpbp.data.cache import CacheSplit as TorchSplit
+from cpbp.data.module import CacheDataModule, CounterfactualBatches
+from cpbp.evaluation import counterfactual
+from womd_tools.cache.store import CacheSplit, cache_dir
+
+
+def _load(synth_cache, split: str):
+    store = CacheSplit(cache_dir(synth_cache), split)
+    cf = counterfactual.load(synth_cache / "world" / "counterfactuals.parquet", synth_cache, store)
+    return store, cf
+
+
+def test_the_chosen_plan_rolls_out_to_the_logged_future(synth_cache):
+    store, cf = _load(synth_cache, "train")
+    assert len(cf) >= 3
+    assert cf.chosen[:, 0].all()
+    assert cf.plan_valid.sum(1).min() >= 2
+    rows = store.rows(cf.rows)
+    # The AV's logged first second is its chosen plan's (the next safety check may redraw).
+    plan_error = np.linalg.norm(cf.plan[:, 0, :10, :2] - rows["plan_target"][:, :10, :2], axis=-1)
+    assert plan_error.max() < 0.05
+    # The other agents' logged futures are their rollouts under the chosen plan.
+    both = cf.future_valid[:, 0, 1:, :10] & rows["agent_future_valid"][:, 1:, :10]
+    assert both.sum() > 100
+    error = np.linalg.norm(cf.future[:, 0, 1:, :10] - rows["agent_future"][:, 1:, :10, :2], axis=-1)
+    assert np.percentile(error[both], 99) < 0.05
+    # Under a plan with another final speed, the AV's plan differs, and some agents' futures.
+    speed = cf.plan[:, :, -1, 3]
+    differs = np.abs(speed[:, 1:] - speed[:, :1]) > 2.0
+    assert differs.any()
+    assert cf.interacting().any()
+
+
+def test_counterfactual_samples_replace_plan_and_futures(synth_cache):
+    store, cf = _load(synth_cache, "train")
+    samples = CounterfactualBatches(TorchSplit(cache_dir(synth_cache), "train"), cf)
+    assert len(samples) == int((~cf.chosen & cf.plan_valid).sum())
+    batch = samples[[0, 1]]
+    w, k = samples.window[[0, 1]], samples.plan[[0, 1]]
+    torch.testing.assert_close(batch["plan_target"], torch.from_numpy(cf.plan[w, k]))
+    torch.testing.assert_close(
+        batch["agent_future"][:, 1:, :, :2], torch.from_numpy(cf.future[w, k, 1:])
+    )
+    assert torch.equal(
+        batch["agent_future_valid"][:, 1:], torch.from_numpy(cf.future_valid[w, k, 1:])
+    )
+    # The history is the window's own.
+    torch.testing.assert_close(
+        batch["agent_history"], torch.from_numpy(store.rows(cf.rows[w])["agent_history"])
+    )
+    data = CacheDataModule(str(synth_cache), batch_size=4)
+    data.setup()
+    mixed = CacheDataModule(
+        str(synth_cache),
+        batch_size=4,
+        counterfactuals=str(synth_cache / "world" / "counterfactuals.parquet"),
+    )
+    mixed.setup()
+    assert len(mixed.train_set) > len(data.train_set)
+    loader_batch = next(iter(mixed.train_dataloader()))
+    assert loader_batch["plan_target"].shape[0] == 4
+
+
+def test_follower_response_measures_what_a_predictor_does_with_the_plan(synth_cache):
+    """The metric itself: predictions that are the world's own rollouts respond exactly as
+    the world does; predictions that ignore the plan do not respond at all."""
+    store, cf = _load(synth_cache, "train")
+
+    def windows(rows):
+        return {k: torch.from_numpy(v) for k, v in store.rows(rows).items()}
+
+    stored = {
+        cf.plan[w, k].tobytes(): (w, k) for w, k in zip(*np.nonzero(cf.plan_valid), strict=True)
+    }
+
+    def rollouts(batch, plans):
+        """The stored future under the very plan asked for, as a displacement."""
+        current = batch["agent_history"][:, 1:, -1, None, :2].numpy()
+        found = [stored[plan.tobytes()] for plan in plans]
+        return np.stack([cf.future[w, k, 1:] for w, k in found]) - current
+
+    def constant(batch, plans):
+        return np.zeros((*batch["agent_history"].shape[:2], plans.shape[1], 2))[:, 1:]
+
+    exact = counterfactual.follower_response(rollouts, windows, cf)
+    assert len(exact) > 0
+    np.testing.assert_allclose(exact.predicted_fast, exact.true_fast, atol=1e-4)
+    np.testing.assert_allclose(exact.predicted_slow, exact.true_slow, atol=1e-4)
+    assert (exact.true_fast - exact.true_slow).mean() > 1.0  # followers do react
+    blind = counterfactual.follower_response(constant, windows, cf)
+    np.testing.assert_array_equal(blind.predicted_fast, blind.predicted_slow)
