@@ -215,6 +215,10 @@ def _world_section(inputs: tuple[str, ...]) -> str:
                 f"{settings['safety_check_s']:g} s it redraws if its plan would collide. "
                 "`av_decisions.parquet` beside `world.json` lists every decision.",
                 f"- **What it observes**: {world['observation']}.",
+                f"- **Counterfactuals**: at each decision window the observed agents' futures "
+                f"under the chosen and {settings.get('counterfactuals', 0)} other proposals "
+                "(`counterfactuals.parquet`); `womd-prep interaction` says how much the "
+                "agents react to the AV's plan.",
                 "",
             ]
         )
