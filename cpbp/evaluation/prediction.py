@@ -190,7 +190,7 @@ def report(rows: list[dict[str, Any]], out: Path) -> Path:
                 ci = f" ± {r[key + '_ci']:.3f}" if r["runs"] > 1 else ""
                 cells.append(f"{r[key]:.3f}{ci}")
         lines.append(f"| {r['fusion']} | {r['runs']} | " + " | ".join(cells) + " |")
-    counts = ", ".join(f"{f} {a}: {summary[0][f'{f}_{a}_min_ade_windows']}" for f, a in present)
+    counts = ", ".join(f"{f} {a}: {summary[0][f'{f}_{a}_min_ade_windows']:.0f}" for f, a in present)
     lines += ["", f"Windows (or window-plans) scored: {counts}."]
     if "followers" in summary[0]:
         lines += [
