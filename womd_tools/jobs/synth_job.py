@@ -271,8 +271,8 @@ def run_synth(settings: SynthSettings) -> Path:
         "observation": (
             "at each decision the AV sees what the cache's window at that step holds: the "
             "observation.num_agents nearest agents valid now within "
-            "observation.max_distance_m (reactive rollouts of them under each proposal; "
-            "pedestrians by their own futures), the signals now held over the horizon, and a "
+            "observation.max_distance_m (reactive rollouts of them, pedestrians too, under "
+            "each proposal), the signals now held over the horizon, and a "
             "red or amber stop line on its route as a stopped obstacle. An agent that starts "
             "behind it is a follower (no safety, headway or lateral-distance cost), nor is a "
             "collision from behind in its lane charged"
