@@ -66,9 +66,6 @@ class WalkerState:
             *(np.repeat(getattr(self, f), m, axis=0) for f in self.__dataclass_fields__)
         )
 
-    def take(self, walkers: np.ndarray) -> WalkerState:
-        return WalkerState(*(getattr(self, f)[:, walkers] for f in self.__dataclass_fields__))
-
 
 def draw_walkers(
     rng: np.random.Generator,
