@@ -13,7 +13,6 @@ trainer runs with ``use_distributed_sampler=false``).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import lightning as L
 import numpy as np
@@ -21,9 +20,7 @@ import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
 
 from cpbp.data.cache import CacheSplit, cache_dir
-
-if TYPE_CHECKING:
-    from cpbp.evaluation.counterfactual import Counterfactuals
+from cpbp.data.counterfactual import Counterfactuals, load
 
 
 def _share(indices: np.ndarray, rank: int, world: int) -> np.ndarray:
@@ -148,8 +145,6 @@ class CacheDataModule(L.LightningDataModule):
         self.train_set: WindowBatches | MixedBatches = WindowBatches(train, train_rows)
         self.val_set = WindowBatches(train, val_rows)
         if self.counterfactuals is not None:
-            from cpbp.evaluation.counterfactual import load
-
             cf = load(Path(self.counterfactuals), Path(self.root), train.store).among(train_rows)
             self.train_set = MixedBatches(self.train_set, CounterfactualBatches(train, cf))
         test = CacheSplit(folder, "test")

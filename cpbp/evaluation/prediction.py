@@ -7,7 +7,7 @@ the valid agents of every window of the split, averaged over windows, with the p
 actually drove (as the paper evaluates conditional prediction). Where the data has
 counterfactual ground truth (``data.counterfactuals``: a synthetic world's), also under the
 stored plans the AV did *not* take at its decision windows (what planning consumes), and both
-for the interacting agents alone (:mod:`cpbp.evaluation.counterfactual`). Checkpoints of the
+for the interacting agents alone (:mod:`cpbp.data.counterfactual`). Checkpoints of the
 same fusion (seeds) are summarised as mean and 95 % t-interval. Writes ``<out>/prediction.md``
 (the table), ``<out>/prediction.json`` (every checkpoint's figures) and
 ``<out>/prediction.png`` (bars, like the paper's Fig. 4).
@@ -27,8 +27,9 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
+from cpbp.data import counterfactual
 from cpbp.data.module import CacheDataModule
-from cpbp.evaluation import counterfactual
+from cpbp.evaluation.counterfactual import follower_response
 from cpbp.models.checkpoint import load_network
 from cpbp.models.cmp import CMP
 from cpbp.models.objectives import Targets, min_ade_fde, targets
@@ -90,9 +91,7 @@ def evaluate(
     if cf is not None and len(cf):
         _counterfactual_metrics(network, data, split, cf, means)
         source = data.test_set if split == "test" else data.val_set
-        response = counterfactual.follower_response(
-            most_likely(network), lambda rows: source[rows.tolist()], cf
-        )
+        response = follower_response(most_likely(network), lambda rows: source[rows.tolist()], cf)
         if len(response):
             row["follower_gap_predicted_m"] = float(
                 (response.predicted_fast - response.predicted_slow).mean()

@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from cpbp.data import counterfactual
 from cpbp.data.cache import CacheSplit as TorchSplit
 from cpbp.data.module import CacheDataModule, CounterfactualBatches
-from cpbp.evaluation import counterfactual
+from cpbp.evaluation.counterfactual import follower_response
 from womd_tools.cache.store import CacheSplit, cache_dir
 
 
@@ -90,10 +91,10 @@ def test_follower_response_measures_what_a_predictor_does_with_the_plan(synth_ca
     def constant(batch, plans):
         return np.zeros((*batch["agent_history"].shape[:2], plans.shape[1], 2))[:, 1:]
 
-    exact = counterfactual.follower_response(rollouts, windows, cf)
+    exact = follower_response(rollouts, windows, cf)
     assert len(exact) > 0
     np.testing.assert_allclose(exact.predicted_fast, exact.true_fast, atol=1e-4)
     np.testing.assert_allclose(exact.predicted_slow, exact.true_slow, atol=1e-4)
     assert (exact.true_fast - exact.true_slow).mean() > 1.0  # followers do react
-    blind = counterfactual.follower_response(constant, windows, cf)
+    blind = follower_response(constant, windows, cf)
     np.testing.assert_array_equal(blind.predicted_fast, blind.predicted_slow)
