@@ -13,19 +13,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from cpbp.evaluation.prediction import T_975
+from cpbp.evaluation.prediction import mean_interval
 
 PLANNING_METRICS = ("top3_min_fde", "top3_accuracy")
-
-
-def mean_interval(values: list[float]) -> tuple[float, float]:
-    """Mean and the 95 % t-interval's half-width (0 for one value)."""
-    a = np.asarray(values, dtype=float)
-    if len(a) < 2:
-        return float(a.mean()), 0.0
-    return float(a.mean()), float(T_975.get(len(a) - 1, 1.96) * a.std(ddof=1) / np.sqrt(len(a)))
 
 
 def _by_fusion(rows: list[dict[str, Any]], key: str) -> dict[str, list[float]]:

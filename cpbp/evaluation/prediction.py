@@ -28,7 +28,7 @@ import torch
 from omegaconf import DictConfig
 
 from cpbp.data import counterfactual
-from cpbp.data.module import CacheDataModule
+from cpbp.data.module import CacheDataModule, WindowBatches
 from cpbp.evaluation.counterfactual import follower_response
 from cpbp.models.checkpoint import load_network
 from cpbp.models.cmp import CMP
@@ -66,6 +66,19 @@ class _Mean:
         }
 
 
+def mean_interval(values: list[float] | np.ndarray) -> tuple[float, float]:
+    """Mean and the 95 % t-interval's half-width (0 for one value)."""
+    a = np.asarray(values, dtype=float)
+    if len(a) < 2:
+        return float(a.mean()), 0.0
+    return float(a.mean()), float(T_975.get(len(a) - 1, 1.96) * a.std(ddof=1) / np.sqrt(len(a)))
+
+
+def _windows(data: CacheDataModule, split: str) -> WindowBatches:
+    """The data module's windows of ``split`` (``test`` or ``val``)."""
+    return data.test_set if split == "test" else data.val_set
+
+
 def _masked(target: Targets, agents: torch.Tensor) -> Targets:
     """``target`` restricted to ``agents`` ``(B, N)``."""
     return Targets(target.displacement, target.valid & agents[..., None])
@@ -90,7 +103,7 @@ def evaluate(
     row: dict[str, Any] = {"checkpoint": str(checkpoint), "fusion": network.fusion.name}
     if cf is not None and len(cf):
         _counterfactual_metrics(network, data, split, cf, means)
-        source = data.test_set if split == "test" else data.val_set
+        source = _windows(data, split)
         response = follower_response(most_likely(network), lambda rows: source[rows.tolist()], cf)
         if len(response):
             row["follower_gap_predicted_m"] = float(
@@ -122,7 +135,7 @@ def _counterfactual_metrics(
     cf: counterfactual.Counterfactuals,
     means: _Mean,
 ) -> None:
-    source = data.test_set if split == "test" else data.val_set
+    source = _windows(data, split)
     interacting = torch.from_numpy(cf.interacting()[:, 1:])
     size = data.batch_size
     for start in range(0, len(cf), size):
@@ -162,12 +175,9 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             if k.endswith(("min_ade", "min_fde", "windows")) or k.startswith("follower")
         ]
         for key in keys:
-            values = np.array([float(m[key]) for m in members if key in m])
-            summary[key] = float(values.mean())
-            n = len(values)
-            t = T_975.get(n - 1, 1.96)
-            half = t * values.std(ddof=1) / np.sqrt(n) if n > 1 else 0.0
-            summary[f"{key}_ci"] = float(half)
+            summary[key], summary[f"{key}_ci"] = mean_interval(
+                [float(m[key]) for m in members if key in m]
+            )
         out.append(summary)
     return out
 
@@ -238,13 +248,13 @@ def _chart(summary: list[dict[str, Any]], present: list[tuple[str, str]], path: 
 
 
 def prediction_report(cfg: DictConfig) -> Path:
-    folder = ensure_cache(cfg.data)
+    ensure_cache(cfg.data)
     r = cfg.report
     data = CacheDataModule(
         cfg.data.root, cfg.data.config_hash, r.batch_size, 0, cfg.data.val_fraction, cfg.seed
     )
     data.setup()
-    cf = _counterfactuals(cfg.data, data, folder, r.split)
+    cf = _counterfactuals(cfg.data, data, r.split)
     rows = [evaluate(Path(c), data, r.split, cf) for c in r.checkpoints]
     out = Path(cfg.out)
     table = report(rows, out)
@@ -254,13 +264,13 @@ def prediction_report(cfg: DictConfig) -> Path:
 
 
 def _counterfactuals(
-    data_cfg: DictConfig, data: CacheDataModule, folder: Path, split: str
+    data_cfg: DictConfig, data: CacheDataModule, split: str
 ) -> counterfactual.Counterfactuals | None:
     """The split's counterfactuals (rows of its cache split), or None when the data has
     none (``data.counterfactuals: null``, e.g. real WOMD)."""
     path = data_cfg.get("counterfactuals")
     if path is None:
         return None
-    source = data.test_set if split == "test" else data.val_set
+    source = _windows(data, split)
     cf = counterfactual.load(Path(path), Path(data_cfg.root), source.split.store)
     return cf.restricted_to(source.indices)
