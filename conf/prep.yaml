@@ -9,6 +9,7 @@ input: ???            # a file, directory, glob or list of them; local paths or 
 out: ???              # output root; tables go under <out>/<table>/split=<split>/
 layout: auto          # auto | scenario | tf_example
 force: false          # redo every shard even if the manifest says it is done
+verify: false         # a rerun also checks done shards' output checksums (sizes: always)
 max_error_share: 0.05 # exit non-zero when more than this share of records is bad
 max_record_bytes: 67108864
 progress: true

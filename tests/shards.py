@@ -51,3 +51,10 @@ def cache_arrays(out: Path) -> dict[str, tuple[tuple[int, ...], str, bytes]]:
         array = np.load(path, allow_pickle=False)
         arrays[path.relative_to(out).as_posix()] = (array.shape, array.dtype.str, array.tobytes())
     return arrays
+
+
+def temporaries(out: Path) -> list[Path]:
+    """This project's temporaries anywhere under ``out`` (womd_tools.io.atomic names)."""
+    from womd_tools.io.atomic import is_temporary
+
+    return [p for p in out.rglob(".*") if is_temporary(p.name)]

@@ -53,6 +53,10 @@ class TruncatedRecordError(FramingError):
     """The file ends inside a record header, payload or footer."""
 
 
+class CompressionError(FramingError):
+    """A GZIP file's stream is corrupt or ends early: nothing after this record can be read."""
+
+
 class RecordTooLargeError(FramingError):
     """A length field is larger than the configured bound (often a corrupted length)."""
 

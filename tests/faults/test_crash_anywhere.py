@@ -11,7 +11,7 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
-from tests.shards import cache_arrays, table_hashes, write_shards
+from tests.shards import cache_arrays, table_hashes, temporaries, write_shards
 from womd_tools.cli.main import main
 
 STAGES = "+stages=[windows,maps,cache]"
@@ -101,4 +101,4 @@ def test_killed_then_rerun_equals_uninterrupted(shards, reference, tmp_path, poi
     resumed = _job(shards, tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert _contents(tmp_path) == reference
-    assert not list(tmp_path.rglob(".tmp-*"))
+    assert not temporaries(tmp_path), "a temporary was left behind"

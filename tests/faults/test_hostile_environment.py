@@ -12,7 +12,7 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
-from tests.shards import table_hashes, write_shards
+from tests.shards import table_hashes, temporaries, write_shards
 from womd_tools.cli.main import main
 from womd_tools.jobs import shard as shard_module
 
@@ -47,7 +47,7 @@ def _only_complete_files(out):
     for path in out.rglob("*.parquet"):
         if not path.name.startswith("."):
             pq.read_metadata(path)
-    assert not list(out.rglob(".tmp-*")), "a temporary was left behind"
+    assert not temporaries(out), "a temporary was left behind"
     assert not (out / "_lock").exists(), "the lock was not released"
 
 

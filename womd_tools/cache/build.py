@@ -41,8 +41,15 @@ def _keys(table: pa.Table) -> list[tuple[str, int]]:
     )
 
 
+def same_windows(windows: pa.Table, maps: pa.Table) -> bool:
+    """Whether ``maps`` holds exactly ``windows``' windows, in the same order."""
+    return _keys(windows) == _keys(maps)
+
+
 def _aligned(maps: pa.Table, windows: pa.Table) -> pa.Table:
     """``maps`` rows in the order of ``windows`` rows (both come from one shard pass)."""
+    if same_windows(windows, maps):
+        return maps
     order = {key: i for i, key in enumerate(_keys(maps))}
     missing = [key for key in _keys(windows) if key not in order]
     if missing:

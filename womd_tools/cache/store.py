@@ -144,7 +144,11 @@ class CacheSplit:
         self.folder = Path(folder)
         self.split = split
         self.layout = Layout.read(self.folder)
-        shards = sorted(p for p in (self.folder / f"split={split}").glob("*") if p.is_dir())
+        shards = sorted(
+            p
+            for p in (self.folder / f"split={split}").glob("*")
+            if p.is_dir() and not p.name.startswith(".")  # a shard being written
+        )
         self.shards: list[dict[str, np.ndarray]] = [self._open(p) for p in shards]
         self.shard_names = [p.name for p in shards]
         first = next(iter(self.layout.arrays))

@@ -2,16 +2,21 @@
 
 ``womd-prep VERB [ARGS]`` where a verb reads naturally (``inspect PATH...``), and Hydra
 overrides (``key=value``) for every setting of the configurable commands. Exit status: 0 on
-success, 1 when input data had errors, 2 on a usage error.
+success, 1 when input data had errors or output could not be written, 2 on a usage error
+(an unknown command, an invalid setting), 130 on Ctrl-C and 143 on SIGTERM; each failure is
+one line on stderr.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
+from types import FrameType
 
 from womd_tools.cli import inspect_cmd, interaction_cmd, render_cmd, stage_cmd, synth_cmd
-from womd_tools.errors import WomdError
+from womd_tools.errors import ConfigError, WomdError
 
 USAGE = """\
 usage: womd-prep COMMAND [ARGS...]
@@ -49,6 +54,18 @@ COMMANDS: dict[str, Command] = {
 }
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that every ``finally`` and ``with`` runs:
+    temporaries are removed and the output lock is released, as on Ctrl-C."""
+
+
+def _raise_terminated(signum: int, frame: FrameType | None) -> None:
+    raise Terminated
+
+
+RESUME = "finished shards are kept, rerun the same command to resume"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in ("-h", "--help", "help"):
@@ -60,8 +77,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     if command is None:
         print(f"womd-prep: unknown command {args[0]!r}\n\n{USAGE}", end="", file=sys.stderr)
         return 2
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main_thread else None
     try:
         return command(args[1:])
+    except KeyboardInterrupt:
+        print(f"womd-prep: interrupted (Ctrl-C); {RESUME}", file=sys.stderr)
+        return 130
+    except Terminated:
+        print(f"womd-prep: terminated (SIGTERM); {RESUME}", file=sys.stderr)
+        return 143
+    except ConfigError as err:
+        print(f"womd-prep: error: {err}", file=sys.stderr)
+        return 2
     except WomdError as err:
         print(f"womd-prep: error: {err}", file=sys.stderr)
         return 1
@@ -69,12 +97,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         # A full disk, a read-only or vanished folder: one line; finished shards stay
         # finished and a rerun resumes from them.
         where = f"{err.filename}: " if err.filename else ""
-        print(
-            f"womd-prep: error: {where}{err.strerror or err}; finished shards are kept, "
-            "rerun the same command to resume",
-            file=sys.stderr,
-        )
+        print(f"womd-prep: error: {where}{err.strerror or err}; {RESUME}", file=sys.stderr)
         return 1
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -1,11 +1,19 @@
-"""Write-then-rename, so that no partial file is ever visible under its final name."""
+"""Write-then-rename, so that no partial file is ever visible under its final name.
+
+A temporary is a hidden sibling named ``.<final name>.womd-<pid>-<8 hex>.tmp``: hidden, so
+readers that skip dot-files never see it; ending in ``.tmp``, so an analyst's glob on
+``*.parquet`` never matches it; and carrying the writer's pid and a random tag, so that
+concurrent writers never share a name and cleanup removes this project's temporaries only,
+never a user's ``.tmp-something``.
+"""
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import pyarrow as pa
@@ -13,12 +21,17 @@ import pyarrow.parquet as pq
 
 from womd_tools import faults
 
-TMP_PREFIX = ".tmp-"
+_TEMPORARY = re.compile(r"^\..+\.womd-(?P<pid>\d+)-[0-9a-f]{8}\.tmp$")
 
 
 def temporary_name(final: Path) -> Path:
-    """A hidden sibling of ``final``; readers that skip dot-files never see it."""
-    return final.with_name(f"{TMP_PREFIX}{os.getpid()}-{uuid.uuid4().hex[:8]}-{final.name}")
+    """A hidden sibling of ``final``, unique to this process and call."""
+    return final.with_name(f".{final.name}.womd-{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
+
+
+def is_temporary(name: str) -> bool:
+    """Whether a file name is one :func:`temporary_name` makes."""
+    return _TEMPORARY.match(name) is not None
 
 
 def write_atomically(final: Path, write: Callable[[Path], None]) -> None:
@@ -30,8 +43,7 @@ def write_atomically(final: Path, write: Callable[[Path], None]) -> None:
         faults.checkpoint("before_rename")
         tmp.replace(final)
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        remove_path(tmp)
 
 
 def write_bytes_atomically(final: Path, data: bytes) -> None:
@@ -41,28 +53,121 @@ def write_bytes_atomically(final: Path, data: bytes) -> None:
     write_atomically(final, write)
 
 
+class ParquetStream:
+    """A Parquet file built from batches of rows in bounded memory and made visible whole:
+    rows are written to a temporary in row groups of ``row_group_size`` as they come (the
+    same bytes as writing the whole table at once), :meth:`commit` renames it into place,
+    :meth:`abort` (or an exception inside ``with``) removes it."""
+
+    def __init__(
+        self,
+        final: Path,
+        schema: pa.Schema,
+        *,
+        compression: str,
+        compression_level: int | None,
+        row_group_size: int,
+    ) -> None:
+        if row_group_size < 1:
+            raise ValueError(f"row_group_size must be at least 1, got {row_group_size}")
+        self.final, self.schema, self.rows = final, schema, 0
+        self._options = {"compression": compression, "compression_level": compression_level}
+        self._group = row_group_size
+        self._pending: list[pa.Table] = []
+        self._pending_rows = 0
+        self._tmp: Path | None = None
+        self._writer: pq.ParquetWriter | None = None
+
+    def append(self, table: pa.Table) -> None:
+        self._pending.append(table.cast(self.schema))
+        self._pending_rows += table.num_rows
+        self.rows += table.num_rows
+        if self._pending_rows >= self._group:
+            self._flush(final=False)
+
+    def _flush(self, *, final: bool) -> None:
+        table = pa.concat_tables(self._pending) if self._pending else self.schema.empty_table()
+        whole = table.num_rows if final else table.num_rows - table.num_rows % self._group
+        if self._writer is None:
+            self.final.parent.mkdir(parents=True, exist_ok=True)
+            self._tmp = temporary_name(self.final)
+            self._writer = pq.ParquetWriter(self._tmp, self.schema, **self._options)
+        for start in range(0, max(whole, 1 if final else 0), self._group):
+            self._writer.write_table(table.slice(start, min(self._group, whole - start)))
+            faults.checkpoint("parquet_row_group")
+        rest = table.slice(whole)
+        self._pending, self._pending_rows = ([rest] if rest.num_rows else []), rest.num_rows
+
+    def commit(self) -> int:
+        """Writes what is pending, renames the file into place; returns its rows."""
+        self._flush(final=True)
+        assert self._writer is not None
+        assert self._tmp is not None
+        self._writer.close()
+        faults.checkpoint("before_rename")
+        self._tmp.replace(self.final)
+        self._writer = self._tmp = None
+        return self.rows
+
+    def abort(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+        if self._tmp is not None:
+            remove_path(self._tmp)
+        self._writer = self._tmp = None
+
+    def __enter__(self) -> ParquetStream:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.abort()  # after commit() there is nothing left to remove
+
+
 def write_parquet_atomically(
-    final: Path, table: pa.Table, *, compression: str, compression_level: int, row_group_size: int
+    final: Path,
+    table: pa.Table,
+    *,
+    compression: str,
+    compression_level: int | None,
+    row_group_size: int,
 ) -> None:
-    def write(tmp: Path) -> None:
-        with pq.ParquetWriter(
-            tmp, table.schema, compression=compression, compression_level=compression_level
-        ) as writer:
-            for start in range(0, max(table.num_rows, 1), row_group_size):
-                writer.write_table(table.slice(start, row_group_size))
-                faults.checkpoint("parquet_row_group")
+    with ParquetStream(
+        final,
+        table.schema,
+        compression=compression,
+        compression_level=compression_level,
+        row_group_size=row_group_size,
+    ) as stream:
+        stream.append(table)
+        stream.commit()
 
-    write_atomically(final, write)
+
+def remove_path(path: Path) -> None:
+    """Removes a file or a folder (a cache shard being filled) if it is there."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
-def remove_temporaries(root: Path) -> int:
-    """Deletes temporaries a killed job left behind under ``root``; returns how many."""
+def remove_temporaries(roots: Iterable[Path], *, shallow: Iterable[Path] = ()) -> int:
+    """Deletes the temporaries a killed job left under ``roots`` (and directly in the
+    ``shallow`` folders): this project's names only; anything else, hidden or not, is the
+    user's and stays. Returns how many."""
     removed = 0
-    # Deepest first, so that a temporary folder's own contents go before it.
-    for path in sorted(root.rglob(f"{TMP_PREFIX}*"), key=lambda p: len(p.parts), reverse=True):
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path)  # a cache shard folder a killed job was filling
-        else:
-            path.unlink(missing_ok=True)
-        removed += 1
+    for top in shallow:
+        if top.is_dir():
+            for path in top.iterdir():
+                if is_temporary(path.name):
+                    remove_path(path)
+                    removed += 1
+    for root in roots:
+        if not root.is_dir():
+            continue
+        for folder, dirs, files in os.walk(root):
+            for name in [*files, *dirs]:
+                if is_temporary(name):
+                    remove_path(Path(folder) / name)
+                    removed += 1
+            dirs[:] = [d for d in dirs if not is_temporary(d)]
     return removed

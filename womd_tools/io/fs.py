@@ -7,6 +7,7 @@ Everything that opens a file goes through :func:`resolve`, so a test with a loca
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import pyarrow as pa
@@ -15,6 +16,25 @@ import pyarrow.fs as pafs
 from womd_tools.errors import InputError
 
 PathLike = str | os.PathLike[str]
+
+# WOMD's names (``training.tfrecord-00000-of-01000``), single files (``x.tfrecord``,
+# ``x.tfrecords``) and their gzip forms; not sidecars such as ``x.tfrecord.json``.
+_TFRECORD_NAME = re.compile(r"^[^.].*\.tfrecords?(-\d+-of-\d+)?(\.gz|\.gzip)?$")
+# Files a glob may match beside the shards that are never records.
+_SIDECAR_SUFFIXES = frozenset(
+    [".json", ".md5", ".sha1", ".sha256", ".crc", ".md", ".txt", ".yaml", ".parquet", ".npy"]
+)
+
+
+def is_tfrecord_name(name: str) -> bool:
+    """Whether a folder's file counts as a TFRecord shard (a folder input takes these)."""
+    return _TFRECORD_NAME.match(name) is not None
+
+
+def is_glob_candidate(name: str) -> bool:
+    """Whether a file a glob matched is taken as an input: not hidden (temporaries,
+    editors' files), not a known sidecar (checksums, notes, JSON)."""
+    return not name.startswith(".") and Path(name).suffix.lower() not in _SIDECAR_SUFFIXES
 
 
 def resolve(
@@ -63,7 +83,8 @@ def open_output_stream(path: PathLike, filesystem: pafs.FileSystem | None = None
 
 def list_tfrecords(spec: str) -> list[str]:
     """The files ``spec`` names, as URIs or local paths like ``spec``: a file, a folder
-    (its files with ``tfrecord`` in the name) or a glob on the file name, sorted."""
+    (its TFRecord shards, :func:`is_tfrecord_name`) or a glob on the file name
+    (:func:`is_glob_candidate`), sorted."""
     import fnmatch
 
     fs, path = resolve(spec)
@@ -77,14 +98,20 @@ def list_tfrecords(spec: str) -> list[str]:
     parent, _, pattern = path.rpartition("/")
     if any(c in pattern for c in "*?["):
         infos = fs.get_file_info(pafs.FileSelector(parent or "/", allow_not_found=True))
-        names = [i.path for i in infos if i.is_file and fnmatch.fnmatch(i.base_name, pattern)]
+        names = [
+            i.path
+            for i in infos
+            if i.is_file
+            and fnmatch.fnmatch(i.base_name, pattern)
+            and is_glob_candidate(i.base_name)
+        ]
         return sorted(named(n) for n in names)
     info = fs.get_file_info(path)
     if info.type == pafs.FileType.File:
         return [spec]
     if info.type == pafs.FileType.Directory:
         infos = fs.get_file_info(pafs.FileSelector(path))
-        return sorted(named(i.path) for i in infos if i.is_file and "tfrecord" in i.base_name)
+        return sorted(named(i.path) for i in infos if i.is_file and is_tfrecord_name(i.base_name))
     return []
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from types import TracebackType
 
@@ -26,6 +27,7 @@ import pyarrow as pa
 import pyarrow.fs as pafs
 
 from womd_tools.errors import (
+    CompressionError,
     DataCrcError,
     FramingError,
     InputError,
@@ -121,17 +123,34 @@ class TFRecordReader:
             offset = 0
             index = 0
             while True:
-                length = self._read_header(stream, index, offset)
-                if length is None:
-                    return
-                try:
-                    yield Record(index, offset, self._read_payload(stream, index, offset, length))
-                except DataCrcError as err:
-                    if stop_on_data_crc:
-                        raise
-                    yield err
+                with self._decompression_errors(index, offset):
+                    length = self._read_header(stream, index, offset)
+                    if length is None:
+                        return
+                    try:
+                        record: Record | DataCrcError = Record(
+                            index, offset, self._read_payload(stream, index, offset, length)
+                        )
+                    except DataCrcError as err:
+                        if stop_on_data_crc:
+                            raise
+                        record = err
+                yield record
                 offset += _HEADER.size + length + _FOOTER.size
                 index += 1
+
+    @contextmanager
+    def _decompression_errors(self, index: int, offset: int) -> Iterator[None]:
+        """A broken GZIP stream (pyarrow raises ``OSError``) as a framing error of the
+        record being read, so that it is quarantined like any broken framing."""
+        try:
+            yield
+        except OSError as err:
+            if not self.compressed:
+                raise
+            raise CompressionError(
+                self.path, index, offset, f"GZIP stream is corrupt or truncated ({err})"
+            ) from err
 
     def scan(self) -> Iterator[Record | FramingError]:
         """Like iteration, but reports bad records instead of raising.
@@ -158,18 +177,18 @@ class TFRecordReader:
         with self._open() as stream:
             offset = 0
             while True:
-                length = self._read_header(stream, len(offsets), offset)
-                if length is None:
-                    break
+                with self._decompression_errors(len(offsets), offset):
+                    length = self._read_header(stream, len(offsets), offset)
+                    if length is None:
+                        break
+                    skip = length + _FOOTER.size
+                    if self.compressed:  # GZIP streams cannot seek
+                        got = skip if _read_exactly_or_none(stream, skip) is not None else 0
+                    else:
+                        got = min(skip, stream.size() - stream.tell())
+                        stream.seek(stream.tell() + got)
                 offsets.append(offset)
                 lengths.append(length)
-                skip = length + _FOOTER.size
-                if self.compressed:
-                    _read_exactly_or_none(stream, skip)  # GZIP streams cannot seek
-                    got = skip
-                else:
-                    got = min(skip, stream.size() - stream.tell())
-                    stream.seek(stream.tell() + got)
                 if got < skip:
                     raise TruncatedRecordError(
                         self.path, len(offsets) - 1, offset, "file ends inside the payload"

@@ -3,7 +3,9 @@
 Output: ``<out>/cache/<config_hash>/split=<split>/<shard>/<array>.npy`` plus ``index.parquet``
 (scenario id and window index per row) and ``<out>/cache/<config_hash>/layout.json``
 naming every array's shape, dtype and channels. A shard folder is written under a hidden
-name and renamed into place whole; its manifest entry comes last.
+name and renamed into place whole; its manifest entry comes last. Arrays are built from
+batches of windows and written into preallocated ``.npy`` files (the bytes ``np.save``
+writes), so memory stays bounded by a batch, not by the shard.
 """
 
 from __future__ import annotations
@@ -11,26 +13,30 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 
 from womd_tools import faults
-from womd_tools.cache.build import build_arrays
+from womd_tools.cache.build import build_arrays, same_windows
 from womd_tools.cache.layout import cache_layout
 from womd_tools.cache.store import INDEX_FILE, Layout
 from womd_tools.errors import InputError
-from womd_tools.io.atomic import temporary_name
+from womd_tools.io.atomic import remove_path, temporary_name
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.manifest import (
     CODE_VERSION,
     InputIdentity,
     ShardEntry,
+    damage,
     forget_entry,
     read_entries,
+    stamp,
     write_entry,
 )
 from womd_tools.jobs.shard import shard_key, split_output
@@ -50,6 +56,10 @@ class CacheTask:
     input: InputIdentity
     upstream: str  # digest of the windows and maps entries the arrays come from
     settings: PrepSettings
+    lease: str | None = None  # the job's lock token; a shard commits only while it holds
+
+
+BATCH_WINDOWS = 64  # windows per batch: a maps row is ~0.3 MB in memory as arrays
 
 
 def _upstream_digest(entries: list[ShardEntry]) -> str:
@@ -70,17 +80,15 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
         if not windows_file.exists():
             shutil.rmtree(final, ignore_errors=True)
             continue
-        windows, maps = pq.read_table(windows_file), pq.read_table(maps_file)
-        arrays = build_arrays(windows, maps, s.windows, s.maps)
         tmp = temporary_name(final)
-        tmp.mkdir(parents=True)
-        for name, array in arrays.items():
-            np.save(tmp / f"{name}.npy", array, allow_pickle=False)
-            faults.checkpoint("cache_array")
-        pq.write_table(windows.select(["scenario_id", "window_index"]), tmp / INDEX_FILE)
-        shutil.rmtree(final, ignore_errors=True)
-        tmp.rename(final)
-        outputs[final.relative_to(s.out).as_posix()] = windows.num_rows
+        try:
+            tmp.mkdir(parents=True)
+            rows = _write_arrays(tmp, windows_file, maps_file, s)
+            shutil.rmtree(final, ignore_errors=True)
+            tmp.rename(final)
+        finally:
+            remove_path(tmp)
+        outputs[final.relative_to(s.out).as_posix()] = rows
     entry = ShardEntry(
         stage="cache",
         shard=task.shard,
@@ -93,9 +101,53 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
         bad_records=0,
         windows=sum(outputs.values()),
         duration_s=round(time.perf_counter() - started, 3),
+        files=stamp(s.out, outputs),
     )
-    write_entry(s.out, entry)
+    write_entry(s.out, entry, task.lease)
     return entry
+
+
+def _write_arrays(folder: Path, windows_file: Path, maps_file: Path, s: PrepSettings) -> int:
+    """The shard's arrays and index into ``folder``, batch by batch; returns the windows."""
+    windows_parquet, maps_parquet = pq.ParquetFile(windows_file), pq.ParquetFile(maps_file)
+    total = int(windows_parquet.metadata.num_rows)
+    files: dict[str, np.memmap] = {}
+    row = 0
+    batches = zip(
+        windows_parquet.iter_batches(batch_size=BATCH_WINDOWS),
+        maps_parquet.iter_batches(batch_size=BATCH_WINDOWS),
+        strict=False,
+    )
+    maps_whole: pa.Table | None = None  # only when the maps rows come in another order
+    for windows_batch, maps_batch in batches:
+        windows = pa.Table.from_batches([windows_batch])
+        maps = pa.Table.from_batches([maps_batch])
+        if not same_windows(windows, maps):
+            maps_whole = maps_whole if maps_whole is not None else pq.read_table(maps_file)
+            maps = maps_whole
+        arrays = build_arrays(windows, maps, s.windows, s.maps)
+        for name, array in arrays.items():
+            if name not in files:
+                files[name] = np.lib.format.open_memmap(
+                    folder / f"{name}.npy",
+                    mode="w+",
+                    dtype=array.dtype,
+                    shape=(total, *array.shape[1:]),
+                )
+            files[name][row : row + len(array)] = array
+        row += windows.num_rows
+    if row != total:
+        raise InputError(f"{windows_file}: {row} rows read, its metadata says {total}")
+    if not files:  # a split file with no windows: empty arrays of the layout's shapes
+        for spec in cache_layout(s.windows, s.maps):
+            np.save(folder / f"{spec.name}.npy", np.zeros((0, *spec.shape), spec.dtype))
+    for array in files.values():
+        array.flush()
+        faults.checkpoint("cache_array")
+    files.clear()  # unmaps them
+    index = pq.read_table(windows_file, columns=["scenario_id", "window_index"])
+    pq.write_table(index, folder / INDEX_FILE)
+    return total
 
 
 def write_layout(settings: PrepSettings) -> None:
@@ -110,7 +162,9 @@ def write_layout(settings: PrepSettings) -> None:
     ).write(cache_root(settings))
 
 
-def cache_tasks(settings: PrepSettings, shards: list[str]) -> tuple[list[CacheTask], int]:
+def cache_tasks(
+    settings: PrepSettings, shards: list[str], lease: str | None = None
+) -> tuple[list[CacheTask], int]:
     upstream = {stage: read_entries(settings.out, stage) for stage in ("windows", "maps")}
     done = read_entries(settings.out, "cache")
     tasks, skipped = [], 0
@@ -121,12 +175,21 @@ def cache_tasks(settings: PrepSettings, shards: list[str]) -> tuple[list[CacheTa
                 f"cache: shard {shard} has no finished windows and maps stages; run "
                 "stage=windows and stage=maps first (or a job that chains them)"
             )
+        for part in parts:
+            assert part is not None
+            if problem := damage(settings.out, part, checksums=settings.verify):
+                raise InputError(
+                    f"cache: shard {shard}: {problem}; rerun stage={part.stage} (it redoes "
+                    "the shard), then the cache"
+                )
         digest = _upstream_digest([p for p in parts if p is not None])
         previous = done.get(shard)
         if not settings.force and previous is not None and previous.input_crc32c == digest:
-            skipped += 1
-            continue
-        tasks.append(CacheTask(shard, parts[0].input, digest, settings))  # type: ignore[union-attr]
+            if not (problem := damage(settings.out, previous, checksums=settings.verify)):
+                skipped += 1
+                continue
+            print(f"cache: shard {shard}: {problem}; redoing it", file=sys.stderr)
+        tasks.append(CacheTask(shard, parts[0].input, digest, settings, lease))  # type: ignore[union-attr]
     return tasks, skipped
 
 
@@ -135,10 +198,10 @@ def cache_results(settings: PrepSettings, tasks: list[CacheTask]) -> list[ShardE
     return list(settings.pool.run(run_cache_shard, tasks))
 
 
-def run_cache(settings: PrepSettings, files: list[str]) -> StageSummary:
+def run_cache(settings: PrepSettings, files: list[str], lease: str | None = None) -> StageSummary:
     started = time.perf_counter()
     shards = [shard_key(f) for f in files]
-    tasks, skipped = cache_tasks(settings, shards)
+    tasks, skipped = cache_tasks(settings, shards, lease)
     summary = StageSummary(stage="cache", shards=len(shards), skipped=skipped)
     redo = {t.shard for t in tasks}
     for entry in read_entries(settings.out, "cache").values():

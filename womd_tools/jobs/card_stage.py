@@ -283,7 +283,7 @@ def _fields(
     }
 
 
-def run_card(settings: PrepSettings, files: list[str]) -> StageSummary:
+def run_card(settings: PrepSettings, files: list[str], lease: str | None = None) -> StageSummary:
     started = time.perf_counter()
     card = write_card(settings)
     summary = StageSummary(stage="card", shards=0)

@@ -1,16 +1,23 @@
 """Executors run tasks: in this process, in a pool of worker processes, or on Ray.
 
 All yield results as tasks complete; the runner does the bookkeeping (manifest, summary).
-Pool workers are spawned (not forked) so that no state of the parent leaks into them. On
-Ray a task that raises (a lost node, an injected failure) is retried ``retries`` times;
-outputs are written under temporary names and renamed when whole, so a retried task
-never leaves a partial or doubled output.
+Pool workers are spawned (not forked) so that no state of the parent leaks into them; they
+die with the parent (``PR_SET_PDEATHSIG`` on Linux, and a check that the parent is still
+theirs), ignore Ctrl-C (which the terminal sends to the whole process group: the parent
+decides) and are killed when the parent stops for any reason. On Ray a task that raises
+(a lost node, an injected failure) is retried ``retries`` times; outputs are written under
+temporary names and renamed when whole, so a retried task never leaves a partial or
+doubled output.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -52,10 +59,47 @@ class Executor:
 
 def _process_pool(work: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterator[R]:
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(tasks)),
+        mp_context=context,
+        initializer=_start_worker,
+        initargs=(os.getpid(),),
+    )
+    try:
         futures = [pool.submit(work, task) for task in tasks]
         for future in as_completed(futures):
             yield future.result()
+    except BaseException:
+        # Ctrl-C, SIGTERM, a failed task, a consumer that stopped: no worker goes on
+        # writing after its job has ended (``_processes`` is the pool's own table).
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.kill()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _start_worker(parent: int) -> None:
+    """Runs first in every pool worker: ignore Ctrl-C, die with the parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before the line above took effect
+        os._exit(1)
+    watch = threading.Thread(target=_exit_when_orphaned, args=(parent,), daemon=True)
+    watch.start()  # elsewhere than Linux, the only guard
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
 
 
 def _ray(
@@ -94,12 +138,13 @@ def _ray(
 
 def executor_from(raw: dict[str, Any]) -> Executor:
     """The ``executor`` group of a composed config (``conf/executor/*.yaml``), validated."""
-    try:
-        return Executor(
-            kind=str(raw["kind"]),
-            workers=int(raw["workers"]),
-            address=raw.get("address"),
-            retries=int(raw.get("retries", 0)),
-        )
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"executor: {err}") from err
+    kind, workers, retries = raw.get("kind"), raw.get("workers"), raw.get("retries", 0)
+    address = raw.get("address")
+    for name, value in (("workers", workers), ("retries", retries)):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"executor.{name} must be a whole number, got {value!r}")
+    assert isinstance(workers, int)
+    assert isinstance(retries, int)
+    if not isinstance(kind, str) or not (address is None or isinstance(address, str)):
+        raise ConfigError(f"executor: kind and address are text, got {kind!r}, {address!r}")
+    return Executor(kind=kind, workers=workers, address=address, retries=retries)

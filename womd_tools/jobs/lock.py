@@ -1,4 +1,9 @@
-"""One job per output folder: an exclusive lock file, taken over only from a dead owner."""
+"""One job per output folder: an exclusive lock file, taken over only from a dead owner.
+
+The lock holds a random token, the job's lease: a worker commits a shard (writes its
+manifest entry) only while the lock still holds its job's token (:func:`holds_lease`), so a
+worker that outlived its job never commits into a job that took the folder over since.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,7 @@ import json
 import os
 import socket
 import time
+import uuid
 from pathlib import Path
 from types import TracebackType
 
@@ -30,9 +36,15 @@ class OutputLock:
     def __init__(self, out: Path) -> None:
         self.path = out / LOCK_NAME
         self._held = False
+        self.lease = uuid.uuid4().hex
 
     def __enter__(self) -> OutputLock:
-        owner = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.time()}
+        owner = {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "since": time.time(),
+            "lease": self.lease,
+        }
         for _ in range(2):
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -48,11 +60,7 @@ class OutputLock:
         raise self._locked_error()
 
     def _holder(self) -> dict[str, object]:
-        try:
-            holder: dict[str, object] = json.loads(self.path.read_text())
-        except (OSError, ValueError):
-            return {}
-        return holder
+        return _read_holder(self.path)
 
     def _stale(self) -> bool:
         holder = self._holder()
@@ -76,3 +84,22 @@ class OutputLock:
         if self._held:
             self.path.unlink(missing_ok=True)
             self._held = False
+
+
+def _read_holder(path: Path) -> dict[str, object]:
+    try:
+        holder: dict[str, object] = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return holder
+
+
+class LeaseLost(RuntimeError):
+    """The job this worker works for no longer holds the output folder."""
+
+
+def check_lease(out: Path, lease: str | None) -> None:
+    """Raises :class:`LeaseLost` unless ``out``'s lock still holds ``lease`` (``None``: no
+    lease to check, a caller outside a job)."""
+    if lease is not None and _read_holder(out / LOCK_NAME).get("lease") != lease:
+        raise LeaseLost(f"{out}: the job's lock is gone or another job's; not committing")

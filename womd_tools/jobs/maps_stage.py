@@ -24,7 +24,7 @@ def _rows(
 STAGE = Stage(
     name="maps",
     upstream=("windows",),
-    hash_settings=("maps",),
+    hash_settings=("maps", "parquet"),
     schema=lambda s: maps_schema(s.windows, s.maps),
     rows=_rows,
 )

@@ -9,23 +9,57 @@ from pathlib import Path
 from tqdm import tqdm
 
 from womd_tools.errors import InputError
-from womd_tools.io.atomic import remove_temporaries
+from womd_tools.io.atomic import remove_temporaries, temporary_name
 from womd_tools.jobs.config import PrepSettings, expand_inputs
 from womd_tools.jobs.lock import OutputLock
-from womd_tools.jobs.manifest import InputIdentity, read_entries
-from womd_tools.jobs.shard import ShardTask, run_shard, shard_key
+from womd_tools.jobs.manifest import MANIFEST_DIR, InputIdentity, damage, read_entries
+from womd_tools.jobs.shard import QUARANTINE_TABLE, ShardTask, run_shard, shard_key
 from womd_tools.jobs.stage import registry
 from womd_tools.jobs.summary import StageSummary
 
+# Folders no job should write into: the root, the system's own, the user's home itself.
+_SYSTEM_FOLDERS = frozenset(
+    [
+        "bin",
+        "boot",
+        "dev",
+        "etc",
+        "lib",
+        "lib32",
+        "lib64",
+        "proc",
+        "run",
+        "sbin",
+        "sys",
+        "usr",
+        "var",
+    ]
+)
 
-def _check_writable(out: Path) -> None:
+
+def check_output_folder(out: Path) -> None:
+    """Refuses system folders and the home folder as ``out=``, then checks it is writable
+    (with a probe named like a temporary: concurrent jobs never share it)."""
+    where = out.resolve()
+    system = where == Path(where.anchor) or (
+        where.parent == Path(where.anchor) and where.name in _SYSTEM_FOLDERS
+    )
+    if system or where.parts[1:2] in (("proc",), ("sys",), ("dev",)) or where == Path.home():
+        raise InputError(f"out={out}: refusing to write into {where}; give a folder of its own")
     try:
         out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".write-probe"
+        probe = temporary_name(out / "write-probe")
         probe.write_bytes(b"")
         probe.unlink()
     except OSError as err:
         raise InputError(f"out={out}: cannot write there ({err.strerror or err})") from err
+
+
+def owned_folders(settings: PrepSettings) -> list[Path]:
+    """The folders under ``out=`` that stage jobs write; nothing else there is touched."""
+    out = settings.out
+    tables = [out / name for name in registry()]
+    return [out / MANIFEST_DIR, out / QUARANTINE_TABLE, *tables, settings.card_dir]
 
 
 def _refuse_changed_config(settings: PrepSettings, stage: str) -> None:
@@ -40,9 +74,10 @@ def _refuse_changed_config(settings: PrepSettings, stage: str) -> None:
 
 
 def plan(
-    settings: PrepSettings, stages: list[str], files: list[str]
+    settings: PrepSettings, stages: list[str], files: list[str], lease: str | None = None
 ) -> tuple[list[ShardTask], dict[str, int]]:
-    """One task per shard with the scenario stages it is missing; skipped counts per stage."""
+    """One task per shard with the scenario stages it is missing or whose outputs are
+    damaged (said in one line each); skipped counts per stage."""
     keys = [shard_key(f) for f in files]
     if len(set(keys)) != len(keys):
         raise InputError("two inputs have the same file name; give them distinct names")
@@ -54,23 +89,27 @@ def plan(
         for stage in stages:
             done = entries[stage].get(key)
             if not settings.force and done is not None and done.input == identity:
-                skipped[stage] += 1
-            else:
-                todo.append(stage)
+                if not (problem := damage(settings.out, done, checksums=settings.verify)):
+                    skipped[stage] += 1
+                    continue
+                print(f"{stage}: shard {key}: {problem}; redoing it", file=sys.stderr)
+            todo.append(stage)
         if todo:
             tasks.append(
-                ShardTask(stages=tuple(todo), input=identity, shard=key, settings=settings)
+                ShardTask(
+                    stages=tuple(todo), input=identity, shard=key, settings=settings, lease=lease
+                )
             )
     return tasks, skipped
 
 
 def run_scenario_stages(
-    settings: PrepSettings, stages: list[str], files: list[str]
+    settings: PrepSettings, stages: list[str], files: list[str], lease: str | None = None
 ) -> list[StageSummary]:
     """The stages that read TFRecords, all in one pass per shard."""
     summaries = {stage: StageSummary(stage=stage, shards=len(files)) for stage in stages}
     started = time.perf_counter()
-    tasks, skipped = plan(settings, stages, files)
+    tasks, skipped = plan(settings, stages, files, lease)
     redo = {(stage, t.shard) for t in tasks for stage in t.stages}
     for stage, summary in summaries.items():
         summary.skipped = skipped[stage]
@@ -97,15 +136,25 @@ def run_scenario_stages(
 def run_job(settings: PrepSettings) -> list[StageSummary]:
     """Checks inputs and output, takes the lock, runs the stages in data-flow order."""
     files = expand_inputs(settings.inputs)
-    _check_writable(settings.out)
+    check_output_folder(settings.out)
     chosen = [stage for name, stage in registry().items() if name in settings.stages]
     scenario_stages = [stage.name for stage in chosen if stage.reads_scenarios]
-    with OutputLock(settings.out):
+    with OutputLock(settings.out) as lock:
         for stage in settings.stages:
             _refuse_changed_config(settings, stage)
-        remove_temporaries(settings.out)
-        summaries = run_scenario_stages(settings, scenario_stages, files) if scenario_stages else []
-        for folder_stage in chosen:
-            if folder_stage.run is not None:
-                summaries.append(folder_stage.run(settings, files))
+        remove_temporaries(owned_folders(settings), shallow=[settings.out])
+        try:
+            summaries = (
+                run_scenario_stages(settings, scenario_stages, files, lock.lease)
+                if scenario_stages
+                else []
+            )
+            for folder_stage in chosen:
+                if folder_stage.run is not None:
+                    summaries.append(folder_stage.run(settings, files, lock.lease))
+        except BaseException:
+            # Ctrl-C, SIGTERM, an error: the workers are stopped by now (executors.py);
+            # what they were writing goes, the finished shards stay.
+            remove_temporaries(owned_folders(settings), shallow=[settings.out])
+            raise
         return summaries

@@ -4,15 +4,17 @@ stage. Runs in whichever process the executor picks; reads nothing global."""
 
 from __future__ import annotations
 
+import hashlib
 import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pyarrow as pa
 
 from womd_tools import faults
-from womd_tools.io.atomic import write_parquet_atomically
+from womd_tools.io.atomic import ParquetStream, write_parquet_atomically
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.manifest import (
     CODE_VERSION,
@@ -20,6 +22,7 @@ from womd_tools.jobs.manifest import (
     ShardEntry,
     file_checksum,
     forget_entry,
+    stamp,
     write_entry,
 )
 from womd_tools.scenario.reader import read_scenarios
@@ -31,14 +34,22 @@ from womd_tools.tables.schemas import (
 from womd_tools.tables.window_table import split_of
 from womd_tools.windows.extract import windows_from_scenario
 
+if TYPE_CHECKING:
+    from womd_tools.jobs.stage import Stage
+
 QUARANTINE_TABLE = "quarantine"
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
 
 
 def shard_key(path: str) -> str:
-    """A file-name-safe key for an input; data-derived strings never become raw paths."""
-    name = _UNSAFE.sub("_", Path(path).name).lstrip(".")
-    return name or "shard"
+    """A file-name-safe key for an input; data-derived strings never become raw paths.
+    A name that had to be changed (``é.tfrecord``) gets a digest of the original, so two
+    names never share a key (``_.tfrecord-3f2a…`` and ``_.tfrecord-91c0…``)."""
+    original = Path(path).name
+    name = _UNSAFE.sub("_", original).lstrip(".") or "shard"
+    if name != original:
+        name += "-" + hashlib.sha256(original.encode("utf-8", "surrogateescape")).hexdigest()[:8]
+    return name
 
 
 def split_output(stage: str, split: str, shard: str) -> str:
@@ -51,6 +62,7 @@ class ShardTask:
     input: InputIdentity
     shard: str
     settings: PrepSettings
+    lease: str | None = None  # the job's lock token; a shard commits only while it holds
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,7 +71,11 @@ class ShardResult:
 
 
 def run_shard(task: ShardTask) -> ShardResult:
-    """Processes one shard; a crash at any point leaves it to be redone, never half-visible."""
+    """Processes one shard; a crash at any point leaves it to be redone, never half-visible.
+
+    Rows stream to their tables' temporaries in row groups as records are read, so memory
+    stays bounded by a row group, not by the shard; each stage's files are renamed into
+    place, stamped (size, CRC32C) and committed by its manifest entry, in stage order."""
     started = time.perf_counter()
     faults.fail_once(f"shard-{task.shard}")
     s, out = task.settings, task.settings.out
@@ -68,9 +84,65 @@ def run_shard(task: ShardTask) -> ShardResult:
     from womd_tools.jobs.stage import registry  # its stage modules import this module
 
     stages = {name: registry()[name] for name in task.stages}
-    tables: dict[str, dict[str, list[pa.Table]]] = {
-        stage: {name: [] for name in s.split_fractions} for stage in task.stages
-    }
+    schemas = {}
+    for name, declared in stages.items():
+        assert declared.schema is not None
+        schemas[name] = with_metadata(
+            declared.schema(s), config_hash=s.config_hash(name), source=task.input.path
+        )
+    streams: dict[tuple[str, str], ParquetStream] = {}
+    try:
+        bad, records = _stream_rows(task, stages, schemas, streams)
+        quarantine = f"{QUARANTINE_TABLE}/{task.shard}.parquet"
+        if bad:
+            schema = with_metadata(QUARANTINE_SCHEMA, config_hash="", source=task.input.path)
+            _write(out / quarantine, pa.Table.from_pylist(bad, schema=schema), s)
+        else:
+            (out / quarantine).unlink(missing_ok=True)
+        checksum = file_checksum(task.input.path)
+        entries = []
+        for stage in task.stages:
+            outputs: dict[str, int] = {}
+            for split in s.split_fractions:
+                relative = split_output(stage, split, task.shard)
+                stream = streams.pop((stage, split), None)
+                if stream is None:
+                    (out / relative).unlink(missing_ok=True)  # left by an earlier run
+                    continue
+                outputs[relative] = stream.commit()
+            faults.checkpoint("before_manifest")
+            entry = ShardEntry(
+                stage=stage,
+                shard=task.shard,
+                input=task.input,
+                input_crc32c=checksum,
+                config_hash=s.config_hash(stage),
+                code_version=CODE_VERSION,
+                outputs=outputs,
+                records=records,
+                bad_records=len(bad),
+                windows=sum(outputs.values()),
+                duration_s=round(time.perf_counter() - started, 3),
+                files=stamp(out, outputs),
+            )
+            write_entry(out, entry, task.lease)
+            entries.append(entry)
+            faults.checkpoint("after_manifest")
+    finally:
+        for stream in streams.values():
+            stream.abort()
+    return ShardResult(tuple(entries))
+
+
+def _stream_rows(
+    task: ShardTask,
+    stages: dict[str, Stage],
+    schemas: dict[str, pa.Schema],
+    streams: dict[tuple[str, str], ParquetStream],
+) -> tuple[list[dict[str, object]], int]:
+    """Reads the shard, appending each scenario's rows to its (stage, split) stream;
+    returns the bad records (for the quarantine table) and how many records there were."""
+    s = task.settings
     bad: list[dict[str, object]] = []
     records = 0
     for record in read_scenarios(
@@ -95,57 +167,15 @@ def run_shard(task: ShardTask) -> ShardResult:
         windows = windows_from_scenario(scenario, s.windows)
         for name, declared in stages.items():
             assert declared.rows is not None
-            tables[name][split].append(
+            key = (name, split)
+            if key not in streams:
+                final = s.out / split_output(name, split, task.shard)
+                streams[key] = ParquetStream(final, schemas[name], **s.parquet.writer_options())
+            streams[key].append(
                 declared.rows(scenario, windows, s, task.input.path, record.record_index)
             )
-
-    quarantine = f"{QUARANTINE_TABLE}/{task.shard}.parquet"
-    if bad:
-        schema = with_metadata(QUARANTINE_SCHEMA, config_hash="", source=task.input.path)
-        _write(out / quarantine, pa.Table.from_pylist(bad, schema=schema), s)
-    else:
-        (out / quarantine).unlink(missing_ok=True)
-    checksum = file_checksum(task.input.path)
-    entries = []
-    for stage, by_split in tables.items():
-        config_hash = s.config_hash(stage)
-        make_schema = stages[stage].schema
-        assert make_schema is not None
-        schema = with_metadata(make_schema(s), config_hash=config_hash, source=task.input.path)
-        outputs: dict[str, int] = {}
-        for split, parts in by_split.items():
-            relative = split_output(stage, split, task.shard)
-            if not parts:
-                (out / relative).unlink(missing_ok=True)  # left by an earlier run
-                continue
-            table = pa.concat_tables(parts).cast(schema)
-            _write(out / relative, table, s)
-            outputs[relative] = table.num_rows
-        faults.checkpoint("before_manifest")
-        entry = ShardEntry(
-            stage=stage,
-            shard=task.shard,
-            input=task.input,
-            input_crc32c=checksum,
-            config_hash=config_hash,
-            code_version=CODE_VERSION,
-            outputs=outputs,
-            records=records,
-            bad_records=len(bad),
-            windows=sum(outputs.values()),
-            duration_s=round(time.perf_counter() - started, 3),
-        )
-        write_entry(out, entry)
-        entries.append(entry)
-        faults.checkpoint("after_manifest")
-    return ShardResult(tuple(entries))
+    return bad, records
 
 
 def _write(final: Path, table: pa.Table, s: PrepSettings) -> None:
-    write_parquet_atomically(
-        final,
-        table,
-        compression=s.parquet.compression,
-        compression_level=s.parquet.compression_level,
-        row_group_size=s.parquet.row_group_size,
-    )
+    write_parquet_atomically(final, table, **s.parquet.writer_options())

@@ -32,7 +32,7 @@ if TYPE_CHECKING:  # the stages' own modules import this one
     from womd_tools.windows.extract import Windows
 
     RowsFn = Callable[[Scenario, Windows, PrepSettings, str, int], pa.Table]
-    RunFn = Callable[[PrepSettings, list[str]], StageSummary]
+    RunFn = Callable[[PrepSettings, list[str], str | None], StageSummary]  # ..., lease
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -27,16 +27,19 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from womd_tools.behaviour.features import FEATURE_NAMES
-from womd_tools.behaviour.frenet import ProposalConfig
-from womd_tools.behaviour.observation import ObservationConfig
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.io import TFRecordWriter
-from womd_tools.io.atomic import temporary_name, write_bytes_atomically
-from womd_tools.jobs.config import compose_raw
+from womd_tools.io.atomic import (
+    remove_path,
+    remove_temporaries,
+    temporary_name,
+    write_bytes_atomically,
+)
+from womd_tools.jobs.config import compose_raw, typed
 from womd_tools.jobs.executors import Executor, executor_from
+from womd_tools.jobs.lock import OutputLock
 from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.roads import LAYOUTS
-from womd_tools.synth.traffic import Rules
 from womd_tools.synth.world import WorldConfig, simulate
 
 # 2: the AV decides at the windows' current steps from what the cache holds (observation
@@ -75,44 +78,59 @@ class SynthSettings:
 
 def compose_synth(overrides: list[str]) -> SynthSettings:
     raw = compose_raw("synth", overrides)
-    layouts = tuple(str(x) for x in raw["layouts"])
-    if not layouts or set(layouts) - set(LAYOUTS):
-        raise ConfigError(f"layouts must be a non-empty list of {LAYOUTS}, got {list(layouts)}")
-    if int(raw["num_scenarios"]) < 1 or int(raw["scenarios_per_shard"]) < 1:
-        raise ConfigError("num_scenarios and scenarios_per_shard must be at least 1")
+    layouts = raw["layouts"]
+    if not isinstance(layouts, list) or not layouts or set(map(str, layouts)) - set(LAYOUTS):
+        raise ConfigError(f"layouts must be a non-empty list of {LAYOUTS}, got {layouts}")
+    top = typed(_SynthScalars, {k: raw[k] for k in _SYNTH_SCALARS}, "")
     traffic = raw["traffic"]
-    try:
-        world = WorldConfig(
-            duration_s=float(raw["duration_s"]),
-            layouts=layouts,
-            replan_s=float(raw["replan_s"]),
-            first_decision_step=int(raw["first_decision_step"]),
-            safety_check_s=float(raw["safety_check_s"]),
-            weights={str(k): float(v) for k, v in raw["weights"].items()},
-            temperature=float(raw["temperature"]),
-            vehicle_spacing_m=float(traffic["vehicle_spacing_m"]),
-            spawn_rate_per_s=float(traffic["spawn_rate_per_s"]),
-            pedestrian_rate_per_s=float(traffic["pedestrian_rate_per_s"]),
-            cyclists=int(traffic["cyclists"]),
-            view_radius_m=float(traffic["view_radius_m"]),
-            occlusion_share=float(traffic["occlusion_share"]),
-            counterfactuals=int(raw["counterfactuals"]),
-            proposals=ProposalConfig(**raw["proposals"]),
-            observation=ObservationConfig(**raw["observation"]),
-            rules=Rules(**raw["rules"]),
-        )
-    except (TypeError, ValueError) as err:
-        raise ConfigError(f"synth: {err}") from err
+    if not isinstance(traffic, dict) or (unknown := set(traffic) - _TRAFFIC_KEYS):
+        raise ConfigError(f"traffic: unknown settings {sorted(unknown or [traffic])}")
+    # The world's own settings: the top-level ones and the traffic group, checked by type
+    # (with the traffic group's names in messages), then by WorldConfig's own checks.
+    world_raw = {k: raw[k] for k in _WORLD_KEYS} | dict(traffic)
+    world = typed(WorldConfig, world_raw, "synth", layouts=tuple(str(x) for x in layouts))
     return SynthSettings(
         out=Path(str(raw["out"])),
-        num_scenarios=int(raw["num_scenarios"]),
-        seed=int(raw["seed"]),
-        scenarios_per_shard=int(raw["scenarios_per_shard"]),
+        num_scenarios=top.num_scenarios,
+        seed=top.seed,
+        scenarios_per_shard=top.scenarios_per_shard,
         world=world,
-        force=bool(raw["force"]),
-        progress=bool(raw["progress"]),
+        force=top.force,
+        progress=top.progress,
         pool=executor_from(raw["executor"]),
     )
+
+
+@dataclass(frozen=True, slots=True)
+class _SynthScalars:
+    """The settings of ``conf/synth.yaml`` about the job, not the world, checked strictly."""
+
+    num_scenarios: int
+    seed: int
+    scenarios_per_shard: int
+    force: bool
+    progress: bool
+
+    def __post_init__(self) -> None:
+        if self.num_scenarios < 1 or self.scenarios_per_shard < 1:
+            raise ValueError("num_scenarios and scenarios_per_shard must be at least 1")
+
+
+_SYNTH_SCALARS = tuple(f.name for f in fields(_SynthScalars))
+_WORLD_KEYS = (
+    "duration_s",
+    "replan_s",
+    "first_decision_step",
+    "safety_check_s",
+    "weights",
+    "temperature",
+    "counterfactuals",
+    "proposals",
+    "observation",
+    "rules",
+)
+# The traffic group of conf/synth.yaml: WorldConfig's other fields.
+_TRAFFIC_KEYS = frozenset(f.name for f in fields(WorldConfig)) - {*_WORLD_KEYS, "layouts"}
 
 
 def scenario_id(seed: int, index: int) -> str:
@@ -136,32 +154,35 @@ def write_shard(job: ShardJob) -> tuple[Path, ShardRows]:
     and counterfactual rows."""
     rows, counterfactual_rows = [], []
     tmp = temporary_name(job.path)
-    with TFRecordWriter(tmp) as writer:
-        for index in job.indices:
-            layout = job.world.layouts[index % len(job.world.layouts)]
-            sid = scenario_id(job.seed, index)
-            recording = simulate(index, sid, layout, job.seed, job.world)
-            frame_rng = np.random.default_rng([job.seed, index, 1])
-            message = scenario_message(recording, frame_rng)
-            writer.write(message.SerializeToString())
-            for decision in recording.decisions:
-                rows.append({"scenario_id": sid, "layout": layout, **decision})
-            track_ids = np.array([track.id for track in message.tracks], np.int64)
-            for cf in recording.counterfactuals:
-                for k, proposal in enumerate(cf.proposals.tolist()):
-                    counterfactual_rows.append(
-                        {
-                            "scenario_id": sid,
-                            "step": cf.step,
-                            "proposal": proposal,
-                            "chosen": k == 0,
-                            "plan": cf.plan[k].astype(np.float32).tolist(),
-                            "agent_id": track_ids[cf.agents].tolist(),
-                            "future_xy": cf.xy[k].astype(np.float32).tolist(),
-                            "future_valid": cf.valid[k].tolist(),
-                        }
-                    )
-    tmp.rename(job.path)
+    try:
+        with TFRecordWriter(tmp) as writer:
+            for index in job.indices:
+                layout = job.world.layouts[index % len(job.world.layouts)]
+                sid = scenario_id(job.seed, index)
+                recording = simulate(index, sid, layout, job.seed, job.world)
+                frame_rng = np.random.default_rng([job.seed, index, 1])
+                message = scenario_message(recording, frame_rng)
+                writer.write(message.SerializeToString())
+                for decision in recording.decisions:
+                    rows.append({"scenario_id": sid, "layout": layout, **decision})
+                track_ids = np.array([track.id for track in message.tracks], np.int64)
+                for cf in recording.counterfactuals:
+                    for k, proposal in enumerate(cf.proposals.tolist()):
+                        counterfactual_rows.append(
+                            {
+                                "scenario_id": sid,
+                                "step": cf.step,
+                                "proposal": proposal,
+                                "chosen": k == 0,
+                                "plan": cf.plan[k].astype(np.float32).tolist(),
+                                "agent_id": track_ids[cf.agents].tolist(),
+                                "future_xy": cf.xy[k].astype(np.float32).tolist(),
+                                "future_valid": cf.valid[k].tolist(),
+                            }
+                        )
+        tmp.rename(job.path)
+    finally:
+        remove_path(tmp)  # a failed or interrupted shard leaves nothing behind
     return job.path, (rows, counterfactual_rows)
 
 
@@ -213,8 +234,16 @@ def _counterfactuals_table(rows: list[dict[str, Any]], steps: int) -> pa.Table:
 
 
 def run_synth(settings: SynthSettings) -> Path:
+    """Writes the world (or finds it made already), holding ``out``'s lock meanwhile; a
+    killed run's temporaries are removed first, so no later job mistakes them for shards."""
+    settings.out.mkdir(parents=True, exist_ok=True)
+    with OutputLock(settings.out):
+        remove_temporaries([], shallow=[settings.out])
+        return _write_world(settings)
+
+
+def _write_world(settings: SynthSettings) -> Path:
     out = settings.out
-    out.mkdir(parents=True, exist_ok=True)
     world_file = out / WORLD_FILE
     description = settings.description()
     if world_file.exists() and not settings.force:

@@ -18,4 +18,9 @@ def _rows(
     return windows_table(scenario, windows, s.windows, source_path, record_index)
 
 
-STAGE = Stage(name="windows", schema=lambda s: windows_schema(s.windows), rows=_rows)
+STAGE = Stage(
+    name="windows",
+    hash_settings=("parquet",),  # the files' bytes depend on them; a change rewrites them
+    schema=lambda s: windows_schema(s.windows),
+    rows=_rows,
+)

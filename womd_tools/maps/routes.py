@@ -35,6 +35,9 @@ class StartKind(IntEnum):
     RIGHT_NEIGHBOUR = 2
 
 
+MIN_SPACING_M = 0.1
+
+
 @dataclass(frozen=True, slots=True)
 class RouteConfig:
     length_m: float = 100.0
@@ -47,8 +50,20 @@ class RouteConfig:
     max_expansions: int = 256
 
     def __post_init__(self) -> None:
-        if not (self.length_m > 0 and self.spacing_m > 0 and self.max_routes >= 1):
-            raise ValueError("maps: length_m, spacing_m and max_routes must be positive")
+        if not self.length_m > 0:
+            raise ValueError(f"length_m must be positive, got {self.length_m}")
+        # Below 0.1 m a 100 m route is over a thousand points per agent: memory, not detail.
+        if not MIN_SPACING_M <= self.spacing_m <= self.length_m:
+            raise ValueError(
+                f"spacing_m must be in [{MIN_SPACING_M}, length_m={self.length_m}], "
+                f"got {self.spacing_m}"
+            )
+        for name in ("max_routes", "max_start_lanes", "max_expansions"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        for name in ("vehicle_distance_m", "cyclist_distance_m", "heading_tolerance_rad"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
     @property
     def num_points(self) -> int:

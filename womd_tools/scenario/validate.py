@@ -58,6 +58,12 @@ def _problems(s: Scenario) -> list[str]:
     return problems
 
 
+# WOMD samples map polylines every 0.5 m: 20,000 points are 10 km, far beyond any real
+# feature; a record holding more is refused (quarantined) rather than let the maps stage
+# allocate per point (a 2 M-point lane took over 1 GiB there).
+MAX_FEATURE_POINTS = 20_000
+
+
 def _map_problems(s: Scenario) -> list[str]:
     problems: list[str] = []
     m = s.map
@@ -74,6 +80,11 @@ def _map_problems(s: Scenario) -> list[str]:
             problems.append(f"non-finite coordinates in a {kind} polyline")
         if np.any(points.lengths == 0):
             problems.append(f"a {kind} has no points")
+        if points.lengths.size and int(points.lengths.max()) > MAX_FEATURE_POINTS:
+            problems.append(
+                f"a {kind} has {int(points.lengths.max())} points, above the bound of "
+                f"{MAX_FEATURE_POINTS} (10 km at WOMD's 0.5 m spacing)"
+            )
     all_ids = np.concatenate(
         [
             m.lanes.ids,

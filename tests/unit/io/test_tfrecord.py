@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from womd_tools.errors import (
+    CompressionError,
     DataCrcError,
     InputError,
     LengthCrcError,
@@ -149,8 +150,23 @@ def test_truncated_gzip_file(tmp_path):
     plain = write(tmp_path / "plain.tfrecord", [np.random.default_rng(0).bytes(5000)])
     packed = tmp_path / "packed.gz"
     packed.write_bytes(gzip.compress(plain.read_bytes())[:-2000])
-    with pytest.raises((TruncatedRecordError, OSError)):
+    with pytest.raises((TruncatedRecordError, CompressionError), match=str(packed)):
         list(TFRecordReader(packed))
+    scanned = list(TFRecordReader(packed).scan())  # what the stage jobs read: quarantined
+    assert isinstance(scanned[-1], (TruncatedRecordError, CompressionError))
+
+
+def test_corrupt_gzip_stream_is_a_framing_error_naming_the_file(tmp_path):
+    plain = write(tmp_path / "plain.tfrecord", [np.random.default_rng(0).bytes(5000)] * 3)
+    data = bytearray(gzip.compress(plain.read_bytes()))
+    data[len(data) // 2] ^= 0xFF
+    packed = tmp_path / "packed.gz"
+    packed.write_bytes(bytes(data))
+    (error,) = [item for item in TFRecordReader(packed).scan() if isinstance(item, Exception)]
+    assert isinstance(error, CompressionError)
+    assert str(packed) in str(error)
+    with pytest.raises(CompressionError):
+        TFRecordReader(packed).build_index()
 
 
 def test_pyarrow_filesystem_path_and_uri(tmp_path):

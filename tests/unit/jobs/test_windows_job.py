@@ -11,7 +11,7 @@ import polars as pl
 import pyarrow.parquet as pq
 import pytest
 
-from tests.shards import write_shards
+from tests.shards import temporaries, write_shards
 from womd_tools.cli.main import main
 from womd_tools.tables.content import read_table, windows_content_hash
 
@@ -109,7 +109,7 @@ def test_killed_job_resumes_to_exactly_the_uninterrupted_contents(
     resumed = run_subprocess(shards, tmp_path)
     assert resumed.returncode == 0, resumed.stderr
     assert windows_content_hash(tmp_path) == digest
-    assert not list(tmp_path.rglob(".tmp-*"))
+    assert not temporaries(tmp_path), "a temporary was left behind"
 
 
 def test_bad_records_are_quarantined_and_the_rest_processed(tmp_path, scenario_bytes, capsys):
