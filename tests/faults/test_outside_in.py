@@ -81,13 +81,13 @@ BAD_SETTINGS = [
     ("max_error_share=2", "max_error_share must be in [0, 1]"),
     ("executor.workers=abc", "executor.workers must be a whole number"),
     ("max_record_bytes=-1", "max_record_bytes must be at least 1"),
-    ("maps.max_crosswalks=0", "max_crosswalks must be at least 1"),
-    ("maps.crosswalk_points=0", "crosswalk_points must be at least 3"),
-    ("maps.routes.spacing_m=0.001", "spacing_m must be in [0.1"),
-    ("parquet.row_group_size=0", "row_group_size must be at least 1"),
-    ("parquet.row_group_size=-1", "row_group_size must be at least 1"),
-    ("parquet.compression=bogus", "compression must be one of"),
-    ("parquet.compression_level=99", "compression_level must be in [1, 22]"),
+    ("maps.max_crosswalks=0", "maps.max_crosswalks must be at least 1"),
+    ("maps.crosswalk_points=0", "maps.crosswalk_points must be at least 3"),
+    ("maps.routes.spacing_m=0.001", "maps.routes.spacing_m must be in [0.1"),
+    ("parquet.row_group_size=0", "parquet.row_group_size must be at least 1"),
+    ("parquet.row_group_size=-1", "parquet.row_group_size must be at least 1"),
+    ("parquet.compression=bogus", "parquet.compression must be one of"),
+    ("parquet.compression_level=99", "parquet.compression_level must be in [1, 22]"),
 ]
 
 
@@ -433,7 +433,7 @@ def test_a_lane_of_absurd_size_is_refused_not_processed(tmp_path, scenario_bytes
     message = scenario_pb2().Scenario.FromString(scenario_bytes)
     lane = next(f for f in message.map_features if f.WhichOneof("feature_data") == "lane")
     first = lane.lane.polyline[0]
-    xs = first.x + np.arange(30_000) * 0.5
+    xs = first.x + np.arange(300_000) * 0.5
     del lane.lane.polyline[:]
     for x in xs.tolist():
         lane.lane.polyline.add(x=x, y=first.y, z=first.z)
@@ -444,4 +444,4 @@ def test_a_lane_of_absurd_size_is_refused_not_processed(tmp_path, scenario_bytes
     out = tmp_path / "out"
     assert main(["stage=windows", f"input={inputs}", f"out={out}", "progress=false"]) == 1
     problem = pl.read_parquet(out / "quarantine" / "*.parquet")["problem"][0]
-    assert "30000 points, above the bound of 20000" in problem
+    assert "300000 points, above the bound of 250000" in problem

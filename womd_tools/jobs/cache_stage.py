@@ -15,8 +15,10 @@ import json
 import shutil
 import sys
 import time
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 import pyarrow as pa
@@ -59,7 +61,7 @@ class CacheTask:
     lease: str | None = None  # the job's lock token; a shard commits only while it holds
 
 
-BATCH_WINDOWS = 64  # windows per batch: a maps row is ~0.3 MB in memory as arrays
+BATCH_WINDOWS = 16  # windows per batch: building takes ~2 MB of arrays per window
 
 
 def _upstream_digest(entries: list[ShardEntry]) -> str:
@@ -111,43 +113,47 @@ def _write_arrays(folder: Path, windows_file: Path, maps_file: Path, s: PrepSett
     """The shard's arrays and index into ``folder``, batch by batch; returns the windows."""
     windows_parquet, maps_parquet = pq.ParquetFile(windows_file), pq.ParquetFile(maps_file)
     total = int(windows_parquet.metadata.num_rows)
-    files: dict[str, np.memmap] = {}
-    row = 0
     batches = zip(
         windows_parquet.iter_batches(batch_size=BATCH_WINDOWS),
         maps_parquet.iter_batches(batch_size=BATCH_WINDOWS),
         strict=False,
     )
     maps_whole: pa.Table | None = None  # only when the maps rows come in another order
-    for windows_batch, maps_batch in batches:
-        windows = pa.Table.from_batches([windows_batch])
-        maps = pa.Table.from_batches([maps_batch])
-        if not same_windows(windows, maps):
-            maps_whole = maps_whole if maps_whole is not None else pq.read_table(maps_file)
-            maps = maps_whole
-        arrays = build_arrays(windows, maps, s.windows, s.maps)
-        for name, array in arrays.items():
-            if name not in files:
-                files[name] = np.lib.format.open_memmap(
-                    folder / f"{name}.npy",
-                    mode="w+",
-                    dtype=array.dtype,
-                    shape=(total, *array.shape[1:]),
-                )
-            files[name][row : row + len(array)] = array
-        row += windows.num_rows
-    if row != total:
-        raise InputError(f"{windows_file}: {row} rows read, its metadata says {total}")
-    if not files:  # a split file with no windows: empty arrays of the layout's shapes
+    with ExitStack() as files:
+        streams: dict[str, BinaryIO] = {}
+        row = 0
+        for windows_batch, maps_batch in batches:
+            windows = pa.Table.from_batches([windows_batch])
+            maps = pa.Table.from_batches([maps_batch])
+            if not same_windows(windows, maps):
+                maps_whole = maps_whole if maps_whole is not None else pq.read_table(maps_file)
+                maps = maps_whole
+            for name, array in build_arrays(windows, maps, s.windows, s.maps).items():
+                if name not in streams:
+                    streams[name] = files.enter_context(
+                        _npy_stream(folder / f"{name}.npy", array.dtype, (total, *array.shape[1:]))
+                    )
+                streams[name].write(np.ascontiguousarray(array).tobytes())
+                faults.checkpoint("cache_array")
+            row += windows.num_rows
+        if row != total:
+            raise InputError(f"{windows_file}: {row} rows read, its metadata says {total}")
+    if not streams:  # a split file with no windows: empty arrays of the layout's shapes
         for spec in cache_layout(s.windows, s.maps):
             np.save(folder / f"{spec.name}.npy", np.zeros((0, *spec.shape), spec.dtype))
-    for array in files.values():
-        array.flush()
-        faults.checkpoint("cache_array")
-    files.clear()  # unmaps them
     index = pq.read_table(windows_file, columns=["scenario_id", "window_index"])
     pq.write_table(index, folder / INDEX_FILE)
     return total
+
+
+def _npy_stream(path: Path, dtype: np.dtype, shape: tuple[int, ...]) -> BinaryIO:
+    """A ``.npy`` file opened for its rows to be appended in order: the header ``np.save``
+    writes for an array of ``shape``, then the caller's bytes. Written this way rather
+    than memory-mapped, the pages do not stay in the worker's resident set."""
+    f = path.open("wb")
+    header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False, "shape": shape}
+    np.lib.format.write_array_header_1_0(f, header)
+    return f
 
 
 def write_layout(settings: PrepSettings) -> None:

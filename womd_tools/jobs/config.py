@@ -63,7 +63,8 @@ def typed(cls: type[T], raw: Any, where: str, **given: Any) -> T:
     try:
         return cls(**values)
     except (TypeError, ValueError) as err:
-        raise ConfigError(f"{prefix}{err}") from err
+        message = str(err)  # the lower layers' own checks may name the setting in full
+        raise ConfigError(message if message.startswith(prefix) else prefix + message) from err
 
 
 def _checked(value: Any, kind: Any, where: str) -> Any:

@@ -88,7 +88,7 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
     # The world's own settings: the top-level ones and the traffic group, checked by type
     # (with the traffic group's names in messages), then by WorldConfig's own checks.
     world_raw = {k: raw[k] for k in _WORLD_KEYS} | dict(traffic)
-    world = typed(WorldConfig, world_raw, "synth", layouts=tuple(str(x) for x in layouts))
+    world = typed(WorldConfig, world_raw, "", layouts=tuple(str(x) for x in layouts))
     return SynthSettings(
         out=Path(str(raw["out"])),
         num_scenarios=top.num_scenarios,

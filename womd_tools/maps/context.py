@@ -38,11 +38,13 @@ class MapConfig:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.irl_keep_no_lane_change_share <= 1.0:
-            raise ValueError("irl_keep_no_lane_change_share must be in [0, 1]")
+            raise ValueError("maps.irl_keep_no_lane_change_share must be in [0, 1]")
         if self.max_crosswalks < 1:
-            raise ValueError(f"max_crosswalks must be at least 1, got {self.max_crosswalks}")
+            raise ValueError(f"maps.max_crosswalks must be at least 1, got {self.max_crosswalks}")
         if self.crosswalk_points < 3:  # a polygon
-            raise ValueError(f"crosswalk_points must be at least 3, got {self.crosswalk_points}")
+            raise ValueError(
+                f"maps.crosswalk_points must be at least 3, got {self.crosswalk_points}"
+            )
         for name in (
             "crosswalk_distance_m",
             "crosswalk_behind_m",
@@ -51,7 +53,7 @@ class MapConfig:
             "irl_min_speed_mps",
         ):
             if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be at least 0, got {getattr(self, name)}")
+                raise ValueError(f"maps.{name} must be at least 0, got {getattr(self, name)}")
 
 
 # Waypoint channels and their numpy types, in table order.

@@ -51,19 +51,19 @@ class RouteConfig:
 
     def __post_init__(self) -> None:
         if not self.length_m > 0:
-            raise ValueError(f"length_m must be positive, got {self.length_m}")
+            raise ValueError(f"maps.routes.length_m must be positive, got {self.length_m}")
         # Below 0.1 m a 100 m route is over a thousand points per agent: memory, not detail.
         if not MIN_SPACING_M <= self.spacing_m <= self.length_m:
             raise ValueError(
-                f"spacing_m must be in [{MIN_SPACING_M}, length_m={self.length_m}], "
+                f"maps.routes.spacing_m must be in [{MIN_SPACING_M}, length_m={self.length_m}], "
                 f"got {self.spacing_m}"
             )
         for name in ("max_routes", "max_start_lanes", "max_expansions"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+            if (value := getattr(self, name)) < 1:
+                raise ValueError(f"maps.routes.{name} must be at least 1, got {value}")
         for name in ("vehicle_distance_m", "cyclist_distance_m", "heading_tolerance_rad"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+                raise ValueError(f"maps.routes.{name} must be positive, got {getattr(self, name)}")
 
     @property
     def num_points(self) -> int:

@@ -58,10 +58,10 @@ def _problems(s: Scenario) -> list[str]:
     return problems
 
 
-# WOMD samples map polylines every 0.5 m: 20,000 points are 10 km, far beyond any real
+# WOMD samples map polylines every 0.5 m: 250,000 points are 125 km, far beyond any real
 # feature; a record holding more is refused (quarantined) rather than let the maps stage
 # allocate per point (a 2 M-point lane took over 1 GiB there).
-MAX_FEATURE_POINTS = 20_000
+MAX_FEATURE_POINTS = 250_000
 
 
 def _map_problems(s: Scenario) -> list[str]:
@@ -83,7 +83,7 @@ def _map_problems(s: Scenario) -> list[str]:
         if points.lengths.size and int(points.lengths.max()) > MAX_FEATURE_POINTS:
             problems.append(
                 f"a {kind} has {int(points.lengths.max())} points, above the bound of "
-                f"{MAX_FEATURE_POINTS} (10 km at WOMD's 0.5 m spacing)"
+                f"{MAX_FEATURE_POINTS} (125 km at WOMD's 0.5 m spacing)"
             )
     all_ids = np.concatenate(
         [

@@ -38,9 +38,9 @@ class WindowConfig:
     def __post_init__(self) -> None:
         for name in ("history_steps", "future_steps", "stride", "num_agents"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+                raise ValueError(f"windows.{name} must be at least 1, got {getattr(self, name)}")
         if not self.max_distance_m > 0:
-            raise ValueError(f"max_distance_m must be positive, got {self.max_distance_m}")
+            raise ValueError(f"windows.max_distance_m must be positive, got {self.max_distance_m}")
 
     @property
     def num_slots(self) -> int:

@@ -130,19 +130,20 @@ def test_bad_records_are_quarantined_and_the_rest_processed(tmp_path, scenario_b
 
 
 @pytest.mark.parametrize(
-    ("args", "message"),
+    ("args", "message", "status"),
     [
-        (["input=/no/such/file"], "input /no/such/file: no such file"),
-        (["windows.strid=3"], "invalid configuration"),
-        (["input=/tmp", "windows.stride=0"], "windows.stride must be at least 1"),
-        (["executor=ray"], "invalid configuration"),
-        ([], "invalid configuration"),  # input= is required
+        (["input=/no/such/file"], "input /no/such/file: no such file", 1),
+        (["windows.strid=3"], "invalid configuration", 2),
+        (["input=/tmp", "windows.stride=0"], "windows.stride must be at least 1", 2),
+        (["executor=ray"], "invalid configuration", 2),
+        ([], "invalid configuration", 2),  # input= is required
     ],
 )
-def test_bad_invocations_stop_before_any_work(tmp_path, capsys, args, message):
+def test_bad_invocations_stop_before_any_work(tmp_path, capsys, args, message, status):
+    """Exit status 1 for input that cannot be used, 2 for a usage error (a setting)."""
     out = tmp_path / "out"
     argv = ["stage=windows", f"out={out}", "progress=false", *args]
-    assert main(argv) == 1
+    assert main(argv) == status
     err = capsys.readouterr().err
     assert message in err
     assert len(err.strip().splitlines()) == 1
