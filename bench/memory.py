@@ -27,7 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.read import SAMPLES
 from tests.shards import write_shards
+from womd_tools.io import TFRecordReader
 
+REPO = Path(__file__).resolve().parents[1]
 # Runs in the measured process: the job, then its own peak RSS and window count as JSON.
 _CHILD = """
 import json, resource, sys
@@ -39,13 +41,18 @@ print(json.dumps({"peak_mib": peak_kib / 1024, "windows": summaries[0].windows})
 """
 
 
-def measure(shard: Path, out: Path, code: Path | None) -> dict[str, float]:
-    env = dict(os.environ)
-    if code is not None:
-        env["PYTHONPATH"] = f"{code}{os.pathsep}{env.get('PYTHONPATH', '')}"
+def measure(shard: Path, out: Path, code: Path) -> dict[str, float]:
+    # ``python -c`` puts the working folder first on the path: run it in the output's
+    # parent, so that ``code`` (first on PYTHONPATH) is the project measured.
+    env = dict(os.environ) | {"PYTHONPATH": f"{code}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     args = [f"input={shard}", f"out={out}", "progress=false", "+stages=[windows,maps,cache]"]
     result = subprocess.run(
-        [sys.executable, "-c", _CHILD, *args], capture_output=True, text=True, env=env, check=False
+        [sys.executable, "-c", _CHILD, *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=out.parent,
+        check=False,
     )
     if result.returncode != 0:
         raise SystemExit(result.stderr[-3000:])
@@ -56,12 +63,12 @@ def measure(shard: Path, out: Path, code: Path | None) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--records", type=int, nargs="+", default=[1, 20, 80, 320])
-    parser.add_argument("--code", type=Path, default=None, help="another checkout to measure")
+    parser.add_argument(
+        "--code", type=Path, default=REPO, help="the checkout to measure (default: this one)"
+    )
     args = parser.parse_args()
-    from womd_tools.io import TFRecordReader
-
+    print(f"code: {args.code}")
     record = next(iter(TFRecordReader(SAMPLES / "motion_data_one_scenario.tfrecord"))).data
-    print(f"code: {args.code or Path(__file__).resolve().parents[1]}")
     print("| records per shard | windows | peak RSS (MiB) | MiB per record over 1 |")
     print("|---:|---:|---:|---:|")
     base = None

@@ -9,13 +9,13 @@ one line on stderr.
 
 from __future__ import annotations
 
+import importlib
 import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
 from types import FrameType
 
-from womd_tools.cli import inspect_cmd, interaction_cmd, render_cmd, stage_cmd, synth_cmd
 from womd_tools.errors import ConfigError, WomdError
 
 USAGE = """\
@@ -46,12 +46,21 @@ Paths may be local or pyarrow.fs URIs (gs://, s3://). See README.md for the full
 """
 
 Command = Callable[[Sequence[str]], int]
-COMMANDS: dict[str, Command] = {
-    "inspect": inspect_cmd.main,
-    "render": render_cmd.main,
-    "synth": synth_cmd.main,
-    "interaction": interaction_cmd.main,
+# Each command's module, imported only once the signal handling below is in place (so a
+# Ctrl-C during the imports ends in one line too) and only for the command that runs.
+COMMANDS = {
+    "inspect": "inspect_cmd",
+    "render": "render_cmd",
+    "synth": "synth_cmd",
+    "interaction": "interaction_cmd",
+    "stage": "stage_cmd",
 }
+
+
+def _command(name: str) -> Command:
+    module = importlib.import_module(f"womd_tools.cli.{COMMANDS[name]}")
+    command: Command = module.main
+    return command
 
 
 class Terminated(BaseException):
@@ -71,16 +80,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args or args[0] in ("-h", "--help", "help"):
         print(USAGE, end="")
         return 0 if args else 2
-    command = COMMANDS.get(args[0])
-    if command is None and "=" in args[0]:
-        command, args = stage_cmd.main, ["stage", *args]
-    if command is None:
+    if "=" in args[0] and args[0] not in COMMANDS:
+        args = ["stage", *args]
+    if args[0] not in COMMANDS or args[0] == "stage" and len(args) == 1:
         print(f"womd-prep: unknown command {args[0]!r}\n\n{USAGE}", end="", file=sys.stderr)
         return 2
     in_main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main_thread else None
     try:
-        return command(args[1:])
+        return _command(args[0])(args[1:])
     except KeyboardInterrupt:
         print(f"womd-prep: interrupted (Ctrl-C); {RESUME}", file=sys.stderr)
         return 130

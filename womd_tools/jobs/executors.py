@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -66,7 +67,8 @@ def _process_pool(work: Callable[[T], R], tasks: Sequence[T], workers: int) -> I
         initargs=(os.getpid(),),
     )
     try:
-        futures = [pool.submit(work, task) for task in tasks]
+        with _workers_start_ignoring_signals():
+            futures = [pool.submit(work, task) for task in tasks]  # spawns the workers
         for future in as_completed(futures):
             yield future.result()
     except BaseException:
@@ -80,11 +82,33 @@ def _process_pool(work: Callable[[T], R], tasks: Sequence[T], workers: int) -> I
 
 
 _PR_SET_PDEATHSIG = 1
+_PARENT_DECIDES = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def _workers_start_ignoring_signals() -> Iterator[None]:
+    """Workers spawned inside start with SIGINT and SIGTERM ignored (the one disposition
+    that survives ``exec``), so that a Ctrl-C to the process group during their start-up
+    imports never reaches them; the parent holds the signals blocked meanwhile (Linux keeps
+    a blocked signal pending even while ignored) and takes them once it is done."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, _PARENT_DECIDES)
+    handlers = {sig: signal.signal(sig, signal.SIG_IGN) for sig in _PARENT_DECIDES}
+    try:
+        yield
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 def _start_worker(parent: int) -> None:
-    """Runs first in every pool worker: ignore Ctrl-C, die with the parent."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    """Runs first in every pool worker: leave Ctrl-C and SIGTERM to the parent (which
+    kills its workers when it stops), die with the parent."""
+    for sig in _PARENT_DECIDES:
+        signal.signal(sig, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
         import ctypes
 
