@@ -82,7 +82,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0 if args else 2
     if "=" in args[0] and args[0] not in COMMANDS:
         args = ["stage", *args]
-    if args[0] not in COMMANDS or args[0] == "stage" and len(args) == 1:
+    if args[0] not in COMMANDS or (args[0] == "stage" and len(args) == 1):
         print(f"womd-prep: unknown command {args[0]!r}\n\n{USAGE}", end="", file=sys.stderr)
         return 2
     in_main_thread = threading.current_thread() is threading.main_thread()
