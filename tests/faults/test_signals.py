@@ -28,8 +28,10 @@ STATUS = {signal.SIGKILL: -9, signal.SIGTERM: 143, signal.SIGINT: 130}
 
 PREP = ["stage=windows", "+stages=[windows,maps,cache]", "progress=false"]
 PREP += ["executor=process", "executor.workers=2"]
+PREP_DONE = "output: "  # the last line a stage job prints
 SYNTH = ["synth", "num_scenarios=4", "duration_s=9.1", "seed=3", "scenarios_per_shard=1"]
 SYNTH += ["progress=false"]
+SYNTH_DONE = "synth: 4 scenarios"
 
 
 def _command(args):
@@ -54,9 +56,10 @@ def _group_gone(pgid, timeout=5.0):
     return False
 
 
-def _interrupt(args, out, seed, duration):
+def _interrupt(args, out, seed, duration, done):
     """Starts the command, signals it at a random moment of its usual duration, checks
-    what the signal left; returns what was sent (for the failure message)."""
+    what the signal left; returns what was sent (for the failure message). ``done`` is
+    the start of the command's last line on stdout."""
     rng = np.random.default_rng(seed)
     sig = SIGNALS[int(rng.integers(len(SIGNALS)))]
     to_group = bool(rng.integers(2))
@@ -71,10 +74,12 @@ def _interrupt(args, out, seed, duration):
     time.sleep(delay)
     if process.poll() is None:
         (os.killpg if to_group else os.kill)(process.pid, sig)
-    _, err = process.communicate(timeout=120)
+    out_text, err = process.communicate(timeout=120)
     sent = f"{sig.name} to the {'group' if to_group else 'process'} after {delay:.2f} s"
     assert _group_gone(process.pid), f"{sent}: a process of the job is still running"
-    if process.returncode == 0:
+    if process.returncode == 0 or (done in out_text and not err):
+        # Done before the signal, or the signal came while the interpreter was shutting
+        # down after the job's last line (Python's own handlers are gone by then).
         return sent + " (it had finished)"
     assert process.returncode == STATUS[sig], f"{sent}: status {process.returncode}\n{err}"
     if sig != signal.SIGKILL:
@@ -107,7 +112,7 @@ def test_prep_signalled_at_random_then_rerun_equals_uninterrupted(
 ):
     reference, duration = prep_reference
     args = [*PREP, f"input={shards}", f"out={tmp_path}"]
-    sent = _interrupt(args, tmp_path, trial, duration)
+    sent = _interrupt(args, tmp_path, trial, duration, PREP_DONE)
     resumed = subprocess.run(_command(args), capture_output=True, text=True)
     assert resumed.returncode == 0, f"{sent}: {resumed.stderr[-2000:]}"
     assert (table_hashes(tmp_path), cache_arrays(tmp_path)) == reference, sent
@@ -136,7 +141,7 @@ def test_synth_signalled_at_random_then_rerun_equals_uninterrupted(
 ):
     reference, duration = synth_reference
     args = [*SYNTH, f"out={tmp_path}"]
-    sent = _interrupt(args, tmp_path, 1000 + trial, duration)
+    sent = _interrupt(args, tmp_path, 1000 + trial, duration, SYNTH_DONE)
     resumed = subprocess.run(_command(args), capture_output=True, text=True)
     assert resumed.returncode == 0, f"{sent}: {resumed.stderr[-2000:]}"
     assert _world_bytes(tmp_path) == reference, sent
