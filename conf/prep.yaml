@@ -21,6 +21,7 @@ windows:
   num_agents: 10      # N nearest other agents (the AV is always slot 0)
   agent_types: [vehicle, pedestrian, cyclist]
   max_distance_m: 100.0
+  drop_implausible: false  # leave agents beyond physical bounds out of the slots (flags: always)
 
 maps:
   routes:

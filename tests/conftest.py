@@ -57,3 +57,16 @@ def synth_cache(tmp_path_factory) -> Path:
     stages = "+stages=[windows,maps,cache]"
     assert main(["stage=windows", stages, f"input={world}", f"out={root}", "progress=false"]) == 0
     return root
+
+
+@pytest.fixture(scope="session")
+def synth_world_scenarios(synth_cache: Path) -> list:
+    """The decoded scenarios of ``synth_cache``'s world (one per layout it cycles through)."""
+    from womd_tools.io.fs import list_tfrecords
+    from womd_tools.scenario.reader import read_scenarios
+
+    return [
+        record.scenario
+        for path in list_tfrecords(str(synth_cache / "world"))
+        for record in read_scenarios(path)
+    ]

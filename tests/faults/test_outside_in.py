@@ -92,29 +92,33 @@ BAD_SETTINGS = [
 
 
 @pytest.mark.parametrize(("override", "message"), BAD_SETTINGS, ids=[o for o, _ in BAD_SETTINGS])
-def test_an_invalid_setting_is_one_line_before_any_work(shards, tmp_path, override, message):
+def test_an_invalid_setting_is_one_line_before_any_work(
+    shards, tmp_path, capsys, override, message
+):
     out = tmp_path / "out"
-    result = _run(shards, out, override)
-    lines = result.stderr.strip().splitlines()
-    assert result.returncode == 2, result.stderr
-    assert len(lines) == 1, result.stderr
+    assert main(_args(shards, out, override)) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
     assert message in lines[0]
     assert not out.exists(), "work started before the settings were checked"
 
 
-def test_synth_settings_are_strict_too(tmp_path):
-    for override, message in [
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
         ("num_scenarios=2.5", "num_scenarios must be a whole number"),
         ("force=yes", "force must be true or false"),
         ("traffic.cyclists=0.5", "cyclists must be a whole number"),
         ("rules.gap_s=abc", "rules.gap_s must be a finite number"),
-    ]:
-        command = [sys.executable, "-m", "womd_tools.cli.main", "synth", f"out={tmp_path}"]
-        result = subprocess.run([*command, override], capture_output=True, text=True)
-        assert result.returncode == 2, result.stderr
-        assert result.stderr.strip().splitlines() == [f"womd-prep: error: {message}"] or (
-            message in result.stderr and len(result.stderr.strip().splitlines()) == 1
-        ), result.stderr
+    ],
+)
+def test_synth_settings_are_strict_too(tmp_path, capsys, override, message):
+    out = tmp_path / "world"
+    assert main(["synth", f"out={out}", "progress=false", override]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert message in lines[0]
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("name", ["..", "../../etc", "a/b", ".hidden", ""])

@@ -137,6 +137,10 @@ def cache_dir(out: Path | str, config_hash: str | None = None) -> Path:
     return found[0]
 
 
+# The manifest records every cache file's size, so a rerun redoes a damaged shard.
+REBUILD = "rerun the womd-prep job that built the cache (it redoes damaged shards)"
+
+
 class CacheSplit:
     """All windows of one split of one cache, in shard-name order, as numpy arrays."""
 
@@ -160,13 +164,11 @@ class CacheSplit:
         for name, spec in self.layout.arrays.items():
             path = shard / f"{name}.npy"
             if not path.is_file():
-                raise CacheError(f"{path}: missing; rebuild with womd-prep stage=cache force=true")
+                raise CacheError(f"{path}: missing; {REBUILD}")
             try:
                 array = np.load(path, mmap_mode="c", allow_pickle=False)
             except (OSError, ValueError) as err:
-                raise CacheError(
-                    f"{path}: damaged ({err}); rebuild with womd-prep stage=cache force=true"
-                ) from err
+                raise CacheError(f"{path}: damaged ({err}); {REBUILD}") from err
             if array.shape[1:] != spec.shape or array.dtype != np.dtype(spec.dtype):
                 raise CacheError(
                     f"{path}: {array.dtype}{array.shape[1:]} per window, layout says "

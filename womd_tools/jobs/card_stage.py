@@ -23,7 +23,9 @@ from womd_tools.jobs.manifest import CODE_VERSION, read_entries
 from womd_tools.jobs.stage import Stage
 from womd_tools.jobs.summary import StageSummary
 from womd_tools.jobs.synth_job import WORLD_FILE
+from womd_tools.maps.filters import REFERENCE_TOLERANCE_M, ReferenceReason
 from womd_tools.maps.routes import NoRouteReason
+from womd_tools.scenario.enums import ObjectType
 from womd_tools.tables.schemas import QUARANTINE_SCHEMA, maps_schema, windows_schema
 
 matplotlib.use("Agg")
@@ -86,7 +88,8 @@ def write_card(settings: PrepSettings) -> Path:
     windows, maps = _card_tables(settings.out)
     funnel = _funnel(maps, settings)
     _draw(folder, windows, maps, funnel)
-    text = TEMPLATE.read_text().format(**_fields(settings, windows, funnel))
+    fields = _fields(settings, windows, funnel) | _agent_tables(settings.out)
+    text = TEMPLATE.read_text().format(**fields)
     card = settings.card_dir / f"{settings.dataset}.md"
     write_bytes_atomically(card, text.encode())
     return card
@@ -110,6 +113,7 @@ def _card_tables(out: Path) -> tuple[pl.DataFrame, pl.DataFrame]:
         _scan(out, "maps")
         .select(
             "av_mean_speed_mps",
+            "av_reference_route",
             "lane_change_possible",
             "irl_eligible",
             "can_change_left",
@@ -123,14 +127,72 @@ def _card_tables(out: Path) -> tuple[pl.DataFrame, pl.DataFrame]:
 
 
 def _funnel(maps: pl.DataFrame, settings: PrepSettings) -> list[tuple[str, int]]:
-    """The IRL filter's steps and the windows left after each."""
+    """The IRL filter's steps, in the order ``maps/filters.py`` applies them, and the
+    windows left after each."""
     m = settings.maps
-    fast = maps.filter(pl.col("av_mean_speed_mps") >= m.irl_min_speed_mps)
+    referenced = maps.filter(pl.col("av_reference_route") >= 0)
+    fast = referenced.filter(pl.col("av_mean_speed_mps") >= m.irl_min_speed_mps)
     return [
         ("windows in", maps.height),
+        (
+            f"AV reference route fits its logged future (≤ {REFERENCE_TOLERANCE_M} m)",
+            referenced.height,
+        ),
         (f"AV mean speed ≥ {m.irl_min_speed_mps} m/s", fast.height),
         ("lane change possible or sampled (irl_eligible)", int(maps["irl_eligible"].sum())),
     ]
+
+
+def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _agent_tables(out: Path) -> dict[str, str]:
+    """Per agent type: why agents have no routes and which plausibility bounds they break;
+    per window: why the AV has no reference route."""
+    keys = ["scenario_id", "window_index"]
+    agents = (
+        _scan(out, "windows")
+        .select(*keys, "agent_type", "agent_valid", "agent_implausible")
+        .join(_scan(out, "maps").select(*keys, "no_route_reason", "av_reference_reason"), on=keys)
+        .collect()
+    )
+    slots = (
+        agents.select(
+            pl.col("agent_type").arr.explode(),
+            pl.col("agent_valid").arr.explode(),
+            pl.col("agent_implausible").arr.explode(),
+            pl.col("no_route_reason").arr.explode(),
+        )
+        .filter(pl.col("agent_valid"))
+        .with_columns(pl.col("agent_type").replace_strict(_TYPE_NAMES, default="other"))
+    )
+    reasons = (
+        slots.group_by("agent_type", "no_route_reason").len().sort("agent_type", "no_route_reason")
+    )
+    route_rows = [
+        (t, NoRouteReason(r).name.lower().replace("_", " "), n) for t, r, n in reasons.iter_rows()
+    ]
+    flag_rows = []
+    for name, bit in (("speed", 1), ("position jump", 2), ("acceleration (1 s)", 4)):
+        flagged = slots.filter((pl.col("agent_implausible") & bit) > 0).group_by("agent_type").len()
+        flag_rows += [(t, name, n) for t, n in flagged.sort("agent_type").iter_rows()]
+    reference = agents.group_by("av_reference_reason").len().sort("av_reference_reason")
+    reference_rows = [
+        (ReferenceReason(r).name.lower().replace("_", " "), n) for r, n in reference.iter_rows()
+    ]
+    return {
+        "route_reasons_table": _markdown_table(["agent type", "routes", "agents"], route_rows),
+        "implausible_table": _markdown_table(["agent type", "bound broken", "agents"], flag_rows)
+        if flag_rows
+        else "No agent breaks a bound.",
+        "reference_table": _markdown_table(["AV reference route", "windows"], reference_rows),
+    }
+
+
+_TYPE_NAMES = {int(t): t.name.lower() for t in ObjectType}
 
 
 def _draw(
@@ -139,7 +201,7 @@ def _draw(
     """The card's PNGs: the funnel, AV speeds, agents by type, routes per agent, lane changes."""
     _bar(
         folder / "funnel.png",
-        ["in", "speed", "irl"],
+        ["in", "reference", "speed", "irl"],
         [n for _, n in funnel],
         "IRL filter funnel",
         "windows",
@@ -270,6 +332,7 @@ def _fields(
         "crosswalk_distance_m": m.crosswalk_distance_m,
         "lane_change_horizon_m": m.lane_change_horizon_m,
         "irl_min_speed_mps": m.irl_min_speed_mps,
+        "reference_tolerance_m": REFERENCE_TOLERANCE_M,
         "keep_share_pct": 100 * m.irl_keep_no_lane_change_share,
         "funnel_table": funnel_table,
         "cache_layout": cache_layout_markdown(cache_layout(w, m)),

@@ -85,7 +85,8 @@ class MapContext:
     crosswalk_count: np.ndarray  # (W, S) int8
     crosswalk_id: np.ndarray  # (W, S, C) int64, -1 padding
     crosswalk_xy: np.ndarray  # (W, S, C, Q, 2) float64
-    av_reference_route: np.ndarray  # (W,) int8, -1 when the AV has no route
+    av_reference_route: np.ndarray  # (W,) int8, -1 when no AV route fits its logged future
+    av_reference_reason: np.ndarray  # (W,) int8 filters.ReferenceReason
     can_change_left: np.ndarray  # (W,) bool
     can_change_right: np.ndarray  # (W,) bool
     irl_eligible: np.ndarray  # (W,) bool

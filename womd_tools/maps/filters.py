@@ -1,25 +1,41 @@
 """The filters step: per window, the AV's reference route, whether it can change lanes, and
 whether the window is IRL-eligible.
 
-The AV reference route is the one, among the AV's own-lane routes, that its logged future
-follows most closely (mean distance of the valid future positions to the route): the
-navigation route a route planner would hand over. Only that choice uses the logged future;
-speeds and lateral offsets of the future never reach planning inputs. The AV can change
-lanes to a side when a neighbour lane exists there within ``lane_change_horizon_m`` along
-its reference route. A window is IRL-eligible when the AV's mean speed is at least
-``min_speed_mps`` and it can change lanes, or else when it falls into the deterministic
-``keep_share`` of the windows without that option.
+The AV reference route is the one, among the AV's own-lane routes, that its logged track
+follows most closely (mean distance to the route of its positions over the route's reach,
+the whole track where the scenario holds more than the window's 5 s: a navigation route
+knows the destination): the route a route planner would hand over. It must fit: when the
+window's logged 5 s future lies farther than ``REFERENCE_TOLERANCE_M`` (mean) from every
+own-lane route, there is none (``av_reference_reason`` says why). Only that choice uses the
+logged future; speeds and lateral offsets of the future never reach planning inputs. The
+AV can change lanes to a side when a neighbour lane exists there within
+``lane_change_horizon_m`` along its reference route. A window is IRL-eligible when it has a
+reference route, the AV's mean speed is at least ``min_speed_mps`` and it can change lanes,
+or else when it falls into the deterministic ``keep_share`` of the windows without that
+option.
 """
 
 from __future__ import annotations
 
 import hashlib
+from enum import IntEnum
 
 import numpy as np
 
 from womd_tools.maps.lane_graph import LaneGraph
 from womd_tools.maps.routes import RouteBatch, RoutePlan, StartKind
 from womd_tools.windows.extract import Windows
+
+# The window's logged 5 s future must lie this close (mean) to the reference route: a lane
+# is 3.5-4 m wide, so within 1 m the human drove along it, not beside it or elsewhere.
+REFERENCE_TOLERANCE_M = 1.0
+
+
+class ReferenceReason(IntEnum):
+    FOUND = 0
+    NO_OWN_LANE_ROUTE = 1  # the AV has no routes of its own lane (no lane near, aligned)
+    NO_LOGGED_FUTURE = 2  # the AV is not valid after the window's current step
+    NOT_FOLLOWED = 3  # the logged future lies farther than the tolerance from every route
 
 
 def keep_share_hash(scenario_id: str, window_index: int) -> float:
@@ -41,22 +57,32 @@ def _driven(xy: np.ndarray, valid: np.ndarray, step: int, length_m: float) -> np
 
 
 def reference_route(
-    batch: RouteBatch, rows: list[int], kinds: list[StartKind], future_xy: np.ndarray
-) -> int:
-    """Index into ``rows`` of the own-lane route closest to the logged future (mean distance
-    of its points to the route), or -1."""
-    best, best_cost = -1, np.inf
-    for j, (row, kind) in enumerate(zip(rows, kinds, strict=True)):
-        if kind != StartKind.OWN_LANE or future_xy.shape[0] == 0:
-            continue
-        pts = batch.xy[row][batch.valid[row]]
-        d = np.hypot(
-            future_xy[:, None, 0] - pts[None, :, 0], future_xy[:, None, 1] - pts[None, :, 1]
-        )
-        cost = float(d.min(axis=1).mean())
-        if cost < best_cost:
-            best, best_cost = j, cost
-    return best
+    batch: RouteBatch,
+    rows: list[int],
+    kinds: list[StartKind],
+    driven_xy: np.ndarray,
+    future_xy: np.ndarray,
+) -> tuple[int, ReferenceReason]:
+    """Index into ``rows`` of the own-lane route closest to the logged track over the
+    route's reach (``driven_xy``), or -1, and why; the route must fit the window's logged
+    future (``future_xy``) within ``REFERENCE_TOLERANCE_M``."""
+    own = [j for j, kind in enumerate(kinds) if kind == StartKind.OWN_LANE]
+    if not own:
+        return -1, ReferenceReason.NO_OWN_LANE_ROUTE
+    if driven_xy.shape[0] == 0 or future_xy.shape[0] == 0:
+        return -1, ReferenceReason.NO_LOGGED_FUTURE
+    costs = [_mean_distance(driven_xy, batch, rows[j]) for j in own]
+    best = own[int(np.argmin(costs))]
+    if _mean_distance(future_xy, batch, rows[best]) > REFERENCE_TOLERANCE_M:
+        return -1, ReferenceReason.NOT_FOLLOWED
+    return best, ReferenceReason.FOUND
+
+
+def _mean_distance(xy: np.ndarray, batch: RouteBatch, row: int) -> float:
+    """Mean distance of positions ``(n, 2)`` to the nearest valid waypoint of a route."""
+    pts = batch.xy[row][batch.valid[row]]
+    d = np.hypot(xy[:, None, 0] - pts[None, :, 0], xy[:, None, 1] - pts[None, :, 1])
+    return float(d.min(axis=1).mean())
 
 
 def av_filters(
@@ -74,22 +100,30 @@ def av_filters(
     min_speed_mps: float,
     keep_share: float,
 ) -> dict[str, np.ndarray]:
-    """``av_reference_route``, ``can_change_left`` / ``_right`` and ``irl_eligible``, ``(W,)``
-    each; ``av_rows[k]`` are the indices into ``plans`` / ``batch`` of window k's AV routes;
-    ``av_track`` the AV's whole logged track (``(T, 2)`` positions, ``(T,)`` validity)."""
+    """``av_reference_route`` and ``av_reference_reason``, ``can_change_left`` / ``_right``
+    and ``irl_eligible``, ``(W,)`` each; ``av_rows[k]`` are the indices into ``plans`` /
+    ``batch`` of window k's AV routes; ``av_track`` the AV's whole logged track (``(T, 2)``
+    positions, ``(T,)`` validity)."""
     w = len(av_rows)
     out = {
         "av_reference_route": np.full(w, -1, np.int8),
+        "av_reference_reason": np.zeros(w, np.int8),
         "can_change_left": np.zeros(w, bool),
         "can_change_right": np.zeros(w, bool),
         "irl_eligible": np.zeros(w, bool),
     }
     within_horizon = np.arange(batch.valid.shape[1]) * spacing_m <= lane_change_horizon_m
     track_xy, track_valid = av_track
+    future_steps = windows.future["x"].shape[-1]
     for k, rows in enumerate(av_rows):
-        future_xy = _driven(track_xy, track_valid, int(windows.current_step[k]), route_length_m)
-        ref = reference_route(batch, rows, [plans[i].start_kind for i in rows], future_xy)
+        step = int(windows.current_step[k])
+        driven_xy = _driven(track_xy, track_valid, step, route_length_m)
+        window_future = track_valid[step + 1 : step + 1 + future_steps]
+        future_xy = track_xy[step + 1 : step + 1 + future_steps][window_future]
+        kinds = [plans[i].start_kind for i in rows]
+        ref, reason = reference_route(batch, rows, kinds, driven_xy, future_xy)
         out["av_reference_route"][k] = ref
+        out["av_reference_reason"][k] = reason
         if ref >= 0:
             points = batch.point[rows[ref]][batch.valid[rows[ref]] & within_horizon]
             out["can_change_left"][k] = bool(graph.has_left[points].any())
@@ -97,5 +131,5 @@ def av_filters(
         fast = windows.av_mean_speed_mps[k] >= min_speed_mps
         options = out["can_change_left"][k] or out["can_change_right"][k]
         sampled = keep_share_hash(scenario_id, int(windows.window_index[k])) < keep_share
-        out["irl_eligible"][k] = bool(fast and (options or sampled))
+        out["irl_eligible"][k] = bool(ref >= 0 and fast and (options or sampled))
     return out

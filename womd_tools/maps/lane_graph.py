@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from womd_tools.scenario.enums import BoundaryField, NeighborField
+from womd_tools.maps.inferred_links import with_inferred_links
+from womd_tools.scenario.enums import BoundaryField, LaneType, NeighborField
 from womd_tools.scenario.types import Ragged, Scenario
 
 
@@ -77,13 +78,13 @@ def _neighbours(table: Ragged, index_of: dict[int, int]) -> list[np.ndarray]:
     ]
 
 
-def lane_graph(scenario: Scenario) -> LaneGraph:
-    lanes = scenario.map.lanes
-    index_of = {int(i): k for k, i in enumerate(lanes.ids.tolist())}
-    offsets = lanes.polylines.offsets
-    points = lanes.polylines.values[:, :2]
+def _along(points: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per point of lanes laid end to end: the owning lane, the arc from the lane's start
+    and the direction of the segment leaving the point (the last point: the previous
+    segment's; one-point lanes: 0)."""
     size = points.shape[0]
-    owner = np.repeat(np.arange(len(lanes.ids), dtype=np.int32), lanes.polylines.lengths)
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    owner = np.repeat(np.arange(len(lengths), dtype=np.int32), lengths)
     same_lane = np.zeros(size, dtype=bool)
     same_lane[:-1] = owner[1:] == owner[:-1]  # point i and i + 1 belong to one lane
     step = np.zeros(size)
@@ -98,6 +99,52 @@ def lane_graph(scenario: Scenario) -> LaneGraph:
     last = np.flatnonzero(~same_lane & np.r_[False, same_lane[:-1]])  # last of a multi-point lane
     heading[last] = heading[last - 1]
     heading[np.flatnonzero(~same_lane & ~np.r_[False, same_lane[:-1]])] = 0.0  # one-point lanes
+    return offsets, owner, arc, heading
+
+
+def graph_of_polylines(
+    polylines: list[np.ndarray], exits: list[list[int]], ids: list[int] | None = None
+) -> LaneGraph:
+    """A graph of surface-street lanes from their ``(n, 2)`` polylines and exit lists
+    (positions), without neighbours, boundaries, signs or speed limits: lane graphs drawn
+    by hand (tests) or inferred from geometry."""
+    lengths = np.asarray([len(p) for p in polylines], dtype=np.int64)
+    points = np.concatenate(polylines).astype(np.float64)[:, :2]
+    offsets, owner, arc, heading = _along(points, lengths)
+    lane_ids = np.asarray(ids if ids is not None else range(len(polylines)), dtype=np.int64)
+    n, size = len(polylines), points.shape[0]
+    no_rows = np.zeros((0, len(NeighborField)), np.int64)
+    return LaneGraph(
+        ids=lane_ids,
+        types=np.full(n, LaneType.SURFACE_STREET, np.int8),
+        speed_limit_mps=np.zeros(n, np.float32),
+        index_of={int(i): k for k, i in enumerate(lane_ids.tolist())},
+        offsets=offsets,
+        points=points,
+        heading=heading,
+        arc=arc,
+        owner=owner,
+        left_boundary=np.zeros(size, np.int8),
+        right_boundary=np.zeros(size, np.int8),
+        has_left=np.zeros(size, bool),
+        has_right=np.zeros(size, bool),
+        exits=[list(e) for e in exits],
+        left=[no_rows] * n,
+        right=[no_rows] * n,
+        stop_sign=np.zeros(n, bool),
+    )
+
+
+def lane_graph(scenario: Scenario) -> LaneGraph:
+    """The scenario's lane graph; for the ``tf.Example`` layout, which has no lane links,
+    with exits and neighbours inferred from the lanes' geometry (``inferred_links``)."""
+    lanes = scenario.map.lanes
+    if scenario.extras.get("layout") == "tf_example" and len(lanes.exit_lanes.values) == 0:
+        lanes = with_inferred_links(lanes)
+    index_of = {int(i): k for k, i in enumerate(lanes.ids.tolist())}
+    points = lanes.polylines.values[:, :2]
+    size = points.shape[0]
+    offsets, owner, arc, heading = _along(points, lanes.polylines.lengths)
     boundary = {
         side: _per_point(
             getattr(lanes, f"{side}_boundaries"),

@@ -3,14 +3,18 @@
 Matching takes the lanes that have a point within the distance tolerance of the agent whose
 direction there is within the heading tolerance; the nearest ``max_start_lanes`` of them
 start routes, and so do their left and right neighbours at the matched point (where a lane
-change is possible). From each start, a depth-first walk over exit lanes collects lane
-sequences until they reach ``length_m`` beyond the start point or end; no lane appears twice
-in one route and the walk expands at most ``max_expansions`` lanes, so it always ends.
-Pedestrians get no routes (their map context is crosswalks).
+change is possible). From each start, a breadth-first walk over exit lanes collects lane
+sequences until they reach ``length_m`` beyond the start point or end, so every road that
+leaves a junction is tried before variants that part far ahead; no lane appears twice in one
+route and the walk expands at most ``max_expansions`` lanes, so it always ends. Routes whose
+waypoints coincide with an earlier route's (within ``DUPLICATE_TOLERANCE_M``) are dropped;
+own lanes rank first, then neighbours. Pedestrians get no routes (their map context is
+crosswalks).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -36,6 +40,7 @@ class StartKind(IntEnum):
 
 
 MIN_SPACING_M = 0.1
+MAX_ROUTE_POINTS = 10_000  # per route; the default is 100
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,6 +62,11 @@ class RouteConfig:
             raise ValueError(
                 f"maps.routes.spacing_m must be in [{MIN_SPACING_M}, length_m={self.length_m}], "
                 f"got {self.spacing_m}"
+            )
+        if self.num_points > MAX_ROUTE_POINTS:
+            raise ValueError(
+                f"maps.routes: length_m / spacing_m = {self.num_points} waypoints per route, "
+                f"above {MAX_ROUTE_POINTS}"
             )
         for name in ("max_routes", "max_start_lanes", "max_expansions"):
             if (value := getattr(self, name)) < 1:
@@ -155,21 +165,27 @@ def _neighbour_start(rows: np.ndarray, index: int) -> tuple[int, int] | None:
     return None
 
 
-def lane_sequences(graph: LaneGraph, lane: int, index: int, cfg: RouteConfig) -> list[list[int]]:
-    """Lane sequences from ``lane`` (at point ``index``) reaching ``length_m`` or a dead end."""
+def lane_sequences(
+    graph: LaneGraph, lane: int, index: int, cfg: RouteConfig, limit: int | None = None
+) -> list[list[int]]:
+    """Lane sequences from ``lane`` (at point ``index``) reaching ``length_m`` or a dead end,
+    breadth first: every continuation at a branch point is followed one lane further before
+    any is followed two, so the distinct roads ahead come out before variants that part
+    only far ahead. At most ``limit`` (default ``max_routes``) sequences and
+    ``max_expansions`` expanded lanes; no lane twice in one sequence."""
+    limit = cfg.max_routes if limit is None else limit
     sequences: list[list[int]] = []
     expansions = 0
     start_arc = float(graph.arc[graph.offsets[lane] + index])
-    stack: list[tuple[list[int], float]] = [([lane], graph.length(lane) - start_arc)]
-    while stack and len(sequences) < cfg.max_routes:
-        path, covered = stack.pop()
+    queue: deque[tuple[list[int], float]] = deque([([lane], graph.length(lane) - start_arc)])
+    while queue and len(sequences) < limit:
+        path, covered = queue.popleft()
         expansions += 1
         exits = [e for e in graph.exits[path[-1]] if e not in path]
         if covered >= cfg.length_m or not exits or expansions >= cfg.max_expansions:
             sequences.append(path)
             continue
-        for nxt in reversed(exits):  # the first exit is explored first
-            stack.append(([*path, nxt], covered + graph.length(nxt)))
+        queue.extend(([*path, nxt], covered + graph.length(nxt)) for nxt in exits)
     return sequences
 
 
@@ -234,11 +250,20 @@ def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> Rout
     )
 
 
+# Routes whose waypoints all lie this close to another route's are the same road.
+DUPLICATE_TOLERANCE_M = 0.5
+# Candidate sequences per start lane: enough to fill max_routes after duplicates go.
+_CANDIDATES_PER_START = 3
+
+
 def plan_routes(
     graph: LaneGraph, starts: list[tuple[int, int]], cfg: RouteConfig
 ) -> list[RoutePlan]:
-    """Up to ``max_routes`` distinct plans: own lanes first, then left and right neighbours,
-    taken round-robin so that neighbour lanes are not crowded out by branching."""
+    """Up to ``max_routes`` plans of distinct geometry: own lanes first, then left and
+    right neighbours, taken round-robin so that neighbour lanes are not crowded out by
+    branching; a candidate whose waypoints all lie within ``DUPLICATE_TOLERANCE_M`` of a
+    route already taken (a branch that parts beyond the route's reach, overlapping lanes
+    of a junction, a second own lane that is a neighbour too) is dropped."""
     if not starts:
         return []
     heads: list[tuple[int, int, StartKind]] = [(lane, i, StartKind.OWN_LANE) for lane, i in starts]
@@ -250,16 +275,35 @@ def plan_routes(
         found = _neighbour_start(rows, own_index)
         if found is not None:
             heads.append((*found, kind))
-    branches = [(i, kind, lane_sequences(graph, lane, i, cfg)) for lane, i, kind in heads]
-    plans: list[RoutePlan] = []
-    taken: set[tuple[int, ...]] = set()
-    depth = 0
-    while len(plans) < cfg.max_routes and any(depth < len(b[2]) for b in branches):
+    limit = _CANDIDATES_PER_START * cfg.max_routes
+    branches = [(i, kind, lane_sequences(graph, lane, i, cfg, limit)) for lane, i, kind in heads]
+    candidates: list[RoutePlan] = []
+    for depth in range(max(len(b[2]) for b in branches)):
         for index, kind, sequences in branches:
-            if depth < len(sequences) and len(plans) < cfg.max_routes:
-                key = tuple(sequences[depth])
-                if key not in taken:  # a second own lane may be a neighbour lane too
-                    taken.add(key)
-                    plans.append(RoutePlan(key, index, kind))
-        depth += 1
-    return plans
+            if depth < len(sequences):
+                candidates.append(RoutePlan(tuple(sequences[depth]), index, kind))
+    return distinct_plans(graph, candidates, cfg)
+
+
+def distinct_plans(
+    graph: LaneGraph, candidates: list[RoutePlan], cfg: RouteConfig
+) -> list[RoutePlan]:
+    """The first ``max_routes`` candidates, in order, whose resampled waypoints are not all
+    within ``DUPLICATE_TOLERANCE_M`` of an earlier kept one's."""
+    batch = resample(graph, candidates, cfg)
+    kept: list[int] = []
+    for j in range(len(candidates)):
+        if len(kept) == cfg.max_routes:
+            break
+        if not any(_same_road(batch, j, k) for k in kept):
+            kept.append(j)
+    return [candidates[j] for j in kept]
+
+
+def _same_road(batch: RouteBatch, a: int, b: int) -> bool:
+    valid_a, valid_b = batch.valid[a], batch.valid[b]
+    if abs(int(valid_a.sum()) - int(valid_b.sum())) > 1:  # one ends well before the other
+        return False
+    both = valid_a & valid_b
+    gap = np.hypot(*(batch.xy[a][both] - batch.xy[b][both]).T)
+    return bool(both.any() and gap.max() <= DUPLICATE_TOLERANCE_M)

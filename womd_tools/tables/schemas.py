@@ -13,7 +13,7 @@ import pyarrow as pa
 from womd_tools.maps.context import WAYPOINT_CHANNELS, MapConfig
 from womd_tools.windows.extract import STATE_CHANNELS, WindowConfig
 
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"  # 2: av_reference_reason, plausibility flags
 SPLIT_COLUMN = "split"  # hive partition key: <out>/<table>/split=<name>/...
 
 
@@ -44,6 +44,8 @@ def windows_schema(cfg: WindowConfig) -> pa.Schema:
         pa.field("agent_id", pa.list_(pa.int64(), s), nullable=False),
         pa.field("agent_type", pa.list_(pa.int8(), s), nullable=False),
         pa.field("agent_valid", pa.list_(pa.bool_(), s), nullable=False),
+        # windows.plausibility.Implausible bits: 1 speed, 2 position jump, 4 acceleration
+        pa.field("agent_implausible", pa.list_(pa.int8(), s), nullable=False),
         pa.field("agent_length", pa.list_(pa.float32(), s), nullable=False),
         pa.field("agent_width", pa.list_(pa.float32(), s), nullable=False),
         pa.field("agent_height", pa.list_(pa.float32(), s), nullable=False),
@@ -90,6 +92,7 @@ def maps_schema(windows: WindowConfig, maps: MapConfig) -> pa.Schema:
         pa.field("window_index", pa.int16(), nullable=False),
         pa.field("av_mean_speed_mps", pa.float32()),
         pa.field("av_reference_route", pa.int8(), nullable=False),
+        pa.field("av_reference_reason", pa.int8(), nullable=False),
         pa.field("can_change_left", pa.bool_(), nullable=False),
         pa.field("can_change_right", pa.bool_(), nullable=False),
         pa.field("lane_change_possible", pa.bool_(), nullable=False),

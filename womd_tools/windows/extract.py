@@ -18,6 +18,7 @@ import numpy as np
 from womd_tools.behaviour.observation import nearest_agents
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.types import Scenario
+from womd_tools.windows.plausibility import step_flags, window_flags
 
 STATE_CHANNELS = ("x", "y", "heading", "vx", "vy")
 
@@ -34,6 +35,7 @@ class WindowConfig:
         ObjectType.CYCLIST,
     )
     max_distance_m: float = 100.0
+    drop_implausible: bool = False  # leave agents breaking physical bounds out of the slots
 
     def __post_init__(self) -> None:
         for name in ("history_steps", "future_steps", "stride", "num_agents"):
@@ -71,6 +73,7 @@ class Windows:
     future_valid: np.ndarray  # (W, S, T_f) bool
     av_pose: np.ndarray  # (W, 3) float64 x, y, heading of the AV at t
     av_mean_speed_mps: np.ndarray  # (W,) float32 over the valid future steps
+    implausible: np.ndarray  # (W, S) int8 plausibility.Implausible bits over the window
     skipped_av_invalid: int  # windows dropped because the AV is not valid at t
 
     @property
@@ -78,8 +81,11 @@ class Windows:
         return int(self.current_step.shape[0])
 
 
-def _select_agents(scenario: Scenario, steps: np.ndarray, cfg: WindowConfig) -> np.ndarray:
-    """``(W, S)`` track indices: the AV, then the nearest kept agents valid at each ``t``."""
+def _select_agents(
+    scenario: Scenario, steps: np.ndarray, cfg: WindowConfig, implausible: np.ndarray
+) -> np.ndarray:
+    """``(W, S)`` track indices: the AV, then the nearest kept agents valid at each ``t``
+    (without the implausible ones, ``(W, A)`` flags, if ``drop_implausible``)."""
     tracks = scenario.tracks
     sdc = scenario.sdc_index
     x, y = tracks.x[:, steps].T, tracks.y[:, steps].T  # (W, A)
@@ -87,6 +93,8 @@ def _select_agents(scenario: Scenario, steps: np.ndarray, cfg: WindowConfig) -> 
     kept_type = np.isin(tracks.types, np.asarray(cfg.agent_types, dtype=np.int8))
     eligible = tracks.valid[:, steps].T & kept_type[None, :] & (distance <= cfg.max_distance_m)
     eligible[:, sdc] = False
+    if cfg.drop_implausible:
+        eligible &= implausible == 0
     neighbours = nearest_agents(distance, eligible, cfg.num_agents)  # (W, N)
     av = np.full((steps.shape[0], 1), sdc)
     return np.concatenate([av, neighbours], axis=1).astype(np.int32)
@@ -107,7 +115,10 @@ def windows_from_scenario(scenario: Scenario, cfg: WindowConfig) -> Windows:
     av_valid = tracks.valid[scenario.sdc_index, all_steps]
     window_index = np.flatnonzero(av_valid).astype(np.int16)
     steps = all_steps[av_valid]
-    index = _select_agents(scenario, steps, cfg)
+    flags = window_flags(
+        step_flags(tracks), steps - cfg.history_steps + 1, steps + cfg.future_steps
+    )  # (W, A)
+    index = _select_agents(scenario, steps, cfg, flags)
     history_steps = steps[:, None] + np.arange(1 - cfg.history_steps, 1)  # (W, T_h)
     future_steps = steps[:, None] + np.arange(1, cfg.future_steps + 1)  # (W, T_f)
     padding = index < 0
@@ -140,5 +151,6 @@ def windows_from_scenario(scenario: Scenario, cfg: WindowConfig) -> Windows:
             [tracks.x[sdc, steps], tracks.y[sdc, steps], tracks.heading[sdc, steps]], axis=1
         ).astype(np.float64),
         av_mean_speed_mps=mean_speed.astype(np.float32),
+        implausible=np.where(padding, 0, np.take_along_axis(flags, safe, axis=1)).astype(np.int8),
         skipped_av_invalid=int(np.count_nonzero(~av_valid)),
     )

@@ -5,11 +5,9 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-import pytest
 
-from womd_tools.maps.context import MapConfig, map_context
+from womd_tools.maps.context import MapConfig
 from womd_tools.maps.crosswalks import crosswalks_ahead
-from womd_tools.maps.lane_graph import lane_graph
 from womd_tools.maps.routes import (
     NoRouteReason,
     RouteConfig,
@@ -19,31 +17,9 @@ from womd_tools.maps.routes import (
     plan_routes,
     resample,
 )
-from womd_tools.scenario import scenario_from_bytes
 from womd_tools.scenario.enums import ObjectType
-from womd_tools.windows import WindowConfig, windows_from_scenario
 
-CFG = MapConfig()
-
-
-@pytest.fixture(scope="module")
-def scenario(scenario_bytes):
-    return scenario_from_bytes(scenario_bytes)
-
-
-@pytest.fixture(scope="module")
-def graph(scenario):
-    return lane_graph(scenario)
-
-
-@pytest.fixture(scope="module")
-def windows(scenario):
-    return windows_from_scenario(scenario, WindowConfig())
-
-
-@pytest.fixture(scope="module")
-def context(scenario, windows):
-    return map_context(scenario, windows, CFG)
+CFG = MapConfig()  # the context fixture's (tests/unit/maps/conftest.py)
 
 
 def _route_rows(context, k, slot):
@@ -150,7 +126,7 @@ def test_lane_search_ends_on_a_cyclic_graph(graph):
 
     everything = list(range(graph.num_lanes))
     cyclic = replace(graph, exits=[everything for _ in everything])
-    cfg = RouteConfig(length_m=1e9, max_routes=4, max_expansions=50)
+    cfg = RouteConfig(length_m=5000.0, max_routes=4, max_expansions=50)
     sequences = lane_sequences(cyclic, 0, 0, cfg)
     assert 1 <= len(sequences) <= cfg.max_routes
     assert all(len(s) == len(set(s)) for s in sequences)
