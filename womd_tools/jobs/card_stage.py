@@ -134,10 +134,7 @@ def _funnel(maps: pl.DataFrame, settings: PrepSettings) -> list[tuple[str, int]]
     fast = referenced.filter(pl.col("av_mean_speed_mps") >= m.irl_min_speed_mps)
     return [
         ("windows in", maps.height),
-        (
-            f"AV reference route fits its logged future (≤ {REFERENCE_TOLERANCE_M} m)",
-            referenced.height,
-        ),
+        (f"AV reference route within {REFERENCE_TOLERANCE_M} m of its future", referenced.height),
         (f"AV mean speed ≥ {m.irl_min_speed_mps} m/s", fast.height),
         ("lane change possible or sampled (irl_eligible)", int(maps["irl_eligible"].sum())),
     ]

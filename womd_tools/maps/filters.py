@@ -5,8 +5,9 @@ The AV reference route is the one, among the AV's own-lane routes, that its logg
 follows most closely (mean distance to the route of its positions over the route's reach,
 the whole track where the scenario holds more than the window's 5 s: a navigation route
 knows the destination): the route a route planner would hand over. It must fit: when the
-window's logged 5 s future lies farther than ``REFERENCE_TOLERANCE_M`` (mean) from every
-own-lane route, there is none (``av_reference_reason`` says why). Only that choice uses the
+window's logged 5 s future lies farther than ``REFERENCE_TOLERANCE_M`` (mean) from the AV's
+routes (own and neighbour lanes: a lane change moves onto a neighbour's), there is none
+(``av_reference_reason`` says why). Only that choice uses the
 logged future; speeds and lateral offsets of the future never reach planning inputs. The
 AV can change lanes to a side when a neighbour lane exists there within
 ``lane_change_horizon_m`` along its reference route. A window is IRL-eligible when it has a
@@ -71,16 +72,18 @@ def reference_route(
         return -1, ReferenceReason.NO_OWN_LANE_ROUTE
     if driven_xy.shape[0] == 0 or future_xy.shape[0] == 0:
         return -1, ReferenceReason.NO_LOGGED_FUTURE
-    costs = [_mean_distance(driven_xy, batch, rows[j]) for j in own]
+    costs = [_mean_distance(driven_xy, batch, [rows[j]]) for j in own]
     best = own[int(np.argmin(costs))]
-    if _mean_distance(future_xy, batch, rows[best]) > REFERENCE_TOLERANCE_M:
+    # Fitting is judged against all the AV's routes, neighbours too: a lane change leaves
+    # the own lane for a neighbour's, and its window keeps the own lane as reference.
+    if _mean_distance(future_xy, batch, rows) > REFERENCE_TOLERANCE_M:
         return -1, ReferenceReason.NOT_FOLLOWED
     return best, ReferenceReason.FOUND
 
 
-def _mean_distance(xy: np.ndarray, batch: RouteBatch, row: int) -> float:
-    """Mean distance of positions ``(n, 2)`` to the nearest valid waypoint of a route."""
-    pts = batch.xy[row][batch.valid[row]]
+def _mean_distance(xy: np.ndarray, batch: RouteBatch, rows: list[int]) -> float:
+    """Mean distance of positions ``(n, 2)`` to the nearest valid waypoint of the routes."""
+    pts = np.concatenate([batch.xy[row][batch.valid[row]] for row in rows])
     d = np.hypot(xy[:, None, 0] - pts[None, :, 0], xy[:, None, 1] - pts[None, :, 1])
     return float(d.min(axis=1).mean())
 

@@ -24,8 +24,8 @@ import numpy as np
 from womd_tools.scenario.enums import NeighborField
 from womd_tools.scenario.types import Lanes, Ragged
 
-JOIN_GAP_M = 1.0
-JOIN_TURN_RAD = np.pi / 6
+JOIN_GAP_M = 0.5
+JOIN_TURN_RAD = np.pi / 12  # wider joins are kinks the routes would carry as curvature
 NEIGHBOUR_OFFSET_M = (2.0, 5.5)  # a lane is 3-4 m wide
 NEIGHBOUR_ALONG_M = 1.0
 NEIGHBOUR_TURN_RAD = np.pi / 9

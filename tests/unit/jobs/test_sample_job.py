@@ -121,11 +121,16 @@ def test_card_is_complete_and_agrees_with_the_tables(sample_out):
         assert f"(womd_samples/{figure}.png)" in card
     maps = pl.from_arrow(read_table(sample_out, "maps"))
     windows = pl.from_arrow(read_table(sample_out, "windows"))
-    fast = int((windows.get_column("av_mean_speed_mps") >= 3.0).sum())
+    # The funnel's steps are the filter's, in its order: a reference route, speed, options.
+    referenced = maps.filter(pl.col("av_reference_route") >= 0)
+    fast = int((referenced.get_column("av_mean_speed_mps") >= 3.0).sum())
     eligible = int(maps.get_column("irl_eligible").sum())
     assert f"| windows in | {windows.height} | 0 |" in card
-    assert f"| AV mean speed ≥ 3.0 m/s | {fast} | {windows.height - fast} |" in card
+    dropped = windows.height - referenced.height
+    assert f"of its future | {referenced.height} | {dropped} |" in card
+    assert f"| AV mean speed ≥ 3.0 m/s | {fast} | {referenced.height - fast} |" in card
     assert f"(irl_eligible) | {eligible} | {fast - eligible} |" in card
+    assert "| pedestrian | pedestrian |" in card  # why agents have no routes, per type
     # Schema tables come from the pyarrow schemas: every column of the table is listed.
     for column in set(maps.columns) - {"split"}:  # the hive partition key
         assert f"| `{column}` |" in card

@@ -14,6 +14,7 @@ import pytest
 from tests.shards import temporaries, write_shards
 from womd_tools.cli.main import main
 from womd_tools.tables.content import read_table, windows_content_hash
+from womd_tools.tables.schemas import SCHEMA_VERSION
 
 NUM_SHARDS, PER_SHARD = 4, 3
 
@@ -59,7 +60,7 @@ def test_windows_land_hive_partitioned_with_manifest(reference):
     files = sorted(p.relative_to(out).as_posix() for p in (out / "windows").rglob("*.parquet"))
     assert all(f.startswith(("windows/split=train/", "windows/split=test/")) for f in files)
     meta = pq.read_schema(out / files[0]).metadata
-    assert meta[b"schema_version"] == b"1"
+    assert meta[b"schema_version"] == SCHEMA_VERSION.encode()
     assert len(meta[b"config_hash"]) == 16
     entries = sorted((out / "_manifest" / "windows").glob("*.json"))
     assert len(entries) == NUM_SHARDS

@@ -39,12 +39,14 @@ def agreement(lanes):
 def test_inferred_exits_agree_with_the_real_map(scenario):
     (exits, left, right) = agreement(scenario.map.lanes)
     true, inferred, both = exits
-    assert both / true >= 0.99 and both / inferred >= 0.99, exits
+    assert both / true >= 0.99, exits
+    assert both / inferred >= 0.99, exits
     for counts in (left, right):
         true, inferred, both = counts
         # Neighbours are harder (the map lists them where a lane change is allowed):
         # measured 123 of 191 found, 123 of 143 inferred right.
-        assert both / true >= 0.6 and both / inferred >= 0.8, counts
+        assert both / true >= 0.6, counts
+        assert both / inferred >= 0.8, counts
 
 
 def test_inferred_links_agree_with_a_synthetic_world(synth_world_scenarios):
@@ -62,6 +64,7 @@ def test_the_tf_example_layout_gets_a_lane_graph_and_routes(example_path):
     assert len(scenario.map.lanes.exit_lanes.values) == 0  # the layout has no links
     graph = lane_graph(scenario)
     assert sum(1 for e in graph.exits if e) > graph.num_lanes // 2
-    assert graph.has_left.any() and graph.has_right.any()
+    assert graph.has_left.any()
+    assert graph.has_right.any()
     inferred = with_inferred_links(scenario.map.lanes)
     assert np.isin(inferred.exit_lanes.values, scenario.map.lanes.ids).all()

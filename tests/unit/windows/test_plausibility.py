@@ -69,7 +69,8 @@ def test_flagged_agents_are_kept_unless_dropping_is_asked_for(scenario_bytes):
     track_id = int(edited.tracks.ids[k])
     kept = windows_from_scenario(edited, WindowConfig())
     where = kept.ids == track_id
-    assert where.any() and (kept.implausible[where] & Implausible.JUMP).all()
+    assert where.any()
+    assert (kept.implausible[where] & Implausible.JUMP).all()
     dropped = windows_from_scenario(edited, WindowConfig(drop_implausible=True))
     assert not (dropped.ids == track_id).any()
     assert not dropped.implausible.any()
