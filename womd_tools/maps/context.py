@@ -16,8 +16,9 @@ from womd_tools.maps.routes import (
     RouteBatch,
     RouteConfig,
     RoutePlan,
+    candidate_plans,
+    distinct_rows,
     match_lanes,
-    plan_routes,
     resample,
 )
 from womd_tools.scenario.types import Scenario
@@ -154,7 +155,8 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
     AV's filter flags (:func:`womd_tools.maps.filters.av_filters`)."""
     graph = lane_graph(scenario)
     agents = _agent_plans(scenario, graph, windows, cfg)
-    batch = resample(graph, agents.plans, cfg.routes)
+    batch = agents.batch
+    assert batch is not None
     waypoints = _waypoints(scenario, graph, windows, cfg, agents, batch)
     flags = av_filters(
         graph,
@@ -180,13 +182,15 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
 
 @dataclass
 class _AgentPlans:
-    """What the first step finds: per agent arrays, and every route plan with its place."""
+    """What the first step finds: per agent arrays, and every route plan with its place
+    and its resampled waypoints."""
 
     arrays: dict[str, np.ndarray]
     plans: list[RoutePlan]
     where: list[tuple[int, int, int]]  # (window, slot, route) of each plan
     signals: list[np.ndarray]  # per window: signal state of every lane at its current step
     stops: list[dict[int, list[np.ndarray]]]  # per window: stop points per lane
+    batch: RouteBatch | None = None  # rows follow ``plans``
 
     def av_rows(self) -> list[list[int]]:
         """Per window, the indices into ``plans`` of the AV's (slot 0) routes."""
@@ -215,6 +219,8 @@ def _agent_plans(
         resample_polygon(crosswalks.points[i][:, :2], q) for i in range(len(crosswalks.ids))
     ]
     found = _AgentPlans(out, [], [], [], [])
+    candidates: list[RoutePlan] = []
+    offered: list[tuple[int, int, list[int]]] = []  # (window, slot, candidate rows)
     for k in range(w):
         step = int(windows.current_step[k])
         found.signals.append(_signal_by_lane(scenario, graph, step))
@@ -228,13 +234,11 @@ def _agent_plans(
         for slot, agent_xy, agent_heading, (starts, reason) in zip(
             slots.tolist(), xy, heading.tolist(), matches, strict=True
         ):
-            agent_plans = plan_routes(graph, starts, cfg.routes)
             out["no_route_reason"][k, slot] = reason
-            out["route_count"][k, slot] = len(agent_plans)
-            for j, plan in enumerate(agent_plans):
-                out["route_start_kind"][k, slot, j] = plan.start_kind
-                found.plans.append(plan)
-                found.where.append((k, slot, j))
+            agent_candidates = candidate_plans(graph, starts, cfg.routes)
+            first = len(candidates)
+            candidates += agent_candidates
+            offered.append((k, slot, list(range(first, len(candidates)))))
             ahead = crosswalks_ahead(
                 crosswalks,
                 agent_xy,
@@ -247,6 +251,18 @@ def _agent_plans(
             for j, index in enumerate(ahead):
                 out["crosswalk_id"][k, slot, j] = crosswalks.ids[index]
                 out["crosswalk_xy"][k, slot, j] = polygons[index]
+    # Every candidate of the scenario resampled at once; each agent keeps its distinct ones.
+    every = resample(graph, candidates, cfg.routes)
+    kept_rows: list[int] = []
+    for k, slot, rows in offered:
+        kept = distinct_rows(every, rows, r)
+        out["route_count"][k, slot] = len(kept)
+        for j, row in enumerate(kept):
+            out["route_start_kind"][k, slot, j] = candidates[row].start_kind
+            found.plans.append(candidates[row])
+            found.where.append((k, slot, j))
+        kept_rows += kept
+    found.batch = every.take(kept_rows)
     return found
 
 

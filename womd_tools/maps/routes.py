@@ -41,6 +41,10 @@ class StartKind(IntEnum):
 
 MIN_SPACING_M = 0.1
 MAX_ROUTE_POINTS = 10_000  # per route; the default is 100
+# Routes whose waypoints all lie this close to another route's are the same road.
+DUPLICATE_TOLERANCE_M = 0.5
+# Candidate sequences per start lane: enough to fill max_routes after duplicates go.
+_CANDIDATES_PER_START = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +102,17 @@ class RouteBatch:
     curvature: np.ndarray  # (n, P) float64 1/m
     point: np.ndarray  # (n, P) int64 flat graph point at or before each waypoint
     valid: np.ndarray  # (n, P) bool, False past the end of the lanes
+
+    def take(self, rows: list[int]) -> RouteBatch:
+        """The routes ``rows``, in that order."""
+        index = np.asarray(rows, dtype=np.int64)
+        return RouteBatch(
+            self.xy[index],
+            self.heading[index],
+            self.curvature[index],
+            self.point[index],
+            self.valid[index],
+        )
 
 
 _USABLE = {
@@ -250,20 +265,13 @@ def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> Rout
     )
 
 
-# Routes whose waypoints all lie this close to another route's are the same road.
-DUPLICATE_TOLERANCE_M = 0.5
-# Candidate sequences per start lane: enough to fill max_routes after duplicates go.
-_CANDIDATES_PER_START = 3
-
-
-def plan_routes(
+def candidate_plans(
     graph: LaneGraph, starts: list[tuple[int, int]], cfg: RouteConfig
 ) -> list[RoutePlan]:
-    """Up to ``max_routes`` plans of distinct geometry: own lanes first, then left and
-    right neighbours, taken round-robin so that neighbour lanes are not crowded out by
-    branching; a candidate whose waypoints all lie within ``DUPLICATE_TOLERANCE_M`` of a
-    route already taken (a branch that parts beyond the route's reach, overlapping lanes
-    of a junction, a second own lane that is a neighbour too) is dropped."""
+    """Every candidate plan in rank order: own lanes first, then left and right
+    neighbours, taken round-robin over the starts so that neighbour lanes are not crowded
+    out by branching; the same lanes from two starts once (a second own lane may be a
+    neighbour lane too). :func:`distinct_rows` then keeps those of distinct geometry."""
     if not starts:
         return []
     heads: list[tuple[int, int, StartKind]] = [(lane, i, StartKind.OWN_LANE) for lane, i in starts]
@@ -278,25 +286,41 @@ def plan_routes(
     limit = _CANDIDATES_PER_START * cfg.max_routes
     branches = [(i, kind, lane_sequences(graph, lane, i, cfg, limit)) for lane, i, kind in heads]
     candidates: list[RoutePlan] = []
+    taken: set[tuple[int, ...]] = set()
     for depth in range(max(len(b[2]) for b in branches)):
         for index, kind, sequences in branches:
-            if depth < len(sequences):
+            if depth < len(sequences) and tuple(sequences[depth]) not in taken:
+                taken.add(tuple(sequences[depth]))
                 candidates.append(RoutePlan(tuple(sequences[depth]), index, kind))
-    return distinct_plans(graph, candidates, cfg)
+    return candidates
+
+
+def distinct_rows(batch: RouteBatch, rows: list[int], max_routes: int) -> list[int]:
+    """The first ``max_routes`` of ``rows`` (resampled candidates in rank order) whose
+    waypoints are not all within ``DUPLICATE_TOLERANCE_M`` of an earlier kept one's: a
+    branch that parts beyond the route's reach, overlapping lanes of a junction."""
+    kept: list[int] = []
+    for row in rows:
+        if len(kept) == max_routes:
+            break
+        if not any(_same_road(batch, row, k) for k in kept):
+            kept.append(row)
+    return kept
+
+
+def plan_routes(
+    graph: LaneGraph, starts: list[tuple[int, int]], cfg: RouteConfig
+) -> list[RoutePlan]:
+    """Up to ``max_routes`` plans of distinct geometry for one agent (the maps stage does
+    the same for all agents of a scenario with one resampling)."""
+    return distinct_plans(graph, candidate_plans(graph, starts, cfg), cfg)
 
 
 def distinct_plans(
     graph: LaneGraph, candidates: list[RoutePlan], cfg: RouteConfig
 ) -> list[RoutePlan]:
-    """The first ``max_routes`` candidates, in order, whose resampled waypoints are not all
-    within ``DUPLICATE_TOLERANCE_M`` of an earlier kept one's."""
     batch = resample(graph, candidates, cfg)
-    kept: list[int] = []
-    for j in range(len(candidates)):
-        if len(kept) == cfg.max_routes:
-            break
-        if not any(_same_road(batch, j, k) for k in kept):
-            kept.append(j)
+    kept = distinct_rows(batch, list(range(len(candidates))), cfg.max_routes)
     return [candidates[j] for j in kept]
 
 
