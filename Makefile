@@ -41,7 +41,7 @@ test: $(STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 	$(BIN)/pytest
-	$(BIN)/pytest -m slow   # the crash-anywhere suite: 20 kill points, a minute or two
+	$(BIN)/pytest -m slow   # crash-anywhere (20 kill points) and random signals (40 trials)
 
 bench: $(STAMP)
 	$(BIN)/python bench/read.py

@@ -58,3 +58,19 @@ def temporaries(out: Path) -> list[Path]:
     from womd_tools.io.atomic import is_temporary
 
     return [p for p in out.rglob(".*") if is_temporary(p.name)]
+
+
+def process_group_gone(pgid: int, timeout: float = 5.0) -> bool:
+    """Whether every process of group ``pgid`` (a job and its workers) ends within
+    ``timeout`` seconds."""
+    import os
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False

@@ -20,7 +20,7 @@ import polars as pl
 import pyarrow.parquet as pq
 import pytest
 
-from tests.shards import cache_arrays, table_hashes, temporaries, write_shards
+from tests.shards import cache_arrays, process_group_gone, table_hashes, temporaries, write_shards
 from womd_tools.cache.store import CacheError, CacheSplit, cache_dir
 from womd_tools.cli.main import main
 from womd_tools.errors import ConfigError
@@ -373,17 +373,6 @@ def _wait_for_first_entry(out, process, timeout=60.0):
     pytest.fail("no shard finished in time")
 
 
-def _group_gone(pgid, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
-            return True
-        time.sleep(0.05)
-    return False
-
-
 @pytest.mark.parametrize(
     ("sig", "status", "word"),
     [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")],
@@ -407,7 +396,7 @@ def test_a_signal_ends_with_one_line_and_the_rerun_resumes(
     assert len(lines) == 1, err
     assert word in lines[0]
     assert "rerun the same command to resume" in lines[0]
-    assert _group_gone(process.pid), "a worker outlived the job"
+    assert process_group_gone(process.pid), "a worker outlived the job"
     assert not (tmp_path / "_lock").exists()
     assert not temporaries(tmp_path)
     assert _run(shards, tmp_path).returncode == 0
@@ -424,7 +413,7 @@ def test_workers_die_with_a_killed_parent(shards, tmp_path):
     _wait_for_first_entry(tmp_path, process)
     process.kill()
     process.wait()
-    assert _group_gone(process.pid), "workers kept running after their parent was killed"
+    assert process_group_gone(process.pid), "workers kept running after their parent was killed"
     entries = {p.name for p in (tmp_path / "_manifest").rglob("*.json")}
     time.sleep(1.0)
     assert {p.name for p in (tmp_path / "_manifest").rglob("*.json")} == entries

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from tests.shards import cache_arrays, table_hashes, temporaries, write_shards
+from tests.shards import cache_arrays, process_group_gone, table_hashes, temporaries, write_shards
 
 TRIALS = 20
 SIGNALS = (signal.SIGKILL, signal.SIGTERM, signal.SIGINT)
@@ -45,17 +45,6 @@ def _timed(args):
     return time.monotonic() - started
 
 
-def _group_gone(pgid, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            os.killpg(pgid, 0)
-        except ProcessLookupError:
-            return True
-        time.sleep(0.05)
-    return False
-
-
 def _interrupt(args, out, seed, duration, done):
     """Starts the command, signals it at a random moment of its usual duration, checks
     what the signal left; returns what was sent (for the failure message). ``done`` is
@@ -76,7 +65,7 @@ def _interrupt(args, out, seed, duration, done):
         (os.killpg if to_group else os.kill)(process.pid, sig)
     out_text, err = process.communicate(timeout=120)
     sent = f"{sig.name} to the {'group' if to_group else 'process'} after {delay:.2f} s"
-    assert _group_gone(process.pid), f"{sent}: a process of the job is still running"
+    assert process_group_gone(process.pid), f"{sent}: a process of the job is still running"
     if process.returncode == 0 or (done in out_text and not err):
         # Done before the signal, or the signal came while the interpreter was shutting
         # down after the job's last line (Python's own handlers are gone by then).
