@@ -18,7 +18,23 @@ from womd_tools.jobs.stage import registry
 from womd_tools.jobs.summary import StageSummary
 
 # Folders no job should write into: the root, the system's own, the user's home itself.
-_SYSTEM_FOLDERS = frozenset("bin boot dev etc lib lib32 lib64 proc run sbin sys usr var".split())
+_SYSTEM_FOLDERS = frozenset(
+    [
+        "bin",
+        "boot",
+        "dev",
+        "etc",
+        "lib",
+        "lib32",
+        "lib64",
+        "proc",
+        "run",
+        "sbin",
+        "sys",
+        "usr",
+        "var",
+    ]
+)
 
 
 def check_output_folder(out: Path) -> None:
