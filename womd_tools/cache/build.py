@@ -7,7 +7,7 @@ import pyarrow as pa
 
 from womd_tools.cache.layout import ROUTE_CHANNELS, cache_layout
 from womd_tools.maps.context import MapConfig
-from womd_tools.maps.routes import wrap_angle
+from womd_tools.maps.geometry import wrap_angle
 from womd_tools.windows.extract import WindowConfig
 
 

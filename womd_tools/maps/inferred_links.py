@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from womd_tools.maps.geometry import along_lanes, wrap_angle
 from womd_tools.scenario.enums import NeighborField
 from womd_tools.scenario.types import Lanes, Ragged
 
@@ -33,36 +34,16 @@ NEIGHBOUR_MIN_PAIRS = 10  # point pairs beside each other: a few metres of share
 _CELL_M = NEIGHBOUR_OFFSET_M[1] + NEIGHBOUR_ALONG_M
 
 
-def _directions(points: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Per point the direction of the segment leaving it (a lane's last point: the one
-    arriving), in radians; 0 for one-point lanes."""
-    delta = np.zeros_like(points)
-    delta[:-1] = points[1:] - points[:-1]
-    lengths = np.diff(offsets)
-    last = offsets[1:] - 1
-    multi = lengths > 1
-    delta[last[multi]] = points[last[multi]] - points[last[multi] - 1]
-    delta[last[~multi]] = [1.0, 0.0]
-    heading: np.ndarray = np.arctan2(delta[:, 1], delta[:, 0])
-    return heading
-
-
-def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    angle: np.ndarray = np.abs((a - b + np.pi) % (2 * np.pi) - np.pi)
-    return angle
-
-
 def infer_exits(points: np.ndarray, offsets: np.ndarray) -> list[list[int]]:
     """Per lane, the positions of the lanes that continue it."""
-    heading = _directions(points, offsets)
+    _, _, _, heading = along_lanes(points, np.diff(offsets))
     first, last = offsets[:-1], offsets[1:] - 1
     gap = np.hypot(
         points[first][None, :, 0] - points[last][:, None, 0],
         points[first][None, :, 1] - points[last][:, None, 1],
     )  # (F, F): lane i's end to lane j's start
-    joins = (gap <= JOIN_GAP_M) & (
-        _turn(heading[first][None, :], heading[last][:, None]) <= JOIN_TURN_RAD
-    )
+    turn = np.abs(wrap_angle(heading[first][None, :] - heading[last][:, None]))
+    joins = (gap <= JOIN_GAP_M) & (turn <= JOIN_TURN_RAD)
     np.fill_diagonal(joins, False)
     return [np.flatnonzero(row).tolist() for row in joins]
 
@@ -95,8 +76,8 @@ def _pairs_within(points: np.ndarray, radius: float) -> tuple[np.ndarray, np.nda
 def infer_neighbours(points: np.ndarray, offsets: np.ndarray) -> tuple[Ragged, Ragged]:
     """Left and right neighbour rows per lane (``NeighborField`` columns, ``FEATURE_ID`` a
     lane position)."""
-    heading = _directions(points, offsets)
-    owner = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    _, owner32, _, heading = along_lanes(points, np.diff(offsets))
+    owner = owner32.astype(np.int64)  # lane pairs are keyed as owner * lanes + owner
     index = np.arange(len(points)) - offsets[owner]
     a, b = _pairs_within(points, _CELL_M)
     a, b = a[owner[a] != owner[b]], b[owner[a] != owner[b]]
@@ -108,7 +89,7 @@ def infer_neighbours(points: np.ndarray, offsets: np.ndarray) -> tuple[Ragged, R
         (np.abs(along) <= NEIGHBOUR_ALONG_M)
         & (np.abs(side) >= low)
         & (np.abs(side) <= high)
-        & (_turn(heading[a], heading[b]) <= NEIGHBOUR_TURN_RAD)
+        & (np.abs(wrap_angle(heading[a] - heading[b])) <= NEIGHBOUR_TURN_RAD)
     )
     a, b, side = a[beside], b[beside], side[beside]
     lanes = len(offsets) - 1

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from womd_tools.maps.geometry import along_lanes
 from womd_tools.maps.inferred_links import with_inferred_links
 from womd_tools.scenario.enums import BoundaryField, LaneType, NeighborField
 from womd_tools.scenario.types import Ragged, Scenario
@@ -78,30 +79,6 @@ def _neighbours(table: Ragged, index_of: dict[int, int]) -> list[np.ndarray]:
     ]
 
 
-def _along(points: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Per point of lanes laid end to end: the owning lane, the arc from the lane's start
-    and the direction of the segment leaving the point (the last point: the previous
-    segment's; one-point lanes: 0)."""
-    size = points.shape[0]
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    owner = np.repeat(np.arange(len(lengths), dtype=np.int32), lengths)
-    same_lane = np.zeros(size, dtype=bool)
-    same_lane[:-1] = owner[1:] == owner[:-1]  # point i and i + 1 belong to one lane
-    step = np.zeros(size)
-    step[:-1] = np.hypot(*(points[1:] - points[:-1]).T)
-    step[~same_lane] = 0.0
-    arc = np.zeros(size)
-    arc[1:] = np.cumsum(step[:-1])
-    arc -= arc[offsets[:-1]][owner]
-    delta = np.zeros_like(points)
-    delta[:-1] = points[1:] - points[:-1]
-    heading = np.arctan2(delta[:, 1], delta[:, 0])
-    last = np.flatnonzero(~same_lane & np.r_[False, same_lane[:-1]])  # last of a multi-point lane
-    heading[last] = heading[last - 1]
-    heading[np.flatnonzero(~same_lane & ~np.r_[False, same_lane[:-1]])] = 0.0  # one-point lanes
-    return offsets, owner, arc, heading
-
-
 def graph_of_polylines(
     polylines: list[np.ndarray], exits: list[list[int]], ids: list[int] | None = None
 ) -> LaneGraph:
@@ -110,7 +87,7 @@ def graph_of_polylines(
     by hand (tests) or inferred from geometry."""
     lengths = np.asarray([len(p) for p in polylines], dtype=np.int64)
     points = np.concatenate(polylines).astype(np.float64)[:, :2]
-    offsets, owner, arc, heading = _along(points, lengths)
+    offsets, owner, arc, heading = along_lanes(points, lengths)
     lane_ids = np.asarray(ids if ids is not None else range(len(polylines)), dtype=np.int64)
     n, size = len(polylines), points.shape[0]
     no_rows = np.zeros((0, len(NeighborField)), np.int64)
@@ -144,7 +121,7 @@ def lane_graph(scenario: Scenario) -> LaneGraph:
     index_of = {int(i): k for k, i in enumerate(lanes.ids.tolist())}
     points = lanes.polylines.values[:, :2]
     size = points.shape[0]
-    offsets, owner, arc, heading = _along(points, lanes.polylines.lengths)
+    offsets, owner, arc, heading = along_lanes(points, lanes.polylines.lengths)
     boundary = {
         side: _per_point(
             getattr(lanes, f"{side}_boundaries"),

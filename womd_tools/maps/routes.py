@@ -21,6 +21,7 @@ from enum import IntEnum
 import numpy as np
 
 from womd_tools.behaviour.frenet import curvature_along, headings_along
+from womd_tools.maps.geometry import wrap_angle
 from womd_tools.maps.lane_graph import LaneGraph
 from womd_tools.scenario.enums import LaneType, NeighborField, ObjectType
 
@@ -119,12 +120,6 @@ _USABLE = {
     ObjectType.VEHICLE: (LaneType.UNDEFINED, LaneType.FREEWAY, LaneType.SURFACE_STREET),
     ObjectType.CYCLIST: (LaneType.UNDEFINED, LaneType.SURFACE_STREET, LaneType.BIKE_LANE),
 }
-
-
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """Angles into [-pi, pi)."""
-    wrapped: np.ndarray = (angle + np.pi) % (2 * np.pi) - np.pi
-    return wrapped
 
 
 def match_lanes(
