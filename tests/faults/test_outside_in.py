@@ -26,9 +26,8 @@ from womd_tools.cli.main import main
 from womd_tools.errors import ConfigError
 from womd_tools.io.atomic import temporary_name
 from womd_tools.jobs.config import compose
-from womd_tools.jobs.lock import LeaseLost
+from womd_tools.jobs.lock import LeaseLost, check_output_folder
 from womd_tools.jobs.manifest import InputIdentity, read_entries
-from womd_tools.jobs.runner import check_output_folder
 from womd_tools.jobs.shard import ShardTask, run_shard, shard_key
 
 STAGES = "+stages=[windows,maps,cache]"
@@ -127,6 +126,11 @@ def test_split_names_are_not_paths(shards, tmp_path, name):
     settings = compose(_args(shards, tmp_path)[:1] + _args(shards, tmp_path)[2:])
     with pytest.raises(ConfigError, match="split name"):
         dataclasses.replace(settings, split_fractions={"train": 0.5, name: 0.5})
+
+
+def test_synth_refuses_a_system_folder_too(capsys):
+    assert main(["synth", "out=/etc", "num_scenarios=1", "progress=false"]) == 1
+    assert "refusing to write into /etc" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("out", ["/", "/etc", "/usr", "~"])

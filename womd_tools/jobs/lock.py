@@ -1,7 +1,7 @@
 """One job per output folder: an exclusive lock file, taken over only from a dead owner.
 
 The lock holds a random token, the job's lease: a worker commits a shard (writes its
-manifest entry) only while the lock still holds its job's token (:func:`holds_lease`), so a
+manifest entry) only while the lock still holds its job's token (:func:`check_lease`), so a
 worker that outlived its job never commits into a job that took the folder over since.
 """
 
@@ -16,8 +16,47 @@ from pathlib import Path
 from types import TracebackType
 
 from womd_tools.errors import InputError
+from womd_tools.io.atomic import temporary_name
 
 LOCK_NAME = "_lock"
+
+
+# Folders no job should write into: the root, the system's own, the user's home itself.
+_SYSTEM_FOLDERS = frozenset(
+    [
+        "bin",
+        "boot",
+        "dev",
+        "etc",
+        "lib",
+        "lib32",
+        "lib64",
+        "proc",
+        "run",
+        "sbin",
+        "sys",
+        "usr",
+        "var",
+    ]
+)
+
+
+def check_output_folder(out: Path) -> None:
+    """Refuses system folders and the home folder as ``out=``, then checks it is writable
+    (with a probe named like a temporary: concurrent jobs never share it)."""
+    where = out.resolve()
+    system = where == Path(where.anchor) or (
+        where.parent == Path(where.anchor) and where.name in _SYSTEM_FOLDERS
+    )
+    if system or where.parts[1:2] in (("proc",), ("sys",), ("dev",)) or where == Path.home():
+        raise InputError(f"out={out}: refusing to write into {where}; give a folder of its own")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = temporary_name(out / "write-probe")
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise InputError(f"out={out}: cannot write there ({err.strerror or err})") from err
 
 
 def _alive(pid: int) -> bool:
@@ -31,7 +70,8 @@ def _alive(pid: int) -> bool:
 
 
 class OutputLock:
-    """``with OutputLock(out): ...`` holds ``<out>/_lock`` for the duration."""
+    """``with OutputLock(out): ...`` holds ``<out>/_lock`` for the duration; taking it
+    checks the folder first (:func:`check_output_folder`), for every kind of job."""
 
     def __init__(self, out: Path) -> None:
         self.path = out / LOCK_NAME
@@ -39,6 +79,7 @@ class OutputLock:
         self.lease = uuid.uuid4().hex
 
     def __enter__(self) -> OutputLock:
+        check_output_folder(self.path.parent)
         owner = {
             "pid": os.getpid(),
             "host": socket.gethostname(),

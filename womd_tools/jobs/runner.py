@@ -9,50 +9,13 @@ from pathlib import Path
 from tqdm import tqdm
 
 from womd_tools.errors import InputError
-from womd_tools.io.atomic import remove_temporaries, temporary_name
+from womd_tools.io.atomic import remove_temporaries
 from womd_tools.jobs.config import PrepSettings, expand_inputs
 from womd_tools.jobs.lock import OutputLock
 from womd_tools.jobs.manifest import MANIFEST_DIR, InputIdentity, damage, read_entries
 from womd_tools.jobs.shard import QUARANTINE_TABLE, ShardTask, run_shard, shard_key
 from womd_tools.jobs.stage import registry
 from womd_tools.jobs.summary import StageSummary
-
-# Folders no job should write into: the root, the system's own, the user's home itself.
-_SYSTEM_FOLDERS = frozenset(
-    [
-        "bin",
-        "boot",
-        "dev",
-        "etc",
-        "lib",
-        "lib32",
-        "lib64",
-        "proc",
-        "run",
-        "sbin",
-        "sys",
-        "usr",
-        "var",
-    ]
-)
-
-
-def check_output_folder(out: Path) -> None:
-    """Refuses system folders and the home folder as ``out=``, then checks it is writable
-    (with a probe named like a temporary: concurrent jobs never share it)."""
-    where = out.resolve()
-    system = where == Path(where.anchor) or (
-        where.parent == Path(where.anchor) and where.name in _SYSTEM_FOLDERS
-    )
-    if system or where.parts[1:2] in (("proc",), ("sys",), ("dev",)) or where == Path.home():
-        raise InputError(f"out={out}: refusing to write into {where}; give a folder of its own")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = temporary_name(out / "write-probe")
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as err:
-        raise InputError(f"out={out}: cannot write there ({err.strerror or err})") from err
 
 
 def owned_folders(settings: PrepSettings) -> list[Path]:
@@ -134,9 +97,9 @@ def run_scenario_stages(
 
 
 def run_job(settings: PrepSettings) -> list[StageSummary]:
-    """Checks inputs and output, takes the lock, runs the stages in data-flow order."""
+    """Checks the inputs, takes the output's lock (which checks the folder), runs the
+    stages in data-flow order."""
     files = expand_inputs(settings.inputs)
-    check_output_folder(settings.out)
     chosen = [stage for name, stage in registry().items() if name in settings.stages]
     scenario_stages = [stage.name for stage in chosen if stage.reads_scenarios]
     with OutputLock(settings.out) as lock:

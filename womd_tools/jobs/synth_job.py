@@ -236,7 +236,6 @@ def _counterfactuals_table(rows: list[dict[str, Any]], steps: int) -> pa.Table:
 def run_synth(settings: SynthSettings) -> Path:
     """Writes the world (or finds it made already), holding ``out``'s lock meanwhile; a
     killed run's temporaries are removed first, so no later job mistakes them for shards."""
-    settings.out.mkdir(parents=True, exist_ok=True)
     with OutputLock(settings.out):
         remove_temporaries([], shallow=[settings.out])
         return _write_world(settings)
