@@ -38,20 +38,31 @@ def _scan(out: Path, table: str) -> pl.LazyFrame:
     return pl.scan_parquet(f"{out}/{table}/**/*.parquet", hive_partitioning=True)
 
 
+def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
 def schema_markdown(name: str, schema: pa.Schema) -> str:
-    rows = [f"### `{name}`", "", "| column | type | nullable |", "|---|---|---|"]
-    rows += [f"| `{f.name}` | `{f.type}` | {'yes' if f.nullable else 'no'} |" for f in schema]
-    return "\n".join(rows)
+    rows = [(f"`{f.name}`", f"`{f.type}`", "yes" if f.nullable else "no") for f in schema]
+    return f"### `{name}`\n\n" + _markdown_table(["column", "type", "nullable"], rows)
 
 
 def cache_layout_markdown(specs: list[ArraySpec]) -> str:
     """The cache arrays as a table: name, per-window shape, dtype, channels."""
-    rows = ["| array | shape per window | dtype | channels | note |", "|---|---|---|---|---|"]
-    for spec in specs:
-        shape = "(" + ", ".join(str(n) for n in spec.shape) + ")"
-        channels = ", ".join(spec.channels)
-        rows.append(f"| `{spec.name}` | {shape} | `{spec.dtype}` | {channels} | {spec.doc} |")
-    return "\n".join(rows)
+    rows = [
+        (
+            f"`{spec.name}`",
+            "(" + ", ".join(str(n) for n in spec.shape) + ")",
+            f"`{spec.dtype}`",
+            ", ".join(spec.channels),
+            spec.doc,
+        )
+        for spec in specs
+    ]
+    header = ["array", "shape per window", "dtype", "channels", "note"]
+    return _markdown_table(header, rows)
 
 
 def _bar(
@@ -138,12 +149,6 @@ def _funnel(maps: pl.DataFrame, settings: PrepSettings) -> list[tuple[str, int]]
         (f"AV mean speed ≥ {m.irl_min_speed_mps} m/s", fast.height),
         ("lane change possible or sampled (irl_eligible)", int(maps["irl_eligible"].sum())),
     ]
-
-
-def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(v) for v in row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 def _agent_tables(out: Path) -> dict[str, str]:
