@@ -53,6 +53,19 @@ def write_bytes_atomically(final: Path, data: bytes) -> None:
     write_atomically(final, write)
 
 
+def dictionary_columns(schema: pa.Schema) -> list[str]:
+    """The columns worth dictionary-encoding: all but floating point ones (lists of them
+    included). Positions and headings hardly repeat, so a dictionary of them only costs
+    time and bytes (figures in ``bench/README.md``, ``bench/prep.py``)."""
+
+    def floating(kind: pa.DataType) -> bool:
+        while pa.types.is_list(kind) or pa.types.is_large_list(kind):
+            kind = kind.value_type
+        return bool(pa.types.is_floating(kind))
+
+    return [f.name for f in schema if not floating(f.type)]
+
+
 class ParquetStream:
     """A Parquet file built from batches of rows in bounded memory and made visible whole:
     rows are written to a temporary in row groups of ``row_group_size`` as they come (the
@@ -71,7 +84,11 @@ class ParquetStream:
         if row_group_size < 1:
             raise ValueError(f"row_group_size must be at least 1, got {row_group_size}")
         self.final, self.schema, self.rows = final, schema, 0
-        self._options = {"compression": compression, "compression_level": compression_level}
+        self._options = {
+            "compression": compression,
+            "compression_level": compression_level,
+            "use_dictionary": dictionary_columns(schema),
+        }
         self._group = row_group_size
         self._pending: list[pa.Table] = []
         self._pending_rows = 0
@@ -79,7 +96,11 @@ class ParquetStream:
         self._writer: pq.ParquetWriter | None = None
 
     def append(self, table: pa.Table) -> None:
-        self._pending.append(table.cast(self.schema))
+        if table.schema.equals(self.schema):  # the usual case; a cast of nested lists costs
+            table = table.replace_schema_metadata(self.schema.metadata)
+        else:
+            table = table.cast(self.schema)
+        self._pending.append(table)
         self._pending_rows += table.num_rows
         self.rows += table.num_rows
         if self._pending_rows >= self._group:

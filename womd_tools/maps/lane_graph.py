@@ -36,6 +36,7 @@ class LaneGraph:
     left: list[np.ndarray]  # per lane, NeighborField rows, FEATURE_ID as a position
     right: list[np.ndarray]
     stop_sign: np.ndarray  # (F,) bool, a stop sign controls the lane
+    by_x: np.ndarray  # (P,) int64 point indices in increasing x, to find points near a place
 
     @property
     def num_lanes(self) -> int:
@@ -109,6 +110,7 @@ def graph_of_polylines(
         left=[no_rows] * n,
         right=[no_rows] * n,
         stop_sign=np.zeros(n, bool),
+        by_x=np.argsort(points[:, 0], kind="stable"),
     )
 
 
@@ -168,4 +170,5 @@ def lane_graph(scenario: Scenario) -> LaneGraph:
         left=_neighbours(lanes.left_neighbors, index_of),
         right=_neighbours(lanes.right_neighbors, index_of),
         stop_sign=stop_sign,
+        by_x=np.argsort(points[:, 0], kind="stable"),
     )

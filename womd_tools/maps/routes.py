@@ -127,31 +127,36 @@ def match_lanes(
 ) -> list[tuple[list[tuple[int, int]], NoRouteReason]]:
     """Per agent (``xy`` ``(n, 2)``, ``heading``/``types`` ``(n,)``): start lanes
     ``(lane, point index)`` nearest first, or why there are none."""
-    distance = np.hypot(
-        graph.points[None, :, 0] - xy[:, None, 0], graph.points[None, :, 1] - xy[:, None, 1]
-    )  # (n, P)
-    aligned_heading = np.abs(wrap_angle(graph.heading[None, :] - heading[:, None])) <= (
-        cfg.heading_tolerance_rad
-    )
+    xs = graph.points[graph.by_x, 0]
+    usable_lanes = {
+        agent_type: np.isin(graph.types, np.asarray(lane_types, dtype=np.int8))
+        for agent_type, lane_types in _USABLE.items()
+    }
     results: list[tuple[list[tuple[int, int]], NoRouteReason]] = []
     for k, agent_type in enumerate(types.tolist()):
         if agent_type == ObjectType.PEDESTRIAN:
             results.append(([], NoRouteReason.PEDESTRIAN))
             continue
-        usable_types = _USABLE.get(ObjectType(agent_type), _USABLE[ObjectType.VEHICLE])
         tolerance = (
             cfg.cyclist_distance_m if agent_type == ObjectType.CYCLIST else cfg.vehicle_distance_m
         )
-        usable = np.isin(graph.types, np.asarray(usable_types, dtype=np.int8))[graph.owner]
-        near = usable & (distance[k] <= tolerance)
+        # Only points within the tolerance in x can be near: one slice of the x-ordered
+        # points (a hair wider, so that rounding cannot drop one), in point order again.
+        reach = tolerance + 1e-6
+        lo, hi = np.searchsorted(xs, [xy[k, 0] - reach, xy[k, 0] + reach], side="left")
+        points = np.sort(graph.by_x[lo:hi])
+        distance = np.hypot(graph.points[points, 0] - xy[k, 0], graph.points[points, 1] - xy[k, 1])
+        lanes = usable_lanes.get(agent_type, usable_lanes[ObjectType.VEHICLE])
+        near = lanes[graph.owner[points]] & (distance <= tolerance)
         if not near.any():
             results.append(([], NoRouteReason.NO_LANE_NEAR))
             continue
-        candidates = np.flatnonzero(near & aligned_heading[k])
-        if candidates.size == 0:
+        turn = np.abs(wrap_angle(graph.heading[points] - heading[k]))
+        chosen = near & (turn <= cfg.heading_tolerance_rad)
+        if not chosen.any():
             results.append(([], NoRouteReason.NO_LANE_ALIGNED))
             continue
-        order = candidates[np.argsort(distance[k, candidates], kind="stable")]
+        order = points[chosen][np.argsort(distance[chosen], kind="stable")]
         starts: list[tuple[int, int]] = []
         for point in order.tolist():
             lane = int(graph.owner[point])
