@@ -1,6 +1,9 @@
 """Executors run tasks: in this process, in a pool of worker processes, or on Ray.
 
 All yield results as tasks complete; the runner does the bookkeeping (manifest, summary).
+Inside :func:`one_start_per_job` the workers (a process pool, a local Ray instance) start at
+the job's first parallel run and serve every later one (the scenario stages, then the
+cache): a worker's start-up is paid once per job, not once per stage.
 Pool workers are spawned (not forked) so that no state of the parent leaks into them; they
 die with the parent (``PR_SET_PDEATHSIG`` on Linux, and a check that the parent is still
 theirs), ignore Ctrl-C (which the terminal sends to the whole process group: the parent
@@ -58,17 +61,52 @@ class Executor:
         return (work(task) for task in tasks)
 
 
-def _process_pool(work: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterator[R]:
-    context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(tasks)),
-        mp_context=context,
+@dataclass
+class _JobWorkers:
+    """What :func:`one_start_per_job` keeps between the runs of one job."""
+
+    pool: ProcessPoolExecutor | None = None
+    ray_started: bool = False
+
+
+_JOB: list[_JobWorkers] = []  # the job being run, if it asked for one start
+
+
+@contextmanager
+def one_start_per_job() -> Iterator[None]:
+    """Workers started inside serve every later run inside, and stop when it ends."""
+    job = _JobWorkers()
+    _JOB.append(job)
+    try:
+        yield
+    finally:
+        _JOB.remove(job)
+        if job.pool is not None:
+            job.pool.shutdown(wait=True)
+        if job.ray_started:
+            import ray
+
+            ray.shutdown()
+
+
+def _new_pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
         initializer=_start_worker,
         initargs=(os.getpid(),),
     )
+
+
+def _process_pool(work: Callable[[T], R], tasks: Sequence[T], workers: int) -> Iterator[R]:
+    job = _JOB[-1] if _JOB else None
+    if job is not None:
+        job.pool = pool = job.pool or _new_pool(workers)
+    else:
+        pool = _new_pool(min(workers, len(tasks)))
     try:
         with _workers_start_ignoring_signals():
-            futures = [pool.submit(work, task) for task in tasks]  # spawns the workers
+            futures = [pool.submit(work, task) for task in tasks]  # spawns missing workers
         for future in as_completed(futures):
             yield future.result()
     except BaseException:
@@ -77,8 +115,11 @@ def _process_pool(work: Callable[[T], R], tasks: Sequence[T], workers: int) -> I
         for process in list(getattr(pool, "_processes", {}).values()):
             process.kill()
         pool.shutdown(wait=True, cancel_futures=True)
+        if job is not None:
+            job.pool = None
         raise
-    pool.shutdown(wait=True)
+    if job is None:
+        pool.shutdown(wait=True)
 
 
 _PR_SET_PDEATHSIG = 1
@@ -135,6 +176,7 @@ def _ray(
         raise MissingDependencyError(
             "executor=ray needs Ray: pip install -e '.[ray]' (or 'ray[default]')"
         ) from err
+    job = _JOB[-1] if _JOB else None
     started_here = not ray.is_initialized()
     if started_here:
         # Workers see the settings that steer this process (fault points, conf location).
@@ -149,6 +191,8 @@ def _ray(
         if address is None:
             options["num_cpus"] = workers
         ray.init(**options)
+        if job is not None:  # the job stops it when it ends
+            job.ray_started, started_here = True, False
     try:
         remote = ray.remote(max_retries=retries, retry_exceptions=True)(work)
         pending = [remote.remote(task) for task in tasks]

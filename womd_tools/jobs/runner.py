@@ -11,6 +11,7 @@ from tqdm import tqdm
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import remove_temporaries
 from womd_tools.jobs.config import PrepSettings, expand_inputs
+from womd_tools.jobs.executors import one_start_per_job
 from womd_tools.jobs.lock import OutputLock
 from womd_tools.jobs.manifest import MANIFEST_DIR, InputIdentity, damage, read_entries
 from womd_tools.jobs.shard import QUARANTINE_TABLE, ShardTask, run_shard, shard_key
@@ -102,7 +103,7 @@ def run_job(settings: PrepSettings) -> list[StageSummary]:
     files = expand_inputs(settings.inputs)
     chosen = [stage for name, stage in registry().items() if name in settings.stages]
     scenario_stages = [stage.name for stage in chosen if stage.reads_scenarios]
-    with OutputLock(settings.out) as lock:
+    with OutputLock(settings.out) as lock, one_start_per_job():
         for stage in settings.stages:
             _refuse_changed_config(settings, stage)
         remove_temporaries(owned_folders(settings), shallow=[settings.out])
