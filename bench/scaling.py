@@ -42,10 +42,8 @@ from womd_tools.jobs.runner import run_job
 start = time.perf_counter()
 summaries = run_job(compose(sys.argv[1:]))
 wall = time.perf_counter() - start
-cpu = sum(
-    u.ru_utime + u.ru_stime
-    for u in (resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN))
-)
+usage = [resource.getrusage(who) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+cpu = sum(u.ru_utime + u.ru_stime for u in usage)
 print(json.dumps({"wall_s": wall, "cpu_s": cpu, "windows": summaries[0].windows}))
 """
 _START_UP = """
@@ -54,7 +52,8 @@ from womd_tools.jobs.executors import Executor
 from womd_tools.jobs.shard import shard_key
 workers = int(sys.argv[1])
 start = time.perf_counter()
-list(Executor(kind="process", workers=workers).run(shard_key, [f"{i}.tfrecord" for i in range(workers)]))
+names = [f"{i}.tfrecord" for i in range(workers)]
+list(Executor(kind="process", workers=workers).run(shard_key, names))
 print(json.dumps({"wall_s": time.perf_counter() - start}))
 """
 
@@ -135,9 +134,8 @@ def main() -> None:
                         ceiling[n] = apart
         start_up = {n: _child(args.code, _START_UP, [str(n)], root) for n in args.workers if n > 1}
     base = best[args.workers[0]]["wall_s"]
-    print(
-        f"code: {args.code}; {args.shards} shards x {args.per_shard} scenarios, best of {args.rounds}"
-    )
+    shape = f"{args.shards} shards x {args.per_shard} scenarios"
+    print(f"code: {args.code}; {shape}, best of {args.rounds}")
     print("| workers | windows | wall s | windows/s | speed-up | CPU s |")
     print("|---:|---:|---:|---:|---:|---:|")
     for n, got in best.items():
