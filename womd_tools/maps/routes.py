@@ -212,18 +212,22 @@ def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> Rout
     ``[r * span, r * span + length]``) so one ``searchsorted`` finds every waypoint's segment.
     """
     n, p = len(plans), cfg.num_points
-    pieces, owners = [], []
-    for r, plan in enumerate(plans):
-        for k, lane in enumerate(plan.lanes):
-            first, end = int(graph.offsets[lane]), int(graph.offsets[lane + 1])
-            first += plan.start_index if k == 0 else min(1, end - first - 1)
-            pieces.append(np.arange(first, end))
-            owners.append(np.full(end - first, r))
     if n == 0:
         empty = np.zeros((0, p))
         return RouteBatch(np.zeros((0, p, 2)), empty, empty, empty.astype(np.int64), empty > 0)
-    flat = np.concatenate(pieces)
-    route = np.concatenate(owners)
+    # Every (plan, lane) piece's range of flat points, then all ranges concatenated.
+    lanes = np.fromiter((lane for plan in plans for lane in plan.lanes), np.int64)
+    per_plan = np.fromiter((len(plan.lanes) for plan in plans), np.int64, n)
+    owner = np.repeat(np.arange(n), per_plan)
+    opens_plan = np.r_[0, np.cumsum(per_plan)[:-1]]
+    first, end = graph.offsets[lanes].astype(np.int64), graph.offsets[lanes + 1].astype(np.int64)
+    first += np.minimum(1, end - first - 1)
+    start_index = np.fromiter((plan.start_index for plan in plans), np.int64, n)
+    first[opens_plan] = graph.offsets[lanes[opens_plan]] + start_index
+    counts = np.maximum(end - first, 0)
+    total = int(counts.sum())
+    flat = np.arange(total) + np.repeat(first - (np.cumsum(counts) - counts), counts)
+    route = np.repeat(owner, counts)
     xy = graph.points[flat]
     step = np.hypot(*np.diff(xy, axis=0).T)
     step[route[1:] != route[:-1]] = 0.0
