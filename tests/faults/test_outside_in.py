@@ -302,13 +302,13 @@ def test_a_truncated_cache_array_is_redone_and_named_by_the_loader(
     shards, reference, tmp_path, capsys
 ):
     assert main(_args(shards, tmp_path)) == 0
-    victim = sorted((tmp_path / "cache").rglob("routes.npy"))[0]
+    victim = sorted((tmp_path / "cache").rglob("route_points.npy"))[0]
     victim.write_bytes(victim.read_bytes()[:1000])
     with pytest.raises(CacheError, match=str(victim)):
         CacheSplit(cache_dir(tmp_path), victim.parent.parent.name.removeprefix("split="))
     capsys.readouterr()
     assert main(_args(shards, tmp_path)) == 0
-    assert "routes.npy" in capsys.readouterr().err
+    assert "route_points.npy" in capsys.readouterr().err
     assert _contents(tmp_path) == reference
 
 

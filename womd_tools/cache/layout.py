@@ -78,10 +78,11 @@ POSE_CHANNELS = ("x", "y", "heading")
 @dataclass(frozen=True, slots=True)
 class ArraySpec:
     name: str
-    shape: tuple[int, ...]  # per window
+    shape: tuple[int, ...]  # per row: a window, or (``per="route"``) a stored route
     dtype: str
     channels: tuple[str, ...] = ()
     doc: str = ""
+    per: str = "window"
 
 
 def cache_layout(windows: WindowConfig, maps: MapConfig) -> list[ArraySpec]:

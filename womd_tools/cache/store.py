@@ -1,11 +1,13 @@
 """The one owner of the tensor cache's on-disk contract: ``layout.json`` and the arrays.
 
 ``<out>/cache/<config_hash>/layout.json`` names every array's per-window shape, dtype and
-channels, the time step and the history / future lengths; ``split=<name>/<shard>/<array>.npy``
-hold the windows. The cache stage writes through :func:`write_layout`; every reader opens
-through :class:`CacheSplit` (numpy, memory-mapped copy-on-write: pages are read on first
-touch) and checks what it relies on with :meth:`Layout.require`. ``cpbp.data.cache`` wraps
-this as torch tensors; nothing else knows the file names.
+channels, the time step and the history / future lengths, and the files that hold them:
+``split=<name>/<shard>/<file>.npy``, one per array except the routes, which are stored
+packed (``womd_tools/cache/packing.py``) and unpacked here as they are read. The cache
+stage writes through :func:`write_layout`; every reader opens through :class:`CacheSplit`
+(numpy, memory-mapped copy-on-write: pages are read on first touch) and checks what it
+relies on with :meth:`Layout.require`. ``cpbp.data.cache`` wraps this as torch tensors;
+nothing else knows the file names.
 """
 
 from __future__ import annotations
@@ -23,12 +25,13 @@ from womd_tools.cache.layout import (
     TIME_STEP_S,
     ArraySpec,
 )
+from womd_tools.cache.packing import PACKED, unpack_routes
 from womd_tools.errors import WomdError
 from womd_tools.io.atomic import write_bytes_atomically
 
 LAYOUT_FILE = "layout.json"
 INDEX_FILE = "index.parquet"  # per shard: scenario_id and window_index of each row
-LAYOUT_VERSION = 3  # 2: time step and history / future lengths recorded; 3: window stride
+LAYOUT_VERSION = 4  # 2: time step, history / future lengths; 3: window stride; 4: files
 
 
 class CacheError(WomdError, ValueError):
@@ -38,7 +41,8 @@ class CacheError(WomdError, ValueError):
 @dataclass(frozen=True, slots=True)
 class Layout:
     config_hash: str
-    arrays: dict[str, ArraySpec]
+    arrays: dict[str, ArraySpec]  # what readers get, per window
+    files: dict[str, ArraySpec]  # what a shard folder holds (``packing.stored_layout``)
     time_step_s: float = TIME_STEP_S
     history_steps: int = 20
     future_steps: int = 50
@@ -50,17 +54,26 @@ class Layout:
         path = folder / LAYOUT_FILE
         try:
             raw = json.loads(path.read_text())
-            arrays = {
-                a["name"]: ArraySpec(
-                    a["name"], tuple(a["shape"]), a["dtype"], tuple(a["channels"]), a["doc"]
-                )
-                for a in raw["arrays"]
-            }
             if raw.get("version") != LAYOUT_VERSION:
                 raise KeyError(f"version {raw.get('version')} (this code reads {LAYOUT_VERSION})")
+            arrays, files = (
+                {
+                    a["name"]: ArraySpec(
+                        a["name"],
+                        tuple(a["shape"]),
+                        a["dtype"],
+                        tuple(a["channels"]),
+                        a["doc"],
+                        a["per"],
+                    )
+                    for a in raw[key]
+                }
+                for key in ("arrays", "files")
+            )
             layout = cls(
                 raw["config_hash"],
                 arrays,
+                files,
                 float(raw["time_step_s"]),
                 int(raw["history_steps"]),
                 int(raw["future_steps"]),
@@ -88,6 +101,7 @@ class Layout:
             "future_steps": self.future_steps,
             "window_stride": self.window_stride,
             "arrays": [asdict(spec) for spec in self.arrays.values()],
+            "files": [asdict(spec) for spec in self.files.values()],
         }
         folder.mkdir(parents=True, exist_ok=True)
         write_bytes_atomically(folder / LAYOUT_FILE, json.dumps(raw, indent=1).encode())
@@ -155,13 +169,13 @@ class CacheSplit:
         )
         self.shards: list[dict[str, np.ndarray]] = [self._open(p) for p in shards]
         self.shard_names = [p.name for p in shards]
-        first = next(iter(self.layout.arrays))
-        sizes = [len(s[first]) for s in self.shards]
+        per_window = next(n for n, spec in self.layout.files.items() if spec.per == "window")
+        sizes = [len(s[per_window]) for s in self.shards]
         self.offsets = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
 
     def _open(self, shard: Path) -> dict[str, np.ndarray]:
-        arrays = {}
-        for name, spec in self.layout.arrays.items():
+        files = {}
+        for name, spec in self.layout.files.items():
             path = shard / f"{name}.npy"
             if not path.is_file():
                 raise CacheError(f"{path}: missing; {REBUILD}")
@@ -171,11 +185,27 @@ class CacheSplit:
                 raise CacheError(f"{path}: damaged ({err}); {REBUILD}") from err
             if array.shape[1:] != spec.shape or array.dtype != np.dtype(spec.dtype):
                 raise CacheError(
-                    f"{path}: {array.dtype}{array.shape[1:]} per window, layout says "
+                    f"{path}: {array.dtype}{array.shape[1:]} per {spec.per}, layout says "
                     f"{spec.dtype}{spec.shape}"
                 )
-            arrays[name] = array
-        return arrays
+            files[name] = array
+        return files
+
+    def _arrays(
+        self, shard: dict[str, np.ndarray], rows: np.ndarray | int
+    ) -> dict[str, np.ndarray]:
+        """The reader's arrays of ``rows`` of one shard, the routes unpacked."""
+        routes, valid = unpack_routes(
+            np.asarray(shard["route_slot"][rows]),
+            shard["route_points"],
+            shard["route_flags"],
+            shard["route_length"],
+        )
+        unpacked = {"routes": routes, "routes_valid": valid}
+        return {
+            name: unpacked[name] if name in PACKED else shard[name][rows, ...]
+            for name in self.layout.arrays
+        }
 
     def __len__(self) -> int:
         return int(self.offsets[-1])
@@ -202,16 +232,18 @@ class CacheSplit:
         return np.zeros((0, *spec.shape), spec.dtype)
 
     def array(self, name: str) -> np.ndarray:
-        """One array of every window of the split (only that array is read)."""
+        """One array of every window of the split (only that array's files are read)."""
         if not self.shards:
             return self._empty(name)
+        if name in PACKED:
+            every = [self._arrays(s, np.arange(len(s["route_slot"])))[name] for s in self.shards]
+            return np.concatenate(every)
         return np.concatenate([shard[name] for shard in self.shards])
 
     def window(self, i: int) -> dict[str, np.ndarray]:
-        """Window ``i``: views of the mapped files (no copy)."""
+        """Window ``i``: views of the mapped files (no copy), the unpacked routes aside."""
         shard, row = self._locate(np.asarray([i]))
-        arrays = self.shards[int(shard[0])]
-        return {name: a[int(row[0]), ...] for name, a in arrays.items()}
+        return self._arrays(self.shards[int(shard[0])], int(row[0]))
 
     def rows(self, indices: np.ndarray | list[int]) -> dict[str, np.ndarray]:
         """Windows ``indices`` stacked along a new first axis, in the order given: one fancy
@@ -221,9 +253,8 @@ class CacheSplit:
         parts: dict[str, list[np.ndarray]] = {name: [] for name in self.layout.arrays}
         order = np.argsort(shard, kind="stable")
         for s in np.unique(shard).tolist():
-            rows = row[shard == s]
-            for name, array in self.shards[s].items():
-                parts[name].append(array[rows])
+            for name, array in self._arrays(self.shards[s], row[shard == s]).items():
+                parts[name].append(array)
         restore = np.argsort(order, kind="stable")
         return {
             name: np.concatenate(chunks)[restore] if chunks else self._empty(name)

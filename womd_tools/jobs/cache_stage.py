@@ -25,8 +25,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from womd_tools import faults
-from womd_tools.cache.build import build_arrays, same_windows
+from womd_tools.cache.build import build_arrays, column, same_windows
 from womd_tools.cache.layout import cache_layout
+from womd_tools.cache.packing import pack_routes, stored_layout
 from womd_tools.cache.store import INDEX_FILE, Layout
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import remove_path, temporary_name
@@ -110,9 +111,14 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
 
 
 def _write_arrays(folder: Path, windows_file: Path, maps_file: Path, s: PrepSettings) -> int:
-    """The shard's arrays and index into ``folder``, batch by batch; returns the windows."""
+    """The shard's files and index into ``folder``, batch by batch (routes packed,
+    ``womd_tools/cache/packing.py``); returns the windows."""
     windows_parquet, maps_parquet = pq.ParquetFile(windows_file), pq.ParquetFile(maps_file)
     total = int(windows_parquet.metadata.num_rows)
+    routes_total = int(
+        column(pq.read_table(maps_file, columns=["route_count"]), "route_count").sum()
+    )
+    specs = {spec.name: spec for spec in stored_layout(s.windows, s.maps)}
     batches = zip(
         windows_parquet.iter_batches(batch_size=BATCH_WINDOWS),
         maps_parquet.iter_batches(batch_size=BATCH_WINDOWS),
@@ -121,25 +127,32 @@ def _write_arrays(folder: Path, windows_file: Path, maps_file: Path, s: PrepSett
     maps_whole: pa.Table | None = None  # only when the maps rows come in another order
     with ExitStack() as files:
         streams: dict[str, BinaryIO] = {}
-        row = 0
+        row = routes = 0
         for windows_batch, maps_batch in batches:
             windows = pa.Table.from_batches([windows_batch])
             maps = pa.Table.from_batches([maps_batch])
             if not same_windows(windows, maps):
                 maps_whole = maps_whole if maps_whole is not None else pq.read_table(maps_file)
                 maps = maps_whole
-            for name, array in build_arrays(windows, maps, s.windows, s.maps).items():
+            arrays = build_arrays(windows, maps, s.windows, s.maps)
+            arrays |= pack_routes(arrays.pop("routes"), arrays.pop("routes_valid"), routes)
+            routes += len(arrays["route_length"])
+            for name, array in arrays.items():
                 if name not in streams:
+                    rows = routes_total if specs[name].per == "route" else total
                     streams[name] = files.enter_context(
-                        _npy_stream(folder / f"{name}.npy", array.dtype, (total, *array.shape[1:]))
+                        _npy_stream(folder / f"{name}.npy", array.dtype, (rows, *array.shape[1:]))
                     )
                 streams[name].write(np.ascontiguousarray(array).tobytes())
                 faults.checkpoint("cache_array")
             row += windows.num_rows
-        if row != total:
-            raise InputError(f"{windows_file}: {row} rows read, its metadata says {total}")
-    if not streams:  # a split file with no windows: empty arrays of the layout's shapes
-        for spec in cache_layout(s.windows, s.maps):
+        if (row, routes) != (total, routes_total):
+            raise InputError(
+                f"{windows_file}: {row} windows and {routes} routes read, the tables say "
+                f"{total} and {routes_total}"
+            )
+    if not streams:  # a split file with no windows: empty files of the layout's shapes
+        for spec in specs.values():
             np.save(folder / f"{spec.name}.npy", np.zeros((0, *spec.shape), spec.dtype))
     index = pq.read_table(windows_file, columns=["scenario_id", "window_index"])
     pq.write_table(index, folder / INDEX_FILE)
@@ -162,6 +175,7 @@ def write_layout(settings: PrepSettings) -> None:
     Layout(
         config_hash=settings.config_hash("cache"),
         arrays={spec.name: spec for spec in specs},
+        files={spec.name: spec for spec in stored_layout(w, settings.maps)},
         history_steps=w.history_steps,
         future_steps=w.future_steps,
         window_stride=w.stride,
@@ -223,6 +237,6 @@ STAGE = Stage(
     name="cache",
     upstream=("windows", "maps"),
     hash_settings=("maps",),
-    hash_extra={"cache_layout": "1"},
+    hash_extra={"cache_layout": "2"},  # 2: routes packed
     run=run_cache,
 )

@@ -52,9 +52,9 @@ def test_reordered_channels_are_refused(synth_cache, tmp_path):
 
 def test_a_truncated_array_is_named(synth_cache, tmp_path):
     folder = _copy(synth_cache, tmp_path)
-    victim = next(folder.glob("split=train/*/routes.npy"))
+    victim = next(folder.glob("split=train/*/route_points.npy"))
     victim.write_bytes(victim.read_bytes()[:200])
-    with pytest.raises(CacheError, match=r"routes\.npy: damaged"):
+    with pytest.raises(CacheError, match=r"route_points\.npy: damaged"):
         CacheSplit(folder, "train")
 
 

@@ -86,8 +86,9 @@ def test_loader_hands_out_tensors_without_copying(sample_out):
     shard = split.store.shards[-1]
     assert isinstance(window["routes"], torch.Tensor)
     assert window["routes"].dtype == torch.float16
-    last = len(shard["routes"]) - 1
-    assert np.shares_memory(window["routes"].numpy(), shard["routes"])
+    last = len(shard["agent_history"]) - 1
+    # Agents are views of the mapped files; routes are unpacked (womd_tools/cache/packing.py).
+    assert np.shares_memory(window["agent_history"].numpy(), shard["agent_history"])
     np.testing.assert_array_equal(window["agent_history"].numpy(), shard["agent_history"][last])
     batch = split.batch([5, 0, 3])
     for name in ("agent_history", "routes", "av_pose"):
@@ -101,11 +102,11 @@ def test_loader_errors_name_the_folder(tmp_path, sample_out):
     with pytest.raises(CacheError, match="no cache"):
         cache_dir(tmp_path)
     (folder,) = (sample_out / "cache").iterdir()
-    victim = next((folder / "split=test").iterdir()) / "routes.npy"
+    victim = next((folder / "split=test").iterdir()) / "route_points.npy"
     saved = victim.read_bytes()
     try:
         np.save(victim, np.zeros((3, 2), np.float16))
-        with pytest.raises(CacheError, match=r"routes\.npy"):
+        with pytest.raises(CacheError, match=r"route_points\.npy"):
             CacheSplit(folder, "test")
     finally:
         victim.write_bytes(saved)
