@@ -15,6 +15,7 @@ import json
 import shutil
 import sys
 import time
+from collections.abc import Mapping
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -39,6 +40,7 @@ from womd_tools.jobs.manifest import (
     damage,
     forget_entry,
     read_entries,
+    read_entry,
     stamp,
     write_entry,
 )
@@ -182,6 +184,34 @@ def write_layout(settings: PrepSettings) -> None:
     ).write(cache_root(settings))
 
 
+def _task(
+    settings: PrepSettings,
+    shard: str,
+    parts: list[ShardEntry | None],
+    previous: ShardEntry | None,
+    lease: str | None,
+) -> CacheTask | None:
+    """The shard's cache task from its windows and maps entries, None if up to date."""
+    if any(p is None for p in parts):
+        raise InputError(
+            f"cache: shard {shard} has no finished windows and maps stages; run "
+            "stage=windows and stage=maps first (or a job that chains them)"
+        )
+    upstream = [p for p in parts if p is not None]
+    for part in upstream:
+        if problem := damage(settings.out, part, checksums=settings.verify):
+            raise InputError(
+                f"cache: shard {shard}: {problem}; rerun stage={part.stage} (it redoes "
+                "the shard), then the cache"
+            )
+    digest = _upstream_digest(upstream)
+    if not settings.force and previous is not None and previous.input_crc32c == digest:
+        if not (problem := damage(settings.out, previous, checksums=settings.verify)):
+            return None
+        print(f"cache: shard {shard}: {problem}; redoing it", file=sys.stderr)
+    return CacheTask(shard, upstream[0].input, digest, settings, lease)
+
+
 def cache_tasks(
     settings: PrepSettings, shards: list[str], lease: str | None = None
 ) -> tuple[list[CacheTask], int]:
@@ -190,27 +220,19 @@ def cache_tasks(
     tasks, skipped = [], 0
     for shard in shards:
         parts = [upstream[stage].get(shard) for stage in ("windows", "maps")]
-        if any(p is None for p in parts):
-            raise InputError(
-                f"cache: shard {shard} has no finished windows and maps stages; run "
-                "stage=windows and stage=maps first (or a job that chains them)"
-            )
-        for part in parts:
-            assert part is not None
-            if problem := damage(settings.out, part, checksums=settings.verify):
-                raise InputError(
-                    f"cache: shard {shard}: {problem}; rerun stage={part.stage} (it redoes "
-                    "the shard), then the cache"
-                )
-        digest = _upstream_digest([p for p in parts if p is not None])
-        previous = done.get(shard)
-        if not settings.force and previous is not None and previous.input_crc32c == digest:
-            if not (problem := damage(settings.out, previous, checksums=settings.verify)):
-                skipped += 1
-                continue
-            print(f"cache: shard {shard}: {problem}; redoing it", file=sys.stderr)
-        tasks.append(CacheTask(shard, parts[0].input, digest, settings, lease))  # type: ignore[union-attr]
+        task = _task(settings, shard, parts, done.get(shard), lease)
+        if task is None:
+            skipped += 1
+        else:
+            tasks.append(task)
     return tasks, skipped
+
+
+def cache_after_pass(settings: PrepSettings, shard: str, lease: str | None) -> ShardEntry | None:
+    """The shard's cache, right after the scenario pass made its tables (same worker)."""
+    parts = [read_entry(settings.out, stage, shard) for stage in ("windows", "maps")]
+    task = _task(settings, shard, parts, read_entry(settings.out, "cache", shard), lease)
+    return None if task is None else run_cache_shard(task)
 
 
 def cache_results(settings: PrepSettings, tasks: list[CacheTask]) -> list[ShardEntry]:
@@ -218,16 +240,23 @@ def cache_results(settings: PrepSettings, tasks: list[CacheTask]) -> list[ShardE
     return list(settings.pool.run(run_cache_shard, tasks))
 
 
-def run_cache(settings: PrepSettings, files: list[str], lease: str | None = None) -> StageSummary:
+def run_cache(
+    settings: PrepSettings,
+    files: list[str],
+    lease: str | None = None,
+    done: Mapping[str, ShardEntry] | None = None,
+) -> StageSummary:
+    """The shards' caches the scenario pass did not make already (``done``)."""
     started = time.perf_counter()
+    done = done or {}
     shards = [shard_key(f) for f in files]
-    tasks, skipped = cache_tasks(settings, shards, lease)
+    tasks, skipped = cache_tasks(settings, [s for s in shards if s not in done], lease)
     summary = StageSummary(stage="cache", shards=len(shards), skipped=skipped)
-    redo = {t.shard for t in tasks}
+    redo = {t.shard for t in tasks} | set(done)
     for entry in read_entries(settings.out, "cache").values():
         if entry.shard in shards and entry.shard not in redo:
             summary.add(entry, ran=False)
-    for entry in cache_results(settings, tasks):
+    for entry in [*done.values(), *cache_results(settings, tasks)]:
         summary.add(entry, ran=True)
     summary.seconds = time.perf_counter() - started
     return summary
@@ -239,4 +268,5 @@ STAGE = Stage(
     hash_settings=("maps",),
     hash_extra={"cache_layout": "2"},  # 2: routes packed
     run=run_cache,
+    follow_on=cache_after_pass,
 )

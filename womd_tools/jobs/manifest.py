@@ -111,6 +111,16 @@ def entry_path(out: Path, stage: str, shard: str) -> Path:
     return out / MANIFEST_DIR / stage / f"{shard}.json"
 
 
+def read_entry(out: Path, stage: str, shard: str) -> ShardEntry | None:
+    """One shard's entry, None when it has none (not done, or being redone)."""
+    path = entry_path(out, stage, shard)
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    return ShardEntry.from_json(data, path)
+
+
 def read_entries(out: Path, stage: str) -> dict[str, ShardEntry]:
     folder = out / MANIFEST_DIR / stage
     if not folder.is_dir():

@@ -13,7 +13,13 @@ from womd_tools.io.atomic import remove_temporaries
 from womd_tools.jobs.config import PrepSettings, expand_inputs
 from womd_tools.jobs.executors import one_start_per_job
 from womd_tools.jobs.lock import OutputLock
-from womd_tools.jobs.manifest import MANIFEST_DIR, InputIdentity, damage, read_entries
+from womd_tools.jobs.manifest import (
+    MANIFEST_DIR,
+    InputIdentity,
+    ShardEntry,
+    damage,
+    read_entries,
+)
 from womd_tools.jobs.shard import QUARANTINE_TABLE, ShardTask, run_shard, shard_key
 from womd_tools.jobs.stage import registry
 from womd_tools.jobs.summary import StageSummary
@@ -46,6 +52,11 @@ def plan(
     if len(set(keys)) != len(keys):
         raise InputError("two inputs have the same file name; give them distinct names")
     entries = {stage: read_entries(settings.out, stage) for stage in stages}
+    follow_on = tuple(
+        name
+        for name, stage in registry().items()
+        if name in settings.stages and stage.follow_on is not None
+    )
     tasks, skipped = [], dict.fromkeys(stages, 0)
     for path, key in zip(files, keys, strict=True):
         identity = InputIdentity.of(path)
@@ -61,7 +72,12 @@ def plan(
         if todo:
             tasks.append(
                 ShardTask(
-                    stages=tuple(todo), input=identity, shard=key, settings=settings, lease=lease
+                    stages=tuple(todo),
+                    input=identity,
+                    shard=key,
+                    settings=settings,
+                    lease=lease,
+                    follow_on=follow_on,
                 )
             )
     return tasks, skipped
@@ -69,8 +85,9 @@ def plan(
 
 def run_scenario_stages(
     settings: PrepSettings, stages: list[str], files: list[str], lease: str | None = None
-) -> list[StageSummary]:
-    """The stages that read TFRecords, all in one pass per shard."""
+) -> tuple[list[StageSummary], dict[str, dict[str, ShardEntry]]]:
+    """The stages that read TFRecords, all in one pass per shard; their summaries, and by
+    stage and shard the entries of the follow-on stages the pass ran too."""
     summaries = {stage: StageSummary(stage=stage, shards=len(files)) for stage in stages}
     started = time.perf_counter()
     tasks, skipped = plan(settings, stages, files, lease)
@@ -80,6 +97,7 @@ def run_scenario_stages(
         for entry in read_entries(settings.out, stage).values():
             if (stage, entry.shard) not in redo:
                 summary.add(entry, ran=False)
+    followed: dict[str, dict[str, ShardEntry]] = {}
     label = "+".join(stages)
     bar = tqdm(
         total=len(tasks), desc=label, unit="shard", disable=not settings.progress, file=sys.stderr
@@ -87,14 +105,17 @@ def run_scenario_stages(
     with bar:
         for result in settings.pool.run(run_shard, tasks):
             for entry in result.entries:
-                summaries[entry.stage].add(entry, ran=True)
+                if entry.stage in summaries:
+                    summaries[entry.stage].add(entry, ran=True)
+                else:
+                    followed.setdefault(entry.stage, {})[entry.shard] = entry
             first = summaries[stages[0]]
             rate = first.windows_run / max(time.perf_counter() - started, 1e-9)
             bar.set_postfix(records=first.records, windows=first.windows, per_s=f"{rate:.1f}")
             bar.update(1)
     for summary in summaries.values():
         summary.seconds = time.perf_counter() - started
-    return list(summaries.values())
+    return list(summaries.values()), followed
 
 
 def run_job(settings: PrepSettings) -> list[StageSummary]:
@@ -108,14 +129,18 @@ def run_job(settings: PrepSettings) -> list[StageSummary]:
             _refuse_changed_config(settings, stage)
         remove_temporaries(owned_folders(settings), shallow=[settings.out])
         try:
-            summaries = (
+            summaries, followed = (
                 run_scenario_stages(settings, scenario_stages, files, lock.lease)
                 if scenario_stages
-                else []
+                else ([], {})
             )
             for folder_stage in chosen:
                 if folder_stage.run is not None:
-                    summaries.append(folder_stage.run(settings, files, lock.lease))
+                    done = followed.get(folder_stage.name, {})
+                    summary = folder_stage.run(settings, files, lock.lease, done)
+                    if done:  # part of its work ran in the scenario pass
+                        summary.seconds += summaries[0].seconds
+                    summaries.append(summary)
         except BaseException:
             # Ctrl-C, SIGTERM, an error: the workers are stopped by now (executors.py);
             # what they were writing goes, the finished shards stay.

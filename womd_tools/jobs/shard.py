@@ -1,6 +1,7 @@
 """The unit of work: one input shard through the scenario stages (``windows``, ``maps``; see
 ``jobs/stage.py``) in one pass, outputs renamed into place, then one manifest entry per
-stage. Runs in whichever process the executor picks; reads nothing global."""
+stage; then the job's follow-on stages for the shard (the cache). Runs in whichever
+process the executor picks; reads nothing global."""
 
 from __future__ import annotations
 
@@ -63,6 +64,7 @@ class ShardTask:
     shard: str
     settings: PrepSettings
     lease: str | None = None  # the job's lock token; a shard commits only while it holds
+    follow_on: tuple[str, ...] = ()  # folder stages to run for the shard next (stage.py)
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,7 +85,8 @@ def run_shard(task: ShardTask) -> ShardResult:
         forget_entry(out, stage, task.shard)  # from here on the shard counts as not done
     from womd_tools.jobs.stage import registry  # its stage modules import this module
 
-    stages = {name: registry()[name] for name in task.stages}
+    stages_by_name = registry()
+    stages = {name: stages_by_name[name] for name in task.stages}
     schemas = {}
     for name, declared in stages.items():
         assert declared.schema is not None
@@ -131,6 +134,11 @@ def run_shard(task: ShardTask) -> ShardResult:
     finally:
         for stream in streams.values():
             stream.abort()
+    for name in task.follow_on:
+        follow_on = stages_by_name[name].follow_on
+        assert follow_on is not None
+        if (made := follow_on(s, task.shard, task.lease)) is not None:
+            entries.append(made)
     return ShardResult(tuple(entries))
 
 

@@ -6,7 +6,10 @@ Two kinds of stage:
 - *scenario stages* (``rows`` and ``schema`` set) read TFRecords; all of them chosen for a
   job run in one pass per shard (``jobs/shard.py``), each turning every scenario's windows
   into rows of its table ``<out>/<name>/split=<split>/<shard>.parquet``;
-- *folder stages* (``run`` set) read earlier stages' outputs and report a summary.
+- *folder stages* (``run`` set) read earlier stages' outputs and report a summary. One
+  that works shard by shard may also set ``follow_on``: the scenario pass then runs it for
+  each shard it has just made, in the same worker (no second reading of the tables from
+  cold, no wait for the slowest shard), and ``run`` does only what is left.
 
 Each stage is one module of this package named ``*_stage.py`` that defines ``STAGE``; the
 registry finds them and orders them by their upstream stages. ``PrepSettings.config_hash``
@@ -27,12 +30,15 @@ if TYPE_CHECKING:  # the stages' own modules import this one
     import pyarrow as pa
 
     from womd_tools.jobs.config import PrepSettings
+    from womd_tools.jobs.manifest import ShardEntry
     from womd_tools.jobs.summary import StageSummary
     from womd_tools.scenario.types import Scenario
     from womd_tools.windows.extract import Windows
 
     RowsFn = Callable[[Scenario, Windows, PrepSettings, str, int], pa.Table]
-    RunFn = Callable[[PrepSettings, list[str], str | None], StageSummary]  # ..., lease
+    # (settings, input files, lease, the entries the scenario pass made already by shard)
+    RunFn = Callable[[PrepSettings, list[str], str | None, Mapping[str, ShardEntry]], StageSummary]
+    FollowOnFn = Callable[[PrepSettings, str, str | None], ShardEntry | None]  # shard, lease
 
 
 @dataclass(frozen=True)
@@ -44,6 +50,7 @@ class Stage:
     schema: Callable[[PrepSettings], pa.Schema] | None = None
     rows: RowsFn | None = None  # (scenario, windows, settings, source path, record index)
     run: RunFn | None = None
+    follow_on: FollowOnFn | None = None  # settings, shard, lease: its entry, None if up to date
 
     def __post_init__(self) -> None:
         if (self.rows is None) == (self.run is None) or (self.rows is None) != (
