@@ -30,7 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.read import SAMPLES
 from tests.shards import write_shards
+from womd_tools.cache.store import CacheSplit, cache_dir
 from womd_tools.io import TFRecordReader
+from womd_tools.io.atomic import dictionary_columns
 from womd_tools.jobs.config import compose
 from womd_tools.jobs.runner import run_job
 from womd_tools.scenario.reader import read_scenarios
@@ -49,14 +51,16 @@ def _bytes(folder: Path, pattern: str) -> int:
     return sum(p.stat().st_size for p in folder.rglob(pattern))
 
 
-def _npz_bytes_per_window(cache: Path) -> float:
-    """Each window's cache arrays as one uncompressed ``.npz`` (``np.savez``), averaged."""
+def _npz_bytes_per_window(out: Path) -> float:
+    """Each window's cache arrays, as readers get them (routes unpacked), as one
+    uncompressed ``.npz`` (``np.savez``), averaged: what research code commonly writes."""
+    folder = cache_dir(out)
     total, count = 0, 0
-    for shard in (p for p in cache.glob("*/split=*/*") if p.is_dir()):
-        arrays = {p.stem: np.load(p, allow_pickle=False) for p in shard.glob("*.npy")}
-        for i in range(len(arrays["av_pose"])):
+    for split in ("train", "val", "test"):
+        windows = CacheSplit(folder, split)
+        for i in range(len(windows)):
             buffer = io.BytesIO()
-            np.savez(buffer, **{name: a[i] for name, a in arrays.items()})
+            np.savez(buffer, **windows.window(i))
             total += buffer.tell()
             count += 1
     return total / count
@@ -72,7 +76,13 @@ def _single_scenario_parquet_bytes(out: Path, table: str) -> float:
     sizes = []
     for part in (one.slice(0, 0), one):
         buffer = pa.BufferOutputStream()
-        pq.write_table(part, buffer, compression="zstd", compression_level=3)
+        pq.write_table(
+            part,
+            buffer,
+            compression="zstd",
+            compression_level=3,
+            use_dictionary=dictionary_columns(part.schema),  # as the stage writes it
+        )
         sizes.append(buffer.getvalue().size)
     return (sizes[1] - sizes[0]) / one.num_rows
 
@@ -107,7 +117,7 @@ def main() -> None:
                 _single_scenario_parquet_bytes(full, t) for t in ("windows", "maps")
             ),
             "cache (.npy, memory-mappable)": _bytes(full / "cache", "*.npy") / windows,
-            "cache arrays as one .npz per window": _npz_bytes_per_window(full / "cache"),
+            "cache arrays as one .npz per window": _npz_bytes_per_window(full),
         }
 
     per_scenario = rows[0][1] / total

@@ -1,13 +1,17 @@
-"""CMP benchmark: the loader against training, and inference for planning (Table 3).
+"""Training throughput: the loader against a CMP training step, and inference for planning
+(the paper's Table 3).
 
-Run on demand (needs a prepared cache, e.g. ``womd-prep job=synth_small``)::
+Run on demand (prepares ``womd-prep job=synth_small`` first if ``--data`` holds no cache)::
 
-    .venv/bin/python bench/cmp.py [--data outputs/synth_small] [--plans 30]
+    .venv/bin/python bench/train.py [--data outputs/synth_small] [--num-workers 0 2]
+        [--plans 30]
 
 In one run, with the paper's network (D = 256) on this CPU:
 
-- the DataModule's windows/s on one worker (the main process), over whole epochs;
-- training samples/s (forward, backward, Adam step; batch 32);
+- the DataModule's windows/s with each ``--num-workers`` (0: the main process), over whole
+  epochs, batch 32;
+- training samples/s (forward, backward, Adam step; batch 32) and the loader's headroom
+  (its rate over the step's);
 - inference for one window: non-conditional (``fusion=none``), ``--plans`` plans one at a
   time, and the same plans as one batch (scene encoded once), median of repeats.
 """
@@ -25,7 +29,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cpbp.data.cache import CacheSplit, cache_dir
+from cpbp.data.cache import CacheError, CacheSplit, cache_dir
 from cpbp.data.module import CacheDataModule
 from cpbp.models.cmp import CMP, CMPConfig
 from cpbp.models.objectives import loss, targets
@@ -41,22 +45,36 @@ def _median_ms(fn, repeats: int) -> float:
     return 1000 * statistics.median(times)
 
 
+def _loader_rate(data: str, num_workers: int, seconds: float = 3.0) -> float:
+    """Windows/s of whole training epochs (the first epoch's worker start-up included)."""
+    module = CacheDataModule(data, batch_size=32, num_workers=num_workers)
+    module.setup()
+    loader = module.train_dataloader()
+    start, windows = time.perf_counter(), 0
+    while time.perf_counter() - start < seconds:
+        for batch in loader:
+            windows += int(batch["agent_history"].shape[0])
+    return windows / (time.perf_counter() - start)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--data", default="outputs/synth_small")
+    parser.add_argument("--num-workers", type=int, nargs="+", default=[0, 2])
     parser.add_argument("--plans", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
     torch.manual_seed(0)
+    try:
+        cache_dir(args.data)
+    except CacheError:
+        from womd_tools.jobs.prepare import prepare
 
+        prepare(["job=synth_small", f"out={args.data}", "progress=false"])
+
+    loader_rates = {n: _loader_rate(args.data, n) for n in args.num_workers}
     data = CacheDataModule(args.data, batch_size=32)
     data.setup()
-    start, windows = time.perf_counter(), 0
-    while time.perf_counter() - start < 3.0:
-        for batch in data.train_dataloader():
-            windows += int(batch["agent_history"].shape[0])
-    loader_rate = windows / (time.perf_counter() - start)
-
     net = CMP(CMPConfig(fusion="early"))
     optimizer = torch.optim.Adam(net.parameters(), lr=2e-4)
     batch = next(iter(data.train_dataloader()))
@@ -82,10 +100,12 @@ def main() -> None:
         t_batch = _median_ms(lambda: net.predict_plans(window, plans, batched=True), args.repeats)
 
     print(f"cache {args.data}: {len(split)} train windows; torch threads {torch.get_num_threads()}")
-    print(f"DataModule, one worker:            {loader_rate:9.1f} windows/s")
+    for n, rate in loader_rates.items():
+        print(f"DataModule, num_workers={n}:         {rate:9.1f} windows/s")
+    best = max(loader_rates.values())
     print(
         f"training (batch 32, D=256):        {train_rate:9.1f} samples/s "
-        f"(loader is {loader_rate / train_rate:.0f}x faster)"
+        f"(the fastest loader is {best / train_rate:.0f}x faster)"
     )
     print(f"inference, non-conditional:        {t_none:9.1f} ms")
     print(f"inference, {args.plans} plans one at a time: {t_single:9.1f} ms")
