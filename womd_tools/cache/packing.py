@@ -34,6 +34,13 @@ _FLAGS = (  # (channel, bit shift, bits)
     (RouteChannel.STOP_POINT, 5, 1),
 )
 
+# Every flags byte's channel values, so that unpacking is one lookup: (256, len(_FLAGS)),
+# the channels after the points' (checked below).
+assert [channel for channel, _, _ in _FLAGS] == list(range(POINT_CHANNELS, len(RouteChannel)))
+_FLAG_VALUES = np.stack(
+    [(np.arange(256) >> shift) & (2**bits - 1) for _, shift, bits in _FLAGS], axis=-1
+).astype(np.float16)
+
 
 def stored_layout(windows: WindowConfig, maps: MapConfig) -> list[ArraySpec]:
     """The files of a cache shard: the reader's arrays, the routes packed."""
@@ -61,10 +68,12 @@ def pack_routes(routes: np.ndarray, valid: np.ndarray, first_row: int) -> dict[s
     flags = np.zeros(kept.shape[:2], np.uint8)
     for channel, shift, bits in _FLAGS:
         values = kept[..., channel]
-        if np.any((values != np.round(values)) | (values < 0) | (values >= 2**bits)):
+        # numpy computes in float16 slowly: convert once, then compare whole numbers.
+        whole = values.astype(np.int16)
+        if np.any((whole < 0) | (whole >= 2**bits)) or not np.array_equal(whole, values):
             name = channel.name.lower()
             raise ValueError(f"cache: route channel {name} outside 0..{2**bits - 1}")
-        flags |= values.astype(np.uint8) << shift
+        flags |= whole.astype(np.uint8) << shift
     if np.any(kept[~kept_valid]):
         raise ValueError("cache: an invalid route waypoint is not zero")
     return {
@@ -85,9 +94,7 @@ def unpack_routes(
     rows = slot[held]
     dense = np.zeros((rows.size, p, len(RouteChannel)), np.float16)
     dense[..., :POINT_CHANNELS] = points[rows]
-    bits = flags[rows]
-    for channel, shift, width in _FLAGS:
-        dense[..., channel] = (bits >> shift) & (2**width - 1)
+    dense[..., POINT_CHANNELS:] = np.take(_FLAG_VALUES, flags[rows], axis=0)
     routes = np.zeros((*slot.shape, p, len(RouteChannel)), np.float16)
     valid = np.zeros((*slot.shape, p), bool)
     routes[held] = dense
