@@ -46,8 +46,10 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/read.py
 	$(BIN)/python bench/prep.py
+	$(BIN)/python bench/scaling.py
+	$(BIN)/python bench/startup.py
 	$(BIN)/python bench/synth.py
-	$(BIN)/python bench/cmp.py
+	$(BIN)/python bench/train.py
 	$(BIN)/python bench/plan.py --data outputs/synth_small --cmp outputs/train/demo/checkpoints/last.ckpt
 
 clean:

@@ -12,7 +12,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from tests.shards import cache_arrays, table_hashes, temporaries, write_shards
+from womd_tools.cache.packing import stored_layout
 from womd_tools.cli.main import main
+from womd_tools.maps.context import MapConfig
+from womd_tools.windows.extract import WindowConfig
 
 STAGES = "+stages=[windows,maps,cache]"
 KEYS = ["scenario_id", "window_index"]
@@ -79,6 +82,9 @@ def reference(tmp_path_factory, shards):
     return _contents(out)
 
 
+CACHE_FILES = {spec.name for spec in stored_layout(WindowConfig(), MapConfig())}
+
+
 def _no_partial_file_under_a_final_name(out):
     for path in list((out / "windows").rglob("*.parquet")) + list(
         (out / "maps").rglob("*.parquet")
@@ -89,7 +95,8 @@ def _no_partial_file_under_a_final_name(out):
     for shard in (
         p for p in layout.glob("*/split=*/*") if p.is_dir() and not p.name.startswith(".")
     ):
-        assert len(list(shard.glob("*.npy"))) == 16, f"{shard} is incomplete"
+        found = {p.stem for p in shard.glob("*.npy")}
+        assert found == CACHE_FILES, f"{shard} is incomplete"
 
 
 @pytest.mark.slow
