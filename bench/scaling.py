@@ -138,17 +138,13 @@ def main() -> None:
     print(f"code: {args.code}; {shape}, best of {args.rounds}")
     print("| workers | windows | wall s | windows/s | speed-up | CPU s |")
     print("|---:|---:|---:|---:|---:|---:|")
-    for n, got in best.items():
-        rate = got["windows"] / got["wall_s"]
+    rows = [(str(n), got) for n, got in best.items()]
+    rows += [(f"{n} separate sequential jobs at once (ceiling)", got) for n, got in ceiling.items()]
+    for label, got in rows:
         print(
-            f"| {n} | {int(got['windows'])} | {got['wall_s']:.2f} | {rate:.1f} | "
-            f"{base / got['wall_s']:.2f}x | {got['cpu_s']:.2f} |"
-        )
-    for n, got in ceiling.items():
-        print(
-            f"| {n} separate sequential jobs at once (the machine's ceiling) | "
-            f"{int(got['windows'])} | {got['wall_s']:.2f} | {got['windows'] / got['wall_s']:.1f} | "
-            f"{base / got['wall_s']:.2f}x | {got['cpu_s']:.2f} |"
+            f"| {label} | {int(got['windows'])} | {got['wall_s']:.2f} | "
+            f"{got['windows'] / got['wall_s']:.1f} | {base / got['wall_s']:.2f}x | "
+            f"{got['cpu_s']:.2f} |"
         )
     for n, got in start_up.items():
         print(f"pool of {n} workers ready (spawn + imports + one task each): {got['wall_s']:.2f} s")

@@ -2,7 +2,7 @@
 
 Readers see ``routes`` ``(S, R, P, 8)`` float16 and ``routes_valid`` ``(S, R, P)`` per window
 (``layout.cache_layout``). Most slots are empty (an agent has 1-2 of its 4 routes, padding
-slots none), and the last four channels are small integers, so on disk a shard holds
+slots none), and the last three channels are small whole numbers, so on disk a shard holds
 instead:
 
 - ``route_slot`` ``(S, R)`` int32 per window: the row of ``route_points`` of each route
@@ -49,7 +49,13 @@ def stored_layout(windows: WindowConfig, maps: MapConfig) -> list[ArraySpec]:
     return [
         *(spec for spec in cache_layout(windows, maps) if spec.name not in PACKED),
         ArraySpec("route_slot", (s, r), "int32", (), "row of route_points, -1 none"),
-        ArraySpec("route_points", (p, POINT_CHANNELS), "float16", ROUTE_CHANNELS[:5], per="route"),
+        ArraySpec(
+            "route_points",
+            (p, POINT_CHANNELS),
+            "float16",
+            ROUTE_CHANNELS[:POINT_CHANNELS],
+            per="route",
+        ),
         ArraySpec("route_flags", (p,), "uint8", flags, "channel:bit+bits", per="route"),
         ArraySpec("route_length", (), "int16", (), "valid waypoints, first", per="route"),
     ]

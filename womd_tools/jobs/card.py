@@ -16,6 +16,7 @@ import polars as pl
 import pyarrow as pa
 
 from womd_tools.cache.layout import ArraySpec, cache_layout
+from womd_tools.cache.packing import stored_layout
 from womd_tools.io.atomic import write_bytes_atomically
 from womd_tools.jobs.config import REPO_ROOT, PrepSettings
 from womd_tools.jobs.manifest import CODE_VERSION, read_entries
@@ -46,19 +47,26 @@ def schema_markdown(name: str, schema: pa.Schema) -> str:
     return f"### `{name}`\n\n" + _markdown_table(["column", "type", "nullable"], rows)
 
 
+def _note(spec: ArraySpec) -> str:
+    notes = [spec.doc] if spec.doc else []
+    if spec.per != "window":
+        notes.append(f"one row per {spec.per}")
+    return "; ".join(notes)
+
+
 def cache_layout_markdown(specs: list[ArraySpec]) -> str:
-    """The cache arrays as a table: name, per-window shape, dtype, channels."""
+    """The cache arrays (or files) as a table: name, shape per row, dtype, channels."""
     rows = [
         (
             f"`{spec.name}`",
             "(" + ", ".join(str(n) for n in spec.shape) + ")",
             f"`{spec.dtype}`",
             ", ".join(spec.channels),
-            spec.doc,
+            _note(spec),
         )
         for spec in specs
     ]
-    header = ["array", "shape per window", "dtype", "channels", "note"]
+    header = ["array", "shape", "dtype", "channels", "note"]
     return _markdown_table(header, rows)
 
 
@@ -291,6 +299,9 @@ def _fields(
 ) -> dict[str, object]:
     """What ``data_cards/template.md`` is filled with."""
     entries = read_entries(settings.out, "windows")
+    w, m = settings.windows, settings.maps
+    arrays = cache_layout(w, m)
+    packed_files = [f for f in stored_layout(w, m) if f.name not in {a.name for a in arrays}]
     split_rows = "\n".join(
         f"| windows in `{r['split']}` ({r['scenarios']} scenarios) | {r['windows']} |"
         for r in windows.group_by("split")
@@ -302,7 +313,6 @@ def _fields(
         f"| {name} | {n} | {(funnel[i - 1][1] - n) if i else 0} |"
         for i, (name, n) in enumerate(funnel)
     )
-    w, m = settings.windows, settings.maps
     routes = m.routes
     return {
         "dataset": settings.dataset,
@@ -334,7 +344,8 @@ def _fields(
         "reference_tolerance_m": REFERENCE_TOLERANCE_M,
         "keep_share_pct": 100 * m.irl_keep_no_lane_change_share,
         "funnel_table": funnel_table,
-        "cache_layout": cache_layout_markdown(cache_layout(w, m)),
+        "cache_layout": cache_layout_markdown(arrays),
+        "cache_files": cache_layout_markdown(packed_files),
         "schemas": "\n\n".join(
             [
                 schema_markdown("windows", windows_schema(w)),
