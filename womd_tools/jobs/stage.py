@@ -8,8 +8,8 @@ Two kinds of stage:
   into rows of its table ``<out>/<name>/split=<split>/<shard>.parquet``;
 - *folder stages* (``run`` set) read earlier stages' outputs and report a summary. One
   that works shard by shard may also set ``follow_on``: the scenario pass then runs it for
-  each shard it has just made, in the same worker (no second reading of the tables from
-  cold, no wait for the slowest shard), and ``run`` does only what is left.
+  each shard it has just made, in the same worker (no waiting for the slowest shard of
+  the pass), and ``run`` does only what is left.
 
 Each stage is one module of this package named ``*_stage.py`` that defines ``STAGE``; the
 registry finds them and orders them by their upstream stages. ``PrepSettings.config_hash``
