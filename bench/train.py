@@ -70,7 +70,15 @@ def main() -> None:
     except CacheError:
         from womd_tools.jobs.prepare import prepare
 
-        prepare(["job=synth_small", f"out={args.data}", "progress=false"])
+        # The job writes its card into the repository; a bench writes it beside its data.
+        prepare(
+            [
+                f"out={args.data}",
+                "job=synth_small",
+                f"card.dir={args.data}/data_cards",
+                "progress=false",
+            ]
+        )
 
     loader_rates = {n: _loader_rate(args.data, n) for n in args.num_workers}
     data = CacheDataModule(args.data, batch_size=32)

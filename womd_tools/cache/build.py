@@ -57,6 +57,15 @@ def _aligned(maps: pa.Table, windows: pa.Table) -> pa.Table:
     return maps.take(pa.array([order[key] for key in _keys(windows)], pa.int64()))
 
 
+def _stacked(channels: list[np.ndarray], dtype: type[np.generic]) -> np.ndarray:
+    """``np.stack(channels, axis=-1).astype(dtype)`` without the intermediate stack: each
+    channel is cast once, as it is copied in (the same rounding)."""
+    out = np.empty((*channels[0].shape, len(channels)), dtype)
+    for k, values in enumerate(channels):
+        out[..., k] = values
+    return out
+
+
 def build_arrays(
     windows: pa.Table, maps: pa.Table, cfg: WindowConfig, map_cfg: MapConfig
 ) -> dict[str, np.ndarray]:
@@ -72,9 +81,9 @@ def build_arrays(
         heading = wrap_angle(column(windows, f"{part}_heading") - pose[:, 2, None, None])
         vx, vy = column(windows, f"{part}_vx"), column(windows, f"{part}_vy")
         c, s = np.cos(pose[:, 2])[:, None, None], np.sin(pose[:, 2])[:, None, None]
-        states = np.stack([x, y, heading, c * vx + s * vy, -s * vx + c * vy], axis=-1)
+        states = _stacked([x, y, heading, c * vx + s * vy, -s * vx + c * vy], np.float32)
         states[~valid] = 0.0
-        out[f"agent_{part}"] = states.astype(np.float32)
+        out[f"agent_{part}"] = states
         out[f"agent_{part}_valid"] = valid
     out["agent_type"] = column(windows, "agent_type").astype(np.int8)
     out["agent_valid"] = column(windows, "agent_valid")
@@ -90,10 +99,10 @@ def build_arrays(
         "heading": wrap_angle(column(maps, "route_heading") - pose[:, 2, None, None, None]),
     }
     for name in ROUTE_CHANNELS[3:]:
-        channels[name] = column(maps, f"route_{name}").astype(np.float64)
-    routes = np.stack([channels[n] for n in ROUTE_CHANNELS], axis=-1)
+        channels[name] = column(maps, f"route_{name}")
+    routes = _stacked([channels[n] for n in ROUTE_CHANNELS], np.float16)
     routes[~route_valid] = 0.0
-    out["routes"] = routes.astype(np.float16)
+    out["routes"] = routes
     out["routes_valid"] = route_valid
     cx, cy = to_frame(column(maps, "crosswalk_x"), column(maps, "crosswalk_y"), pose)
     crosswalk_valid = column(maps, "crosswalk_id") >= 0
