@@ -135,7 +135,8 @@ class Layout:
 
 
 def cache_dir(out: Path | str, config_hash: str | None = None) -> Path:
-    """``<out>/cache/<config_hash>``; the hash may be left out when only one cache exists."""
+    """``<out>/cache/<config_hash>``; the hash may be left out when only one cache this code
+    reads exists (one an older version built, left beside a rebuilt one, does not count)."""
     root = Path(out) / "cache"
     if config_hash is not None:
         folder = root / config_hash
@@ -145,10 +146,24 @@ def cache_dir(out: Path | str, config_hash: str | None = None) -> Path:
     found = sorted(p.parent for p in root.glob(f"*/{LAYOUT_FILE}"))
     if not found:
         raise CacheError(f"{root}: no cache; run womd-prep stage=cache (or a job that does)")
-    if len(found) > 1:
-        names = ", ".join(p.name for p in found)
+    readable = [p for p in found if _layout_version(p) == LAYOUT_VERSION]
+    if not readable:
+        raise CacheError(
+            f"{root}: its cache was built by an older version of this code (layout "
+            f"{_layout_version(found[0])}, this code reads {LAYOUT_VERSION}); rerun the "
+            "womd-prep job that built it (the new cache is built beside the old one)"
+        )
+    if len(readable) > 1:
+        names = ", ".join(p.name for p in readable)
         raise CacheError(f"{root} holds caches of several configs ({names}); name one")
-    return found[0]
+    return readable[0]
+
+
+def _layout_version(folder: Path) -> object:
+    try:
+        return json.loads((folder / LAYOUT_FILE).read_text()).get("version")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 # The manifest records every cache file's size, so a rerun redoes a damaged shard.

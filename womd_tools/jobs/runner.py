@@ -39,7 +39,8 @@ def _refuse_changed_config(settings: PrepSettings, stage: str) -> None:
     if other and not settings.force:
         raise InputError(
             f"{settings.out}: {stage} was built with config hash {other[0]}, this job's is "
-            f"{config_hash}; use another out= or force=true to rebuild"
+            f"{config_hash}; use another out= or force=true to rebuild (stage={stage} "
+            "force=true rebuilds this stage alone)"
         )
 
 

@@ -115,3 +115,20 @@ def test_train_py_names_a_missing_checkpoint_in_one_line(synth_cache, tmp_path):
     assert result.stderr.strip().splitlines()[-1] == (
         "train.py: error: /nonexistent.ckpt: no such checkpoint"
     )
+
+
+def test_a_cache_of_an_older_layout_is_passed_over(synth_cache, tmp_path):
+    """After an upgrade the rebuilt cache sits beside the old one; readers take the one this
+    code reads, and say what to do when there is only the old one."""
+    current = cache_dir(synth_cache)
+    root = tmp_path / "out"
+    shutil.copytree(current, root / "cache" / current.name)
+    old = root / "cache" / "0ld"
+    shutil.copytree(current, old)
+    raw = json.loads((old / LAYOUT_FILE).read_text())
+    raw["version"] = 3
+    (old / LAYOUT_FILE).write_text(json.dumps(raw))
+    assert cache_dir(root) == root / "cache" / current.name
+    shutil.rmtree(root / "cache" / current.name)
+    with pytest.raises(CacheError, match=r"older version of this code \(layout 3, this code"):
+        cache_dir(root)
