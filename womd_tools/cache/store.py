@@ -210,11 +210,11 @@ class CacheSplit:
         self, shard: dict[str, np.ndarray], rows: np.ndarray | int
     ) -> dict[str, np.ndarray]:
         """The reader's arrays of ``rows`` of one shard, the routes unpacked."""
+        slot = np.asarray(shard["route_slot"][rows])
+        if slot.size and not -1 <= int(slot.min()) <= int(slot.max()) < len(shard["route_points"]):
+            raise CacheError(f"{self.folder}: a route_slot.npy points past its routes; {REBUILD}")
         routes, valid = unpack_routes(
-            np.asarray(shard["route_slot"][rows]),
-            shard["route_points"],
-            shard["route_flags"],
-            shard["route_length"],
+            slot, shard["route_points"], shard["route_flags"], shard["route_length"]
         )
         unpacked = {"routes": routes, "routes_valid": valid}
         return {

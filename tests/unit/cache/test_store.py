@@ -132,3 +132,14 @@ def test_a_cache_of_an_older_layout_is_passed_over(synth_cache, tmp_path):
     shutil.rmtree(root / "cache" / current.name)
     with pytest.raises(CacheError, match=r"older version of this code \(layout 3, this code"):
         cache_dir(root)
+
+
+def test_a_damaged_route_index_is_named_not_a_traceback(synth_cache, tmp_path):
+    folder = _copy(synth_cache, tmp_path)
+    victim = sorted(folder.glob("split=train/*/route_slot.npy"))[0]  # the first shard
+    slot = np.load(victim)
+    slot[0, 0, 0] = 10**6  # same size: only verify=true in the job would see it
+    np.save(victim, slot)
+    split = CacheSplit(folder, "train")
+    with pytest.raises(CacheError, match=r"route_slot\.npy points past its routes"):
+        split.rows([0])
