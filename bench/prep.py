@@ -40,11 +40,12 @@ from womd_tools.scenario.reader import read_scenarios
 FULL_PREP = "+stages=[windows,maps,cache]"
 
 
-def _run(inputs: Path, out: Path, *extra: str) -> tuple[int, float]:
+def _run(inputs: Path, out: Path, *extra: str) -> tuple[int, float, float]:
+    """Windows, wall seconds and this process's CPU seconds of one job."""
     settings = compose([f"input={inputs}", f"out={out}", "progress=false", *extra])
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     summaries = run_job(settings)
-    return summaries[0].windows, time.perf_counter() - start
+    return summaries[0].windows, time.perf_counter() - start, time.process_time() - cpu
 
 
 def _bytes(folder: Path, pattern: str) -> int:
@@ -102,7 +103,7 @@ def main() -> None:
         decoded = sum(1 for f in files for r in read_scenarios(f) if r.scenario is not None)
         decode_rate = decoded / (time.perf_counter() - start)
 
-        rows: list[tuple[str, int, float]] = []
+        rows: list[tuple[str, int, float, float]] = []
         rows.append(("windows stage, one core", *_run(root / "in", root / "w1")))
         rows.append(("full prep, one core", *_run(root / "in", root / "f1", FULL_PREP)))
         full = root / "f2"
@@ -123,11 +124,14 @@ def main() -> None:
     per_scenario = rows[0][1] / total
     print(f"{total} scenarios of the real sample in {args.shards} shards; one run")
     print(f"{'read + decode, one core':46s} {decode_rate * per_scenario:8.1f} windows/s")
-    for name, count, seconds in rows:
+    for name, count, seconds, cpu in rows:
         rate = count / seconds
+        # On one core the CPU time is steadier than the wall on a shared machine; a pool's
+        # work happens in its workers, so its parent's CPU time says nothing.
+        per_cpu = "" if "workers" in name else f"; {count / cpu:.1f} per CPU second"
         print(
             f"{name:46s} {rate:8.1f} windows/s "
-            f"({100 * rate / (decode_rate * per_scenario):3.0f} % of read + decode)"
+            f"({100 * rate / (decode_rate * per_scenario):3.0f} % of read + decode{per_cpu})"
         )
     for name, size in sizes.items():
         print(f"bytes per window, {name:46s} {size:10.0f}")
