@@ -99,7 +99,7 @@ def run_scenario_stages(
             if (stage, entry.shard) not in redo:
                 summary.add(entry, ran=False)
     followed: dict[str, dict[str, ShardEntry]] = {}
-    label = "+".join(stages)
+    label = "+".join([*stages, *(tasks[0].follow_on if tasks else ())])
     bar = tqdm(
         total=len(tasks), desc=label, unit="shard", disable=not settings.progress, file=sys.stderr
     )
