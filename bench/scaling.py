@@ -96,8 +96,7 @@ def _independent(code: Path, inputs: list[Path], root: Path, n: int) -> dict[str
             (folder / path.name).symlink_to(path)
         out = root / f"independent{n}-{k}"
         args = [f"input={folder}", f"out={out}", "progress=false", "force=true", *_FULL]
-        args.append("executor=sequential")
-        running.append(_start(code, _JOB, args, root))
+        running.append(_start(code, _JOB, [*args, "executor=sequential"], root))
     results = [_result(p) for p in running]
     return {
         "wall_s": max(r["wall_s"] for r in results),
