@@ -3,9 +3,12 @@
 Run on demand::
 
     .venv/bin/python bench/synth.py [--per-layout 3] [--total 200]
+    .venv/bin/python bench/synth.py --breakdown
 
 In one run: the simulation alone per layout (one core), then ``womd-prep synth`` end to end
 (simulation + protos + TFRecords) for ``--total`` scenarios on a process pool of two.
+``--breakdown`` instead times, in one 20 s scenario per layout, the AV's rollouts of the
+traffic: at decisions (all proposals at once) and at safety checks (its committed plan).
 """
 
 from __future__ import annotations
@@ -19,16 +22,54 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from womd_tools.jobs.synth_job import compose_synth, run_synth
+from womd_tools.synth import world
 from womd_tools.synth.roads import LAYOUTS
 from womd_tools.synth.world import WorldConfig, simulate
+
+
+def breakdown(cfg: WorldConfig) -> None:
+    """Per layout: how many rollouts of each kind, of how many agents, and their time."""
+    timed: list[tuple[bool, int, float]] = []  # (at a decision, agents, seconds)
+    rollouts = world._World.rollouts
+
+    def timed_rollouts(self: world._World, script: tuple, t: int) -> world.Rollouts:
+        start = time.perf_counter()
+        out = rollouts(self, script, t)
+        timed.append((script[0].shape[0] > 1, len(out.agents), time.perf_counter() - start))
+        return out
+
+    world._World.rollouts = timed_rollouts  # type: ignore[method-assign]
+    print(
+        "| layout | scenario s | decision rollouts | agents | ms each | safety rollouts | ms each |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for i, layout in enumerate(LAYOUTS):
+        timed.clear()
+        start = time.perf_counter()
+        simulate(i, "bench", layout, 7, cfg)
+        total = time.perf_counter() - start
+        decisions = [(a, s) for d, a, s in timed if d]
+        checks = [s for d, _, s in timed if not d]
+        agents = sum(a for a, _ in decisions) / max(len(decisions), 1)
+        per_decision = 1000 * sum(s for _, s in decisions) / max(len(decisions), 1)
+        per_check = 1000 * sum(checks) / max(len(checks), 1)
+        print(
+            f"| {layout} | {total:.2f} | {len(decisions)} | {agents:.1f} | {per_decision:.1f} | "
+            f"{len(checks)} | {per_check:.1f} |"
+        )
+    world._World.rollouts = rollouts  # type: ignore[method-assign]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--per-layout", type=int, default=3)
     parser.add_argument("--total", type=int, default=200)
+    parser.add_argument("--breakdown", action="store_true")
     args = parser.parse_args()
     cfg = WorldConfig(duration_s=20.0)
+    if args.breakdown:
+        breakdown(cfg)
+        return
     print(f"20 s scenarios ({cfg.num_steps} steps), one run")
     for layout in LAYOUTS:
         start = time.perf_counter()
