@@ -98,11 +98,9 @@ def unpack_routes(
     p = points.shape[1]
     held = slot >= 0
     rows = slot[held]
-    dense = np.zeros((rows.size, p, len(RouteChannel)), np.float16)
-    dense[..., :POINT_CHANNELS] = points[rows]
-    dense[..., POINT_CHANNELS:] = np.take(_FLAG_VALUES, flags[rows], axis=0)
     routes = np.zeros((*slot.shape, p, len(RouteChannel)), np.float16)
+    routes[held, :, :POINT_CHANNELS] = points[rows]
+    routes[held, :, POINT_CHANNELS:] = np.take(_FLAG_VALUES, flags[rows], axis=0)
     valid = np.zeros((*slot.shape, p), bool)
-    routes[held] = dense
     valid[held] = np.arange(p) < length[rows][:, None]
     return routes, valid

@@ -262,16 +262,18 @@ class CacheSplit:
 
     def rows(self, indices: np.ndarray | list[int]) -> dict[str, np.ndarray]:
         """Windows ``indices`` stacked along a new first axis, in the order given: one fancy
-        index per shard, no Python loop per window."""
+        index per shard, written into place, no Python loop per window."""
         index = np.asarray(indices, dtype=np.int64)
         shard, row = self._locate(index)
-        parts: dict[str, list[np.ndarray]] = {name: [] for name in self.layout.arrays}
-        order = np.argsort(shard, kind="stable")
-        for s in np.unique(shard).tolist():
-            for name, array in self._arrays(self.shards[s], row[shard == s]).items():
-                parts[name].append(array)
-        restore = np.argsort(order, kind="stable")
-        return {
-            name: np.concatenate(chunks)[restore] if chunks else self._empty(name)
-            for name, chunks in parts.items()
+        touched = np.unique(shard).tolist()
+        if len(touched) == 1:  # the usual batch of a small cache: already in order
+            return self._arrays(self.shards[touched[0]], row)
+        out = {
+            name: np.empty((index.size, *spec.shape), spec.dtype)
+            for name, spec in self.layout.arrays.items()
         }
+        for s in touched:
+            at = np.flatnonzero(shard == s)
+            for name, array in self._arrays(self.shards[s], row[at]).items():
+                out[name][at] = array
+        return out
