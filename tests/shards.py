@@ -53,6 +53,14 @@ def cache_arrays(out: Path) -> dict[str, tuple[tuple[int, ...], str, bytes]]:
     return arrays
 
 
+def prep_contents(
+    out: Path,
+) -> tuple[tuple[str, ...], dict[str, tuple[tuple[int, ...], str, bytes]]]:
+    """What a windows + maps + cache job made: its tables' content hashes and every cache
+    array; two runs that must agree compare these."""
+    return table_hashes(out), cache_arrays(out)
+
+
 def temporaries(out: Path) -> list[Path]:
     """This project's temporaries anywhere under ``out`` (womd_tools.io.atomic names)."""
     from womd_tools.io.atomic import is_temporary

@@ -11,7 +11,7 @@ import sys
 import pyarrow.parquet as pq
 import pytest
 
-from tests.shards import cache_arrays, table_hashes, temporaries, write_shards
+from tests.shards import prep_contents, temporaries, write_shards
 from womd_tools.cache.packing import stored_layout
 from womd_tools.cli.main import main
 from womd_tools.maps.context import MapConfig
@@ -64,10 +64,6 @@ def _job(shards, out, env=None):
     )
 
 
-def _contents(out):
-    return table_hashes(out), cache_arrays(out)
-
-
 @pytest.fixture(scope="module")
 def shards(tmp_path_factory, scenario_bytes):
     folder = tmp_path_factory.mktemp("crash_input")
@@ -79,7 +75,7 @@ def shards(tmp_path_factory, scenario_bytes):
 def reference(tmp_path_factory, shards):
     out = tmp_path_factory.mktemp("crash_reference")
     assert main(["stage=windows", STAGES, f"input={shards}", f"out={out}", "progress=false"]) == 0
-    return _contents(out)
+    return prep_contents(out)
 
 
 CACHE_FILES = {spec.name for spec in stored_layout(WindowConfig(), MapConfig())}
@@ -107,5 +103,5 @@ def test_killed_then_rerun_equals_uninterrupted(shards, reference, tmp_path, poi
     _no_partial_file_under_a_final_name(tmp_path)
     resumed = _job(shards, tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert _contents(tmp_path) == reference
+    assert prep_contents(tmp_path) == reference
     assert not temporaries(tmp_path), "a temporary was left behind"

@@ -20,7 +20,7 @@ import polars as pl
 import pyarrow.parquet as pq
 import pytest
 
-from tests.shards import cache_arrays, process_group_gone, table_hashes, temporaries, write_shards
+from tests.shards import prep_contents, process_group_gone, table_hashes, temporaries, write_shards
 from womd_tools.cache.store import CacheError, CacheSplit, cache_dir
 from womd_tools.cli.main import main
 from womd_tools.errors import ConfigError
@@ -50,10 +50,6 @@ def _run(inputs, out, *extra, env=None):
     )
 
 
-def _contents(out):
-    return table_hashes(out, ("windows", "maps")), cache_arrays(out)
-
-
 @pytest.fixture(scope="module")
 def shards(tmp_path_factory, scenario_bytes):
     folder = tmp_path_factory.mktemp("outside_in_input")
@@ -65,7 +61,7 @@ def shards(tmp_path_factory, scenario_bytes):
 def reference(tmp_path_factory, shards):
     out = tmp_path_factory.mktemp("outside_in_reference")
     assert main(_args(shards, out)) == 0
-    return _contents(out)
+    return prep_contents(out)
 
 
 # --- settings -------------------------------------------------------------------------
@@ -272,7 +268,7 @@ def test_a_damaged_table_is_redone_with_one_line(shards, reference, tmp_path, da
     lines = [line for line in capsys.readouterr().err.splitlines() if "redoing" in line]
     assert len(lines) == 1, lines
     assert victim.name in lines[0]
-    assert _contents(tmp_path) == reference
+    assert prep_contents(tmp_path) == reference
 
 
 def test_a_same_size_bit_flip_needs_verify(shards, tmp_path, capsys):
@@ -309,7 +305,7 @@ def test_a_truncated_cache_array_is_redone_and_named_by_the_loader(
     capsys.readouterr()
     assert main(_args(shards, tmp_path)) == 0
     assert "route_points.npy" in capsys.readouterr().err
-    assert _contents(tmp_path) == reference
+    assert prep_contents(tmp_path) == reference
 
 
 # --- bad compressed shards -------------------------------------------------------------
@@ -404,7 +400,7 @@ def test_a_signal_ends_with_one_line_and_the_rerun_resumes(
     assert not (tmp_path / "_lock").exists()
     assert not temporaries(tmp_path)
     assert _run(shards, tmp_path).returncode == 0
-    assert _contents(tmp_path) == reference
+    assert prep_contents(tmp_path) == reference
 
 
 def test_workers_die_with_a_killed_parent(shards, tmp_path):

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from tests.shards import cache_arrays, process_group_gone, table_hashes, temporaries, write_shards
+from tests.shards import prep_contents, process_group_gone, temporaries, write_shards
 
 TRIALS = 20
 SIGNALS = (signal.SIGKILL, signal.SIGTERM, signal.SIGINT)
@@ -91,7 +91,7 @@ def shards(tmp_path_factory, scenario_bytes):
 def prep_reference(tmp_path_factory, shards):
     out = tmp_path_factory.mktemp("signals_prep_reference")
     duration = _timed([*PREP, f"input={shards}", f"out={out}"])
-    return (table_hashes(out), cache_arrays(out)), duration
+    return prep_contents(out), duration
 
 
 @pytest.mark.slow
@@ -104,7 +104,7 @@ def test_prep_signalled_at_random_then_rerun_equals_uninterrupted(
     sent = _interrupt(args, tmp_path, trial, duration, PREP_DONE)
     resumed = subprocess.run(_command(args), capture_output=True, text=True)
     assert resumed.returncode == 0, f"{sent}: {resumed.stderr[-2000:]}"
-    assert (table_hashes(tmp_path), cache_arrays(tmp_path)) == reference, sent
+    assert prep_contents(tmp_path) == reference, sent
 
 
 def _world_bytes(out):
