@@ -190,15 +190,18 @@ def _task(
     parts: list[ShardEntry | None],
     previous: ShardEntry | None,
     lease: str | None,
+    *,
+    check_upstream: bool = True,
 ) -> CacheTask | None:
-    """The shard's cache task from its windows and maps entries, None if up to date."""
+    """The shard's cache task from its windows and maps entries, None if up to date;
+    ``check_upstream`` looks for damage in their files first."""
     if any(p is None for p in parts):
         raise InputError(
             f"cache: shard {shard} has no finished windows and maps stages; run "
             "stage=windows and stage=maps first (or a job that chains them)"
         )
     upstream = [p for p in parts if p is not None]
-    for part in upstream:
+    for part in upstream if check_upstream else ():
         if problem := damage(settings.out, part, checksums=settings.verify):
             raise InputError(
                 f"cache: shard {shard}: {problem}; rerun stage={part.stage} (it redoes "
@@ -229,9 +232,12 @@ def cache_tasks(
 
 
 def cache_after_pass(settings: PrepSettings, shard: str, lease: str | None) -> ShardEntry | None:
-    """The shard's cache, right after the scenario pass made its tables (same worker)."""
+    """The shard's cache, right after the scenario pass made its tables (same worker).
+    Their files need no damage check: this task has just written and stamped them, or the
+    job's plan checked them before it left them as they were."""
     parts = [read_entry(settings.out, stage, shard) for stage in ("windows", "maps")]
-    task = _task(settings, shard, parts, read_entry(settings.out, "cache", shard), lease)
+    previous = read_entry(settings.out, "cache", shard)
+    task = _task(settings, shard, parts, previous, lease, check_upstream=False)
     return None if task is None else run_cache_shard(task)
 
 
