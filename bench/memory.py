@@ -25,6 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench import checkout
 from bench.read import SAMPLES
 from tests.shards import write_shards
 from womd_tools.io import TFRecordReader
@@ -64,7 +65,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--records", type=int, nargs="+", default=[1, 20, 80, 320])
     parser.add_argument(
-        "--code", type=Path, default=REPO, help="the checkout to measure (default: this one)"
+        "--code", type=checkout, default=REPO, help="the checkout to measure (default: this one)"
     )
     args = parser.parse_args()
     print(f"code: {args.code}")

@@ -22,6 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench import checkout
 from bench.read import SAMPLES
 from tests.shards import write_shards
 from womd_tools.io import TFRecordReader
@@ -59,7 +60,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--input", type=Path, help="TFRecords (default: the sample shards)")
     parser.add_argument("--pairs", type=int, default=4)
-    parser.add_argument("--code", type=Path, action="append", required=True)
+    parser.add_argument("--code", type=checkout, action="append", required=True)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)

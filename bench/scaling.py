@@ -29,6 +29,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench import checkout
 from bench.read import SAMPLES
 from tests.shards import write_shards
 from womd_tools.io import TFRecordReader
@@ -111,7 +112,7 @@ def main() -> None:
     parser.add_argument("--per-shard", type=int, default=20)
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--rounds", type=int, default=2)
-    parser.add_argument("--code", type=Path, default=REPO)
+    parser.add_argument("--code", type=checkout, default=REPO)
     args = parser.parse_args()
     record = next(iter(TFRecordReader(SAMPLES / "motion_data_one_scenario.tfrecord"))).data
     best: dict[int, dict[str, float]] = {}

@@ -23,6 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench import checkout
 from bench.read import SAMPLES
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,7 +46,7 @@ def _seconds(code: Path, args: list[str], cwd: Path) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--code", type=Path, default=REPO)
+    parser.add_argument("--code", type=checkout, default=REPO)
     args = parser.parse_args()
     record = SAMPLES / "motion_data_one_scenario.tfrecord"
     with tempfile.TemporaryDirectory() as tmp:
