@@ -1,7 +1,8 @@
 """Real signals at random moments: SIGKILL, SIGTERM or SIGINT, to the ``womd-prep`` process
 alone or to its whole process group (a terminal's Ctrl-C, a scheduler killing a job), over
 a multi-shard windows + maps + cache job with two worker processes and over ``synth``.
-Seeded: trial ``i`` draws its signal, target and moment from ``default_rng(i)``.
+Seeded: trial ``i`` draws its signal, target and moment from ``default_rng(i)``; the moment
+counts from when the interpreter catches signals.
 
 Each trial then checks what a user relies on: no process of the job is left; a job stopped
 by SIGTERM or SIGINT said so in one line, released its lock and left no temporary; and
@@ -16,6 +17,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -45,6 +47,28 @@ def _timed(args):
     return time.monotonic() - started
 
 
+def _wait_until_python_catches_signals(process, limit_s=30.0):
+    """Until the interpreter has its signal handlers (SIGINT among the signals the process
+    catches, ``/proc/PID/status``) or the process has ended: a signal before that meets the
+    interpreter's own start-up, which no code of this project runs in (seen once in CI on a
+    loaded machine: SIGINT 0.25 s after the process began killed it by the default action)."""
+    caught = 1 << (signal.SIGINT - 1)
+    status = Path(f"/proc/{process.pid}/status")
+    ends = time.monotonic() + limit_s
+    while process.poll() is None and time.monotonic() < ends:
+        try:
+            masks = [
+                line.split()[1]
+                for line in status.read_text().splitlines()
+                if line.startswith("SigCgt:")
+            ]
+        except FileNotFoundError:  # no /proc here
+            return
+        if masks and int(masks[0], 16) & caught:
+            return
+        time.sleep(0.002)
+
+
 def _interrupt(args, out, seed, duration, done):
     """Starts the command, signals it at a random moment of its usual duration, checks
     what the signal left; returns what was sent (for the failure message). ``done`` is
@@ -60,6 +84,7 @@ def _interrupt(args, out, seed, duration, done):
         text=True,
         start_new_session=True,
     )
+    _wait_until_python_catches_signals(process)
     time.sleep(delay)
     if process.poll() is None:
         (os.killpg if to_group else os.kill)(process.pid, sig)
