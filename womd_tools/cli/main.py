@@ -68,11 +68,42 @@ class Terminated(BaseException):
     temporaries are removed and the output lock is released, as on Ctrl-C."""
 
 
-def _raise_terminated(signum: int, frame: FrameType | None) -> None:
-    raise Terminated
-
-
 RESUME = "finished shards are kept, rerun the same command to resume"
+STOPPED = {
+    signal.SIGINT: (130, f"interrupted (Ctrl-C); {RESUME}"),
+    signal.SIGTERM: (143, f"terminated (SIGTERM); {RESUME}"),
+}
+
+
+class _Signals:
+    """Raises ``KeyboardInterrupt`` / ``Terminated`` where the signal lands and remembers
+    that it came: the exception may land inside a library that turns it into another one
+    (seen: SIGINT inside Hydra's composition came out of omegaconf as an AttributeError),
+    and the job must still say it was stopped, and exit 130 or 143."""
+
+    def __init__(self) -> None:
+        self.received: signal.Signals | None = None
+        self._previous: dict[signal.Signals, object] = {}
+
+    def _raise(self, signum: int, frame: FrameType | None) -> None:
+        self.received = signal.Signals(signum)
+        raise KeyboardInterrupt if signum == signal.SIGINT else Terminated
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {sig: signal.signal(sig, self._raise) for sig in STOPPED}
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+
+    def stopped_by(self, err: BaseException) -> signal.Signals | None:
+        if self.received is not None:
+            return self.received
+        if isinstance(err, KeyboardInterrupt):
+            return signal.SIGINT
+        return signal.SIGTERM if isinstance(err, Terminated) else None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -85,31 +116,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args[0] not in COMMANDS or (args[0] == "stage" and len(args) == 1):
         print(f"womd-prep: unknown command {args[0]!r}\n\n{USAGE}", end="", file=sys.stderr)
         return 2
-    in_main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _raise_terminated) if in_main_thread else None
-    try:
-        return _command(args[0])(args[1:])
-    except KeyboardInterrupt:
-        print(f"womd-prep: interrupted (Ctrl-C); {RESUME}", file=sys.stderr)
-        return 130
-    except Terminated:
-        print(f"womd-prep: terminated (SIGTERM); {RESUME}", file=sys.stderr)
-        return 143
-    except ConfigError as err:
-        print(f"womd-prep: error: {err}", file=sys.stderr)
-        return 2
-    except WomdError as err:
-        print(f"womd-prep: error: {err}", file=sys.stderr)
-        return 1
-    except OSError as err:
-        # A full disk, a read-only or vanished folder: one line; finished shards stay
-        # finished and a rerun resumes from them.
-        where = f"{err.filename}: " if err.filename else ""
-        print(f"womd-prep: error: {where}{err.strerror or err}; {RESUME}", file=sys.stderr)
-        return 1
-    finally:
-        if in_main_thread:
-            signal.signal(signal.SIGTERM, previous)
+    with _Signals() as signals:
+        try:
+            return _command(args[0])(args[1:])
+        except BaseException as err:
+            sig = signals.stopped_by(err)
+            if sig is not None:
+                status, line = STOPPED[sig]
+            elif isinstance(err, ConfigError):
+                status, line = 2, f"error: {err}"
+            elif isinstance(err, WomdError):
+                status, line = 1, f"error: {err}"
+            elif isinstance(err, OSError):
+                # A full disk, a read-only or vanished folder: one line; finished shards
+                # stay finished and a rerun resumes from them.
+                where = f"{err.filename}: " if err.filename else ""
+                status, line = 1, f"error: {where}{err.strerror or err}; {RESUME}"
+            else:
+                raise
+            print(f"womd-prep: {line}", file=sys.stderr)
+            return status
 
 
 if __name__ == "__main__":
