@@ -6,7 +6,9 @@ defaults:
 
 stage: windows        # windows | maps | cache | card; a job (jobs/NAME.yaml) names a chain
 input: ???            # a file, directory, glob or list of them; local paths or URIs
-out: ???              # output root; tables go under <out>/<table>/split=<split>/
+out: ???              # output root, a folder or a bucket prefix (s3://b/p, gs://b/p);
+                      # tables go under <out>/<table>/split=<split>/
+tables: null          # stage=cache / card only: read the tables from here (a bucket), not out
 layout: auto          # auto | scenario | tf_example
 force: false          # redo every shard even if the manifest says it is done
 verify: false         # a rerun also checks done shards' output checksums (sizes: always)

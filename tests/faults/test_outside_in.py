@@ -346,8 +346,9 @@ def test_bad_gzip_shards_are_quarantined_and_the_job_goes_on(shards, tmp_path, c
 
 def test_a_worker_whose_job_lost_the_lock_never_commits(shards, tmp_path):
     settings = compose(_args(shards, tmp_path)[:1] + _args(shards, tmp_path)[2:])
-    settings.out.mkdir(parents=True, exist_ok=True)
-    (settings.out / "_lock").write_text(json.dumps({"pid": 1, "lease": "another job"}))
+    out = settings.out.local
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "_lock").write_text(json.dumps({"pid": 1, "lease": "another job"}))
     path = str(sorted(shards.iterdir())[0])
     task = ShardTask(
         stages=("windows",),
@@ -358,8 +359,8 @@ def test_a_worker_whose_job_lost_the_lock_never_commits(shards, tmp_path):
     )
     with pytest.raises(LeaseLost):
         run_shard(task)
-    assert not read_entries(settings.out, "windows")
-    assert not temporaries(settings.out)
+    assert not read_entries(out, "windows")
+    assert not temporaries(out)
 
 
 def _wait_for_first_entry(out, process, timeout=60.0):

@@ -1,4 +1,5 @@
-"""Write-then-rename, so that no partial file is ever visible under its final name.
+"""Write-then-rename, so that no partial file is ever visible under its final name (on this
+machine's filesystem; object stores, which have no rename, are in ``io/output.py``).
 
 A temporary is a hidden sibling named ``.<final name>.womd-<pid>-<8 hex>.tmp``: hidden, so
 readers that skip dot-files never see it; ending in ``.tmp``, so an analyst's glob on
@@ -17,6 +18,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import pyarrow as pa
+import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 from womd_tools import faults
@@ -68,22 +70,27 @@ def dictionary_columns(schema: pa.Schema) -> list[str]:
 
 class ParquetStream:
     """A Parquet file built from batches of rows in bounded memory and made visible whole:
-    rows are written to a temporary in row groups of ``row_group_size`` as they come (the
-    same bytes as writing the whole table at once), :meth:`commit` renames it into place,
-    :meth:`abort` (or an exception inside ``with``) removes it."""
+    rows are written in row groups of ``row_group_size`` as they come (the same bytes as
+    writing the whole table at once). On this machine's filesystem (``filesystem`` None)
+    they go to a temporary that :meth:`commit` renames to ``final``; in an object store
+    (``filesystem`` given; ``final`` a name unique to the attempt, ``io/output.py``) they
+    upload straight to ``final``, which appears when :meth:`commit` completes the upload.
+    :meth:`abort` (or an exception inside ``with``) leaves nothing under ``final``."""
 
     def __init__(
         self,
-        final: Path,
+        final: Path | str,
         schema: pa.Schema,
         *,
         compression: str,
         compression_level: int | None,
         row_group_size: int,
+        filesystem: pafs.FileSystem | None = None,
     ) -> None:
         if row_group_size < 1:
             raise ValueError(f"row_group_size must be at least 1, got {row_group_size}")
         self.final, self.schema, self.rows = final, schema, 0
+        self._fs = filesystem
         self._options = {
             "compression": compression,
             "compression_level": compression_level,
@@ -93,6 +100,7 @@ class ParquetStream:
         self._pending: list[pa.Table] = []
         self._pending_rows = 0
         self._tmp: Path | None = None
+        self._sink: pa.NativeFile | None = None  # the upload, in an object store
         self._writer: pq.ParquetWriter | None = None
 
     def append(self, table: pa.Table) -> None:
@@ -106,13 +114,20 @@ class ParquetStream:
         if self._pending_rows >= self._group:
             self._flush(final=False)
 
+    def _open(self) -> pq.ParquetWriter:
+        if self._fs is not None:
+            self._sink = self._fs.open_output_stream(str(self.final))
+            return pq.ParquetWriter(self._sink, self.schema, **self._options)
+        final = Path(self.final)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = temporary_name(final)
+        return pq.ParquetWriter(self._tmp, self.schema, **self._options)
+
     def _flush(self, *, final: bool) -> None:
         table = pa.concat_tables(self._pending) if self._pending else self.schema.empty_table()
         whole = table.num_rows if final else table.num_rows - table.num_rows % self._group
         if self._writer is None:
-            self.final.parent.mkdir(parents=True, exist_ok=True)
-            self._tmp = temporary_name(self.final)
-            self._writer = pq.ParquetWriter(self._tmp, self.schema, **self._options)
+            self._writer = self._open()
         for start in range(0, max(whole, 1 if final else 0), self._group):
             self._writer.write_table(table.slice(start, min(self._group, whole - start)))
             faults.checkpoint("parquet_row_group")
@@ -120,14 +135,17 @@ class ParquetStream:
         self._pending, self._pending_rows = ([rest] if rest.num_rows else []), rest.num_rows
 
     def commit(self) -> int:
-        """Writes what is pending, renames the file into place; returns its rows."""
+        """Writes what is pending and makes the file visible under ``final``; its rows."""
         self._flush(final=True)
         assert self._writer is not None
-        assert self._tmp is not None
         self._writer.close()
         faults.checkpoint("before_rename")
-        self._tmp.replace(self.final)
-        self._writer = self._tmp = None
+        if self._sink is not None:
+            self._sink.close()  # the upload completes: the object appears whole
+        else:
+            assert self._tmp is not None
+            self._tmp.replace(self.final)
+        self._writer = self._tmp = self._sink = None
         return self.rows
 
     def abort(self) -> None:
@@ -135,7 +153,13 @@ class ParquetStream:
             self._writer.close()
         if self._tmp is not None:
             remove_path(self._tmp)
-        self._writer = self._tmp = None
+        if self._sink is not None:
+            # pyarrow cannot abandon an upload, so it completes and is deleted at once; a
+            # worker killed before this never completes it, and nothing appears
+            self._sink.close()
+            assert self._fs is not None
+            self._fs.delete_file(str(self.final))
+        self._writer = self._tmp = self._sink = None
 
     def __enter__(self) -> ParquetStream:
         return self
@@ -145,12 +169,13 @@ class ParquetStream:
 
 
 def write_parquet_atomically(
-    final: Path,
+    final: Path | str,
     table: pa.Table,
     *,
     compression: str,
     compression_level: int | None,
     row_group_size: int,
+    filesystem: pafs.FileSystem | None = None,
 ) -> None:
     with ParquetStream(
         final,
@@ -158,6 +183,7 @@ def write_parquet_atomically(
         compression=compression,
         compression_level=compression_level,
         row_group_size=row_group_size,
+        filesystem=filesystem,
     ) as stream:
         stream.append(table)
         stream.commit()

@@ -32,6 +32,7 @@ from womd_tools.cache.packing import pack_routes, stored_layout
 from womd_tools.cache.store import INDEX_FILE, Layout
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import remove_path, temporary_name
+from womd_tools.io.output import Output, local_folder
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.manifest import (
     CODE_VERSION,
@@ -44,15 +45,23 @@ from womd_tools.jobs.manifest import (
     stamp,
     write_entry,
 )
-from womd_tools.jobs.shard import shard_key, split_output
+from womd_tools.jobs.shard import shard_key
 from womd_tools.jobs.stage import Stage
 from womd_tools.jobs.summary import StageSummary
+from womd_tools.tables.schemas import SPLIT_COLUMN
 
 CACHE_TABLE = "cache"
 
 
 def cache_root(settings: PrepSettings) -> Path:
-    return settings.out / CACHE_TABLE / settings.config_hash("cache")
+    out = local_folder(settings.out, "the cache (memory-mapped arrays)")
+    return out / CACHE_TABLE / settings.config_hash("cache")
+
+
+def _split_file(entry: ShardEntry, split: str) -> str | None:
+    """The committed file of a windows or maps entry for one split, None if it has none."""
+    infix = f"/{SPLIT_COLUMN}={split}/"
+    return next((r for r in entry.outputs if infix in r), None)
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +70,7 @@ class CacheTask:
     input: InputIdentity
     upstream: str  # digest of the windows and maps entries the arrays come from
     settings: PrepSettings
+    tables: tuple[ShardEntry, ShardEntry]  # the windows and maps entries, committed
     lease: str | None = None  # the job's lock token; a shard commits only while it holds
 
 
@@ -78,22 +88,23 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
     forget_entry(s.out, "cache", task.shard)
     root = cache_root(s)
     outputs: dict[str, int] = {}
+    windows_entry, maps_entry = task.tables
     for split in s.split_fractions:
-        final = root / f"split={split}" / task.shard
-        windows_file = s.out / split_output("windows", split, task.shard)
-        maps_file = s.out / split_output("maps", split, task.shard)
-        if not windows_file.exists():
+        final = root / f"{SPLIT_COLUMN}={split}" / task.shard
+        windows_file = _split_file(windows_entry, split)
+        maps_file = _split_file(maps_entry, split)
+        if windows_file is None or maps_file is None:
             shutil.rmtree(final, ignore_errors=True)
             continue
         tmp = temporary_name(final)
         try:
             tmp.mkdir(parents=True)
-            rows = _write_arrays(tmp, windows_file, maps_file, s)
+            rows = _write_arrays(tmp, s.table_source, windows_file, maps_file, s)
             shutil.rmtree(final, ignore_errors=True)
             tmp.rename(final)
         finally:
             remove_path(tmp)
-        outputs[final.relative_to(s.out).as_posix()] = rows
+        outputs[final.relative_to(root.parents[1]).as_posix()] = rows  # <out>/cache/<hash>/...
     entry = ShardEntry(
         stage="cache",
         shard=task.shard,
@@ -112,14 +123,17 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
     return entry
 
 
-def _write_arrays(folder: Path, windows_file: Path, maps_file: Path, s: PrepSettings) -> int:
+def _write_arrays(
+    folder: Path, tables: Output, windows_name: str, maps_name: str, s: PrepSettings
+) -> int:
     """The shard's files and index into ``folder``, batch by batch (routes packed,
-    ``womd_tools/cache/packing.py``); returns the windows."""
+    ``womd_tools/cache/packing.py``), from its tables (local or in a bucket); returns the
+    windows."""
+    windows_file = tables.fs.open_input_file(tables.path(windows_name))
+    maps_file = tables.fs.open_input_file(tables.path(maps_name))
     windows_parquet, maps_parquet = pq.ParquetFile(windows_file), pq.ParquetFile(maps_file)
     total = int(windows_parquet.metadata.num_rows)
-    routes_total = int(
-        column(pq.read_table(maps_file, columns=["route_count"]), "route_count").sum()
-    )
+    routes_total = int(column(maps_parquet.read(columns=["route_count"]), "route_count").sum())
     specs = {spec.name: spec for spec in stored_layout(s.windows, s.maps)}
     batches = zip(
         windows_parquet.iter_batches(batch_size=BATCH_WINDOWS),
@@ -134,7 +148,7 @@ def _write_arrays(folder: Path, windows_file: Path, maps_file: Path, s: PrepSett
             windows = pa.Table.from_batches([windows_batch])
             maps = pa.Table.from_batches([maps_batch])
             if not same_windows(windows, maps):
-                maps_whole = maps_whole if maps_whole is not None else pq.read_table(maps_file)
+                maps_whole = maps_whole if maps_whole is not None else maps_parquet.read()
                 maps = maps_whole
             arrays = build_arrays(windows, maps, s.windows, s.maps)
             arrays |= pack_routes(arrays.pop("routes"), arrays.pop("routes_valid"), routes)
@@ -150,13 +164,13 @@ def _write_arrays(folder: Path, windows_file: Path, maps_file: Path, s: PrepSett
             row += windows.num_rows
         if (row, routes) != (total, routes_total):
             raise InputError(
-                f"{windows_file}: {row} windows and {routes} routes read, the tables say "
-                f"{total} and {routes_total}"
+                f"{tables.uri(windows_name)}: {row} windows and {routes} routes read, the "
+                f"tables say {total} and {routes_total}"
             )
     if not streams:  # a split file with no windows: empty files of the layout's shapes
         for spec in specs.values():
             np.save(folder / f"{spec.name}.npy", np.zeros((0, *spec.shape), spec.dtype))
-    index = pq.read_table(windows_file, columns=["scenario_id", "window_index"])
+    index = windows_parquet.read(columns=["scenario_id", "window_index"])
     pq.write_table(index, folder / INDEX_FILE)
     return total
 
@@ -200,9 +214,10 @@ def _task(
             f"cache: shard {shard} has no finished windows and maps stages; run "
             "stage=windows and stage=maps first (or a job that chains them)"
         )
-    upstream = [p for p in parts if p is not None]
+    windows, maps = (p for p in parts if p is not None)
+    upstream = [windows, maps]
     for part in upstream if check_upstream else ():
-        if problem := damage(settings.out, part, checksums=settings.verify):
+        if problem := damage(settings.table_source, part, checksums=settings.verify):
             raise InputError(
                 f"cache: shard {shard}: {problem}; rerun stage={part.stage} (it redoes "
                 "the shard), then the cache"
@@ -212,13 +227,14 @@ def _task(
         if not (problem := damage(settings.out, previous, checksums=settings.verify)):
             return None
         print(f"cache: shard {shard}: {problem}; redoing it", file=sys.stderr)
-    return CacheTask(shard, upstream[0].input, digest, settings, lease)
+    return CacheTask(shard, windows.input, digest, settings, (windows, maps), lease)
 
 
 def cache_tasks(
     settings: PrepSettings, shards: list[str], lease: str | None = None
 ) -> tuple[list[CacheTask], int]:
-    upstream = {stage: read_entries(settings.out, stage) for stage in ("windows", "maps")}
+    tables = settings.table_source
+    upstream = {stage: read_entries(tables, stage) for stage in ("windows", "maps")}
     done = read_entries(settings.out, "cache")
     tasks, skipped = [], 0
     for shard in shards:
@@ -235,7 +251,7 @@ def cache_after_pass(settings: PrepSettings, shard: str, lease: str | None) -> S
     """The shard's cache, right after the scenario pass made its tables (same worker).
     Their files need no damage check: this task has just written and stamped them, or the
     job's plan checked them before it left them as they were."""
-    parts = [read_entry(settings.out, stage, shard) for stage in ("windows", "maps")]
+    parts = [read_entry(settings.table_source, stage, shard) for stage in ("windows", "maps")]
     previous = read_entry(settings.out, "cache", shard)
     task = _task(settings, shard, parts, previous, lease, check_upstream=False)
     return None if task is None else run_cache_shard(task)

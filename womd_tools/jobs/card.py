@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,9 +18,10 @@ import pyarrow as pa
 
 from womd_tools.cache.layout import ArraySpec, cache_layout
 from womd_tools.cache.packing import stored_layout
-from womd_tools.io.atomic import write_bytes_atomically
+from womd_tools.errors import InputError
+from womd_tools.io.output import Output
 from womd_tools.jobs.config import REPO_ROOT, PrepSettings
-from womd_tools.jobs.manifest import CODE_VERSION, read_entries
+from womd_tools.jobs.manifest import CODE_VERSION, committed_files, read_entries
 from womd_tools.jobs.synth_job import WORLD_FILE
 from womd_tools.maps.filters import REFERENCE_TOLERANCE_M, ReferenceReason
 from womd_tools.maps.routes import NoRouteReason
@@ -32,8 +34,12 @@ import matplotlib.pyplot as plt
 TEMPLATE = REPO_ROOT / "data_cards" / "template.md"
 
 
-def _scan(out: Path, table: str) -> pl.LazyFrame:
-    return pl.scan_parquet(f"{out}/{table}/**/*.parquet", hive_partitioning=True)
+def _scan(tables: Output, table: str) -> pl.LazyFrame:
+    """The committed files of a table (in a bucket, other attempts' may lie beside them)."""
+    files = committed_files(tables, table)
+    if not files:
+        raise InputError(f"{tables}: no finished {table} shards; run stage={table} first")
+    return pl.scan_parquet(files, hive_partitioning=True)
 
 
 def _markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
@@ -96,22 +102,28 @@ def _histogram(path: Path, values: list[float], title: str, xlabel: str) -> None
     plt.close(fig)
 
 
-def write_card(settings: PrepSettings) -> Path:
-    """Writes ``<card_dir>/<dataset>.md`` and its PNGs (in ``<card_dir>/<dataset>/``);
-    returns the markdown path."""
-    folder = settings.card_dir / settings.dataset
-    folder.mkdir(parents=True, exist_ok=True)
-    windows, maps = _card_tables(settings.out)
+def write_card(settings: PrepSettings) -> str:
+    """Writes ``<card_dir>/<dataset>.md`` and its PNGs (in ``<card_dir>/<dataset>/``), a
+    local folder or a bucket prefix; returns the markdown's name."""
+    target = Output.of(settings.card_dir)
+    tables = settings.table_source
+    windows, maps = _card_tables(tables)
     funnel = _funnel(maps, settings)
-    _draw(folder, windows, maps, funnel)
-    fields = _fields(settings, windows, funnel) | _agent_tables(settings.out)
+    fields = _fields(settings, windows, funnel) | _agent_tables(tables)
     text = TEMPLATE.read_text().format(**fields)
-    card = settings.card_dir / f"{settings.dataset}.md"
-    write_bytes_atomically(card, text.encode())
-    return card
+    with tempfile.TemporaryDirectory(prefix="womd-card-") as scratch:
+        folder = target.local or Path(scratch)
+        (folder / settings.dataset).mkdir(parents=True, exist_ok=True)
+        _draw(folder / settings.dataset, windows, maps, funnel)
+        if target.local is None:  # matplotlib writes files; a bucket takes them whole
+            for png in sorted((folder / settings.dataset).glob("*.png")):
+                target.write_bytes(f"{settings.dataset}/{png.name}", png.read_bytes())
+    card = f"{settings.dataset}.md"
+    target.write_bytes(card, text.encode())
+    return target.uri(card)
 
 
-def _card_tables(out: Path) -> tuple[pl.DataFrame, pl.DataFrame]:
+def _card_tables(out: Output) -> tuple[pl.DataFrame, pl.DataFrame]:
     """The columns of the windows and maps tables the card reads."""
     windows = (
         _scan(out, "windows")
@@ -156,7 +168,7 @@ def _funnel(maps: pl.DataFrame, settings: PrepSettings) -> list[tuple[str, int]]
     ]
 
 
-def _agent_tables(out: Path) -> dict[str, str]:
+def _agent_tables(out: Output) -> dict[str, str]:
     """Per agent type: why agents have no routes and which plausibility bounds they break;
     per window: why the AV has no reference route."""
     keys = ["scenario_id", "window_index"]
@@ -298,7 +310,7 @@ def _fields(
     settings: PrepSettings, windows: pl.DataFrame, funnel: list[tuple[str, int]]
 ) -> dict[str, object]:
     """What ``data_cards/template.md`` is filled with."""
-    entries = read_entries(settings.out, "windows")
+    entries = read_entries(settings.table_source, "windows")
     w, m = settings.windows, settings.maps
     arrays = cache_layout(w, m)
     packed_files = [f for f in stored_layout(w, m) if f.name not in {a.name for a in arrays}]

@@ -23,6 +23,7 @@ from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
 
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.io.fs import file_identity, is_glob_candidate, is_tfrecord_name, list_tfrecords
+from womd_tools.io.output import Output
 from womd_tools.jobs.executors import Executor, executor_from
 from womd_tools.maps.context import MapConfig
 from womd_tools.scenario.enums import ObjectType
@@ -145,7 +146,7 @@ class ParquetSettings:
 class PrepSettings:
     stages: tuple[str, ...]
     inputs: tuple[str, ...]
-    out: Path
+    out: Output  # a local folder or an object-store prefix (io/output.py)
     layout: str
     force: bool
     max_error_share: float
@@ -158,7 +159,13 @@ class PrepSettings:
     split_fractions: dict[str, float]
     parquet: ParquetSettings
     dataset: str = "dataset"
-    card_dir: Path = Path("data_cards")
+    card_dir: str = "data_cards"  # a local folder or a bucket prefix
+    tables: Output | None = None  # where the cache reads windows and maps; None: out
+
+    @property
+    def table_source(self) -> Output:
+        """Where the windows and maps tables are: ``tables=``, or ``out=``."""
+        return self.tables if self.tables is not None else self.out
 
     def __post_init__(self) -> None:
         from womd_tools.jobs.stage import registry  # the stages' modules import this one
@@ -177,6 +184,14 @@ class PrepSettings:
         fractions = list(self.split_fractions.values())
         if not fractions or min(fractions) < 0 or abs(sum(fractions) - 1.0) > 1e-9:
             raise ConfigError(f"split.fractions must be >= 0 and sum to 1, got {fractions}")
+        if self.out.local is None and "cache" in self.stages:
+            raise ConfigError(
+                f"out={self.out}: the cache is memory-mapped, so it needs a local out= folder; "
+                f"write the tables to the bucket without it (+stages=[windows,maps]), then "
+                f"stage=cache tables={self.out} out=<local folder> input=<the same inputs>"
+            )
+        if self.tables is not None and set(self.stages) - {"cache", "card"}:
+            raise ConfigError("tables= is for stage=cache and stage=card, which read tables")
 
     def config_hash(self, stage: str) -> str:
         """What the stage's output content depends on; not where it runs or how it is shown."""
@@ -295,7 +310,7 @@ def _settings(raw: dict[str, Any]) -> PrepSettings:
     return PrepSettings(
         stages=tuple(stages),
         inputs=tuple(str(i) for i in inputs),
-        out=Path(str(raw["out"])),
+        out=Output.of(str(raw["out"])),
         layout=str(raw["layout"]),
         force=scalars.force,
         max_error_share=scalars.max_error_share,
@@ -310,7 +325,8 @@ def _settings(raw: dict[str, Any]) -> PrepSettings:
         },
         parquet=typed(ParquetSettings, raw["parquet"], "parquet"),
         dataset=_safe_name(str(raw["card"]["dataset"])),
-        card_dir=Path(str(raw["card"]["dir"])),
+        card_dir=str(raw["card"]["dir"]),
+        tables=None if raw.get("tables") is None else Output.of(str(raw["tables"])),
     )
 
 

@@ -17,6 +17,7 @@ from types import TracebackType
 
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import temporary_name
+from womd_tools.io.output import Output
 
 LOCK_NAME = "_lock"
 
@@ -71,28 +72,38 @@ def _alive(pid: int) -> bool:
 
 class OutputLock:
     """``with OutputLock(out): ...`` holds ``<out>/_lock`` for the duration; taking it
-    checks the folder first (:func:`check_output_folder`), for every kind of job."""
+    checks a local folder first (:func:`check_output_folder`), for every kind of job.
 
-    def __init__(self, out: Path) -> None:
-        self.path = out / LOCK_NAME
+    On this machine's filesystem the lock is an exclusive create. An object store has no
+    exclusive create through ``pyarrow.fs``: there the lock is written, then read back,
+    and a job that reads another's token gives up. Two jobs started within the same
+    moment could both read their own; each commit then checks the lease
+    (:func:`check_lease`), so at most the first shard of the slower one is wasted, and its
+    files, never committed, are collected by the next run."""
+
+    def __init__(self, out: Path | Output) -> None:
+        self.output = Output.of(out)
         self._held = False
         self.lease = uuid.uuid4().hex
 
     def __enter__(self) -> OutputLock:
-        check_output_folder(self.path.parent)
         owner = {
             "pid": os.getpid(),
             "host": socket.gethostname(),
             "since": time.time(),
             "lease": self.lease,
         }
+        if self.output.local is None:
+            return self._take_in_store(json.dumps(owner).encode())
+        check_output_folder(self.output.local)
+        path = self.output.local / LOCK_NAME
         for _ in range(2):
             try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
                 if not self._stale():
                     raise self._locked_error() from None
-                self.path.unlink(missing_ok=True)
+                path.unlink(missing_ok=True)
                 continue
             with os.fdopen(fd, "w") as f:
                 json.dump(owner, f)
@@ -100,20 +111,30 @@ class OutputLock:
             return self
         raise self._locked_error()
 
-    def _holder(self) -> dict[str, object]:
-        return _read_holder(self.path)
+    def _take_in_store(self, owner: bytes) -> OutputLock:
+        if _read_holder(self.output) and not self._stale():
+            raise self._locked_error()
+        try:
+            self.output.write_bytes(LOCK_NAME, owner)
+        except OSError as err:
+            raise InputError(f"out={self.output}: cannot write there ({err})") from err
+        if _read_holder(self.output).get("lease") != self.lease:
+            raise self._locked_error()
+        self._held = True
+        return self
 
     def _stale(self) -> bool:
-        holder = self._holder()
+        holder = _read_holder(self.output)
         pid = holder.get("pid")
         same_host = holder.get("host") == socket.gethostname()
         return same_host and isinstance(pid, int) and not _alive(pid)
 
     def _locked_error(self) -> InputError:
-        holder = self._holder()
+        holder = _read_holder(self.output)
         return InputError(
-            f"{self.path.parent}: another job holds the output (pid {holder.get('pid', '?')} "
-            f"on {holder.get('host', '?')}); if none is running, delete {self.path}"
+            f"{self.output}: another job holds the output (pid {holder.get('pid', '?')} "
+            f"on {holder.get('host', '?')}); if none is running, delete "
+            f"{self.output.uri(LOCK_NAME)}"
         )
 
     def __exit__(
@@ -123,13 +144,15 @@ class OutputLock:
         tb: TracebackType | None,
     ) -> None:
         if self._held:
-            self.path.unlink(missing_ok=True)
+            if _read_holder(self.output).get("lease") == self.lease:
+                self.output.delete(LOCK_NAME)
             self._held = False
 
 
-def _read_holder(path: Path) -> dict[str, object]:
+def _read_holder(output: Output) -> dict[str, object]:
     try:
-        holder: dict[str, object] = json.loads(path.read_text())
+        data = output.read_bytes(LOCK_NAME)
+        holder: dict[str, object] = json.loads(data) if data is not None else {}
     except (OSError, ValueError):
         return {}
     return holder
@@ -139,8 +162,8 @@ class LeaseLost(RuntimeError):
     """The job this worker works for no longer holds the output folder."""
 
 
-def check_lease(out: Path, lease: str | None) -> None:
+def check_lease(out: Path | Output, lease: str | None) -> None:
     """Raises :class:`LeaseLost` unless ``out``'s lock still holds ``lease`` (``None``: no
     lease to check, a caller outside a job)."""
-    if lease is not None and _read_holder(out / LOCK_NAME).get("lease") != lease:
+    if lease is not None and _read_holder(Output.of(out)).get("lease") != lease:
         raise LeaseLost(f"{out}: the job's lock is gone or another job's; not committing")

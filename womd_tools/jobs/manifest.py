@@ -9,6 +9,7 @@ or damaged output) means it is redone.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,11 +18,13 @@ import crc32c
 
 from womd_tools import __version__
 from womd_tools.errors import InputError
-from womd_tools.io.atomic import write_bytes_atomically
 from womd_tools.io.fs import file_identity, open_input_file
+from womd_tools.io.output import Output
 from womd_tools.jobs.lock import check_lease
+from womd_tools.tables.schemas import SPLIT_COLUMN
 
 MANIFEST_DIR = "_manifest"
+OutputLike = Output | str | os.PathLike[str]
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,7 +69,7 @@ class ShardEntry:
         return json.dumps(asdict(self), indent=1, sort_keys=True).encode()
 
     @classmethod
-    def from_json(cls, data: bytes, where: Path) -> ShardEntry:
+    def from_json(cls, data: bytes, where: str | Path) -> ShardEntry:
         try:
             raw: dict[str, Any] = json.loads(data)
             raw["input"] = InputIdentity(**raw["input"])
@@ -77,69 +80,122 @@ class ShardEntry:
             ) from err
 
 
-def stamp(out: Path, outputs: dict[str, int]) -> dict[str, list[int | str]]:
+def _checksum(output: Output, relative: str, chunk: int = 8 << 20) -> str:
+    value = 0
+    with output.fs.open_input_stream(output.path(relative)) as f:
+        while block := f.read(chunk):
+            value = crc32c.crc32c(block, value)
+    return f"{value:08x}"
+
+
+def stamp(out: OutputLike, outputs: dict[str, int]) -> dict[str, list[int | str]]:
     """Size and CRC32C of every file of ``outputs`` (folders: the files in them)."""
+    output = Output.of(out)
     stamps: dict[str, list[int | str]] = {}
     for relative in outputs:
-        path = out / relative
-        for file in sorted(path.rglob("*")) if path.is_dir() else [path]:
-            if file.is_file():
-                name = file.relative_to(out).as_posix()
-                stamps[name] = [file.stat().st_size, file_checksum(str(file))]
+        size = output.size(relative)
+        for name in [relative] if size is not None else output.files(relative):
+            stamps[name] = [output.size(name) or 0, _checksum(output, name)]
     return stamps
 
 
-def damage(out: Path, entry: ShardEntry, *, checksums: bool) -> str | None:
-    """What is wrong with ``entry``'s outputs on disk, in words, or None when they are as
-    recorded: a file missing or of another size (always checked: one ``stat`` per file),
-    or of another CRC32C (with ``checksums``; reads every byte)."""
+def damage(out: OutputLike, entry: ShardEntry, *, checksums: bool) -> str | None:
+    """What is wrong with ``entry``'s outputs as stored, in words, or None when they are as
+    recorded: a file missing or of another size (always checked: one ``stat`` per file,
+    or one request in a store), or of another CRC32C (with ``checksums``; reads every
+    byte)."""
+    output = Output.of(out)
     if not entry.files:  # an entry of an older version: the outputs must at least exist
-        missing = [r for r in entry.outputs if not (out / r).exists()]
+        missing = [r for r in entry.outputs if not _exists(output, r)]
         return f"{missing[0]} is missing" if missing else None
     for relative, (size, crc) in entry.files.items():
-        path = out / relative
-        if not path.is_file():
+        actual = output.size(relative)
+        if actual is None:
             return f"{relative} is missing"
-        if path.stat().st_size != size:
-            return f"{relative} has {path.stat().st_size} B, the manifest says {size} B"
-        if checksums and file_checksum(str(path)) != crc:
+        if actual != size:
+            return f"{relative} has {actual} B, the manifest says {size} B"
+        if checksums and _checksum(output, relative) != crc:
             return f"{relative} has another checksum than the manifest records"
     return None
 
 
-def entry_path(out: Path, stage: str, shard: str) -> Path:
-    return out / MANIFEST_DIR / stage / f"{shard}.json"
+def _exists(output: Output, relative: str) -> bool:
+    return output.size(relative) is not None or bool(output.files(relative))
 
 
-def read_entry(out: Path, stage: str, shard: str) -> ShardEntry | None:
+def entry_path(stage: str, shard: str) -> str:
+    return f"{MANIFEST_DIR}/{stage}/{shard}.json"
+
+
+def read_entry(out: OutputLike, stage: str, shard: str) -> ShardEntry | None:
     """One shard's entry, None when it has none (not done, or being redone)."""
-    path = entry_path(out, stage, shard)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        return None
-    return ShardEntry.from_json(data, path)
+    output = Output.of(out)
+    relative = entry_path(stage, shard)
+    data = output.read_bytes(relative)
+    return None if data is None else ShardEntry.from_json(data, output.uri(relative))
 
 
-def read_entries(out: Path, stage: str) -> dict[str, ShardEntry]:
-    folder = out / MANIFEST_DIR / stage
-    if not folder.is_dir():
-        return {}
-    return {
-        p.stem: ShardEntry.from_json(p.read_bytes(), p)
-        for p in sorted(folder.glob("*.json"))
-        if not p.name.startswith(".")
-    }
+def read_entries(out: OutputLike, stage: str) -> dict[str, ShardEntry]:
+    output = Output.of(out)
+    entries = {}
+    for relative in output.files(f"{MANIFEST_DIR}/{stage}"):
+        name = relative.rsplit("/", 1)[-1]
+        if name.endswith(".json") and not name.startswith(".") and relative.count("/") == 2:
+            data = output.read_bytes(relative)
+            if data is not None:  # gone since the listing: being redone
+                entries[name.removesuffix(".json")] = ShardEntry.from_json(
+                    data, output.uri(relative)
+                )
+    return entries
 
 
-def write_entry(out: Path, entry: ShardEntry, lease: str | None) -> None:
+def write_entry(out: OutputLike, entry: ShardEntry, lease: str | None) -> None:
     """Commits a shard: its entry, written only while the job still holds ``lease``."""
-    check_lease(out, lease)
-    write_bytes_atomically(entry_path(out, entry.stage, entry.shard), entry.to_json())
+    output = Output.of(out)
+    check_lease(output, lease)
+    output.write_bytes(entry_path(entry.stage, entry.shard), entry.to_json())
 
 
-def forget_entry(out: Path, stage: str, shard: str) -> None:
-    entry_path(out, stage, shard).unlink(missing_ok=True)
+def forget_entry(out: OutputLike, stage: str, shard: str) -> None:
+    Output.of(out).delete(entry_path(stage, shard))
+
+
+def committed_files(out: OutputLike, stage: str, split: str | None = None) -> list[str]:
+    """The files of ``stage`` that committed shards list, as names other tools open
+    (local paths, ``s3://...``), sorted; only these are the table in an object store,
+    where a killed attempt's files may lie beside them until the next run."""
+    output = Output.of(out)
+    infix = None if split is None else f"/{SPLIT_COLUMN}={split}/"
+    names = [
+        relative
+        for entry in read_entries(output, stage).values()
+        for relative in entry.outputs
+        if relative.endswith(".parquet") and (infix is None or infix in relative)
+    ]
+    return [output.uri(relative) for relative in sorted(names)]
+
+
+def collect_garbage(out: OutputLike, tables: list[str]) -> int:
+    """In an object store: deletes the files under ``tables`` that no manifest entry lists,
+    left by attempts that never committed (a killed worker, a shard being redone); returns
+    how many. Call it holding the output's lock. On a local folder such files are
+    temporaries, which ``io/atomic.remove_temporaries`` removes."""
+    output = Output.of(out)
+    if output.renames:
+        return 0
+    listed = {
+        name
+        for stage in tables
+        for entry in read_entries(output, stage).values()
+        for name in [*entry.files, *entry.outputs]
+    }
+    removed = 0
+    for table in tables:
+        for relative in output.files(table):
+            if relative not in listed and not any(relative.startswith(f"{o}/") for o in listed):
+                output.delete(relative)
+                removed += 1
+    return removed
 
 
 CODE_VERSION = f"womd_tools {__version__}"

@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import remove_temporaries
+from womd_tools.io.output import Output
 from womd_tools.jobs.config import PrepSettings, expand_inputs
 from womd_tools.jobs.executors import one_start_per_job
 from womd_tools.jobs.lock import OutputLock
@@ -17,6 +18,7 @@ from womd_tools.jobs.manifest import (
     MANIFEST_DIR,
     InputIdentity,
     ShardEntry,
+    collect_garbage,
     damage,
     read_entries,
 )
@@ -26,10 +28,22 @@ from womd_tools.jobs.summary import StageSummary
 
 
 def owned_folders(settings: PrepSettings) -> list[Path]:
-    """The folders under ``out=`` that stage jobs write; nothing else there is touched."""
+    """The folders under a local ``out=`` that stage jobs write; nothing else there is
+    touched."""
+    card = Output.of(settings.card_dir).local
+    folders = [card] if card is not None else []
+    if (out := settings.out.local) is not None:
+        tables = [out / name for name in registry()]
+        folders += [out / MANIFEST_DIR, out / QUARANTINE_TABLE, *tables]
+    return folders
+
+
+def clean_up(settings: PrepSettings) -> None:
+    """What killed or failed attempts left: temporaries in a local folder, files that no
+    entry lists in an object store (``jobs/manifest.collect_garbage``). Under the lock."""
     out = settings.out
-    tables = [out / name for name in registry()]
-    return [out / MANIFEST_DIR, out / QUARANTINE_TABLE, *tables, settings.card_dir]
+    remove_temporaries(owned_folders(settings), shallow=[out.local] if out.local else [])
+    collect_garbage(out, [name for name, stage in registry().items() if stage.reads_scenarios])
 
 
 def _refuse_changed_config(settings: PrepSettings, stage: str) -> None:
@@ -128,7 +142,7 @@ def run_job(settings: PrepSettings) -> list[StageSummary]:
     with OutputLock(settings.out) as lock, one_start_per_job():
         for stage in settings.stages:
             _refuse_changed_config(settings, stage)
-        remove_temporaries(owned_folders(settings), shallow=[settings.out])
+        clean_up(settings)
         try:
             summaries, followed = (
                 run_scenario_stages(settings, scenario_stages, files, lock.lease)
@@ -145,6 +159,7 @@ def run_job(settings: PrepSettings) -> list[StageSummary]:
         except BaseException:
             # Ctrl-C, SIGTERM, an error: the workers are stopped by now (executors.py);
             # what they were writing goes, the finished shards stay.
-            remove_temporaries(owned_folders(settings), shallow=[settings.out])
+            clean_up(settings)
             raise
+        collect_garbage(settings.out, scenario_stages)  # a redone shard's old files
         return summaries

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import pyarrow as pa
 
 from womd_tools import faults
-from womd_tools.io.atomic import ParquetStream, write_parquet_atomically
+from womd_tools.io.atomic import ParquetStream
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.manifest import (
     CODE_VERSION,
@@ -53,8 +53,10 @@ def shard_key(path: str) -> str:
     return name
 
 
-def split_output(stage: str, split: str, shard: str) -> str:
-    return f"{stage}/{SPLIT_COLUMN}={split}/{shard}.parquet"
+def split_output(stage: str, split: str, shard: str, attempt: str = "") -> str:
+    """Where a shard's rows of one split go; ``attempt`` makes the name the attempt's own
+    in an object store (``Output.attempt_tag``)."""
+    return f"{stage}/{SPLIT_COLUMN}={split}/{shard}{attempt}.parquet"
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,25 +96,29 @@ def run_shard(task: ShardTask) -> ShardResult:
             declared.schema(s), config_hash=s.config_hash(name), source=task.input.path
         )
     streams: dict[tuple[str, str], ParquetStream] = {}
+    attempt = out.attempt_tag()
     try:
-        bad, records = _stream_rows(task, stages, schemas, streams)
+        bad, records = _stream_rows(task, stages, schemas, streams, attempt)
+        # one file per input, whatever the attempt: what a shard's bad records are
+        # depends on its input alone, and a rewrite replaces the file whole
         quarantine = f"{QUARANTINE_TABLE}/{task.shard}.parquet"
         if bad:
             schema = with_metadata(QUARANTINE_SCHEMA, config_hash="", source=task.input.path)
-            _write(out / quarantine, pa.Table.from_pylist(bad, schema=schema), s)
+            table = pa.Table.from_pylist(bad, schema=schema)
+            out.write_parquet(quarantine, table, **s.parquet.writer_options())
         else:
-            (out / quarantine).unlink(missing_ok=True)
+            out.delete(quarantine)
         checksum = file_checksum(task.input.path)
         entries = []
         for stage in task.stages:
             outputs: dict[str, int] = {}
             for split in s.split_fractions:
-                relative = split_output(stage, split, task.shard)
                 stream = streams.pop((stage, split), None)
                 if stream is None:
-                    (out / relative).unlink(missing_ok=True)  # left by an earlier run
+                    if out.renames:  # left by an earlier run; in a store, collected
+                        out.delete(split_output(stage, split, task.shard))
                     continue
-                outputs[relative] = stream.commit()
+                outputs[split_output(stage, split, task.shard, attempt)] = stream.commit()
             faults.checkpoint("before_manifest")
             entry = ShardEntry(
                 stage=stage,
@@ -147,6 +153,7 @@ def _stream_rows(
     stages: dict[str, Stage],
     schemas: dict[str, pa.Schema],
     streams: dict[tuple[str, str], ParquetStream],
+    attempt: str,
 ) -> tuple[list[dict[str, object]], int]:
     """Reads the shard, appending each scenario's rows to its (stage, split) stream;
     returns the bad records (for the quarantine table) and how many records there were."""
@@ -177,13 +184,12 @@ def _stream_rows(
             assert declared.rows is not None
             key = (name, split)
             if key not in streams:
-                final = s.out / split_output(name, split, task.shard)
-                streams[key] = ParquetStream(final, schemas[name], **s.parquet.writer_options())
+                streams[key] = s.out.parquet_stream(
+                    split_output(name, split, task.shard, attempt),
+                    schemas[name],
+                    **s.parquet.writer_options(),
+                )
             streams[key].append(
                 declared.rows(scenario, windows, s, task.input.path, record.record_index)
             )
     return bad, records
-
-
-def _write(final: Path, table: pa.Table, s: PrepSettings) -> None:
-    write_parquet_atomically(final, table, **s.parquet.writer_options())
