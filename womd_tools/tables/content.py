@@ -12,10 +12,21 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.dataset as ds
 
+from womd_tools.io.output import Output
 
-def read_table(root: Path, table: str) -> pa.Table:
-    """All files of ``<root>/<table>`` with hive partitions as columns (dot-files skipped)."""
-    dataset = ds.dataset(root / table, format="parquet", partitioning="hive")
+
+def read_table(root: Path | Output, table: str, files: list[str] | None = None) -> pa.Table:
+    """All files of ``<root>/<table>`` with hive partitions as columns (dot-files skipped),
+    or only ``files`` (relative to ``root``: what the manifest lists, in a bucket)."""
+    output = Output.of(root)
+    base = output.path(table)
+    dataset = ds.dataset(
+        base if files is None else [output.path(f) for f in files],
+        filesystem=output.fs,
+        format="parquet",
+        partitioning="hive",
+        partition_base_dir=base,
+    )
     return dataset.to_table()
 
 
