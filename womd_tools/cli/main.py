@@ -1,10 +1,8 @@
 """``womd-prep``: one scheme for every command.
 
 ``womd-prep VERB [ARGS]`` where a verb reads naturally (``inspect PATH...``), and Hydra
-overrides (``key=value``) for every setting of the configurable commands. Exit status: 0 on
-success, 1 when input data had errors or output could not be written, 2 on a usage error
-(an unknown command, an invalid setting), 130 on Ctrl-C and 143 on SIGTERM; each failure is
-one line on stderr.
+overrides (``key=value``) for every setting of the configurable commands; ``VERB --help``
+lists them with their defaults. Exit status: :data:`EXIT_STATUS`.
 """
 
 from __future__ import annotations
@@ -14,53 +12,108 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from types import FrameType
 
+from womd_tools import __version__
 from womd_tools.errors import ConfigError, WomdError
 
-USAGE = """\
-usage: womd-prep COMMAND [ARGS...]
-       womd-prep [job=NAME] [stage=NAME] key=value...
 
-commands:
-  inspect PATH... [--json] [--layout auto|scenario|tf_example]
-        per file and record: scenario id, steps, tracks by type, map features by kind,
-        signal frames and CRC status; --json prints one JSON document for machines.
-  render input=PATH window=SCENARIO_ID[:INDEX] out=FILE.png [key=value...]
-        draw one window: map, agents (boxes, history, future), routes, AV reference route.
-  synth out=DIR num_scenarios=N duration_s=20 seed=S [key=value...]
-        write a synthetic world: TFRecord shards of Scenario protos with reactive traffic
-        and an AV driven by a planted cost (settings: conf/synth.yaml).
-  interaction WORLD [--json]
-        how much a synthetic world's agents react to the AV's plan: the plan's share of
-        their 5 s residual variance, all agents and the interacting ones.
-  job=NAME key=value...
-        run the chain of stages that jobs/NAME.yaml names, with overrides.
-  stage=windows|maps|cache|card input=PATH... out=DIR key=value...
-        run one stage (windows: 7 s windows; maps: routes, crosswalks, filters; cache:
-        AV-centric .npy arrays; card: data card with histograms). Settings and their
-        defaults: conf/prep.yaml (executor=sequential|process, executor.workers=N, force=true,
-        windows.stride=10, split.fractions={train:0.8,test:0.2}, ...).
+@dataclass(frozen=True)
+class Verb:
+    module: str  # womd_tools.cli.<module>, imported only when the verb runs
+    synopsis: str
+    about: str
+    config: str | None = None  # conf/<config>.yaml, whose settings ``VERB --help`` lists
 
-Paths may be local or pyarrow.fs URIs (gs://, s3://). See README.md for the full manual.
-"""
+
+# Each verb's module is imported only once the signal handling below is in place (so a
+# Ctrl-C during the imports ends in one line too) and only for the verb that runs.
+VERBS = {
+    "inspect": Verb(
+        "inspect_cmd",
+        "inspect PATH... [--json] [--layout auto|scenario|tf_example]",
+        "per file and record: scenario id, steps, tracks by type, map features by kind,\n"
+        "signal frames and CRC status; --json prints one JSON document for machines.",
+    ),
+    "render": Verb(
+        "render_cmd",
+        "render input=PATH window=SCENARIO_ID[:INDEX] out=FILE.png [key=value...]",
+        "draw one window: map, agents (boxes, history, future), routes, AV reference route.",
+        "prep",
+    ),
+    "synth": Verb(
+        "synth_cmd",
+        "synth out=DIR num_scenarios=N duration_s=20 seed=S [key=value...]",
+        "write a synthetic world: TFRecord shards of Scenario protos with reactive traffic\n"
+        "and an AV driven by a planted cost.",
+        "synth",
+    ),
+    "interaction": Verb(
+        "interaction_cmd",
+        "interaction WORLD [--json]",
+        "how much a synthetic world's agents react to the AV's plan: the plan's share of\n"
+        "their 5 s residual variance, all agents and the interacting ones.",
+    ),
+    "files": Verb(
+        "files_cmd",
+        "files out=DIR|URI [stage=windows] [split=NAME]",
+        "the committed Parquet files of a table, one per line (local paths or URIs): in a\n"
+        "bucket, the table is these files, whatever else lies beside them.",
+    ),
+    "stage": Verb(
+        "stage_cmd",
+        "[job=NAME] stage=windows|maps|cache|card input=PATH... out=DIR|URI key=value...",
+        "run one stage, or the chain of stages jobs/NAME.yaml names (windows: 7 s windows;\n"
+        "maps: routes, crosswalks, filters; cache: AV-centric .npy arrays; card: data card\n"
+        "with histograms); out= may be a bucket prefix (s3://, gs://) for windows and maps.",
+        "prep",
+    ),
+}
+
+EXIT_STATUS = """\
+exit status: 0 done; 1 bad input data (more than max_error_share) or output that could
+not be written; 2 a usage error (unknown command, invalid setting); 130 Ctrl-C; 143 SIGTERM.
+Each failure is one line on stderr."""
+
+
+def _indent(text: str) -> str:
+    return "\n".join("        " + line for line in text.splitlines())
+
+
+USAGE = (
+    "usage: womd-prep COMMAND [ARGS...]\n"
+    "       womd-prep [job=NAME] [stage=NAME] key=value...\n"
+    "       womd-prep --version | COMMAND --help\n\ncommands:\n"
+    + "".join(f"  {v.synopsis}\n{_indent(v.about)}\n" for v in VERBS.values())
+    + f"\n{EXIT_STATUS}\n"
+    + "\nPaths may be local or pyarrow.fs URIs (gs://, s3://). See README.md for the manual.\n"
+)
 
 Command = Callable[[Sequence[str]], int]
-# Each command's module, imported only once the signal handling below is in place (so a
-# Ctrl-C during the imports ends in one line too) and only for the command that runs.
-COMMANDS = {
-    "inspect": "inspect_cmd",
-    "render": "render_cmd",
-    "synth": "synth_cmd",
-    "interaction": "interaction_cmd",
-    "stage": "stage_cmd",
-}
 
 
 def _command(name: str) -> Command:
-    module = importlib.import_module(f"womd_tools.cli.{COMMANDS[name]}")
+    module = importlib.import_module(f"womd_tools.cli.{VERBS[name].module}")
     command: Command = module.main
     return command
+
+
+def _verb_help(name: str, args: Sequence[str]) -> str:
+    """A verb's synopsis, what it does, and every setting with its default (the
+    ``job=NAME`` given applied), from its config."""
+    verb = VERBS[name]
+    text = f"usage: womd-prep {verb.synopsis}\n\n{verb.about}\n"
+    if verb.config is not None:
+        from womd_tools.jobs.config import conf_dir, settings_listing
+
+        overrides = [a for a in args if "=" in a]
+        listing = settings_listing(verb.config, overrides)
+        width = max(len(key) for key, _ in listing)
+        text += f"\nsettings (conf/{verb.config}.yaml; ??? = required), as key=value:\n"
+        text += "".join(f"  {key:<{width}}  {value}\n" for key, value in listing)
+        text += f"\nfrom {conf_dir() / (verb.config + '.yaml')}\n"
+    return f"{text}\n{EXIT_STATUS}\n"
 
 
 class Terminated(BaseException):
@@ -111,13 +164,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args or args[0] in ("-h", "--help", "help"):
         print(USAGE, end="")
         return 0 if args else 2
-    if "=" in args[0] and args[0] not in COMMANDS:
+    if args[0] == "--version":
+        print(f"womd-prep {__version__}")
+        return 0
+    if "=" in args[0] and args[0] not in VERBS:
         args = ["stage", *args]
-    if args[0] not in COMMANDS or (args[0] == "stage" and len(args) == 1):
+    if args[0] not in VERBS or (args[0] == "stage" and len(args) == 1):
         print(f"womd-prep: unknown command {args[0]!r}\n\n{USAGE}", end="", file=sys.stderr)
         return 2
     with _Signals() as signals:
         try:
+            # inspect and interaction take flags, and their parsers print their own help
+            if args[0] not in ("inspect", "interaction") and {"-h", "--help"} & set(args):
+                print(_verb_help(args[0], args[1:]), end="")
+                return 0
             return _command(args[0])(args[1:])
         except BaseException as err:
             sig = signals.stopped_by(err)

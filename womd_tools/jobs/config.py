@@ -272,6 +272,29 @@ def compose_raw(config_name: str, overrides: list[str]) -> Any:
         raise ConfigError(f"invalid configuration: {first}") from err
 
 
+def settings_listing(config_name: str, overrides: list[str]) -> list[tuple[str, str]]:
+    """Every setting of ``conf/<config_name>.yaml`` with ``overrides`` (``job=NAME``
+    expanded) and its value, by dotted key, unresolved (``???``: required; ``${out}/...``:
+    follows another setting), for a command's ``--help``."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with _own_hydra(), initialize_config_dir(str(conf_dir()), version_base=None):
+        cfg = hydra_compose(config_name, overrides=_job_overrides(overrides))
+    listing: list[tuple[str, str]] = []
+
+    def walk(node: object, prefix: str) -> None:
+        if isinstance(node, dict) and node:
+            for key, value in node.items():
+                walk(value, f"{prefix}{key}.")
+        else:
+            listing.append((prefix.rstrip("."), json.dumps(node) if node is None else str(node)))
+
+    walk(OmegaConf.to_container(cfg, resolve=False), "")
+    return listing
+
+
 @contextmanager
 def _own_hydra() -> Iterator[None]:
     """Composes beside a running Hydra app (``train.py`` preparing its data): the app's

@@ -24,7 +24,7 @@ from womd_tools.jobs.manifest import (
 )
 from womd_tools.jobs.shard import QUARANTINE_TABLE, ShardTask, run_shard, shard_key
 from womd_tools.jobs.stage import registry
-from womd_tools.jobs.summary import StageSummary
+from womd_tools.jobs.summary import SUMMARY_FILE, StageSummary
 
 
 def owned_folders(settings: PrepSettings) -> list[Path]:
@@ -42,6 +42,7 @@ def clean_up(settings: PrepSettings) -> None:
     """What killed or failed attempts left: temporaries in a local folder, files that no
     entry lists in an object store (``jobs/manifest.collect_garbage``). Under the lock."""
     out = settings.out
+    out.delete(SUMMARY_FILE)  # the last job's; this one writes its own when it ends
     remove_temporaries(owned_folders(settings), shallow=[out.local] if out.local else [])
     collect_garbage(out, [name for name, stage in registry().items() if stage.reads_scenarios])
 

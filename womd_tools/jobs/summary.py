@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+import time
+from dataclasses import asdict, dataclass
 
+from womd_tools import __version__
+from womd_tools.io.output import Output
 from womd_tools.jobs.manifest import ShardEntry
+
+SUMMARY_FILE = "summary.json"
 
 
 @dataclass
@@ -40,3 +46,23 @@ class StageSummary:
             f"quarantined ({100 * self.error_share:.1f} %), {self.windows} windows "
             f"in {self.seconds:.1f} s ({rate:.1f} windows/s)"
         )
+
+
+def write_summary(
+    out: Output, command: list[str], summaries: list[StageSummary], exit_status: int
+) -> None:
+    """``<out>/summary.json``: what a scheduler needs without parsing lines. A job removes
+    the previous one when it starts (``jobs/runner.clean_up``), so one that is there
+    describes the last job that ended."""
+    document = {
+        "tool": f"womd-prep {__version__}",
+        "command": command,
+        "exit_status": exit_status,
+        "output": str(out),
+        "finished_unix_s": round(time.time(), 3),
+        "stages": [
+            asdict(s) | {"run": s.shards - s.skipped, "error_share": s.error_share}
+            for s in summaries
+        ],
+    }
+    out.write_bytes(SUMMARY_FILE, json.dumps(document, indent=1).encode() + b"\n")

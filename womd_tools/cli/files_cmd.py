@@ -1,0 +1,31 @@
+"""``womd-prep files out=DIR|URI [stage=windows] [split=NAME]``: the committed files of a
+table, one per line, for the tools that take a list of files (DuckDB's ``read_parquet``,
+polars' ``scan_parquet``, ``gsutil``/``aws s3 cp``). In a bucket these are the table; files
+of attempts that never committed may lie beside them until the next run (``io/output.py``)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from womd_tools.errors import ConfigError, InputError
+from womd_tools.io.output import Output
+from womd_tools.jobs.manifest import committed_files, read_entries
+
+KEYS = ("out", "stage", "split")
+
+
+def main(argv: Sequence[str]) -> int:
+    args = {"stage": "windows"}
+    for arg in argv:
+        key, equals, value = arg.partition("=")
+        if not equals or key not in KEYS:
+            raise ConfigError(f"files: {arg!r} is not one of {', '.join(k + '=' for k in KEYS)}")
+        args[key] = value
+    if "out" not in args:
+        raise ConfigError("files needs out=DIR|URI")
+    output = Output.of(args["out"])
+    if not read_entries(output, args["stage"]):
+        raise InputError(f"{output}: no finished {args['stage']} shards")
+    for name in committed_files(output, args["stage"], args.get("split")):
+        print(name)
+    return 0
