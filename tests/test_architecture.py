@@ -42,6 +42,7 @@ RANKS = {
         "cache": 5,
         "render": 6,
         "jobs": 7,
+        "explore": 7,  # pages of prepared outputs: reads the manifest's committed files
         "cli": 8,
     },
     "cpbp": {"data": 0, "models": 1, "planning": 2, "training": 3, "evaluation": 4},

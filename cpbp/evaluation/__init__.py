@@ -21,11 +21,15 @@ def run(cfg: DictConfig) -> None:
         from cpbp.evaluation.planning import planning_report
 
         planning_report(cfg)
+    elif kind == "explore":
+        from cpbp.evaluation.explore import explore_report
+
+        explore_report(cfg)
     elif kind == "recovery":
         from cpbp.evaluation.recovery import recovery_report
 
         recovery_report(cfg)
     else:
         raise ConfigError(
-            f"report.kind {kind!r} is not prediction, planning, world_irl or recovery"
+            f"report.kind {kind!r} is not prediction, planning, world_irl, recovery or explore"
         )

@@ -61,6 +61,13 @@ VERBS = {
         "the committed Parquet files of a table, one per line (local paths or URIs): in a\n"
         "bucket, the table is these files, whatever else lies beside them.",
     ),
+    "explore": Verb(
+        "explore_cmd",
+        "explore out=DIR|URI [window=SCENARIO_ID[:INDEX]] [split=NAME] [max_windows=50] "
+        "[html=FILE]",
+        "one self-contained HTML page (opens from disk) to page through windows: map, agents\n"
+        "with history and future, every agent's routes, the reference route and filters.",
+    ),
     "stage": Verb(
         "stage_cmd",
         "[job=NAME] stage=windows|maps|cache|card input=PATH... out=DIR|URI key=value...",
