@@ -31,6 +31,10 @@ demo: $(STAMP)
 		prediction.checkpoint=outputs/train/demo/checkpoints/last.ckpt
 	$(BIN)/python evaluate.py report=planning out=outputs/planning/demo report.max_windows=60 \
 		report.networks.cmp=outputs/train/demo/checkpoints/last.ckpt
+	$(BIN)/womd-prep explore out=outputs/synth_small
+	$(BIN)/python evaluate.py report=explore out=outputs/planning/demo \
+		report.weights=outputs/train/demo_irl/weights.json report.prediction=cmp \
+		report.checkpoint=outputs/train/demo/checkpoints/last.ckpt
 	@if [ -f $(SAMPLES)/motion_data_one_scenario.tfrecord ]; then \
 		$(BIN)/womd-prep inspect $(SAMPLES)/motion_data_one_scenario.tfrecord $(SAMPLES)/motion_data_one_example.tfrecord && \
 		WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample; \
