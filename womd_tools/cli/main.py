@@ -156,7 +156,8 @@ class _Signals:
 
     def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():
-            signal.signal(sig, handler)  # type: ignore[arg-type]
+            if handler is not None:  # None: set outside Python, nothing to give back
+                signal.signal(sig, handler)  # type: ignore[arg-type]
 
     def stopped_by(self, err: BaseException) -> signal.Signals | None:
         if self.received is not None:

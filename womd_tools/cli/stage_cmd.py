@@ -1,7 +1,7 @@
 """``womd-prep [job=NAME] [stage=NAME] key=value...``: run a stage job.
 
-Besides its lines on stdout, a job writes ``<out>/summary.json`` for schedulers: the
-command, the exit status and every stage's counts (``jobs/summary.py``)."""
+Besides its lines on stdout, a job writes ``<out>/summary.json`` for schedulers
+(``jobs/summary.py``)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,11 @@ import sys
 from collections.abc import Sequence
 
 from womd_tools.jobs.prepare import prepare
-from womd_tools.jobs.summary import write_summary
+from womd_tools.jobs.summary import exit_status
 
 
 def main(overrides: Sequence[str]) -> int:
     settings, summaries = prepare(overrides)
-    failed = False
     for summary in summaries:
         print(summary.line())
         if summary.error_share > settings.max_error_share:
@@ -24,8 +23,5 @@ def main(overrides: Sequence[str]) -> int:
                 f"{settings.out.uri('quarantine')}/",
                 file=sys.stderr,
             )
-            failed = True
-    status = 1 if failed else 0
-    write_summary(settings.out, list(overrides), summaries, status)
     print(f"output: {settings.out}")
-    return status
+    return exit_status(settings, summaries)

@@ -187,12 +187,12 @@ def collect_garbage(out: OutputLike, tables: list[str]) -> int:
         name
         for stage in tables
         for entry in read_entries(output, stage).values()
-        for name in [*entry.files, *entry.outputs]
+        for name in entry.outputs  # a table's outputs are files
     }
     removed = 0
     for table in tables:
         for relative in output.files(table):
-            if relative not in listed and not any(relative.startswith(f"{o}/") for o in listed):
+            if relative not in listed:
                 output.delete(relative)
                 removed += 1
     return removed

@@ -24,7 +24,7 @@ from womd_tools.jobs.manifest import (
 )
 from womd_tools.jobs.shard import QUARANTINE_TABLE, ShardTask, run_shard, shard_key
 from womd_tools.jobs.stage import registry
-from womd_tools.jobs.summary import SUMMARY_FILE, StageSummary
+from womd_tools.jobs.summary import SUMMARY_FILE, StageSummary, write_summary
 
 
 def owned_folders(settings: PrepSettings) -> list[Path]:
@@ -163,4 +163,5 @@ def run_job(settings: PrepSettings) -> list[StageSummary]:
             clean_up(settings)
             raise
         collect_garbage(settings.out, scenario_stages)  # a redone shard's old files
+        write_summary(settings, summaries)
         return summaries

@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 from womd_tools import __version__
-from womd_tools.io.output import Output
 from womd_tools.jobs.manifest import ShardEntry
+
+if TYPE_CHECKING:
+    from womd_tools.jobs.config import PrepSettings
 
 SUMMARY_FILE = "summary.json"
 
@@ -48,21 +51,25 @@ class StageSummary:
         )
 
 
-def write_summary(
-    out: Output, command: list[str], summaries: list[StageSummary], exit_status: int
-) -> None:
+def exit_status(settings: PrepSettings, summaries: list[StageSummary]) -> int:
+    """1 when a stage's share of bad records passes ``max_error_share``, else 0."""
+    return int(any(s.error_share > settings.max_error_share for s in summaries))
+
+
+def write_summary(settings: PrepSettings, summaries: list[StageSummary]) -> None:
     """``<out>/summary.json``: what a scheduler needs without parsing lines. A job removes
-    the previous one when it starts (``jobs/runner.clean_up``), so one that is there
-    describes the last job that ended."""
+    the previous one when it starts (``jobs/runner.clean_up``) and writes this one when it
+    ends, so one that is there describes the last job that ended."""
     document = {
         "tool": f"womd-prep {__version__}",
-        "command": command,
-        "exit_status": exit_status,
-        "output": str(out),
+        "exit_status": exit_status(settings, summaries),
+        "output": str(settings.out),
+        "inputs": list(settings.inputs),
+        "stages_asked": list(settings.stages),
         "finished_unix_s": round(time.time(), 3),
         "stages": [
             asdict(s) | {"run": s.shards - s.skipped, "error_share": s.error_share}
             for s in summaries
         ],
     }
-    out.write_bytes(SUMMARY_FILE, json.dumps(document, indent=1).encode() + b"\n")
+    settings.out.write_bytes(SUMMARY_FILE, json.dumps(document, indent=1).encode() + b"\n")
