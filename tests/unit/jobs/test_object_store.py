@@ -151,3 +151,14 @@ def test_a_bucket_held_by_a_job_elsewhere_is_refused(s3, shards):
     assert "another job holds the output (pid 1 on another-machine)" in result.stderr
     assert not Output.of(out).files("windows")
     assert Output.of(out).read_bytes("_lock") == holder
+
+
+def test_a_file_uri_is_a_local_folder(shards, local, tmp_path):
+    out = tmp_path / "by_uri"
+    result = _prep(shards, out.as_uri())
+    assert result.returncode == 0, result.stderr
+    assert Output.of(out.as_uri()).renames
+    assert table_hashes(out) == table_hashes(local)
+    assert all(
+        not f.stem.rsplit("-", 1)[-1].isalnum() or "-of-" in f.stem for f in out.rglob("*.parquet")
+    )
