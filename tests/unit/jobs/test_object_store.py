@@ -159,6 +159,5 @@ def test_a_file_uri_is_a_local_folder(shards, local, tmp_path):
     assert result.returncode == 0, result.stderr
     assert Output.of(out.as_uri()).renames
     assert table_hashes(out) == table_hashes(local)
-    assert all(
-        not f.stem.rsplit("-", 1)[-1].isalnum() or "-of-" in f.stem for f in out.rglob("*.parquet")
-    )
+    for entry in read_entries(out, "windows").values():  # fixed names, renamed into place
+        assert all(name.endswith(f"/{entry.shard}.parquet") for name in entry.outputs)
