@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from womd_tools.cli.settings import key_values
 from womd_tools.errors import ConfigError
 from womd_tools.io.output import Output
 
@@ -16,14 +17,7 @@ KEYS = ("out", "window", "split", "max_windows", "html")
 def main(argv: Sequence[str]) -> int:
     from womd_tools.explore import explorer_page
 
-    args: dict[str, str] = {}
-    for arg in argv:
-        key, equals, value = arg.partition("=")
-        if not equals or key not in KEYS:
-            raise ConfigError(f"explore: {arg!r} is not one of {', '.join(k + '=' for k in KEYS)}")
-        args[key] = value
-    if "out" not in args:
-        raise ConfigError("explore needs out=DIR|URI (a prepared output)")
+    args = key_values("explore", argv, KEYS)
     window = None
     if "window" in args:
         scenario_id, colon, index = args["window"].partition(":")

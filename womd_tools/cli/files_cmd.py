@@ -7,7 +7,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from womd_tools.errors import ConfigError, InputError
+from womd_tools.cli.settings import key_values
+from womd_tools.errors import InputError
 from womd_tools.io.output import Output
 from womd_tools.jobs.manifest import committed_files, read_entries
 
@@ -15,14 +16,7 @@ KEYS = ("out", "stage", "split")
 
 
 def main(argv: Sequence[str]) -> int:
-    args = {"stage": "windows"}
-    for arg in argv:
-        key, equals, value = arg.partition("=")
-        if not equals or key not in KEYS:
-            raise ConfigError(f"files: {arg!r} is not one of {', '.join(k + '=' for k in KEYS)}")
-        args[key] = value
-    if "out" not in args:
-        raise ConfigError("files needs out=DIR|URI")
+    args = {"stage": "windows"} | key_values("files", argv, KEYS)
     output = Output.of(args["out"])
     if not read_entries(output, args["stage"]):
         raise InputError(f"{output}: no finished {args['stage']} shards")
