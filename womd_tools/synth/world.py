@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -306,6 +307,18 @@ class Rollouts:
     ped_shown: np.ndarray
 
 
+class Scored(NamedTuple):
+    """The AV's proposals at one step and what a decision weighs them by."""
+
+    proposals: Proposals
+    script: tuple[np.ndarray, ...]  # (s, d, v, d') of each proposal, (M, T) each
+    traffic: Traffic  # the observed agents' rollouts under each proposal
+    cars: np.ndarray  # the observed vehicle slots
+    peds: np.ndarray  # and pedestrians
+    features: np.ndarray  # (M, 7)
+    valid: np.ndarray  # (M,)
+
+
 class _World:
     """The scenario being simulated; ``state`` is the real world (batch of one).
     ``side_rng`` draws what only the stored extras need (which counterfactuals), so that
@@ -474,6 +487,11 @@ class _World:
         )
         st.d[0, 0] = d - LANE_WIDTH if side == 0 else d + LANE_WIDTH
 
+    def av_route_now(self) -> int:
+        """The AV's route now (after a lane change it has crossed, the new lane's)."""
+        self._av_lane_switch()
+        return int(self.state.route[0, 0])
+
     def proposals(self) -> tuple[Proposals, int, int]:
         """The AV's Frenet proposals from where it is now, its route and lane."""
         self._av_lane_switch()
@@ -574,11 +592,10 @@ class _World:
         ahead = float(st.s[0, 0] + self.drivers.length[0] / 2)
         return stop_line(xy, np.ones(len(xy), bool), signal, stop, ahead)
 
-    def decide(self, t: int) -> tuple[np.ndarray, ...]:
-        """Proposals, their rollouts and the max-ent draw against what the AV observes now;
-        returns the chosen (s, d, v, d') for the next ``horizon`` steps."""
+    def scored(self, t: int) -> Scored:
+        """The AV's proposals now, as scripts, with their features against the observed
+        agents' rollouts under each (what a decision weighs), without drawing."""
         props, route, _ = self.proposals()
-        cfg = self.cfg
         m = props.s.shape[1]
         script = self.script(props)
         traffic, _, _, cars, peds = self._observed_traffic(t, route, script)
@@ -594,10 +611,17 @@ class _World:
             traffic,
         )[:, 0]
         valid = props.valid[0].copy()
-        if t < cfg.first_decision_step:
+        if t < self.cfg.first_decision_step:
             # The start-up decision keeps the lane: a change begun now would still be under
             # way at the first window, whose reference lane would then be ambiguous.
             valid &= props.lateral == Lateral.KEEP
+        return Scored(props, script, traffic, cars, peds, f, valid)
+
+    def decide(self, t: int) -> tuple[np.ndarray, ...]:
+        """Proposals, their rollouts and the max-ent draw against what the AV observes now;
+        returns the chosen (s, d, v, d') for the next ``horizon`` steps."""
+        cfg = self.cfg
+        props, script, traffic, cars, peds, f, valid = self.scored(t)
         choice, p = self._draw(f @ cfg.weight_vector, valid)
         self.last_decision = {
             "step": t,
@@ -767,6 +791,11 @@ class _World:
             np.ones((1, steps), bool),
             np.array([STOP_LINE_SIZE_M]),
         )
+
+
+# The world as a closed-loop run drives it (``cpbp.planning.closed_loop``): its state, the
+# traffic step, rollouts and the planted AV's scoring, with the AV's plan set from outside.
+World = _World
 
 
 def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldConfig) -> Recording:

@@ -1,0 +1,426 @@
+"""Closed loop in the reactive synthetic world: a driver decides for the AV every
+``replan_s``, the AV executes the first second of its choice, the traffic and pedestrians
+react, and the world's state, not a log, feeds the next decision.
+
+The world (``womd_tools.synth.world``) brings every run to its start step with its own
+planted-cost AV; from there a :class:`Driver` takes over:
+
+- :class:`PlantedDriver` - the world's own AV (the reference): its proposals, the traffic
+  rolled out under each, the planted cost, a max-ent draw;
+- :class:`PlannerDriver` - the planner (``cpbp.planning.planner``: generation, predictions,
+  a learned cost, the choice) on the window the prep pipeline makes of the world's state
+  at that step (:func:`window_now`: a ``Scenario`` of the last 2 s as a sensor saw them,
+  through the windows and maps stages into the cache's arrays). Its predictions come from
+  any predictor, or from :class:`WorldRollouts`, the world's own rollouts under each of the
+  planner's proposals (the oracle).
+
+The planner sees no future: the window's AV future, from which the maps stage picks the
+reference route, is the AV's mission, its current route ahead at its current speed; the
+other agents' futures are invalid. The randomness of the traffic (arrivals) is drawn apart
+from the AV's choices, so two drivers from the same start and seed meet the same traffic
+until their choices make it react differently.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cache
+from typing import Protocol
+
+import numpy as np
+import torch
+
+from cpbp.planning.planner import Planner
+from cpbp.planning.predictors import Batch, Predicted
+from womd_tools.behaviour.features import maxent_probabilities
+from womd_tools.behaviour.frenet import Proposals, headings_along
+from womd_tools.cache.build import build_arrays
+from womd_tools.jobs.config import PrepSettings, compose
+from womd_tools.jobs.stage import registry
+from womd_tools.scenario.decode import scenario_from_proto
+from womd_tools.scenario.enums import ObjectType
+from womd_tools.synth import pedestrians
+from womd_tools.synth.proto import scenario_message
+from womd_tools.synth.roads import SPACING
+from womd_tools.synth.world import DT, Recording, Scored, World, WorldConfig
+
+HISTORY_STEPS = 20  # the windows' T_h (the current step included)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    start_step: int = 19  # the first step the driver decides at (a window's current step)
+    duration_s: float = 10.0
+    replan_s: float = 1.0
+
+    @property
+    def steps(self) -> int:
+        return round(self.duration_s / DT)
+
+    @property
+    def replan_steps(self) -> int:
+        return round(self.replan_s / DT)
+
+
+@dataclass
+class Decision:
+    step: int
+    script: tuple[np.ndarray, ...]  # the chosen (s, d, v, d') along the AV's route, (T,) each
+    probabilities: np.ndarray  # (M,) over the driver's proposals
+    choice: int
+    target_speed: np.ndarray  # (M,)
+    lateral: np.ndarray  # (M,)
+    valid: np.ndarray  # (M,)
+    # what the planted driver would weigh at the same state (``run`` fills them in):
+    planted_probabilities: np.ndarray | None = None  # (M,) its choice distribution
+    planted_cost: np.ndarray | None = None  # (M,) w.f with the planted weights
+
+
+class Driver(Protocol):
+    name: str
+
+    def decide(self, loop: Loop, t: int) -> Decision: ...
+
+
+class _LoopWorld(World):
+    """The world with the AV's draws on their own generator (see the module docstring)."""
+
+    def __init__(self, rng: np.random.Generator, layout: str, cfg: WorldConfig, draws: int) -> None:
+        super().__init__(rng, layout, cfg)
+        self.draw_rng = np.random.default_rng(draws)
+
+    def _draw(self, cost: np.ndarray, valid: np.ndarray) -> tuple[int, np.ndarray]:
+        traffic_rng, self.rng = self.rng, self.draw_rng
+        try:
+            return super()._draw(cost, valid)
+        finally:
+            self.rng = traffic_rng
+
+
+@dataclass
+class Loop:
+    """One closed-loop run: the world, what happened at every step so far (in the road's
+    frame: vehicles first, then pedestrians), and the decisions."""
+
+    world: World
+    layout: str
+    cfg: LoopConfig
+    xy: np.ndarray  # (A, steps, 2)
+    heading: np.ndarray  # (A, steps)
+    speed: np.ndarray  # (A, steps)
+    valid: np.ndarray  # (A, steps) in the scene
+    route_offset: np.ndarray  # (steps,) the AV's lateral offset from its route's centre
+    decisions: list[Decision] = field(default_factory=list)
+    # at each step, the red or amber stop line ahead of the AV on its route (its centre)
+    stop_lines: dict[int, np.ndarray] = field(default_factory=dict)
+    scored_now: Scored | None = None  # the planted driver's weighing at the current decision
+
+    @property
+    def vehicles(self) -> int:
+        return int(self.world.state.s.shape[1])
+
+    def record(self, t: int) -> None:
+        world, n = self.world, self.vehicles
+        xy, heading = world.pose(world.state)
+        self.xy[:n, t], self.heading[:n, t] = xy[0], heading[0]
+        self.speed[:n, t], self.valid[:n, t] = world.state.v[0], world.state.active[0]
+        ped = pedestrians.positions(world.walkers, world.walking)[0]
+        velocity = pedestrians.velocity(world.walkers, world.walking)[0]
+        self.xy[n:, t] = ped
+        self.heading[n:, t] = np.arctan2(velocity[:, 1], velocity[:, 0])
+        self.speed[n:, t] = np.hypot(velocity[:, 0], velocity[:, 1])
+        self.valid[n:, t] = pedestrians.shown(world.walkers, world.walking, t * DT)[0]
+        self.route_offset[t] = world.state.d[0, 0]
+        line = world.stop_line(t, int(world.state.route[0, 0]))
+        if line is not None:
+            self.stop_lines[t] = line[0]
+
+    @property
+    def end_step(self) -> int:
+        return self.cfg.start_step + self.cfg.steps
+
+
+def run(
+    driver: Driver,
+    *,
+    layout: str,
+    index: int,
+    seed: int,
+    world: WorldConfig | None = None,
+    loop: LoopConfig | None = None,
+) -> Loop:
+    """Scenario ``index`` of the world ``seed`` (as ``womd-prep synth`` draws it), driven by
+    ``driver`` from ``loop.start_step`` for ``loop.duration_s``."""
+    cfg = world or WorldConfig()
+    loop = loop or LoopConfig()
+    if loop.start_step < HISTORY_STEPS - 1:
+        raise ValueError(f"start_step must be at least {HISTORY_STEPS - 1} (2 s of history)")
+    horizon = cfg.proposals.num_steps
+    if loop.start_step + loop.steps + horizon + 1 > cfg.num_steps + horizon + 1:
+        raise ValueError(
+            f"start_step {loop.start_step} + {loop.duration_s} s passes the world's "
+            f"{cfg.duration_s} s (duration_s=...)"
+        )
+    the_world = _LoopWorld(
+        np.random.default_rng([seed, index]), layout, cfg, draws=seed * 7919 + index
+    )
+    agents = the_world.state.s.shape[1] + len(the_world.walkers.start)
+    steps = loop.start_step + loop.steps + 1
+    state = Loop(
+        the_world,
+        layout,
+        loop,
+        xy=np.zeros((agents, steps, 2)),
+        heading=np.zeros((agents, steps)),
+        speed=np.zeros((agents, steps)),
+        valid=np.zeros((agents, steps), bool),
+        route_offset=np.zeros(steps),
+    )
+    for t in range(steps):
+        state.record(t)
+        if t == steps - 1:
+            break
+        if t < loop.start_step:
+            the_world.drive(t)  # the world's AV brings every driver to the same start
+        elif (t - loop.start_step) % loop.replan_steps == 0:
+            planted = state.scored_now = the_world.scored(t)  # the planted driver's view
+            decision = driver.decide(state, t)
+            decision.planted_cost = planted.features @ cfg.weight_vector
+            decision.planted_probabilities = planted_probabilities(
+                the_world, planted.features, planted.valid
+            )
+            the_world.plan, the_world.since = decision.script, 0
+            state.decisions.append(decision)
+        w = the_world
+        w.state, w.walking = w.advance(w.state, w.walking, t, w.av_target())
+        w.spawn(t)
+    return state
+
+
+class PlantedDriver:
+    """The world's own AV: planted cost, its rollouts, its choice noise (the reference)."""
+
+    name = "planted driver"
+
+    def decide(self, loop: Loop, t: int) -> Decision:
+        world = loop.world
+        scored = loop.scored_now if loop.scored_now is not None else world.scored(t)
+        cost = scored.features @ world.cfg.weight_vector
+        choice, _ = world._draw(cost, scored.valid)
+        return Decision(
+            t,
+            tuple(part[choice] for part in scored.script),
+            planted_probabilities(world, scored.features, scored.valid),
+            choice,
+            scored.proposals.target_speed[0],
+            scored.proposals.lateral,
+            scored.valid,
+        )
+
+
+def planted_probabilities(world: World, features: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """The planted driver's choice distribution over proposals with these features."""
+    cost = features @ world.cfg.weight_vector / max(world.cfg.temperature, 1e-6)
+    p: np.ndarray = maxent_probabilities(cost[None], valid[None])[0]
+    return p
+
+
+# --- the planner's view: the window the prep pipeline makes of the world now ----------
+
+
+@cache
+def _settings() -> PrepSettings:
+    """The prep settings the cache (and so the planner's networks) were made with."""
+    return compose(["input=closed-loop", "out=closed-loop"])
+
+
+@dataclass
+class Window:
+    batch: Batch  # the cache's arrays of the one window, as tensors (a batch of one)
+    slots: np.ndarray  # (S,) the loop's agent index in each slot, -1 for padding
+    pose: tuple[np.ndarray, float]  # the AV's position and heading now, road frame
+
+
+def window_now(loop: Loop, t: int) -> Window:
+    """The window at step ``t`` as the cache would hold it: the last 2 s as a sensor saw
+    them (within the view radius, not occluded), the AV's mission as its future."""
+    world, cfg = loop.world, loop.world.cfg
+    horizon = cfg.proposals.num_steps
+    past = slice(t - HISTORY_STEPS + 1, t + 1)
+    steps = HISTORY_STEPS + horizon
+    agents = loop.xy.shape[0]
+    x = np.zeros((agents, steps))
+    y, heading, vx, vy = (np.zeros((agents, steps)) for _ in range(4))
+    valid = np.zeros((agents, steps), bool)
+    x[:, :HISTORY_STEPS], y[:, :HISTORY_STEPS] = loop.xy[:, past, 0], loop.xy[:, past, 1]
+    heading[:, :HISTORY_STEPS] = loop.heading[:, past]
+    vx[:, :HISTORY_STEPS] = loop.speed[:, past] * np.cos(loop.heading[:, past])
+    vy[:, :HISTORY_STEPS] = loop.speed[:, past] * np.sin(loop.heading[:, past])
+    seen = loop.valid[:, past] & ~world.hidden[:agents, past]
+    distance = np.linalg.norm(loop.xy[:, past] - loop.xy[:1, past], axis=-1)
+    valid[:, :HISTORY_STEPS] = seen & (distance <= cfg.view_radius_m)
+    valid[0, :HISTORY_STEPS] = True
+    # the AV's mission: its route ahead at its current speed, along the lane centre
+    route = world.av_route_now()
+    s_now, v_now = float(world.state.s[0, 0]), max(float(world.state.v[0, 0]), 1.0)
+    ahead = s_now + v_now * DT * np.arange(1, horizon + 1)
+    mission, mission_heading = world.table.pose(np.full(horizon, route), ahead, np.zeros(horizon))
+    x[0, HISTORY_STEPS:], y[0, HISTORY_STEPS:] = mission[:, 0], mission[:, 1]
+    heading[0, HISTORY_STEPS:] = mission_heading
+    vx[0, HISTORY_STEPS:] = v_now * np.cos(mission_heading)
+    vy[0, HISTORY_STEPS:] = v_now * np.sin(mission_heading)
+    valid[0, HISTORY_STEPS:] = True
+    n = loop.vehicles
+    size = np.vstack(
+        [
+            np.stack([world.drivers.length, world.drivers.width, np.full(n, 1.6)], axis=1),
+            np.tile([[0.6, 0.6, 1.75]], (agents - n, 1)),
+        ]
+    )
+    types = np.array([*world.kinds, *[ObjectType.PEDESTRIAN] * (agents - n)], np.int8)
+    recording = Recording(
+        scenario_id=f"closed-loop-{t}",
+        layout=loop.layout,
+        road=world.road,
+        x=x,
+        y=y,
+        heading=np.angle(np.exp(1j * heading)),
+        vx=vx,
+        vy=vy,
+        valid=valid,
+        size=size,
+        types=types,
+        signal_lanes=world.table.lane_ids[world.table.signal_lane],
+        signal_states=world.signal_per_lane[t - HISTORY_STEPS + 1 : t + 1 + horizon],
+        tracks_to_predict=[],
+        current_index=HISTORY_STEPS - 1,
+        decisions=[],
+    )
+    scenario = scenario_from_proto(scenario_message(recording, np.random.default_rng(0)))
+    settings = _settings()
+    from womd_tools.windows.extract import windows_from_scenario
+
+    windows = windows_from_scenario(scenario, settings.windows)
+    stages = registry()
+    if len(windows.current_step) != 1:
+        raise AssertionError(f"expected one window at step {t}, got {len(windows.current_step)}")
+    rows = {
+        name: stages[name].rows(scenario, windows, settings, "closed-loop", 0)  # type: ignore[misc]
+        for name in ("windows", "maps")
+    }
+    arrays = build_arrays(rows["windows"], rows["maps"], settings.windows, settings.maps)
+    av_xy, av_heading = loop.xy[0, t], float(loop.heading[0, t])
+    return Window(
+        {name: torch.from_numpy(a) for name, a in arrays.items()},
+        windows.track_index[0].astype(np.int64),
+        (av_xy, av_heading),
+    )
+
+
+def to_road(window: Window, xy: np.ndarray) -> np.ndarray:
+    """AV-frame points (..., 2) in the road's frame."""
+    (x0, y0), h = window.pose
+    c, s = np.cos(h), np.sin(h)
+    return np.stack(
+        [x0 + c * xy[..., 0] - s * xy[..., 1], y0 + s * xy[..., 0] + c * xy[..., 1]], -1
+    )
+
+
+def to_av(window: Window, xy: np.ndarray, heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Road-frame points (..., 2) and headings in the AV's frame."""
+    (x0, y0), h = window.pose
+    c, s = np.cos(h), np.sin(h)
+    dx, dy = xy[..., 0] - x0, xy[..., 1] - y0
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], -1), np.angle(np.exp(1j * (heading - h)))
+
+
+def scripts(loop: Loop, window: Window, plans: Proposals) -> tuple[np.ndarray, ...]:
+    """The proposals as the world's AV scripts ``(s, d, v, d')`` along its route now, each
+    ``(M, T)``: every point projected on the route (nearest waypoint ahead of the AV's
+    last metres, then along and across its heading)."""
+    world = loop.world
+    route = world.av_route_now()
+    line = world.table.xy[route]  # (P, 2) every SPACING metres
+    line_heading = headings_along(line[None])[0]
+    road_xy = to_road(window, plans.xy[0])  # (M, T, 2)
+    s_now = float(world.state.s[0, 0])
+    first = max(int((s_now - 5.0) / SPACING), 0)
+    segment = line[first:]
+    distance = np.linalg.norm(road_xy[:, :, None] - segment[None, None], axis=-1)
+    nearest = first + np.argmin(distance, axis=-1)  # (M, T)
+    delta = road_xy - line[nearest]
+    h = line_heading[nearest]
+    along = delta[..., 0] * np.cos(h) + delta[..., 1] * np.sin(h)
+    across = -delta[..., 0] * np.sin(h) + delta[..., 1] * np.cos(h)
+    s = nearest * SPACING + along
+    d_rate = np.gradient(across, DT, axis=-1)
+    return s, across, plans.speed[0], d_rate
+
+
+class WorldRollouts:
+    """The oracle predictor: the world's own traffic and pedestrians rolled out under each
+    of the planner's proposals, for the window's slots (:class:`PlannerDriver` binds it to
+    the loop and window before each plan)."""
+
+    name = "oracle (world rollouts)"
+
+    def __init__(self) -> None:
+        self.loop: Loop | None = None
+        self.window: Window | None = None
+        self.t = 0
+
+    def predict(self, batch: Batch, plans: Proposals) -> Predicted:
+        loop, window = self.loop, self.window
+        if loop is None or window is None:
+            raise RuntimeError("WorldRollouts predicts inside a closed loop (PlannerDriver)")
+        rolled = loop.world.rollouts(scripts(loop, window, plans), self.t)
+        m, steps = plans.xy.shape[1], plans.xy.shape[2]
+        others = window.slots[1:]
+        n = loop.vehicles
+        xy = np.zeros((m, len(others), steps, 2))
+        heading = np.zeros((m, len(others), steps))
+        valid = np.zeros((len(others), steps), bool)
+        for k, agent in enumerate(others.tolist()):
+            if agent < 0:
+                continue
+            if agent < n:
+                row = np.searchsorted(rolled.agents, agent)
+                if row >= len(rolled.agents) or rolled.agents[row] != agent:
+                    continue  # beyond the rollout radius: it cannot reach the AV in time
+                xy[:, k], heading[:, k] = to_av(window, rolled.xy[:, row], rolled.heading[:, row])
+                valid[k] = rolled.valid[0, row]
+            else:
+                p = agent - n
+                xy[:, k], _ = to_av(window, rolled.ped_xy[:, p], np.zeros((m, steps)))
+                valid[k] = rolled.ped_shown[0, p]
+        return Predicted(
+            xy=xy[None, :, None],
+            heading=heading[None, :, None],
+            valid=valid[None],
+            probability=np.ones((1, m, 1)),
+        )
+
+
+class PlannerDriver:
+    """The planner on the window the prep pipeline makes of the world now."""
+
+    def __init__(self, planner: Planner, name: str | None = None) -> None:
+        self.planner = planner
+        self.name = name or f"{planner.predictor.name} + cost"
+
+    def decide(self, loop: Loop, t: int) -> Decision:
+        window = window_now(loop, t)
+        predictor = self.planner.predictor
+        if isinstance(predictor, WorldRollouts):
+            predictor.loop, predictor.window, predictor.t = loop, window, t
+        plan = self.planner.plan(window.batch)
+        script = scripts(loop, window, plan.proposals)
+        return Decision(
+            t,
+            tuple(part[plan.choice] for part in script),
+            plan.probabilities,
+            plan.choice,
+            plan.proposals.target_speed[0],
+            plan.proposals.lateral,
+            plan.proposals.valid[0],
+        )
