@@ -7,8 +7,8 @@ Per run, over the steps the driver drove:
   second by second from each decision;
 - ``off_route``: the share of steps the AV's centre is more than a lane width (3.5 m) off
   its route's centre line;
-- ``progress_m``: the distance the AV drove; ``stalled`` when it is under 2 m (a driver
-  that freezes);
+- ``progress_m``: the distance the AV drove; ``stalled`` when it stood (under 0.5 m/s)
+  through the run's last 2 s (a driver that freezes; a wait at a red light counts too);
 - comfort: ``max_accel`` (|longitudinal|), ``max_jerk``, ``max_lateral_accel``, from the
   driven trajectory;
 - ``min_headway_s``: the least time gap to a leader in the AV's lane (inf when none);
@@ -48,7 +48,7 @@ METRICS = (
     "kl",
     "cost_gap",
 )
-STALLED_M = 2.0
+STALLED_S, STOOD_MPS = 2.0, 0.5
 SAFETY = FEATURE_NAMES.index("safety")
 
 
@@ -137,7 +137,7 @@ def run_metrics(loop: Loop, reference: Loop | None) -> dict[str, float]:
         "collision": float(collision_steps(loop) > 0),
         "off_route": float(np.mean(np.abs(offsets) > LANE_WIDTH)),
         "progress_m": float(step.sum()),
-        "stalled": float(step.sum() < STALLED_M),
+        "stalled": float(np.all(speed[-round(STALLED_S / DT) :] < STOOD_MPS)),
         "max_accel": float(np.abs(accel).max(initial=0.0)),
         "max_jerk": float(np.abs(jerk).max(initial=0.0)),
         "max_lateral_accel": float(np.abs(lateral).max(initial=0.0)),

@@ -1,0 +1,104 @@
+"""Closed loop in the reactive world, checked against truths the drivers do not compute:
+the planted driver's own choice distribution at the states a planner visits, a driver
+that brakes whatever happens, and scenes placed by hand."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cpbp.evaluation.closed_loop import collision_steps, run_metrics
+from cpbp.planning.closed_loop import (
+    Decision,
+    Loop,
+    LoopConfig,
+    PlannerDriver,
+    PlantedDriver,
+    WorldRollouts,
+    run,
+)
+from cpbp.planning.planner import Planner
+from cpbp.planning.predictors import CTRVPredictor
+from womd_tools.synth.world import WorldConfig
+
+WORLD = WorldConfig()
+SHORT = LoopConfig(duration_s=3.0)
+SEED = 5
+
+
+def _runs(driver, layout):
+    return run(driver, layout=layout, index=0, seed=SEED, world=WORLD, loop=SHORT)
+
+
+@pytest.fixture(scope="module")
+def planted():
+    return {layout: _runs(PlantedDriver(), layout) for layout in WORLD.layouts}
+
+
+def test_the_planted_cost_with_the_world_rollouts_reproduces_the_planted_driver(planted):
+    """The planner (its proposals from the cache window the prep pipeline makes of the
+    world, the world's rollouts under each, the planted weights at the world's choice
+    temperature) against the planted driver's distribution at every state it visits.
+    Measured (seed 5, scenario 0 of each layout, 3 s): KL 0.000 / 0.000 / 0.031 / 0.000,
+    ADE 0.01-0.72 m; CTRV predictions instead give KL 6.4 and 1.9 on straight and merge."""
+    weights = WORLD.weight_vector / WORLD.temperature
+    for layout, reference in planted.items():
+        loop = _runs(PlannerDriver(Planner(weights, WorldRollouts())), layout)
+        metrics = run_metrics(loop, reference)
+        assert metrics["kl"] < 0.1, (layout, metrics)
+        assert metrics["ade_run"] < 1.0, (layout, metrics)
+        assert metrics["collision"] == 0.0, layout
+    for layout in ("straight", "merge"):  # the bound tells an observation model apart
+        loop = _runs(PlannerDriver(Planner(weights, CTRVPredictor())), layout)
+        assert run_metrics(loop, planted[layout])["kl"] > 1.0, layout
+
+
+class AlwaysBrake:
+    """Among the planted driver's proposals, the one that keeps the lane and stops."""
+
+    name = "always brake"
+
+    def decide(self, loop: Loop, t: int) -> Decision:
+        scored = loop.scored_now
+        assert scored is not None
+        props = scored.proposals
+        keep = np.flatnonzero(props.lateral == 0)
+        choice = int(keep[np.argmin(props.target_speed[0, keep])])
+        p = np.zeros(len(props.lateral))
+        p[choice] = 1.0
+        script = tuple(part[choice] for part in scored.script)
+        return Decision(t, script, p, choice, props.target_speed[0], props.lateral, scored.valid)
+
+
+def test_a_driver_that_always_brakes_stands_still_and_is_flagged(planted):
+    loop = run(
+        AlwaysBrake(), layout="straight", index=0, seed=SEED, world=WORLD,
+        loop=LoopConfig(duration_s=10.0),
+    )  # fmt: skip
+    reference = run(
+        PlantedDriver(), layout="straight", index=0, seed=SEED, world=WORLD,
+        loop=LoopConfig(duration_s=10.0),
+    )  # fmt: skip
+    braked, drove = run_metrics(loop, reference), run_metrics(reference, reference)
+    last = slice(loop.end_step - 20, loop.end_step + 1)
+    # each second it replans a stop over the proposals' 5 s: the speed halves every second
+    assert np.linalg.norm(np.diff(loop.xy[0, last], axis=0), axis=-1).sum() < 1.0
+    assert braked["stalled"] == 1.0
+    assert drove["stalled"] == 0.0
+    assert braked["progress_m"] < drove["progress_m"] - 20
+    assert braked["cost_gap"] > 0  # the planted driver would not have stopped
+
+
+def test_collisions_are_counted_on_hand_placed_scenes_and_only_there(planted):
+    loop = planted["straight"]
+    apart = dataclasses.replace(loop, xy=loop.xy.copy())
+    apart.xy[1:] += 1000.0  # everybody far away
+    assert collision_steps(apart) == 0
+    driven = slice(loop.cfg.start_step, loop.end_step + 1)
+    on_top = dataclasses.replace(apart, xy=apart.xy.copy(), valid=loop.valid.copy())
+    on_top.xy[1, driven] = loop.xy[0, driven] + np.array([2.0, 0.0])  # inside the AV's box
+    on_top.valid[1, driven] = True
+    assert collision_steps(on_top) > 0
+    assert run_metrics(on_top, None)["collision"] == 1.0
