@@ -21,6 +21,10 @@ def run(cfg: DictConfig) -> None:
         from cpbp.evaluation.planning import planning_report
 
         planning_report(cfg)
+    elif kind == "closed_loop":
+        from cpbp.evaluation.closed_loop_report import closed_loop_report
+
+        closed_loop_report(cfg)
     elif kind == "explore":
         from cpbp.evaluation.explore import explore_report
 
@@ -31,5 +35,6 @@ def run(cfg: DictConfig) -> None:
         recovery_report(cfg)
     else:
         raise ConfigError(
-            f"report.kind {kind!r} is not prediction, planning, world_irl, recovery or explore"
+            f"report.kind {kind!r} is not prediction, planning, world_irl, recovery, explore "
+            "or closed_loop"
         )

@@ -218,6 +218,23 @@ class PlantedDriver:
         )
 
 
+class AlwaysBrake:
+    """Keeps its lane and brakes to a stop whatever happens, among the planted driver's
+    proposals (a driver that freezes, which the metrics must flag)."""
+
+    name = "always brake"
+
+    def decide(self, loop: Loop, t: int) -> Decision:
+        scored = loop.scored_now if loop.scored_now is not None else loop.world.scored(t)
+        props = scored.proposals
+        keep = np.flatnonzero(props.lateral == 0)
+        choice = int(keep[np.argmin(props.target_speed[0, keep])])
+        p = np.zeros(len(props.lateral))
+        p[choice] = 1.0
+        script = tuple(part[choice] for part in scored.script)
+        return Decision(t, script, p, choice, props.target_speed[0], props.lateral, scored.valid)
+
+
 def planted_probabilities(world: World, features: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """The planted driver's choice distribution over proposals with these features."""
     cost = features @ world.cfg.weight_vector / max(world.cfg.temperature, 1e-6)

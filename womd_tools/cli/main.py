@@ -8,6 +8,7 @@ lists them with their defaults. Exit status: :data:`EXIT_STATUS`.
 from __future__ import annotations
 
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -207,4 +208,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    if status in (130, 143):
+        # Under ``python -m`` CPython 3.11 ends itself by SIGINT after a KeyboardInterrupt
+        # has passed through code run by exec() (dataclasses build their methods so, at
+        # import), even one caught here: the status would be -2, not 130. Everything is
+        # cleaned up and said by now, so leave at once with the status. (The console
+        # script ``womd-prep`` exits through another path that keeps it.)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)

@@ -11,8 +11,7 @@ import pytest
 
 from cpbp.evaluation.closed_loop import collision_steps, run_metrics
 from cpbp.planning.closed_loop import (
-    Decision,
-    Loop,
+    AlwaysBrake,
     LoopConfig,
     PlannerDriver,
     PlantedDriver,
@@ -55,23 +54,6 @@ def test_the_planted_cost_with_the_world_rollouts_reproduces_the_planted_driver(
         assert run_metrics(loop, planted[layout])["kl"] > 1.0, layout
 
 
-class AlwaysBrake:
-    """Among the planted driver's proposals, the one that keeps the lane and stops."""
-
-    name = "always brake"
-
-    def decide(self, loop: Loop, t: int) -> Decision:
-        scored = loop.scored_now
-        assert scored is not None
-        props = scored.proposals
-        keep = np.flatnonzero(props.lateral == 0)
-        choice = int(keep[np.argmin(props.target_speed[0, keep])])
-        p = np.zeros(len(props.lateral))
-        p[choice] = 1.0
-        script = tuple(part[choice] for part in scored.script)
-        return Decision(t, script, p, choice, props.target_speed[0], props.lateral, scored.valid)
-
-
 def test_a_driver_that_always_brakes_stands_still_and_is_flagged(planted):
     loop = run(
         AlwaysBrake(), layout="straight", index=0, seed=SEED, world=WORLD,
@@ -102,3 +84,28 @@ def test_collisions_are_counted_on_hand_placed_scenes_and_only_there(planted):
     on_top.valid[1, driven] = True
     assert collision_steps(on_top) > 0
     assert run_metrics(on_top, None)["collision"] == 1.0
+
+
+def test_the_report_writes_its_table_and_animation(tmp_path):
+    import json
+
+    from omegaconf import OmegaConf
+
+    from cpbp.evaluation.closed_loop_report import REFERENCE, closed_loop_report
+    from womd_tools.jobs.config import conf_dir
+
+    weights = tmp_path / "weights.json"
+    weights.write_text(json.dumps(WORLD.weights))
+    report = OmegaConf.load(conf_dir() / "report" / "closed_loop.yaml")
+    report.update(
+        {"weights": str(weights), "layouts": ["straight"], "scenarios": 1, "duration_s": 2.0,
+         "workers": 1, "animate": ["straight"], "seed": SEED}
+    )  # fmt: skip
+    page = closed_loop_report(OmegaConf.create({"report": report, "out": str(tmp_path)}))
+    text = page.read_text()
+    for driver in (REFERENCE, "oracle + planted cost", "ctrv + learned cost", "always brake"):
+        assert f"| {driver} | " in text
+    assert "![closed_loop_straight.gif](closed_loop_straight.gif)" in text
+    from PIL import Image
+
+    assert Image.open(tmp_path / "closed_loop_straight.gif").n_frames >= 5
