@@ -8,7 +8,6 @@ lists them with their defaults. Exit status: :data:`EXIT_STATUS`.
 from __future__ import annotations
 
 import importlib
-import os
 import signal
 import sys
 import threading
@@ -129,6 +128,14 @@ class Terminated(BaseException):
     temporaries are removed and the output lock is released, as on Ctrl-C."""
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C, raised where it lands; a KeyboardInterrupt for every handler that expects
+    one, but not that class itself: under ``python -m``, CPython 3.11 ends the process by
+    SIGINT after a plain KeyboardInterrupt has left code run by exec() (dataclasses build
+    their methods so, at import), even one caught here, and the status would be -2, not
+    130. It checks for that exact class."""
+
+
 RESUME = "finished shards are kept, rerun the same command to resume"
 STOPPED = {
     signal.SIGINT: (130, f"interrupted (Ctrl-C); {RESUME}"),
@@ -148,7 +155,7 @@ class _Signals:
 
     def _raise(self, signum: int, frame: FrameType | None) -> None:
         self.received = signal.Signals(signum)
-        raise KeyboardInterrupt if signum == signal.SIGINT else Terminated
+        raise Interrupted if signum == signal.SIGINT else Terminated
 
     def __enter__(self) -> _Signals:
         if threading.current_thread() is threading.main_thread():
@@ -208,14 +215,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    status = main()
-    if status in (130, 143):
-        # Under ``python -m`` CPython 3.11 ends itself by SIGINT after a KeyboardInterrupt
-        # has passed through code run by exec() (dataclasses build their methods so, at
-        # import), even one caught here: the status would be -2, not 130. Everything is
-        # cleaned up and said by now, so leave at once with the status. (The console
-        # script ``womd-prep`` exits through another path that keeps it.)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(status)
-    sys.exit(status)
+    sys.exit(main())
