@@ -86,6 +86,23 @@ def test_collisions_are_counted_on_hand_placed_scenes_and_only_there(planted):
     assert run_metrics(on_top, None)["collision"] == 1.0
 
 
+def test_a_red_line_is_counted_when_the_front_passes_it_and_not_before(planted):
+    loop = planted["straight"]
+    start, h = loop.cfg.start_step, loop.heading[0, loop.cfg.start_step]
+    ahead = np.array([np.cos(h), np.sin(h)])
+    moved = float(np.linalg.norm(loop.xy[0, start + 1] - loop.xy[0, start]))
+    assert moved > 0.2
+    front = float(loop.world.drivers.length[0]) / 2
+    crossed = dataclasses.replace(
+        loop, stop_lines={start: loop.xy[0, start] + ahead * (front + moved / 2)}
+    )
+    assert run_metrics(crossed, None)["red_crossings"] == 1.0
+    far = dataclasses.replace(
+        loop, stop_lines={start: loop.xy[0, start] + ahead * (front + 2 * moved)}
+    )
+    assert run_metrics(far, None)["red_crossings"] == 0.0
+
+
 def test_the_report_writes_its_table_and_animation(tmp_path):
     import json
 
@@ -108,4 +125,5 @@ def test_the_report_writes_its_table_and_animation(tmp_path):
     assert "![closed_loop_straight.gif](closed_loop_straight.gif)" in text
     from PIL import Image
 
-    assert Image.open(tmp_path / "closed_loop_straight.gif").n_frames >= 5
+    with Image.open(tmp_path / "closed_loop_straight.gif") as gif:
+        assert gif.n_frames >= 5
