@@ -155,8 +155,7 @@ def run(
     loop = loop or LoopConfig()
     if loop.start_step < HISTORY_STEPS - 1:
         raise ValueError(f"start_step must be at least {HISTORY_STEPS - 1} (2 s of history)")
-    horizon = cfg.proposals.num_steps
-    if loop.start_step + loop.steps + horizon + 1 > cfg.num_steps + horizon + 1:
+    if loop.start_step + loop.steps > cfg.num_steps:
         raise ValueError(
             f"start_step {loop.start_step} + {loop.duration_s} s passes the world's "
             f"{cfg.duration_s} s (duration_s=...)"

@@ -1,6 +1,0 @@
-- report=closed_loop
-- report.weights=outputs/train/demo_irl/weights.json
-- report.scenarios=25
-- report.start_steps=[19,69]
-- report.animate=[straight,curved,intersection,merge]
-- out=docs/closed_loop
