@@ -23,7 +23,7 @@ import pyarrow.compute as pc
 from womd_tools.cache.build import column
 from womd_tools.errors import InputError
 from womd_tools.io.output import Output
-from womd_tools.jobs.manifest import read_entries
+from womd_tools.jobs.manifest import committed_outputs
 from womd_tools.maps.filters import ReferenceReason
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.tables.content import read_table
@@ -40,9 +40,7 @@ ROUTE_STRIDE = 2  # every second route waypoint (1 m apart): the page stays a fe
 
 
 def _table(output: Output, name: str, split: str | None) -> pa.Table:
-    files = sorted(r for e in read_entries(output, name).values() for r in e.outputs)
-    if split is not None:
-        files = [f for f in files if f"/split={split}/" in f]
+    files = committed_outputs(output, name, split)
     if not files:
         where = f" in split {split}" if split else ""
         raise InputError(f"{output}: no finished {name} shards{where}; run stage={name} first")

@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from womd_tools.cli.settings import key_values
+from womd_tools.cli.settings import key_values, window_key
 from womd_tools.errors import ConfigError
 from womd_tools.io.output import Output
 
@@ -18,12 +18,7 @@ def main(argv: Sequence[str]) -> int:
     from womd_tools.explore import explorer_page
 
     args = key_values("explore", argv, KEYS)
-    window = None
-    if "window" in args:
-        scenario_id, colon, index = args["window"].partition(":")
-        if not scenario_id or not (index if colon else "0").isdigit():
-            raise ConfigError(f"window={args['window']}: expected SCENARIO_ID[:WINDOW_INDEX]")
-        window = (scenario_id, int(index) if colon else 0)
+    window = window_key(args["window"]) if "window" in args else None
     limit = args.get("max_windows", "50")
     if not limit.isdigit() or int(limit) < 1:
         raise ConfigError(f"max_windows={limit}: a whole number of at least 1")

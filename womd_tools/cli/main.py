@@ -144,7 +144,7 @@ STOPPED = {
 
 
 class _Signals:
-    """Raises ``KeyboardInterrupt`` / ``Terminated`` where the signal lands and remembers
+    """Raises :class:`Interrupted` / :class:`Terminated` where the signal lands and remembers
     that it came: the exception may land inside a library that turns it into another one
     (seen: SIGINT inside Hydra's composition came out of omegaconf as an AttributeError),
     and the job must still say it was stopped, and exit 130 or 143."""

@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from womd_tools.cli.settings import window_key
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.jobs.config import compose, expand_inputs
 from womd_tools.maps.context import map_context
@@ -22,10 +23,7 @@ def main(argv: Sequence[str]) -> int:
     rest = [a for a in argv if a.split("=", 1)[0] not in ("window", "out")]
     if "window" not in args or "out" not in args:
         raise ConfigError("render needs window=SCENARIO_ID[:INDEX] and out=FILE.png")
-    scenario_id, colon, index_text = args["window"].partition(":")
-    index_text = index_text if colon else "0"
-    if not scenario_id or not index_text.isdigit():
-        raise ConfigError(f"window={args['window']}: expected SCENARIO_ID[:WINDOW_INDEX]")
+    scenario_id, index = window_key(args["window"])
     image = Path(args["out"])
     settings = compose([*rest, f"out={image.parent.absolute()}"])
     for path in expand_inputs(settings.inputs):
@@ -36,9 +34,9 @@ def main(argv: Sequence[str]) -> int:
             from womd_tools.windows.extract import windows_from_scenario
 
             windows = windows_from_scenario(scenario, settings.windows)
-            rows = [k for k, w in enumerate(windows.window_index.tolist()) if w == int(index_text)]
+            rows = [k for k, w in enumerate(windows.window_index.tolist()) if w == index]
             if not rows:
-                raise InputError(f"scenario {scenario_id} has no window {index_text}")
+                raise InputError(f"scenario {scenario_id} has no window {index}")
             context = map_context(scenario, windows, settings.maps)
             image.parent.mkdir(parents=True, exist_ok=True)
             render_window(scenario, windows, context, rows[0], image)

@@ -126,17 +126,19 @@ class Output:
         elif info.type == pafs.FileType.Directory:
             self.fs.delete_dir(self.path(relative))
 
+    def _parquet_target(self, relative: str) -> dict[str, Any]:
+        """Where the Parquet writers of ``io/atomic.py`` put a file: a local path (they
+        rename into place), or a path in the store's filesystem (they upload)."""
+        if self.local is not None:
+            return {"final": self.local / relative}
+        return {"final": self.path(relative), "filesystem": self.fs}
+
     def parquet_stream(self, relative: str, schema: pa.Schema, **options: Any) -> ParquetStream:
         """A table written in row groups, visible whole once committed."""
-        if self.local is not None:
-            return ParquetStream(self.local / relative, schema, **options)
-        return ParquetStream(self.path(relative), schema, filesystem=self.fs, **options)
+        return ParquetStream(schema=schema, **self._parquet_target(relative), **options)
 
     def write_parquet(self, relative: str, table: pa.Table, **options: Any) -> None:
-        if self.local is not None:
-            write_parquet_atomically(self.local / relative, table, **options)
-        else:
-            write_parquet_atomically(self.path(relative), table, filesystem=self.fs, **options)
+        write_parquet_atomically(table=table, **self._parquet_target(relative), **options)
 
     def files(self, prefix: str) -> list[str]:
         """Every file under ``prefix`` (a folder), relative to the root, sorted."""

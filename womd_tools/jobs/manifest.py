@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import crc32c
+import pyarrow.fs as pafs
 
 from womd_tools import __version__
 from womd_tools.errors import InputError
@@ -40,10 +41,13 @@ class InputIdentity:
         return cls(path=path, size=size, mtime_ns=mtime_ns)
 
 
-def file_checksum(path: str, chunk: int = 8 << 20) -> str:
-    """CRC32C of the whole file, hex (local paths and ``pyarrow.fs`` URIs)."""
+def file_checksum(
+    path: str, filesystem: pafs.FileSystem | None = None, chunk: int = 8 << 20
+) -> str:
+    """CRC32C of the whole file, hex (local paths and ``pyarrow.fs`` URIs, or a path
+    inside ``filesystem``)."""
     value = 0
-    with open_input_file(path) as f:
+    with open_input_file(path, filesystem) as f:
         while block := f.read(chunk):
             value = crc32c.crc32c(block, value)
     return f"{value:08x}"
@@ -80,12 +84,8 @@ class ShardEntry:
             ) from err
 
 
-def _checksum(output: Output, relative: str, chunk: int = 8 << 20) -> str:
-    value = 0
-    with output.fs.open_input_stream(output.path(relative)) as f:
-        while block := f.read(chunk):
-            value = crc32c.crc32c(block, value)
-    return f"{value:08x}"
+def _checksum(output: Output, relative: str) -> str:
+    return file_checksum(output.path(relative), output.fs)
 
 
 def stamp(out: OutputLike, outputs: dict[str, int]) -> dict[str, list[int | str]]:
@@ -160,19 +160,23 @@ def forget_entry(out: OutputLike, stage: str, shard: str) -> None:
     Output.of(out).delete(entry_path(stage, shard))
 
 
-def committed_files(out: OutputLike, stage: str, split: str | None = None) -> list[str]:
-    """The files of ``stage`` that committed shards list, as names other tools open
-    (local paths, ``s3://...``), sorted; only these are the table in an object store,
-    where a killed attempt's files may lie beside them until the next run."""
-    output = Output.of(out)
+def committed_outputs(out: OutputLike, stage: str, split: str | None = None) -> list[str]:
+    """The Parquet files of ``stage`` that committed shards list, relative to ``out``,
+    sorted; only these are the table in an object store, where a killed attempt's files
+    may lie beside them until the next run."""
     infix = None if split is None else f"/{SPLIT_COLUMN}={split}/"
-    names = [
+    return sorted(
         relative
-        for entry in read_entries(output, stage).values()
+        for entry in read_entries(out, stage).values()
         for relative in entry.outputs
         if relative.endswith(".parquet") and (infix is None or infix in relative)
-    ]
-    return [output.uri(relative) for relative in sorted(names)]
+    )
+
+
+def committed_files(out: OutputLike, stage: str, split: str | None = None) -> list[str]:
+    """:func:`committed_outputs` as names other tools open (local paths, ``s3://...``)."""
+    output = Output.of(out)
+    return [output.uri(relative) for relative in committed_outputs(output, stage, split)]
 
 
 def collect_garbage(out: OutputLike, tables: list[str]) -> int:

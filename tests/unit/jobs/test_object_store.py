@@ -18,7 +18,7 @@ import pytest
 from tests.s3 import new_bucket, s3_server
 from tests.shards import cache_arrays, process_group_gone, table_hashes, write_shards
 from womd_tools.io.output import Output
-from womd_tools.jobs.manifest import committed_files, read_entries
+from womd_tools.jobs.manifest import committed_files, committed_outputs, read_entries
 from womd_tools.tables.content import content_hash, read_table
 
 TABLES = ("windows", "maps")
@@ -54,19 +54,17 @@ def local(tmp_path_factory, shards):
     return out
 
 
-def _committed(output: Output, table: str) -> list[str]:
-    return sorted(r for e in read_entries(output, table).values() for r in e.outputs)
-
-
 def _bucket_hashes(output: Output) -> tuple[str, ...]:
     return tuple(
-        content_hash(read_table(output, t, _committed(output, t)), ["scenario_id", "window_index"])
+        content_hash(
+            read_table(output, t, committed_outputs(output, t)), ["scenario_id", "window_index"]
+        )
         for t in TABLES
     )
 
 
 def _uncommitted(output: Output) -> list[str]:
-    return [f for t in TABLES for f in output.files(t) if f not in _committed(output, t)]
+    return [f for t in TABLES for f in output.files(t) if f not in committed_outputs(output, t)]
 
 
 def test_a_job_writes_its_tables_and_card_to_a_bucket_as_it_would_locally(s3, shards, local):
@@ -76,7 +74,7 @@ def test_a_job_writes_its_tables_and_card_to_a_bucket_as_it_would_locally(s3, sh
     output = Output.of(out)
     assert _bucket_hashes(output) == table_hashes(local)
     assert not _uncommitted(output)
-    names = _committed(output, "windows")
+    names = committed_outputs(output, "windows")
     assert names
     assert all(n.rsplit("-", 1)[1][:8].isalnum() for n in names)  # <shard>-<attempt>.parquet
     assert output.read_bytes("data_cards/dataset.md") is not None
