@@ -22,8 +22,6 @@ Per run, over the steps the driver drove:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from cpbp.planning.closed_loop import Loop
@@ -58,14 +56,7 @@ def _driven(loop: Loop) -> slice:
 
 def collision_steps(loop: Loop) -> int:
     """Steps in collision, each decision's second checked against what the others did."""
-    world, steps = loop.world, loop.cfg.replan_steps
-    n = loop.vehicles
-    size = np.vstack(
-        [
-            np.stack([world.drivers.length, world.drivers.width], axis=1),
-            np.full((loop.xy.shape[0] - n, 2), 0.6),
-        ]
-    )
+    steps, size = loop.cfg.replan_steps, loop.size[:, :2]
     total = 0
     for start in range(loop.cfg.start_step, loop.end_step, steps):
         part = slice(start + 1, min(start + steps, loop.end_step) + 1)
@@ -97,8 +88,7 @@ def collision_steps(loop: Loop) -> int:
 def _headway(loop: Loop) -> float:
     """The least gap / speed to an agent ahead in the AV's lane over the driven steps."""
     best = np.inf
-    world = loop.world
-    lengths = np.concatenate([world.drivers.length, np.full(loop.xy.shape[0] - loop.vehicles, 0.6)])
+    lengths = loop.size[:, 0]
     for t in range(loop.cfg.start_step, loop.end_step + 1):
         rel = loop.xy[1:, t] - loop.xy[0, t]
         h = loop.heading[0, t]
@@ -168,15 +158,3 @@ def run_metrics(loop: Loop, reference: Loop | None) -> dict[str, float]:
     out["kl"] = float(np.mean(kl)) if kl else nan
     out["cost_gap"] = float(np.mean(gap_cost)) if gap_cost else nan
     return out
-
-
-def bootstrap(
-    values: Sequence[float], seed: int = 0, draws: int = 2000
-) -> tuple[float, float, float]:
-    """Mean and 95 % percentile interval of ``values`` (runs resampled)."""
-    array = np.asarray([v for v in values if np.isfinite(v)])
-    if not len(array):
-        return float("nan"), float("nan"), float("nan")
-    rng = np.random.default_rng(seed)
-    means = array[rng.integers(0, len(array), (draws, len(array)))].mean(axis=1)
-    return float(array.mean()), float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))

@@ -17,9 +17,10 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from cpbp.evaluation.closed_loop import METRICS, bootstrap, run_metrics
+from cpbp.evaluation.closed_loop import METRICS, run_metrics
 from cpbp.evaluation.explore import load_weights
 from cpbp.parts import group_option
 from cpbp.planning.closed_loop import (
@@ -34,6 +35,7 @@ from cpbp.planning.closed_loop import (
 )
 from cpbp.planning.planner import Planner
 from cpbp.planning.predictors import CTRVPredictor
+from cpbp.planning.scored import bootstrap_interval
 from womd_tools.synth.world import WorldConfig
 
 REFERENCE = "planted driver"
@@ -93,9 +95,13 @@ def closed_loop_report(cfg: DictConfig) -> Path:
     ]
     started = time.perf_counter()
     per_driver: dict[str, list[dict[str, float]]] = {}
+    scenarios = []  # each start's scenario: the intervals resample scenarios, not starts
     pictures = []
     with ProcessPoolExecutor(max_workers=r["workers"]) as pool:
-        for (_, layout, _, _), (metrics, loops) in zip(jobs, pool.map(_start, jobs), strict=True):
+        for (_, layout, index, _), (metrics, loops) in zip(
+            jobs, pool.map(_start, jobs), strict=True
+        ):
+            scenarios.append(f"{layout}/{index}")
             for name, values in metrics.items():
                 per_driver.setdefault(name, []).append(values)
             if loops is not None:
@@ -112,11 +118,12 @@ def closed_loop_report(cfg: DictConfig) -> Path:
         f"{len(jobs)} starts (seed {r['seed']}; layouts {', '.join(r['layouts'])}; "
         f"{r['scenarios']} scenarios each; start steps {r['start_steps']}), "
         f"{r['duration_s']} s driven per run, a decision every {r['replan_s']} s; "
-        f"{seconds:.0f} s on {r['workers']} processes. Means with 95 % intervals over starts; "
+        f"{seconds:.0f} s on {r['workers']} processes. Means with 95 % intervals (scenarios "
+        "resampled); "
         "ADE/FDE, KL and cost gap are against the planted driver's run from the same start "
         "(see cpbp/evaluation/closed_loop.py for every definition).",
         "",
-        _table(per_driver),
+        _table(per_driver, np.array(scenarios)),
         "",
     ]
     lines += [f"![{p}]({p})" for p in pictures]
@@ -142,17 +149,22 @@ SHOWN = {
 }
 
 
-def _table(per_driver: dict[str, list[dict[str, float]]]) -> str:
+def _table(per_driver: dict[str, list[dict[str, float]]], scenarios: np.ndarray) -> str:
     assert set(SHOWN) <= set(METRICS)
     header = "| driver | " + " | ".join(title for title, _ in SHOWN.values()) + " |"
     rows = [header, "|---|" + "---:|" * len(SHOWN)]
     for name, runs in per_driver.items():
         cells = []
         for key, (_, form) in SHOWN.items():
-            values = [m[key] for m in runs]
+            values = np.array([m[key] for m in runs])
             if key == "min_headway_s":
-                values = [min(v, 10.0) for v in values]  # none ahead: capped at 10 s
-            mean, low, high = bootstrap(values)
+                values = np.minimum(values, 10.0)  # none ahead: capped at 10 s
+            ok = np.isfinite(values)  # a metric a run could not give is left out
+            if not ok.any():
+                cells.append("n/a")
+                continue
+            low, high = bootstrap_interval(values[ok], scenarios[ok], draws=2000)
+            mean = float(values[ok].mean())
             cells.append(f"{form.format(mean)} [{form.format(low)}, {form.format(high)}]")
         rows.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(rows)

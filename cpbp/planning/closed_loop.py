@@ -34,15 +34,17 @@ from cpbp.planning.planner import Planner
 from cpbp.planning.predictors import Batch, Predicted
 from womd_tools.behaviour.features import maxent_probabilities
 from womd_tools.behaviour.frenet import Proposals, headings_along
-from womd_tools.cache.build import build_arrays
+from womd_tools.cache.build import build_arrays, to_frame
 from womd_tools.jobs.config import PrepSettings, compose
 from womd_tools.jobs.stage import registry
+from womd_tools.maps.geometry import wrap_angle
 from womd_tools.scenario.decode import scenario_from_proto
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth import pedestrians
 from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.roads import SPACING
 from womd_tools.synth.world import DT, Recording, Scored, World, WorldConfig
+from womd_tools.windows.extract import windows_from_scenario
 
 HISTORY_STEPS = 20  # the windows' T_h (the current step included)
 
@@ -134,6 +136,18 @@ class Loop:
         line = world.stop_line(t, int(world.state.route[0, 0]))
         if line is not None:
             self.stop_lines[t] = line[0]
+
+    @property
+    def size(self) -> np.ndarray:
+        """``(A, 3)`` length, width, height: the vehicles' own, pedestrians 0.6 x 0.6 x
+        1.75 m (the world's)."""
+        world, n = self.world, self.vehicles
+        return np.vstack(
+            [
+                np.stack([world.drivers.length, world.drivers.width, np.full(n, 1.6)], axis=1),
+                np.tile([[0.6, 0.6, 1.75]], (self.xy.shape[0] - n, 1)),
+            ]
+        )
 
     @property
     def end_step(self) -> int:
@@ -287,12 +301,6 @@ def window_now(loop: Loop, t: int) -> Window:
     vy[0, HISTORY_STEPS:] = v_now * np.sin(mission_heading)
     valid[0, HISTORY_STEPS:] = True
     n = loop.vehicles
-    size = np.vstack(
-        [
-            np.stack([world.drivers.length, world.drivers.width, np.full(n, 1.6)], axis=1),
-            np.tile([[0.6, 0.6, 1.75]], (agents - n, 1)),
-        ]
-    )
     types = np.array([*world.kinds, *[ObjectType.PEDESTRIAN] * (agents - n)], np.int8)
     recording = Recording(
         scenario_id=f"closed-loop-{t}",
@@ -304,7 +312,7 @@ def window_now(loop: Loop, t: int) -> Window:
         vx=vx,
         vy=vy,
         valid=valid,
-        size=size,
+        size=loop.size,
         types=types,
         signal_lanes=world.table.lane_ids[world.table.signal_lane],
         signal_states=world.signal_per_lane[t - HISTORY_STEPS + 1 : t + 1 + horizon],
@@ -314,8 +322,6 @@ def window_now(loop: Loop, t: int) -> Window:
     )
     scenario = scenario_from_proto(scenario_message(recording, np.random.default_rng(0)))
     settings = _settings()
-    from womd_tools.windows.extract import windows_from_scenario
-
     windows = windows_from_scenario(scenario, settings.windows)
     stages = registry()
     if len(windows.current_step) != 1:
@@ -343,11 +349,11 @@ def to_road(window: Window, xy: np.ndarray) -> np.ndarray:
 
 
 def to_av(window: Window, xy: np.ndarray, heading: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Road-frame points (..., 2) and headings in the AV's frame."""
+    """Road-frame points (..., 2) and headings in the AV's frame, as the cache builder
+    puts them there."""
     (x0, y0), h = window.pose
-    c, s = np.cos(h), np.sin(h)
-    dx, dy = xy[..., 0] - x0, xy[..., 1] - y0
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], -1), np.angle(np.exp(1j * (heading - h)))
+    x, y = to_frame(xy[None, ..., 0], xy[None, ..., 1], np.array([[x0, y0, h]]))
+    return np.stack([x[0], y[0]], -1), wrap_angle(heading - h)
 
 
 def scripts(loop: Loop, window: Window, plans: Proposals) -> tuple[np.ndarray, ...]:
