@@ -126,12 +126,23 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
 def _write_arrays(
     folder: Path, tables: Output, windows_name: str, maps_name: str, s: PrepSettings
 ) -> int:
-    """The shard's files and index into ``folder``, batch by batch (routes packed,
-    ``womd_tools/cache/packing.py``), from its tables (local or in a bucket); returns the
-    windows."""
-    windows_file = tables.fs.open_input_file(tables.path(windows_name))
-    maps_file = tables.fs.open_input_file(tables.path(maps_name))
-    windows_parquet, maps_parquet = pq.ParquetFile(windows_file), pq.ParquetFile(maps_file)
+    """The shard's files and index into ``folder`` from its tables (local or in a bucket),
+    which are closed after; returns the windows."""
+    with (
+        pq.ParquetFile(tables.path(windows_name), filesystem=tables.fs) as windows_parquet,
+        pq.ParquetFile(tables.path(maps_name), filesystem=tables.fs) as maps_parquet,
+    ):
+        return _arrays_into(folder, windows_parquet, maps_parquet, tables.uri(windows_name), s)
+
+
+def _arrays_into(
+    folder: Path,
+    windows_parquet: pq.ParquetFile,
+    maps_parquet: pq.ParquetFile,
+    where: str,
+    s: PrepSettings,
+) -> int:
+    """Batch by batch (routes packed, ``womd_tools/cache/packing.py``)."""
     total = int(windows_parquet.metadata.num_rows)
     routes_total = int(column(maps_parquet.read(columns=["route_count"]), "route_count").sum())
     specs = {spec.name: spec for spec in stored_layout(s.windows, s.maps)}
@@ -164,8 +175,8 @@ def _write_arrays(
             row += windows.num_rows
         if (row, routes) != (total, routes_total):
             raise InputError(
-                f"{tables.uri(windows_name)}: {row} windows and {routes} routes read, the "
-                f"tables say {total} and {routes_total}"
+                f"{where}: {row} windows and {routes} routes read, the tables say {total} "
+                f"and {routes_total}"
             )
     if not streams:  # a split file with no windows: empty files of the layout's shapes
         for spec in specs.values():
