@@ -9,6 +9,15 @@ future_steps: 50     # T_f; checked against the cache's layout.json when trainin
 map_tokens: points   # points: each agent attends over route waypoints and crosswalk points
                      # (as DIPP's Agent2Map); pooled: one max-pooled token per route/crosswalk
 route_stride: 5      # map_tokens=points: every 5th waypoint (5 m apart) is a token
+plan_frame: agent    # agent: the plan as each agent sees it (relative to its pose and to its
+                     # constant-velocity extrapolation); av: the paper's AV-frame encoding
+plan_stride: 5       # plan_frame=agent: one plan token every 5 future steps (0.5 s)
+plan_offset: true    # the plan adds a zero-started offset to the plan-blind decoding;
+                     # false: the conditioned encoding is decoded directly (the paper's drawing)
+paired_weight: 1.0   # weight of the paired-difference loss on counterfactual pairs
+                     # (data.counterfactual_training=true); 0: off
+plan_lr_scale: 10.0  # the plan path (plan encoder, influence, reaction head) learns at 10 x lr
+reactivity_every_n_steps: 100   # log the followers' response and plan-shuffle gap this often; null: off
 lr: 2.0e-4
 lr_step_epochs: 5
 lr_gamma: 0.5

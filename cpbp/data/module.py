@@ -63,26 +63,44 @@ class WindowBatches(Dataset[dict[str, torch.Tensor]]):
         return self.split.batch(self.indices[np.asarray(positions, dtype=np.int64)])
 
 
-class CounterfactualBatches(Dataset[dict[str, torch.Tensor]]):
-    """Training samples from a synthetic world's counterfactual rollouts: a window with a
-    stored plan the AV did not take as ``plan_target`` and the other agents' futures under
-    that plan as ``agent_future`` (positions; the loss reads nothing else). ``cf`` rows are
-    rows of ``split``."""
+class PairedCounterfactualBatches(Dataset[dict[str, torch.Tensor]]):
+    """Training pairs from a synthetic world's counterfactual rollouts: one decision window
+    under two of its stored plans, each with the other agents' futures under it.
+
+    A sample is ``(window, plan a)``, paired with the next stored plan of the window in a
+    ring, so every stored plan (the chosen one included) appears twice per epoch. A batch of
+    n samples holds 2n rows: the n windows under plan a, then the same windows under their
+    partner plans b; ``pair_partner`` ``(2n,)`` gives each row's partner row and
+    ``agent_interacting`` ``(2n, S)`` the agents whose stored futures differ across the
+    window's plans (:meth:`Counterfactuals.interacting`), what the paired-difference loss
+    weighs. Logged data shows each scene under one plan only; these pairs show the same
+    scene under two, so the only thing that can tell their futures apart is the plan."""
 
     def __init__(self, split: CacheSplit, cf: Counterfactuals) -> None:
         self.split, self.cf = split, cf
-        taken = cf.chosen | ~cf.plan_valid
-        self.window, self.plan = np.nonzero(~taken)
+        self.interacting = cf.interacting()
+        self.window, self.plan = np.nonzero(cf.plan_valid)
+        count = cf.plan_valid.sum(axis=1)
+        # Stored plans are packed first (plan_valid is a prefix), so the ring is (k+1) % n.
+        self.partner = (self.plan + 1) % np.maximum(count[self.window], 1)
+        single = count[self.window] < 2
+        self.window, self.plan, self.partner = (
+            a[~single] for a in (self.window, self.plan, self.partner)
+        )
 
     def __len__(self) -> int:
         return len(self.window)
 
     def share(self, rank: int, world: int) -> None:
         keep = _share(np.arange(len(self.window)), rank, world)
-        self.window, self.plan = self.window[keep], self.plan[keep]
+        self.window, self.plan, self.partner = (
+            a[keep] for a in (self.window, self.plan, self.partner)
+        )
 
     def __getitem__(self, positions: list[int]) -> dict[str, torch.Tensor]:
-        w, k = self.window[positions], self.plan[positions]
+        at = np.asarray(positions, dtype=np.int64)
+        w = np.concatenate([self.window[at], self.window[at]])
+        k = np.concatenate([self.plan[at], self.partner[at]])
         batch = self.split.batch(self.cf.rows[w])
         batch["plan_target"] = torch.from_numpy(self.cf.plan[w, k])
         future = batch["agent_future"].clone()
@@ -91,30 +109,46 @@ class CounterfactualBatches(Dataset[dict[str, torch.Tensor]]):
         valid = batch["agent_future_valid"].clone()
         valid[:, 1:] = torch.from_numpy(self.cf.future_valid[w, k, 1:])
         batch["agent_future_valid"] = valid
+        n = len(at)
+        batch["pair_partner"] = torch.from_numpy(np.concatenate([np.arange(n) + n, np.arange(n)]))
+        batch["agent_interacting"] = torch.from_numpy(self.interacting[w])
         return batch
 
 
-class MixedBatches(Dataset[dict[str, torch.Tensor]]):
-    """The logged windows followed by counterfactual samples, fetched together."""
+def unpaired(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """``batch`` with the pair keys of rows that have no partner (logged windows)."""
+    rows, slots = batch["agent_valid"].shape
+    return batch | {
+        "pair_partner": torch.full((rows,), -1, dtype=torch.int64),
+        "agent_interacting": torch.zeros(rows, slots, dtype=torch.bool),
+    }
 
-    def __init__(self, logged: WindowBatches, extra: CounterfactualBatches) -> None:
-        self.logged, self.extra = logged, extra
+
+class MixedBatches(Dataset[dict[str, torch.Tensor]]):
+    """The logged windows followed by counterfactual pairs, fetched together (each pair
+    position is two rows)."""
+
+    def __init__(self, logged: WindowBatches, pairs: PairedCounterfactualBatches) -> None:
+        self.logged, self.pairs = logged, pairs
 
     def __len__(self) -> int:
-        return len(self.logged) + len(self.extra)
+        return len(self.logged) + len(self.pairs)
 
     def share(self, rank: int, world: int) -> None:
         self.logged.share(rank, world)
-        self.extra.share(rank, world)
+        self.pairs.share(rank, world)
 
     def __getitem__(self, positions: list[int]) -> dict[str, torch.Tensor]:
         at = np.asarray(positions, dtype=np.int64)
         n = len(self.logged)
-        parts = [
-            data[list(rows)]
-            for data, rows in ((self.logged, at[at < n]), (self.extra, at[at >= n] - n))
-            if len(rows)
-        ]
+        parts = []
+        if (at < n).any():
+            parts.append(unpaired(self.logged[list(at[at < n])]))
+        if (at >= n).any():
+            paired = self.pairs[list(at[at >= n] - n)]
+            offset = len(parts[0]["pair_partner"]) if parts else 0
+            paired["pair_partner"] = paired["pair_partner"] + offset
+            parts.append(paired)
         return {name: torch.cat([p[name] for p in parts]) for name in parts[0]}
 
 
@@ -128,14 +162,21 @@ class CacheDataModule(L.LightningDataModule):
         val_fraction: float = 0.1,
         seed: int = 0,
         counterfactuals: str | None = None,
+        counterfactual_training: bool = False,
     ) -> None:
-        """``counterfactuals``: a synthetic world's ``counterfactuals.parquet`` whose
-        samples of the training windows join the training set (``data.counterfactual_training``)."""
+        """``counterfactuals``: a synthetic world's ``counterfactuals.parquet``; its
+        validation windows are :attr:`val_counterfactuals` (what the reactivity monitor
+        scores), and with ``counterfactual_training`` its pairs of the training windows join
+        the training set (``data.counterfactual_training``)."""
         super().__init__()
         self.root, self.config_hash = root, config_hash
         self.batch_size, self.num_workers = batch_size, num_workers
         self.val_fraction, self.seed = val_fraction, seed
         self.counterfactuals = counterfactuals
+        self.counterfactual_training = counterfactual_training
+        self.val_counterfactuals: Counterfactuals | None = None
+        if counterfactual_training and counterfactuals is None:
+            raise ValueError("counterfactual training needs a counterfactuals file")
 
     def setup(self, stage: str | None = None) -> None:
         folder = cache_dir(Path(self.root), self.config_hash)
@@ -145,8 +186,11 @@ class CacheDataModule(L.LightningDataModule):
         self.train_set: WindowBatches | MixedBatches = WindowBatches(train, train_rows)
         self.val_set = WindowBatches(train, val_rows)
         if self.counterfactuals is not None:
-            cf = load(Path(self.counterfactuals), Path(self.root), train.store).among(train_rows)
-            self.train_set = MixedBatches(self.train_set, CounterfactualBatches(train, cf))
+            cf = load(Path(self.counterfactuals), Path(self.root), train.store)
+            self.val_counterfactuals = cf.restricted_to(val_rows)
+            if self.counterfactual_training:
+                pairs = PairedCounterfactualBatches(train, cf.among(train_rows))
+                self.train_set = MixedBatches(self.train_set, pairs)
         test = CacheSplit(folder, "test")
         self.test_set = WindowBatches(test, np.arange(len(test)))
         rank, world = self._rank_and_world()

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,10 +28,10 @@ from omegaconf import DictConfig
 
 from cpbp.data import counterfactual
 from cpbp.data.module import CacheDataModule, WindowBatches
-from cpbp.evaluation.counterfactual import follower_response
 from cpbp.models.checkpoint import load_network
 from cpbp.models.cmp import CMP
 from cpbp.models.objectives import Targets, min_ade_fde, targets
+from cpbp.models.reactivity import follower_response, most_likely
 from cpbp.training.run import ensure_cache
 
 matplotlib.use("Agg")
@@ -112,20 +111,6 @@ def evaluate(
             row["follower_gap_true_m"] = float((response.true_fast - response.true_slow).mean())
             row["followers"] = len(response)
     return row | means.result()
-
-
-def most_likely(network: CMP) -> Callable[[dict[str, Any], np.ndarray], np.ndarray]:
-    """``predict(batch, plans)``: the network's most likely mode's ``(B, N, T, 2)``
-    displacements under ``plans`` ``(B, T, 4)``."""
-
-    def predict(batch: dict[str, Any], plans: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            out = network(batch, torch.as_tensor(plans, dtype=torch.float32))
-        k = out.logits.argmax(-1)
-        mean: np.ndarray = out.mean[torch.arange(len(k)), k].numpy()
-        return mean
-
-    return predict
 
 
 def _counterfactual_metrics(

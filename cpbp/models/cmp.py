@@ -6,16 +6,24 @@ encoders of each agent's route waypoints and crosswalk points as map tokens, one
 query can pick out *where* along a route the interaction happens, as DIPP's Agent2Map) or
 one max-pooled token per route and crosswalk (``map_tokens=pooled``, for the ablation); a
 two-layer agent-agent Transformer, after which the AV is dropped, giving (N, D).
-Plan encoding: MLP + positional encoding + one self-attention layer, (T_f, D). Fusion
-(:mod:`cpbp.models.fusion`): the plan influence is a cross-attention with agent features as
-query and the plan encoding as key/value, (N, D); ``early`` adds it to the query of the
-agent-map module, ``late`` concatenates it to the final encoding, ``early_late`` does both,
-``none`` omits the plan.
+Plan encoding (:mod:`cpbp.models.plan_encoder`): by default the plan as each agent sees it
+(relative to its pose and to its own constant-velocity extrapolation), one token every
+``plan_stride`` future steps, (N, T_f / plan_stride, D); ``plan_frame=av`` is the paper's
+AV-frame encoding, MLP + positional encoding + one self-attention layer, (T_f, D). Fusion
+(:mod:`cpbp.models.fusion`): the plan influence is a cross-attention with each agent's
+feature as query and its plan tokens as key/value, (N, D); ``early`` adds it to the query of
+the agent-map module, ``late`` concatenates it to the final encoding, ``early_late`` does
+both, ``none`` omits the plan.
 Per agent the agent-map module is two cross-attention layers over its map tokens and a
 multi-modal attention layer with K learned mode queries, (K, D). The decoder maps each
-mode's encoding ((K, N, 2D) or (K, N, 3D)) to Gaussians (mu_x, mu_y, sigma_x, sigma_y) per
-step as displacements from the agent's current position, (K, N, T_f, 4); mode scores come
-from max-pooling over agents, (K,).
+mode's plan-blind encoding (K, N, 2D) to Gaussians (mu_x, mu_y, sigma_x, sigma_y) per step
+as displacements from the agent's current position, (K, N, T_f, 4); mode scores come from
+max-pooling over agents, (K,). The plan-conditioned encoding ((K, N, 2D) or (K, N, 3D))
+goes through a *reaction head* whose output layer starts at zero, and its output is added
+to the decoder's and the scorer's (``plan_offset``, after tbsim's ego-conditioned
+decoder): a fresh conditional network is the non-conditional one, and the plan's effect is
+learned as an offset, never drowned by the scene path. ``plan_offset=false`` decodes the
+conditioned encoding directly, as the paper draws it (the ablation).
 
 Everything plan-independent is computed once per scene (:meth:`CMP.encode_scene`), and the
 map memory is projected once, so predictions for M plans of one scene broadcast the scene
@@ -30,19 +38,24 @@ import torch
 from torch import Tensor, nn
 
 from cpbp.models.fusion import Fusion, fusion_class
-from cpbp.models.layers import CrossAttentionBlock, mlp, sinusoidal
-from womd_tools.cache.layout import (
-    TIME_STEP_S,
-    AgentChannel,
-    PlanChannel,
-    RouteChannel,
+from cpbp.models.inputs import (
+    HISTORY_FEATURES,
+    POSITION_SCALE,
+    ROUTE_FEATURES,
+    history_features,
+    route_features,
 )
+from cpbp.models.layers import CrossAttentionBlock, mlp
+from cpbp.models.plan_encoder import (
+    PLAN_FRAMES,
+    AgentFramePlanEncoder,
+    AVFramePlanEncoder,
+    PlanEncoder,
+)
+from womd_tools.cache.layout import TIME_STEP_S, AgentChannel
 from womd_tools.scenario.enums import ObjectType
 
-NUM_SIGNAL_STATES = 9
-POSITION_SCALE = 20.0  # metres per unit of network input
-SPEED_SCALE = 10.0
-OUTPUT_SCALE = 5.0
+OUTPUT_SCALE = 5.0  # metres per unit of decoder output
 
 
 @dataclass(frozen=True)
@@ -57,6 +70,9 @@ class CMPConfig:
     time_step_s: float = TIME_STEP_S
     map_tokens: str = "points"  # points | pooled
     route_stride: int = 5
+    plan_frame: str = "agent"  # agent: the plan as each agent sees it | av: the paper's
+    plan_stride: int = 5  # plan_frame=agent: a plan token every this many future steps
+    plan_offset: bool = True  # the plan adds a zero-started offset to the plan-blind output
 
     def __post_init__(self) -> None:
         fusion_class(self.fusion)  # refuses an unknown fusion when the config is made
@@ -64,6 +80,12 @@ class CMPConfig:
             raise ValueError(
                 f"map_tokens must be points or pooled and route_stride at least 1, got "
                 f"{self.map_tokens!r}, {self.route_stride}"
+            )
+        if self.plan_frame not in PLAN_FRAMES:
+            raise ValueError(f"plan_frame must be one of {PLAN_FRAMES}, got {self.plan_frame!r}")
+        if self.plan_stride < 1 or self.future_steps % self.plan_stride:
+            raise ValueError(
+                f"plan_stride {self.plan_stride} must divide future_steps {self.future_steps}"
             )
 
 
@@ -86,61 +108,8 @@ class Scene:
     map_valid: Tensor  # (B, N, L)
     map_kv: list[tuple[Tensor, Tensor]]  # projected once per agent-map layer
     modes_kv: tuple[Tensor, Tensor]
-    velocity: Tensor  # (B, N, 2) at the current step, AV frame
-
-
-def history_features(history: Tensor, valid: Tensor) -> Tensor:
-    """``(..., T, 5)`` x, y, heading, vx, vy -> ``(..., T, 7)`` scaled, with a valid flag."""
-    history = history.float()
-    x, y, h = (history[..., c] for c in (AgentChannel.X, AgentChannel.Y, AgentChannel.HEADING))
-    vx, vy = history[..., AgentChannel.VX], history[..., AgentChannel.VY]
-    feats = torch.stack(
-        [
-            x / POSITION_SCALE,
-            y / POSITION_SCALE,
-            torch.cos(h),
-            torch.sin(h),
-            vx / SPEED_SCALE,
-            vy / SPEED_SCALE,
-            valid.float(),
-        ],
-        dim=-1,
-    )
-    return feats * valid[..., None]
-
-
-def route_features(routes: Tensor) -> Tensor:
-    """``(..., P, 8)`` cache route channels -> ``(..., P, 8 + 9)``."""
-    r, c = routes.float(), RouteChannel
-    x, y, h, curvature = r[..., c.X], r[..., c.Y], r[..., c.HEADING], r[..., c.CURVATURE]
-    limit, signal = r[..., c.SPEED_LIMIT_MPS], r[..., c.SIGNAL_STATE]
-    stop_sign, stop_point = r[..., c.STOP_SIGN], r[..., c.STOP_POINT]
-    one_hot = nn.functional.one_hot(
-        signal.long().clamp(0, NUM_SIGNAL_STATES - 1), NUM_SIGNAL_STATES
-    )
-    base = torch.stack(
-        [
-            x / POSITION_SCALE,
-            y / POSITION_SCALE,
-            torch.cos(h),
-            torch.sin(h),
-            curvature * 10,
-            limit / SPEED_SCALE,
-            stop_sign,
-            stop_point,
-        ],
-        dim=-1,
-    )
-    return torch.cat([base, one_hot.float()], dim=-1)
-
-
-def plan_features(plan: Tensor) -> Tensor:
-    """``(..., T_f, 4)`` x, y, heading, speed -> ``(..., T_f, 5)``."""
-    plan, c = plan.float(), PlanChannel
-    x, y, h, v = plan[..., c.X], plan[..., c.Y], plan[..., c.HEADING], plan[..., c.SPEED]
-    return torch.stack(
-        [x / POSITION_SCALE, y / POSITION_SCALE, torch.cos(h), torch.sin(h), v / SPEED_SCALE], -1
-    )
+    now: Tensor  # (B, N, 5) the agents' current states (AgentChannel), AV frame; 0 if invalid
+    blind_modes: Tensor  # (B, N, K, D) the agent-map modes queried without the plan
 
 
 def _pool(tokens: Tensor, valid: Tensor) -> Tensor:
@@ -167,16 +136,18 @@ class CMP(nn.Module):
         d, heads, ff, p = cfg.dim, cfg.heads, cfg.ff, cfg.dropout
         # One history encoder per type: vehicle (and unknown), pedestrian, cyclist.
         self.history = nn.ModuleList(
-            nn.LSTM(7, d, num_layers=2, batch_first=True) for _ in range(3)
+            nn.LSTM(HISTORY_FEATURES, d, num_layers=2, batch_first=True) for _ in range(3)
         )
-        self.route_mlp = mlp([8 + NUM_SIGNAL_STATES, d, d])
+        self.route_mlp = mlp([ROUTE_FEATURES, d, d])
         self.crosswalk_mlp = mlp([2, d, d])
         self.token_kind = nn.Embedding(3, d)  # route, crosswalk, and the always-valid null
         layer = nn.TransformerEncoderLayer(d, heads, ff, p, batch_first=True)
         self.interaction = nn.TransformerEncoder(layer, num_layers=2, enable_nested_tensor=False)
-        self.plan_mlp = mlp([5, d, d])
-        self.register_buffer("position", sinusoidal(cfg.future_steps, d), persistent=False)
-        self.plan_attention = nn.TransformerEncoderLayer(d, heads, ff, p, batch_first=True)
+        self.plan_encoder: PlanEncoder = (
+            AgentFramePlanEncoder(d, cfg.future_steps, cfg.plan_stride, cfg.time_step_s)
+            if cfg.plan_frame == "agent"
+            else AVFramePlanEncoder(d, heads, ff, p, cfg.future_steps)
+        )
         self.fusion: Fusion = fusion_class(cfg.fusion)(d, heads, ff, p)
         self.agent_map: list[CrossAttentionBlock] = nn.ModuleList(  # type: ignore[assignment]
             CrossAttentionBlock(d, heads, ff, p) for _ in range(2)
@@ -185,14 +156,30 @@ class CMP(nn.Module):
         self.mode_queries = nn.Parameter(torch.randn(cfg.modes, d))
         self.multimodal = CrossAttentionBlock(d, heads, ff, p)
         width = d * (2 + self.fusion.extra_width)
-        self.decoder = mlp([width, d, cfg.future_steps * 4], p)
-        self.scorer = mlp([width, d, 1], p)
+        # With plan_offset the decoder and scorer read the plan-blind encoding (2D) and the
+        # plan adds the reaction head's output; without, they read the conditioned encoding.
+        blind_width = 2 * d if cfg.plan_offset else width
+        self.decoder = mlp([blind_width, d, cfg.future_steps * 4], p)
+        self.scorer = mlp([blind_width, d, 1], p)
+        if cfg.plan_offset and self.fusion.uses_plan:
+            self.reaction = ReactionHead(d, width, cfg.future_steps, p)
+
+    def plan_parameters(self) -> list[nn.Parameter]:
+        """The plan path's parameters: the plan encoder, the fusion's influence and the
+        reaction head (none under ``none``)."""
+        if not self.fusion.uses_plan:
+            return []
+        parts: list[nn.Module] = [self.plan_encoder, self.fusion]
+        if self.cfg.plan_offset:
+            parts.append(self.reaction)
+        return [p for part in parts for p in part.parameters()]
 
     # -- scene ----------------------------------------------------------------------------
     def encode_scene(self, batch: dict[str, Tensor]) -> Scene:
         history = batch["agent_history"]
         b, s, t, _ = history.shape
-        feats = history_features(history, batch["agent_history_valid"]).reshape(b * s, t, 7)
+        feats = history_features(history, batch["agent_history_valid"])
+        feats = feats.reshape(b * s, t, HISTORY_FEATURES)
         kind = batch["agent_type"].long().reshape(b * s)
         encoded = torch.zeros(b * s, self.cfg.dim, device=history.device)
         for k, lstm in enumerate(self.history):
@@ -210,16 +197,18 @@ class CMP(nn.Module):
         valid = torch.cat([route_valid, cross_valid, torch.ones_like(route_valid[..., :1])], dim=2)[
             :, 1:
         ]
+        map_kv = [block.project(tokens) for block in self.agent_map]
+        modes_kv = self.multimodal.project(tokens)
+        now = history[:, 1:, -1].float() * batch["agent_history_valid"][:, 1:, -1, None]
         return Scene(
             agents=agents,
             agent_valid=agent_valid[:, 1:],
             map_tokens=tokens,
             map_valid=valid,
-            map_kv=[block.project(tokens) for block in self.agent_map],
-            modes_kv=self.multimodal.project(tokens),
-            velocity=(
-                history[:, 1:, -1, 3:5] * batch["agent_history_valid"][:, 1:, -1, None]
-            ).float(),
+            map_kv=map_kv,
+            modes_kv=modes_kv,
+            now=now,
+            blind_modes=self._modes(agents, map_kv, modes_kv, valid),
         )
 
     def _map_tokens(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -248,42 +237,79 @@ class CMP(nn.Module):
             cross_valid,
         )
 
+    def _modes(
+        self,
+        query: Tensor,
+        map_kv: list[tuple[Tensor, Tensor]],
+        modes_kv: tuple[Tensor, Tensor],
+        map_valid: Tensor,
+    ) -> Tensor:
+        """The agent-map module: ``query`` ``(P, N, D)`` -> ``(P, N, K, D)`` modes."""
+        x = query[..., None, :]  # one query per agent: (P, N, 1, D)
+        for block, kv in zip(self.agent_map, map_kv, strict=True):
+            x = block.attend(x, kv, map_valid)
+        return self.multimodal.attend(x + self.mode_queries, modes_kv, map_valid)
+
     # -- plan -----------------------------------------------------------------------------
-    def encode_plan(self, plan: Tensor) -> Tensor:
-        """``(P, T_f, 4)`` plans in the AV frame -> ``(P, T_f, D)``."""
-        x = self.plan_mlp(plan_features(plan)) + self.position
-        out: Tensor = self.plan_attention(x)
-        return out
+    def encode_plan(self, plan: Tensor, scene: Scene) -> Tensor:
+        """``(P, T_f, 4)`` plans in the AV frame -> ``(P', N or 1, L, D)`` plan tokens."""
+        return self.plan_encoder(plan, scene.now)
 
     # -- prediction -----------------------------------------------------------------------
-    def decode(self, scene: Scene, plan: Tensor | None) -> Prediction:
-        """Predictions for ``plan`` encodings ``(P, T_f, D)``: P equals the scene batch B
-        (one plan per window), or B is 1 and the scene is shared by P plans."""
+    def decode(self, scene: Scene, tokens: Tensor | None) -> Prediction:
+        """Predictions under plan ``tokens`` ``(P, N or 1, L, D)``: P equals the scene batch
+        B (one plan per window), or B is 1 and the scene is shared by P plans.
+
+        With ``plan_offset`` the output is the plan-blind decoding of the scene plus the
+        reaction head's offset, a function of the plan-conditioned encoding: under
+        ``none`` (or a fresh network) it is the plan-blind decoding alone."""
         agents = scene.agents  # (B, N, D)
-        batch = agents.shape[0] if plan is None else max(agents.shape[0], plan.shape[0])
+        batch = agents.shape[0] if tokens is None else max(agents.shape[0], tokens.shape[0])
         query = agents.expand(batch, *agents.shape[1:])
-        influence = self.fusion.plan_influence(query, plan)  # (P, N, D) or None
-        x = self.fusion.map_query(query, influence)[..., None, :]  # one per agent: (P, N, 1, D)
-        for block, kv in zip(self.agent_map, scene.map_kv, strict=True):
-            x = block.attend(x, kv, scene.map_valid)
-        modes = x + self.mode_queries  # (P, N, K, D)
-        modes = self.multimodal.attend(modes, scene.modes_kv, scene.map_valid)
+        blind = torch.cat(
+            [agents[..., None, :].expand_as(scene.blind_modes), scene.blind_modes], -1
+        )
+        influence = self.fusion.plan_influence(query, tokens)  # (P, N, D) or None
+        if influence is None:
+            return self._output(scene, blind, None)
+        modes = scene.blind_modes.expand(batch, *scene.blind_modes.shape[1:])
+        if self.fusion.early:
+            query_map = self.fusion.map_query(query, influence)
+            modes = self._modes(query_map, scene.map_kv, scene.modes_kv, scene.map_valid)
         parts = [query[..., None, :].expand_as(modes), modes]
-        parts += [
-            part[..., None, :].expand_as(modes) for part in self.fusion.final_parts(influence)
-        ]
-        encoding = torch.cat(parts, dim=-1).transpose(-3, -2)  # (P, K, N, width)
-        out = self.decoder(encoding).reshape(*encoding.shape[:-1], self.cfg.future_steps, 4)
+        parts += [p[..., None, :].expand_as(modes) for p in self.fusion.final_parts(influence)]
+        conditioned = torch.cat(parts, dim=-1)  # (P, N, K, width)
+        if not self.cfg.plan_offset:
+            return self._output(scene, conditioned, None)
+        blind = blind.expand(batch, *blind.shape[1:])
+        # What the plan changed: early, the modes' departure from the plan-blind ones; late,
+        # the influence itself.
+        change = conditioned - nn.functional.pad(
+            blind, (0, conditioned.shape[-1] - blind.shape[-1])
+        )
+        return self._output(scene, blind, self.reaction(tokens, change, scene.agent_valid))
+
+    def _output(
+        self, scene: Scene, encoding: Tensor, reaction: tuple[Tensor, Tensor] | None
+    ) -> Prediction:
+        """Gaussians and mode logits from ``encoding`` ``(P, N, K, W)``, plus the reaction
+        head's offsets where given."""
+        steps_out = self.cfg.future_steps
+        encoding = encoding.transpose(-3, -2)  # (P, K, N, W)
+        out = self.decoder(encoding).reshape(*encoding.shape[:-1], steps_out, 4)
+        p = encoding.shape[0]
+        valid = scene.agent_valid.expand(p, -1)[:, None, :, None]  # (P, 1, N, 1)
+        logits = self.scorer(_pool_agents(encoding, valid))[..., 0]
+        if reaction is not None:
+            out, logits = out + reaction[0], logits + reaction[1]
         # The decoder predicts the departure from constant velocity, in units of OUTPUT_SCALE
         # metres: targets are O(1) and training starts from a sensible guess.
-        steps = torch.arange(1, self.cfg.future_steps + 1, device=out.device) * self.cfg.time_step_s
-        constant_velocity = scene.velocity[:, None, :, None, :] * steps[:, None]
+        steps = torch.arange(1, steps_out + 1, device=out.device) * self.cfg.time_step_s
+        velocity = scene.now[..., AgentChannel.VX : AgentChannel.VY + 1]  # (B, N, 2)
+        constant_velocity = velocity[:, None, :, None, :] * steps[:, None]
         mean = constant_velocity + out[..., :2] * OUTPUT_SCALE
         scale = (nn.functional.softplus(out[..., 2:]) + 1e-2) * OUTPUT_SCALE
-        valid = scene.agent_valid.expand(batch, -1)[:, None, :, None]  # (P, 1, N, 1)
-        pooled = encoding.masked_fill(~valid, float("-inf")).max(dim=-2).values
-        pooled = torch.where(torch.isfinite(pooled), pooled, torch.zeros_like(pooled))
-        return Prediction(mean=mean, scale=scale, logits=self.scorer(pooled)[..., 0])
+        return Prediction(mean=mean, scale=scale, logits=logits)
 
     def forward(self, batch: dict[str, Tensor], plan: Tensor | None = None) -> Prediction:
         """Training and evaluation: each window with its own plan (the AV's logged future
@@ -291,7 +317,8 @@ class CMP(nn.Module):
         scene = self.encode_scene(batch)
         if not self.fusion.uses_plan:
             return self.decode(scene, None)
-        return self.decode(scene, self.encode_plan(batch["plan_target"] if plan is None else plan))
+        plan = batch["plan_target"] if plan is None else plan
+        return self.decode(scene, self.encode_plan(plan, scene))
 
     @torch.no_grad()
     def predict_plans(
@@ -310,8 +337,58 @@ class CMP(nn.Module):
                         for t in (single.mean, single.scale, single.logits)
                     )
                 )
-            return self.decode(scene, self.encode_plan(plans))
+            return self.decode(scene, self.encode_plan(plans, scene))
         outputs = [self.forward(window, plan[None]) for plan in plans]
         return Prediction(
             *(torch.cat([getattr(o, f) for o in outputs]) for f in ("mean", "scale", "logits"))
         )
+
+
+class ReactionHead(nn.Module):
+    """The plan's offset on the plan-blind decoding, decoded *time-aligned*: the output
+    steps of plan token l (the ``T_f / L`` steps it covers) are read from that token,
+    modulated per mode by what the fusion's influence changed in the agent's encoding.
+
+    A single vector decoded to the whole horizon learned the plan's effect slowly (the
+    follower's braking at t depends on where the plan is at t); a token per 0.5 s is one
+    linear layer from its own 0.5 s of output, as in the per-step decoders of
+    Predictive-Decision and DTPP. The output layers start at zero: a fresh network is the
+    non-conditional one."""
+
+    def __init__(self, dim: int, width: int, future_steps: int, dropout: float) -> None:
+        super().__init__()
+        self.future_steps = future_steps
+        self.token = nn.Linear(dim, dim)
+        self.change = nn.Linear(width, dim, bias=False)
+        self.drop = nn.Dropout(dropout)
+        self.hidden = dim
+        # (T_f * 4, D): with L tokens, token l reads the rows of the T_f / L steps it covers.
+        self.steps_out = nn.Linear(dim, 4 * future_steps)
+        self.logit = nn.Linear(width, 1, bias=False)
+        nn.init.zeros_(self.steps_out.weight)
+        nn.init.zeros_(self.steps_out.bias)
+        nn.init.zeros_(self.logit.weight)
+
+    def forward(self, tokens: Tensor, change: Tensor, agent_valid: Tensor) -> tuple[Tensor, Tensor]:
+        """``tokens`` ``(P, N or 1, L, D)``, ``change`` ``(P, N, K, W)`` -> offsets
+        ``(P, K, N, T_f, 4)`` (decoder units) and mode-logit offsets ``(P, K)``."""
+        p, n, k, _ = change.shape
+        length = tokens.shape[-2]
+        per_token = self.future_steps // length
+        context = self.change(change).transpose(1, 2)[..., None, :]  # (P, K, N, 1, D)
+        h = self.drop(torch.relu(self.token(tokens)[:, None] + context))  # (P, K, N, L, D)
+        # Token l's share of the output layer: the rows of its own steps.
+        weight = self.steps_out.weight.reshape(self.future_steps, 4, self.hidden)
+        weight = weight.reshape(length, per_token * 4, self.hidden)
+        bias = self.steps_out.bias.reshape(length, per_token * 4)
+        out = torch.einsum("pknld,lod->pknlo", h, weight) + bias
+        offsets = out.reshape(p, k, n, self.future_steps, 4)
+        valid = agent_valid.expand(p, -1)[:, None, :, None]  # (P, 1, N, 1)
+        logits = _pool_agents(self.logit(change.transpose(1, 2)), valid)[..., 0]
+        return offsets, logits
+
+
+def _pool_agents(encoding: Tensor, valid: Tensor) -> Tensor:
+    """``(P, K, N, W)`` -> ``(P, K, W)``: the max over valid agents (zeros where none)."""
+    pooled = encoding.masked_fill(~valid, float("-inf")).max(dim=-2).values
+    return torch.where(torch.isfinite(pooled), pooled, torch.zeros_like(pooled))

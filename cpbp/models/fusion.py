@@ -1,10 +1,13 @@
 """How the AV plan enters the CMP network: one small module per fusion.
 
 Every fusion computes (or not) the *plan influence*, ``(P, N, D)``: a cross-attention with
-the agent features as query and the plan encoding ``(P, T_f, D)`` as key/value. It then says
-what the agent-map module is queried with (:meth:`Fusion.map_query`) and what is concatenated
-to each mode's final encoding (:meth:`Fusion.final_parts`; ``extra_width`` counts those parts
-in units of D). A new fusion is one subclass here (or anywhere importable) and one
+each agent's feature as query and its plan tokens ``(P, N or 1, L, D)`` as key/value, what
+the agent reads from the plan (no residual of the query)
+(:mod:`cpbp.models.plan_encoder`: the plan as that agent sees it, or the AV-frame plan shared
+by all). It then says what the agent-map module is queried with (:meth:`Fusion.map_query`;
+``early`` is True where that query depends on the plan) and what is concatenated to each
+mode's final encoding (:meth:`Fusion.final_parts`; ``extra_width`` counts those parts in
+units of D). A new fusion is one subclass here (or anywhere importable) and one
 ``conf/fusion/NAME.yaml`` whose ``_target_`` names it.
 """
 
@@ -22,20 +25,25 @@ from cpbp.models.layers import CrossAttentionBlock
 class Fusion(nn.Module):
     name: ClassVar[str]
     uses_plan: ClassVar[bool] = True
+    early: ClassVar[bool] = False
     extra_width: ClassVar[int] = 0
 
     def __init__(self, dim: int, heads: int, ff: int, dropout: float) -> None:
         super().__init__()
         if self.uses_plan:
-            self.influence = CrossAttentionBlock(dim, heads, ff, dropout)
+            # No residual of the agent's own feature: the influence is what the agent reads
+            # from its plan tokens. With the residual it would be mostly the agent itself,
+            # and the plan a ~1 % part of it that training is slow to find (issue 14).
+            self.influence = CrossAttentionBlock(dim, heads, ff, dropout, residual=False)
 
-    def plan_influence(self, agents: Tensor, plan: Tensor | None) -> Tensor | None:
-        """``agents`` ``(P, N, D)`` attend to ``plan`` ``(P, T_f, D)`` -> ``(P, N, D)``."""
-        if plan is None or not self.uses_plan:
+    def plan_influence(self, agents: Tensor, tokens: Tensor | None) -> Tensor | None:
+        """``agents`` ``(P, N, D)`` attend to their ``tokens`` ``(P, N or 1, L, D)`` ->
+        ``(P, N, D)``."""
+        if tokens is None or not self.uses_plan:
             return None
-        everywhere = torch.ones(plan.shape[:2], dtype=torch.bool, device=plan.device)
-        out: Tensor = self.influence(agents, plan, everywhere)
-        return out
+        everywhere = torch.ones(tokens.shape[:-1], dtype=torch.bool, device=tokens.device)
+        out: Tensor = self.influence(agents[..., None, :], tokens, everywhere)
+        return out[..., 0, :]
 
     def map_query(self, agents: Tensor, influence: Tensor | None) -> Tensor:
         """The query of the agent-map module, ``(P, N, D)``."""
@@ -57,6 +65,7 @@ class EarlyFusion(Fusion):
     """The plan influence is added to the query of the agent-map module."""
 
     name = "early"
+    early = True
 
     def map_query(self, agents: Tensor, influence: Tensor | None) -> Tensor:
         return agents if influence is None else agents + influence

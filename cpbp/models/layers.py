@@ -31,11 +31,16 @@ class CrossAttentionBlock(nn.Module):
     """Post-norm cross-attention + feed-forward, as in the Transformer.
 
     ``memory`` is ``(*batch, L, D)`` and ``query`` ``(*extra, *batch, Q, D)``: the query may
-    carry leading dimensions the memory does not (broadcast, never copied).
+    carry leading dimensions the memory does not (broadcast, never copied). Without
+    ``residual`` the query only chooses what to read: the output is what was read from the
+    memory, not the query plus it.
     """
 
-    def __init__(self, dim: int, heads: int, ff: int, dropout: float) -> None:
+    def __init__(
+        self, dim: int, heads: int, ff: int, dropout: float, residual: bool = True
+    ) -> None:
         super().__init__()
+        self.residual = residual
         if dim % heads:
             raise ValueError(f"dim {dim} is not a multiple of heads {heads}")
         self.heads, self.head_dim = heads, dim // heads
@@ -60,7 +65,8 @@ class CrossAttentionBlock(nn.Module):
         scores = scores.masked_fill(~mask[..., None, None, :], float("-inf"))
         weights = self.drop(torch.softmax(scores, dim=-1))
         mixed = torch.einsum("...hql,...lhd->...qhd", weights, v).flatten(-2)
-        x = self.norm1(query + self.drop(self.out(mixed)))
+        read = self.drop(self.out(mixed))
+        x = self.norm1(query + read if self.residual else read)
         out: Tensor = self.norm2(x + self.drop(self.ff(x)))
         return out
 

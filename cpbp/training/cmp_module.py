@@ -1,6 +1,13 @@
 """The Lightning module that trains the CMP network.
 
-During training the plan is the AV's logged future (``plan_target``), as in the paper.
+During training the plan is the AV's logged future (``plan_target``), as in the paper, or on a
+synthetic world also a stored counterfactual plan, in pairs (``data.counterfactual_training``;
+``paired_weight`` weighs the paired-difference term of :func:`cpbp.models.objectives.loss`).
+The plan path (plan encoder, influence, reaction head) learns at ``plan_lr_scale`` times
+``lr``: its output layer starts at zero, and Adam grows a weight by about ``lr`` a step,
+so at the scene's rate the plan's effect took hundreds of steps to reach metres
+(measured: fitting 16 pairs' plan effect alone, the paired term fell 32 % in 60 steps at
+1e-3 and 76 % at 1e-2).
 Adam at ``lr`` halved every ``lr_step_epochs``; gradient clipping is the trainer's
 (``gradient_clip_val``). Metrics: ``val/min_ade``, ``val/min_fde`` (joint, best mode) and
 the loss terms; the same under ``test/``.
@@ -25,6 +32,8 @@ class CMPModule(L.LightningModule):
         lr: float = 2e-4,
         lr_step_epochs: int = 5,
         lr_gamma: float = 0.5,
+        paired_weight: float = 1.0,
+        plan_lr_scale: float = 1.0,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -44,7 +53,7 @@ class CMPModule(L.LightningModule):
     def _step(self, batch: dict[str, Tensor], prefix: str) -> Tensor:
         prediction = self.net(batch)
         target = targets(batch)
-        total, parts = loss(prediction, target)
+        total, parts = loss(prediction, target, batch, self.hparams["paired_weight"])
         size = int(batch["agent_history"].shape[0])
         sync = prefix != "train"  # epoch metrics averaged over the ranks of a DDP run
         self.log(f"{prefix}/loss", total, batch_size=size, prog_bar=not sync, sync_dist=sync)
@@ -68,7 +77,14 @@ class CMPModule(L.LightningModule):
         self._step(batch, "test")
 
     def configure_optimizers(self) -> Any:
-        optimizer = torch.optim.Adam(self.parameters(), lr=self.hparams["lr"])
+        lr = self.hparams["lr"]
+        plan = self.net.plan_parameters()
+        chosen = {id(p) for p in plan}
+        scene = [p for p in self.parameters() if id(p) not in chosen]
+        groups = [{"params": scene, "lr": lr}]
+        if plan:
+            groups.append({"params": plan, "lr": lr * self.hparams["plan_lr_scale"]})
+        optimizer = torch.optim.Adam(groups, lr=lr)
         schedule = torch.optim.lr_scheduler.StepLR(
             optimizer, step_size=self.hparams["lr_step_epochs"], gamma=self.hparams["lr_gamma"]
         )

@@ -21,6 +21,7 @@ from cpbp.data.cache import CacheError, cache_dir
 from cpbp.data.module import CacheDataModule
 from cpbp.parts import make
 from cpbp.training.cmp_module import CMPModule
+from cpbp.training.reactivity import ReactivityMonitor, describe
 from womd_tools.errors import ConfigError
 
 NETWORK_KEYS = (
@@ -32,6 +33,9 @@ NETWORK_KEYS = (
     "future_steps",
     "map_tokens",
     "route_stride",
+    "plan_frame",
+    "plan_stride",
+    "plan_offset",
 )
 
 
@@ -83,18 +87,25 @@ def build(cfg: DictConfig, output_dir: Path) -> tuple[L.Trainer, CMPModule, Cach
         lr=cfg.model.lr,
         lr_step_epochs=cfg.model.lr_step_epochs,
         lr_gamma=cfg.model.lr_gamma,
+        paired_weight=cfg.model.paired_weight,
+        plan_lr_scale=cfg.model.plan_lr_scale,
     )
     d = cfg.data
-    extra = None
-    if d.get("counterfactual_training"):
-        if d.get("counterfactuals") is None:
-            raise ConfigError(
-                "data.counterfactual_training=true needs data.counterfactuals (a synthetic "
-                "world's counterfactuals.parquet)"
-            )
-        extra = str(d.counterfactuals)
+    if d.get("counterfactual_training") and d.get("counterfactuals") is None:
+        raise ConfigError(
+            "data.counterfactual_training=true needs data.counterfactuals (a synthetic "
+            "world's counterfactuals.parquet)"
+        )
+    counterfactuals = d.get("counterfactuals")
     data = CacheDataModule(
-        d.root, d.config_hash, d.batch_size, d.num_workers, d.val_fraction, cfg.seed, extra
+        d.root,
+        d.config_hash,
+        d.batch_size,
+        d.num_workers,
+        d.val_fraction,
+        cfg.seed,
+        None if counterfactuals is None else str(counterfactuals),
+        bool(d.get("counterfactual_training")),
     )
     loggers: list[Logger] = []
     if cfg.logger.csv:
@@ -107,6 +118,9 @@ def build(cfg: DictConfig, output_dir: Path) -> tuple[L.Trainer, CMPModule, Cach
         callbacks.append(EarlyStopping(monitor="val/min_ade", mode="min", patience=int(patience)))
     if loggers:
         callbacks.append(LearningRateMonitor(logging_interval="epoch"))
+    every = cfg.model.get("reactivity_every_n_steps")
+    if every is not None:
+        callbacks.append(ReactivityMonitor(int(every)))
     trainer_args: dict[str, Any] = OmegaConf.to_container(cfg.trainer, resolve=True)  # type: ignore[assignment]
     trainer = L.Trainer(
         **trainer_args, logger=loggers or False, callbacks=callbacks, default_root_dir=output_dir
@@ -119,10 +133,15 @@ def train(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
     trainer, module, data = build(cfg, output_dir)
     trainer.fit(module, datamodule=data, ckpt_path=cfg.ckpt_path, weights_only=True)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    monitors = [c for c in trainer.callbacks if isinstance(c, ReactivityMonitor)]  # type: ignore[attr-defined]
+    reactivity = monitors[0].last if monitors else {}
+    metrics.update(reactivity)
     if cfg.test and len(data.test_set) > 0:
         for result in trainer.test(module, datamodule=data, verbose=False):
             metrics.update({k: float(v) for k, v in result.items()})
     print(OmegaConf.to_yaml(OmegaConf.create({"metrics": metrics, "output": str(output_dir)})))
+    if reactivity:  # the figure that says whether the network conditions, last
+        print(f"reactivity at the end of training (validation): {describe(reactivity)}")
     return metrics
 
 

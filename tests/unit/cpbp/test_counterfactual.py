@@ -1,5 +1,5 @@
 """Counterfactual ground truth joined to the cache: the chosen plan's rollout is the logged
-future, the other plans differ, and training samples carry them."""
+future, the other plans differ, and training pairs carry them."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import torch
 
 from cpbp.data import counterfactual
 from cpbp.data.cache import CacheSplit as TorchSplit
-from cpbp.data.module import CacheDataModule, CounterfactualBatches
-from cpbp.evaluation.counterfactual import follower_response
+from cpbp.data.module import CacheDataModule, PairedCounterfactualBatches
+from cpbp.models.cmp import Prediction
+from cpbp.models.objectives import paired_difference, targets
+from cpbp.models.reactivity import follower_response
 from womd_tools.cache.store import CacheSplit, cache_dir
 
 
@@ -40,12 +42,16 @@ def test_the_chosen_plan_rolls_out_to_the_logged_future(synth_cache):
     assert cf.interacting().any()
 
 
-def test_counterfactual_samples_replace_plan_and_futures(synth_cache):
+def test_pairs_show_one_window_under_two_of_its_plans(synth_cache):
     store, cf = _load(synth_cache, "train")
-    samples = CounterfactualBatches(TorchSplit(cache_dir(synth_cache), "train"), cf)
-    assert len(samples) == int((~cf.chosen & cf.plan_valid).sum())
-    batch = samples[[0, 1]]
-    w, k = samples.window[[0, 1]], samples.plan[[0, 1]]
+    pairs = PairedCounterfactualBatches(TorchSplit(cache_dir(synth_cache), "train"), cf)
+    assert len(pairs) == int(cf.plan_valid.sum())  # every stored plan leads one pair
+    batch = pairs[[0, 1, 2]]
+    partner = batch["pair_partner"].numpy()
+    np.testing.assert_array_equal(partner, [3, 4, 5, 0, 1, 2])
+    w = np.concatenate([pairs.window[[0, 1, 2]]] * 2)
+    k = np.concatenate([pairs.plan[[0, 1, 2]], pairs.partner[[0, 1, 2]]])
+    assert (k[:3] != k[3:]).all()
     torch.testing.assert_close(batch["plan_target"], torch.from_numpy(cf.plan[w, k]))
     torch.testing.assert_close(
         batch["agent_future"][:, 1:, :, :2], torch.from_numpy(cf.future[w, k, 1:])
@@ -53,7 +59,8 @@ def test_counterfactual_samples_replace_plan_and_futures(synth_cache):
     assert torch.equal(
         batch["agent_future_valid"][:, 1:], torch.from_numpy(cf.future_valid[w, k, 1:])
     )
-    # The history is the window's own.
+    assert torch.equal(batch["agent_interacting"], torch.from_numpy(cf.interacting()[w]))
+    # Both rows of a pair are the window's own history: only the plan tells them apart.
     torch.testing.assert_close(
         batch["agent_history"], torch.from_numpy(store.rows(cf.rows[w])["agent_history"])
     )
@@ -63,11 +70,45 @@ def test_counterfactual_samples_replace_plan_and_futures(synth_cache):
         str(synth_cache),
         batch_size=4,
         counterfactuals=str(synth_cache / "world" / "counterfactuals.parquet"),
+        counterfactual_training=True,
     )
     mixed.setup()
     assert len(mixed.train_set) > len(data.train_set)
-    loader_batch = next(iter(mixed.train_dataloader()))
-    assert loader_batch["plan_target"].shape[0] == 4
+    assert mixed.val_counterfactuals is not None
+    # A batch of logged windows and pairs: logged rows have no partner, pairs point at
+    # each other across the concatenation.
+    n = len(mixed.train_set.logged)
+    both = mixed.train_set[[0, 1, n, n + 1]]
+    partner = both["pair_partner"].numpy()
+    np.testing.assert_array_equal(partner, [-1, -1, 4, 5, 2, 3])
+    assert not both["agent_interacting"][:2].any()
+
+
+def test_the_paired_difference_is_zero_only_when_the_plan_effect_is_right(synth_cache):
+    _, cf = _load(synth_cache, "train")
+    pairs = PairedCounterfactualBatches(TorchSplit(cache_dir(synth_cache), "train"), cf)
+    batch = pairs[list(range(len(pairs)))]
+    target = targets(batch)
+    interacting = batch["agent_interacting"][:, 1:]
+    assert interacting.any()
+
+    def predicting(displacement):
+        mean = displacement[:, None].expand(-1, 3, -1, -1, -1)
+        return Prediction(mean, torch.ones_like(mean), torch.zeros(len(mean), 3))
+
+    partner = batch["pair_partner"]
+    exact = paired_difference(predicting(target.displacement), target, partner, interacting)
+    assert float(exact) == 0.0
+    # The truth plus anything plan-blind (the same in both rows of a pair) is as good.
+    offset = target.displacement + torch.randn(1, *target.displacement.shape[1:])
+    assert float(paired_difference(predicting(offset), target, partner, interacting)) < 1e-9
+    # Ignoring the plan (each pair predicted alike) is not.
+    blind = target.displacement.clone()
+    half = len(blind) // 2
+    blind[half:] = blind[:half]
+    assert float(paired_difference(predicting(blind), target, partner, interacting)) > 1e-3
+    none = torch.full_like(partner, -1)
+    assert paired_difference(predicting(blind), target, none, interacting) is None
 
 
 def test_follower_response_measures_what_a_predictor_does_with_the_plan(synth_cache):

@@ -67,18 +67,68 @@ def test_a_tiny_model_overfits_one_batch(split):
     assert end_ade < 0.5 * start_ade, (start_ade, end_ade)
 
 
-@pytest.mark.parametrize(
-    ("fusion", "sensitive"), [("early", True), ("late", True), ("none", False)]
-)
-def test_a_different_plan_changes_predictions_only_with_fusion(batch, fusion, sensitive):
-    torch.manual_seed(0)
-    net = CMP(CMPConfig(**TINY, fusion=fusion)).eval()
-    plan = batch["plan_target"]
+def _slower(plan: torch.Tensor) -> torch.Tensor:
     other = plan.clone()
     other[..., 0] = other[..., 0] * 0.2  # the AV slows down: its plan covers a fifth
+    other[..., 3] = other[..., 3] * 0.2
+    return other
+
+
+@pytest.mark.parametrize("plan_frame", ["agent", "av"])
+@pytest.mark.parametrize("fusion", FUSIONS)
+def test_a_fresh_network_is_the_non_conditional_one(batch, fusion, plan_frame):
+    """The reaction head's output layer starts at zero: whatever the plan, a fresh network
+    predicts what its plan-blind path does."""
+    torch.manual_seed(0)
+    net = CMP(CMPConfig(**TINY, fusion=fusion, plan_frame=plan_frame)).eval()
+    plan = batch["plan_target"]
     with torch.no_grad():
-        a, b = net(batch, plan).mean, net(batch, other).mean
-    assert (not torch.allclose(a, b)) is sensitive
+        a, b = net(batch, plan), net(batch, _slower(plan))
+    torch.testing.assert_close(a.mean, b.mean)
+    torch.testing.assert_close(a.logits, b.logits)
+
+
+@pytest.mark.parametrize(("fusion", "sensitive"), [("early", True), ("late", True), ("none", False)])
+def test_the_plan_is_learned_in_only_with_fusion(split, fusion, sensitive):
+    """A few steps on windows whose targets depend on the plan (shifted by what the plan
+    covers) make a fused network's prediction move with the plan; ``none`` cannot."""
+    batch = split.batch(np.arange(4))
+    torch.manual_seed(0)
+    net = CMP(CMPConfig(**TINY, fusion=fusion))
+    optimizer = torch.optim.Adam(net.parameters(), lr=3e-3)
+    plans = [batch["plan_target"], _slower(batch["plan_target"])]
+    for _ in range(15):
+        for plan in plans:
+            shifted = dict(batch)
+            future = batch["agent_future"].clone()
+            future[..., :2] += plan[:, None, :, :2] * 0.3  # the agents follow the plan
+            shifted["agent_future"] = future
+            total, _ = loss(net(shifted, plan), targets(shifted))
+            optimizer.zero_grad()
+            total.backward()
+            optimizer.step()
+    net.eval()
+    with torch.no_grad():
+        gap = (net(batch, plans[0]).mean - net(batch, plans[1]).mean).abs().mean()
+    assert (float(gap) > 0.05) is sensitive, float(gap)
+
+
+@pytest.mark.parametrize("plan_frame", ["agent", "av"])
+@pytest.mark.parametrize("plan_offset", [True, False])
+def test_batched_plan_inference_equals_one_plan_at_a_time_in_every_plan_path(
+    split, plan_frame, plan_offset
+):
+    torch.manual_seed(0)
+    cfg = CMPConfig(**TINY, fusion="early_late", plan_frame=plan_frame, plan_offset=plan_offset)
+    net = CMP(cfg).eval()
+    if plan_offset:  # a trained reaction head: a zero one would hide a broadcasting error
+        torch.nn.init.normal_(net.reaction[-1].weight, std=0.1)
+    window = split.batch([0])
+    plans = split.batch(np.arange(6) % len(split))["plan_target"]
+    batched = net.predict_plans(window, plans, batched=True)
+    single = net.predict_plans(window, plans, batched=False)
+    torch.testing.assert_close(batched.mean, single.mean, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(batched.logits, single.logits, rtol=1e-4, atol=1e-4)
 
 
 @pytest.mark.parametrize("map_tokens", ["points", "pooled"])
@@ -172,3 +222,28 @@ def test_last_ckpt_is_the_last_state_and_resumes_there(synth_cache, tmp_path):
         train(resumed, tmp_path / "a")
     again = torch.load(folder / "last.ckpt", weights_only=True)
     assert (again["epoch"], again["global_step"]) == (2, 3 * steps_per_epoch)
+
+
+@pytest.mark.parametrize("fusion", ["none", "early"])
+def test_reactivity_is_logged_while_training_and_reported_last(synth_cache, tmp_path, capsys, fusion):
+    cfg = _config(
+        synth_cache,
+        "experiment=smoke",
+        f"fusion={fusion}",
+        "data.counterfactual_training=true",
+        "model.reactivity_every_n_steps=2",
+    )
+    metrics = train(cfg, tmp_path)
+    assert "train/paired" in metrics or fusion == "none"
+    (log,) = tmp_path.glob("csv/version_*/metrics.csv")
+    header = log.read_text().splitlines()[0].split(",")
+    assert "val/plan_shuffle_gap" in header
+    assert "val/follower_response_ratio" in header
+    rows = [line.split(",") for line in log.read_text().splitlines()[1:]]
+    gaps = [float(r[header.index("val/plan_shuffle_gap")]) for r in rows if r[header.index("val/plan_shuffle_gap")]]
+    assert len(gaps) >= 2  # steps 0 and 2, and the end
+    if fusion == "none":
+        assert gaps == [0.0] * len(gaps)
+        assert metrics["val/follower_response_m"] == 0.0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert last.startswith("reactivity at the end of training (validation): followers' response")

@@ -1,16 +1,22 @@
 """What a predictor does with the AV's plan, measured against the world's counterfactuals
 (:mod:`cpbp.data.counterfactual`): how far the AV's followers travel under its fastest and
-its slowest stored plan, predicted and true."""
+its slowest stored plan, predicted and true (:func:`follower_response`); and how much worse
+a CMP network predicts when each window gets another window's plan
+(:func:`plan_shuffle_gap`). A network that ignores the plan scores 0 on both, whatever its
+name: the reactivity monitor logs them while training, the prediction report at the end."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import torch
 
 from cpbp.data.counterfactual import Counterfactuals
+from cpbp.models.cmp import CMP
+from cpbp.models.objectives import loss, targets
 
 
 @dataclass(frozen=True)
@@ -79,3 +85,35 @@ def follower_response(
     return FollowerResponse(
         **{k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
     )
+
+
+def most_likely(network: CMP) -> Callable[[dict[str, Any], np.ndarray], np.ndarray]:
+    """``predict(batch, plans)``: the network's most likely mode's ``(B, N, T, 2)``
+    displacements under ``plans`` ``(B, T, 4)``."""
+
+    def predict(batch: dict[str, Any], plans: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            out = network(batch, torch.as_tensor(plans, dtype=torch.float32))
+        k = out.logits.argmax(-1)
+        mean: np.ndarray = out.mean[torch.arange(len(k)), k].numpy()
+        return mean
+
+    return predict
+
+
+@torch.no_grad()
+def plan_shuffle_gap(network: CMP, batches: Iterable[dict[str, torch.Tensor]]) -> float:
+    """The mean over ``batches`` of the loss with each window's plan replaced by the next
+    window's (rolled by one across the batch) minus the loss with its own plan: 0 for a
+    network that ignores the plan, positive for one that uses it. Batches of one window
+    are skipped."""
+    gaps = []
+    for batch in batches:
+        plan = batch["plan_target"]
+        if len(plan) < 2:
+            continue
+        target = targets(batch)
+        own = loss(network(batch, plan), target)[0]
+        shuffled = loss(network(batch, plan.roll(1, dims=0)), target)[0]
+        gaps.append(float(shuffled - own))
+    return float(np.mean(gaps)) if gaps else float("nan")
