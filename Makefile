@@ -27,7 +27,7 @@ demo: $(STAMP)
 	$(BIN)/python train.py experiment=smoke fusion=early hydra.run.dir=outputs/train/demo
 	$(BIN)/python evaluate.py report=prediction out=outputs/eval/demo \
 		'report.checkpoints=[outputs/train/demo/checkpoints/last.ckpt]'
-	$(BIN)/python train.py model=irl prediction=cmp ranker=maxent hydra.run.dir=outputs/train/demo_irl \
+	$(BIN)/python train.py model=irl data=synth_small prediction=cmp ranker=maxent hydra.run.dir=outputs/train/demo_irl \
 		prediction.checkpoint=outputs/train/demo/checkpoints/last.ckpt
 	$(BIN)/python evaluate.py report=planning out=outputs/planning/demo report.max_windows=60 \
 		report.networks.cmp=outputs/train/demo/checkpoints/last.ckpt

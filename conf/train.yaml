@@ -2,7 +2,7 @@
 # python train.py model=irl prediction=cmp prediction.checkpoint=CKPT ranker=maxent
 defaults:
   - _self_
-  - data: synth_small
+  - data: synth_interactive   # synth_small: the demo's 8 scenarios; sample: the real records
   - model: cmp
   - fusion: early
   - trainer: cpu

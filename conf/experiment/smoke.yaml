@@ -1,5 +1,9 @@
 # @package _global_
-# A tiny network and a few batches: checks that everything is wired, in seconds.
+# A tiny network and a few batches on the small world: checks that everything is wired, in
+# seconds.
+defaults:
+  - override /data: synth_small
+
 data:
   batch_size: 8
 model:

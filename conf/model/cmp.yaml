@@ -1,9 +1,11 @@
-# Stage 1: the CMP network with the paper's defaults (the fusion is its own group).
+# Stage 1: the CMP network (the fusion is its own group). The architecture is the paper's; the
+# width and learning rate are sized for a 2-core CPU (experiment=paper: D 256, 8 heads,
+# feed-forward 1024, lr 2e-4).
 name: cmp
-dim: 256
+dim: 64
 modes: 3
-heads: 8
-ff: 1024
+heads: 4
+ff: 256
 dropout: 0.1
 future_steps: 50     # T_f; checked against the cache's layout.json when training starts
 map_tokens: points   # points: each agent attends over route waypoints and crosswalk points
@@ -18,7 +20,7 @@ paired_weight: 1.0   # weight of the paired-difference loss on counterfactual pa
                      # (data.counterfactual_training=true); 0: off
 plan_lr_scale: 10.0  # the plan path (plan encoder, influence, reaction head) learns at 10 x lr
 reactivity_every_n_steps: 100   # log the followers' response and plan-shuffle gap this often; null: off
-lr: 2.0e-4
+lr: 1.0e-3
 lr_step_epochs: 5
 lr_gamma: 0.5
 early_stopping_patience: null   # stop after this many epochs without a better val/min_ade; null: off

@@ -3,3 +3,7 @@ kind: prediction
 checkpoints: ???    # a list of CMP checkpoints; each one's fusion is read from it
 split: test         # test | val
 batch_size: 32
+group_by: fusion    # fusion: checkpoints of one fusion are seeds of one row; run: one row per
+                    # run folder name without its -seedN suffix (variants of one fusion apart)
+pictures: true      # with counterfactual truth: conditioning.png, the most reactive test window
+                    # under its slowest and fastest plan, each group's first network

@@ -1,9 +1,10 @@
 """The fusion experiment's report: ``python -m cpbp.evaluation.fusion_experiment OUT``.
 
 Reads what ``experiments/fusion.sh`` left in ``OUT`` (the world's interaction table, the
-prediction report's per-checkpoint figures, each seed's planning figures, the wall times)
-and writes ``OUT/report.md``: the tables, and each of the issue's targets as met or missed
-with the numbers. Intervals over seeds are 95 % t-intervals (``mean ± half-width``).
+prediction report's per-checkpoint figures for the seeded runs and for the variants, each
+seed's planning figures, the wall times) and writes ``OUT/report.md``: the tables, and each
+of issue 26's targets as met or missed with the numbers. Intervals over seeds are 95 %
+t-intervals (``mean ± half-width``).
 """
 
 from __future__ import annotations
@@ -30,28 +31,59 @@ def _overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
     return abs(a[0] - b[0]) <= a[1] + b[1]
 
 
+def response_ratios(rows: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """Per fusion, each run's followers' response as a share of the truth."""
+    out: dict[str, list[float]] = {}
+    for r in rows:
+        if r.get("follower_gap_true_m"):
+            ratio = float(r["follower_gap_predicted_m"]) / float(r["follower_gap_true_m"])
+            out.setdefault(str(r["fusion"]), []).append(ratio)
+    return out
+
+
 def prediction_targets(rows: list[dict[str, Any]]) -> list[str]:
     """The issue's prediction targets, early against none, each met or missed."""
     lines = []
+    ratios = response_ratios(rows)
+    if "early" in ratios:
+        mean, half = mean_interval(ratios["early"])
+        none = mean_interval(ratios.get("none", [0.0]))[0]
+        met = mean >= 0.5 and mean - half >= 0.3
+        lines.append(
+            f"- Early fusion's followers' response >= 50 % of the truth, lower interval bound "
+            f">= 30 %: **{'met' if met else 'missed'}** ({mean:.1%} ± {half:.1%} over "
+            f"{len(ratios['early'])} seeds; none {none:.1%})."
+        )
     cf = _by_fusion(rows, "counterfactual_interacting_min_ade")
     if "early" in cf and "none" in cf:
         early, none = mean_interval(cf["early"]), mean_interval(cf["none"])
         gain = 1 - early[0] / none[0]
-        verdict = "met" if gain >= 0.10 else "missed"
+        met = gain >= 0.10 and not _overlap(early, none)
         lines.append(
             f"- Early fusion >= 10 % lower counterfactual minADE than none on the interacting "
-            f"agents: **{verdict}** ({early[0]:.3f} ± {early[1]:.3f} vs {none[0]:.3f} ± "
-            f"{none[1]:.3f} m, {gain:+.1%})."
+            f"agents, intervals apart: **{'met' if met else 'missed'}** ({early[0]:.3f} ± "
+            f"{early[1]:.3f} vs {none[0]:.3f} ± {none[1]:.3f} m, {gain:+.1%} lower"
+            f"{', intervals overlap' if _overlap(early, none) else ''})."
         )
     logged = _by_fusion(rows, "logged_all_min_ade")
     if "early" in logged and "none" in logged:
         early, none = mean_interval(logged["early"]), mean_interval(logged["none"])
-        verdict = "met" if early[0] < none[0] else "missed"
+        met = early[0] <= none[0]
         lines.append(
-            f"- Early fusion lower logged minADE overall: **{verdict}** ({early[0]:.3f} ± "
-            f"{early[1]:.3f} vs {none[0]:.3f} ± {none[1]:.3f} m"
+            f"- Early fusion's logged minADE no worse than none's: **{'met' if met else 'missed'}**"
+            f" ({early[0]:.3f} ± {early[1]:.3f} vs {none[0]:.3f} ± {none[1]:.3f} m"
             f"{', intervals overlap' if _overlap(early, none) else ''})."
         )
+    return lines
+
+
+def response_table(rows: list[dict[str, Any]]) -> list[str]:
+    """The followers' response as a share of the truth, per fusion (or run), over seeds."""
+    lines = ["| run | seeds | followers' response / truth |", "|---|---:|---:|"]
+    for name, values in response_ratios(rows).items():
+        mean, half = mean_interval(values)
+        cell = f"{mean:.1%} ± {half:.1%}" if len(values) > 1 else f"{mean:.1%}"
+        lines.append(f"| {name} | {len(values)} | {cell} |")
     return lines
 
 
@@ -76,12 +108,14 @@ def planning_table(seed_files: list[Path]) -> tuple[list[str], list[str]]:
     verdicts = []
     cmp, noncond = summary.get("cmp/maxent"), summary.get("noncond/maxent")
     if cmp and noncond:
+        acc_c, acc_n = cmp["top3_accuracy"], noncond["top3_accuracy"]
         fde_c, fde_n = cmp["top3_min_fde"], noncond["top3_min_fde"]
-        better = fde_c[0] < fde_n[0] and not _overlap(fde_c, fde_n)
         verdicts.append(
-            f"- Better planning with cmp-early than noncond (top-3 minFDE, intervals apart): "
-            f"**{'met' if better else 'missed'}** ({fde_c[0]:.3f} ± {fde_c[1]:.3f} vs "
-            f"{fde_n[0]:.3f} ± {fde_n[1]:.3f} m)."
+            f"- Planning top-3 accuracy with cmp-early >= noncond: "
+            f"**{'met' if acc_c[0] >= acc_n[0] else 'missed'}** ({acc_c[0]:.3f} ± {acc_c[1]:.3f}"
+            f" vs {acc_n[0]:.3f} ± {acc_n[1]:.3f}; top-3 minFDE {fde_c[0]:.3f} ± {fde_c[1]:.3f}"
+            f" vs {fde_n[0]:.3f} ± {fde_n[1]:.3f} m"
+            f"{', intervals overlap' if _overlap(acc_c, acc_n) else ''})."
         )
     return lines, verdicts
 
@@ -105,7 +139,11 @@ def write_report(out: Path) -> Path:
         "",
         (out / "eval" / "prediction.md").read_text().strip(),
         "",
-        *_ablation(out),
+        "Followers' response as a share of the truth:",
+        "",
+        *response_table(rows),
+        "",
+        *_variants(out),
         "## Planning (max-ent IRL; test decision windows)",
         "",
         *planning,
@@ -117,7 +155,7 @@ def write_report(out: Path) -> Path:
         "",
         "## Runs",
         "",
-        f"Epochs trained (early stopping, patience 2): {epochs}.",
+        f"Epochs trained (fixed; every network scored at its last state): {epochs}.",
         "",
         "| step | wall time (s) |",
         "|---|---:|",
@@ -130,15 +168,24 @@ def write_report(out: Path) -> Path:
     return report
 
 
-def _ablation(out: Path) -> list[str]:
-    """The networks trained on the logged windows alone, if the run made them."""
-    table = out / "eval_logged_only" / "prediction.md"
+def _variants(out: Path) -> list[str]:
+    """The other fusions and the ablations of early (first seed), if the run made them."""
+    table = out / "eval_variants" / "prediction.md"
     if not table.is_file():
         return []
+    rows = json.loads((out / "eval_variants" / "prediction.json").read_text())
     return [
-        "## Ablation: trained on the logged windows alone (first seed)",
+        "## Other fusions and ablations of early fusion (first seed)",
+        "",
+        "`late`, `early_late`: the other fusions; `early-av`: the plan in the AV frame "
+        "(the paper's encoding); `early-no_offset`: no reaction head, the conditioned "
+        "encoding decoded directly; `early-logged_only`: no counterfactual pairs; "
+        "`early-no_paired`: pairs without the paired-difference term; `early-plan_lr_1x`: "
+        "the plan path at the scene's learning rate.",
         "",
         table.read_text().strip(),
+        "",
+        *response_table(rows),
         "",
     ]
 

@@ -16,6 +16,7 @@ same fusion (seeds) are summarised as mean and 95 % t-interval. Writes ``<out>/p
 from __future__ import annotations
 
 import json
+import re
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,7 @@ from omegaconf import DictConfig
 
 from cpbp.data import counterfactual
 from cpbp.data.module import CacheDataModule, WindowBatches
+from cpbp.evaluation.conditioning_pictures import draw_conditioning
 from cpbp.models.checkpoint import load_network
 from cpbp.models.cmp import CMP
 from cpbp.models.objectives import Targets, min_ade_fde, targets
@@ -239,16 +241,36 @@ def prediction_report(cfg: DictConfig) -> Path:
         cfg.data.root, cfg.data.config_hash, r.batch_size, 0, cfg.data.val_fraction, cfg.seed
     )
     data.setup()
-    cf = _counterfactuals(cfg.data, data, r.split)
+    cf = split_counterfactuals(cfg.data, data, r.split)
     rows = [evaluate(Path(c), data, r.split, cf) for c in r.checkpoints]
+    if r.get("group_by", "fusion") == "run":
+        for row in rows:
+            row["fusion"] = run_label(Path(row["checkpoint"]))
     out = Path(cfg.out)
     table = report(rows, out)
     print(table.read_text(), end="")
     print(f"wrote {table} and {out / 'prediction.png'}")
+    if cf is not None and len(cf) and r.get("pictures", True):
+        first: dict[str, str] = {}
+        for row in rows:
+            first.setdefault(str(row["fusion"]), str(row["checkpoint"]))
+        networks = {label: load_network(c) for label, c in first.items()}
+        source = _windows(data, r.split)
+        picture = draw_conditioning(
+            networks, cf, lambda rows: source[rows.tolist()], out / "conditioning.png"
+        )
+        print(f"wrote {picture}")
     return table
 
 
-def _counterfactuals(
+def run_label(checkpoint: Path) -> str:
+    """A checkpoint's run: its run folder's name without a ``-seedN`` suffix
+    (``train/early-av-seed1/checkpoints/last.ckpt`` -> ``early-av``)."""
+    name = checkpoint.parent.parent.name
+    return re.sub(r"-seed\d+$", "", name)
+
+
+def split_counterfactuals(
     data_cfg: DictConfig, data: CacheDataModule, split: str
 ) -> counterfactual.Counterfactuals | None:
     """The split's counterfactuals (rows of its cache split), or None when the data has

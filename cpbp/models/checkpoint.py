@@ -32,5 +32,12 @@ def load_network(checkpoint: str | Path) -> CMP:
     except (RuntimeError, KeyError, TypeError, ValueError, OSError) as err:
         raise CheckpointError(f"{path}: not a CMP training checkpoint ({err})") from err
     network = CMP(config)
-    network.load_state_dict(state)
+    try:
+        network.load_state_dict(state)
+    except RuntimeError as err:  # weights of another version of the network
+        first = str(err).splitlines()[0]
+        raise CheckpointError(
+            f"{path}: its weights do not fit this version's CMP network ({first}); "
+            f"checkpoints from before the agent-frame plan path (2026-12-17) must be retrained"
+        ) from err
     return network.eval()

@@ -10,9 +10,10 @@ Rows that come in pairs (one window under two plans, :class:`cpbp.data.module.
 PairedCounterfactualBatches`) share their best mode (:func:`shared_best_mode`), and add a
 *paired-difference* term: on the agents that interact (their futures differ across the
 window's plans), the predicted displacement under plan a minus under plan b in the pair's
-mode, against the true difference, Huber in units of ``PAIR_SCALE_M``. The scene is the same in both rows, so only the plan can move this term;
-over all agents it mostly teaches that agents do not react (most agents' true difference is
-about 0), which is why it is restricted to the interacting ones.
+mode, against the true difference, Huber in units of ``PAIR_SCALE_M``. The scene is the
+same in both rows, so only the plan can move this term. Over all agents it mostly teaches
+that agents do not react (most agents' true difference is about 0; issue 26's trial), which
+is why it is restricted to the interacting ones.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ from cpbp.data import counterfactual
 from cpbp.data.cache import CacheSplit as TorchSplit
 from cpbp.data.module import CacheDataModule, PairedCounterfactualBatches
 from cpbp.models.cmp import Prediction
-from cpbp.models.objectives import paired_difference, targets
+from cpbp.models.objectives import paired_difference, shared_best_mode, targets
 from cpbp.models.reactivity import follower_response
 from womd_tools.cache.store import CacheSplit, cache_dir
 
@@ -97,18 +97,30 @@ def test_the_paired_difference_is_zero_only_when_the_plan_effect_is_right(synth_
         return Prediction(mean, torch.ones_like(mean), torch.zeros(len(mean), 3))
 
     partner = batch["pair_partner"]
-    exact = paired_difference(predicting(target.displacement), target, partner, interacting)
-    assert float(exact) == 0.0
+    k = torch.zeros_like(partner)
+
+    def term(displacement, partner=partner):
+        return paired_difference(predicting(displacement), target, partner, interacting, k)
+
+    assert float(term(target.displacement)) == 0.0
     # The truth plus anything plan-blind (the same in both rows of a pair) is as good.
     offset = target.displacement + torch.randn(1, *target.displacement.shape[1:])
-    assert float(paired_difference(predicting(offset), target, partner, interacting)) < 1e-9
+    assert float(term(offset)) < 1e-9
     # Ignoring the plan (each pair predicted alike) is not.
     blind = target.displacement.clone()
     half = len(blind) // 2
     blind[half:] = blind[:half]
-    assert float(paired_difference(predicting(blind), target, partner, interacting)) > 1e-3
-    none = torch.full_like(partner, -1)
-    assert paired_difference(predicting(blind), target, none, interacting) is None
+    assert float(term(blind)) > 1e-3
+    assert term(blind, torch.full_like(partner, -1)) is None
+
+
+def test_the_rows_of_a_pair_share_the_mode_best_for_both():
+    # Row 0 alone prefers mode 0, row 1 mode 1; together mode 2 is best. Row 2 is unpaired.
+    per_mode = torch.tensor([[1.0, 5.0, 2.0], [5.0, 1.0, 2.0], [3.0, 0.5, 1.0]])
+    errors = per_mode[:, :, None, None]  # (B, K, N=1, T=1)
+    partner = torch.tensor([1, 0, -1])
+    assert shared_best_mode(errors, partner).tolist() == [2, 2, 1]
+    assert shared_best_mode(errors, None).tolist() == [0, 1, 1]
 
 
 def test_follower_response_measures_what_a_predictor_does_with_the_plan(synth_cache):

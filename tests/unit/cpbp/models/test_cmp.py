@@ -88,7 +88,9 @@ def test_a_fresh_network_is_the_non_conditional_one(batch, fusion, plan_frame):
     torch.testing.assert_close(a.logits, b.logits)
 
 
-@pytest.mark.parametrize(("fusion", "sensitive"), [("early", True), ("late", True), ("none", False)])
+@pytest.mark.parametrize(
+    ("fusion", "sensitive"), [("early", True), ("late", True), ("none", False)]
+)
 def test_the_plan_is_learned_in_only_with_fusion(split, fusion, sensitive):
     """A few steps on windows whose targets depend on the plan (shifted by what the plan
     covers) make a fused network's prediction move with the plan; ``none`` cannot."""
@@ -225,7 +227,9 @@ def test_last_ckpt_is_the_last_state_and_resumes_there(synth_cache, tmp_path):
 
 
 @pytest.mark.parametrize("fusion", ["none", "early"])
-def test_reactivity_is_logged_while_training_and_reported_last(synth_cache, tmp_path, capsys, fusion):
+def test_reactivity_is_logged_while_training_and_reported_last(
+    synth_cache, tmp_path, capsys, fusion
+):
     cfg = _config(
         synth_cache,
         "experiment=smoke",
@@ -240,7 +244,11 @@ def test_reactivity_is_logged_while_training_and_reported_last(synth_cache, tmp_
     assert "val/plan_shuffle_gap" in header
     assert "val/follower_response_ratio" in header
     rows = [line.split(",") for line in log.read_text().splitlines()[1:]]
-    gaps = [float(r[header.index("val/plan_shuffle_gap")]) for r in rows if r[header.index("val/plan_shuffle_gap")]]
+    gaps = [
+        float(r[header.index("val/plan_shuffle_gap")])
+        for r in rows
+        if r[header.index("val/plan_shuffle_gap")]
+    ]
     assert len(gaps) >= 2  # steps 0 and 2, and the end
     if fusion == "none":
         assert gaps == [0.0] * len(gaps)

@@ -21,9 +21,7 @@ def _plan(speed: float, steps: int = 50) -> torch.Tensor:
 
 
 def _agent(x: float, y: float, heading: float, speed: float) -> torch.Tensor:
-    return torch.tensor(
-        [[[x, y, heading, speed * math.cos(heading), speed * math.sin(heading)]]]
-    )
+    return torch.tensor([[[x, y, heading, speed * math.cos(heading), speed * math.sin(heading)]]])
 
 
 def test_a_follower_sees_the_plan_ahead_and_how_much_it_closes():
