@@ -58,8 +58,8 @@ runs+=(
     "early-av $first fusion=early model.plan_frame=av"
     "early-no_offset $first fusion=early model.plan_offset=false"
     "early-logged_only $first fusion=early data.counterfactual_training=false"
-    "early-no_paired $first fusion=early model.paired_weight=0"
     "early-plan_lr_1x $first fusion=early model.plan_lr_scale=1"
+    "early-no_paired $first fusion=early model.paired_weight=0"
 )
 train_one() {  # train_one NAME SEED OVERRIDES...: one training, skipped when done
     local name=$1 seed=$2
@@ -81,8 +81,8 @@ ckpt() { echo "$OUT/train/$1/checkpoints/last.ckpt"; }
 main=()
 for seed in $SEEDS; do main+=("$(ckpt none-seed$seed)" "$(ckpt early-seed$seed)"); done
 variants=()
-for name in late early_late early-av early-no_offset early-logged_only early-no_paired \
-    early-plan_lr_1x; do
+for name in late early_late early-av early-no_offset early-logged_only early-plan_lr_1x \
+    early-no_paired; do
     variants+=("$(ckpt $name-seed$first)")
 done
 list=$(IFS=,; echo "${main[*]}")

@@ -16,7 +16,7 @@ plan_frame: agent    # agent: the plan as each agent sees it (relative to its po
 plan_stride: 5       # plan_frame=agent: one plan token every 5 future steps (0.5 s)
 plan_offset: true    # the plan adds a zero-started offset to the plan-blind decoding;
                      # false: the conditioned encoding is decoded directly (the paper's drawing)
-paired_weight: 1.0   # weight of the paired-difference loss on counterfactual pairs
+paired_weight: 5.0   # weight of the paired-difference loss on counterfactual pairs
                      # (data.counterfactual_training=true); 0: off
 plan_lr_scale: 10.0  # the plan path (plan encoder, influence, reaction head) learns at 10 x lr
 reactivity_every_n_steps: 100   # log the followers' response and plan-shuffle gap this often; null: off

@@ -23,6 +23,7 @@ from cpbp.models.reactivity import followers, most_likely
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+from matplotlib.lines import Line2D
 
 BatchOf = Callable[[np.ndarray], dict[str, torch.Tensor]]  # cache rows -> their batch
 COLOURS = ("#e15759", "#4e79a7", "#59a14f", "#b07aa1", "#9c755f")
@@ -89,7 +90,7 @@ def draw_conditioning(
                 ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.6, alpha=0.9, label=label)
         handles, labels = ax.get_legend_handles_labels()
         unique = dict(zip(labels, handles, strict=True))
-        unique["true future"] = plt.Line2D([], [], color="k", ls="--")
+        unique["true future"] = Line2D([], [], color="k", ls="--")
         ax.legend(unique.values(), unique.keys(), fontsize=8, loc="upper left")
         ax.set_title(f"{title}: final speed {plan[-1, 3]:.1f} m/s")
         ax.set_aspect("equal")

@@ -47,12 +47,12 @@ def prediction_targets(rows: list[dict[str, Any]]) -> list[str]:
     ratios = response_ratios(rows)
     if "early" in ratios:
         mean, half = mean_interval(ratios["early"])
-        none = mean_interval(ratios.get("none", [0.0]))[0]
+        blind = mean_interval(ratios.get("none", [0.0]))[0]
         met = mean >= 0.5 and mean - half >= 0.3
         lines.append(
             f"- Early fusion's followers' response >= 50 % of the truth, lower interval bound "
             f">= 30 %: **{'met' if met else 'missed'}** ({mean:.1%} ± {half:.1%} over "
-            f"{len(ratios['early'])} seeds; none {none:.1%})."
+            f"{len(ratios['early'])} seeds; none {blind:.1%})."
         )
     cf = _by_fusion(rows, "counterfactual_interacting_min_ade")
     if "early" in cf and "none" in cf:

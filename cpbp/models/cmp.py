@@ -253,7 +253,8 @@ class CMP(nn.Module):
     # -- plan -----------------------------------------------------------------------------
     def encode_plan(self, plan: Tensor, scene: Scene) -> Tensor:
         """``(P, T_f, 4)`` plans in the AV frame -> ``(P', N or 1, L, D)`` plan tokens."""
-        return self.plan_encoder(plan, scene.now)
+        tokens: Tensor = self.plan_encoder(plan, scene.now)
+        return tokens
 
     # -- prediction -----------------------------------------------------------------------
     def decode(self, scene: Scene, tokens: Tensor | None) -> Prediction:

@@ -32,7 +32,7 @@ class CMPModule(L.LightningModule):
         lr: float = 2e-4,
         lr_step_epochs: int = 5,
         lr_gamma: float = 0.5,
-        paired_weight: float = 1.0,
+        paired_weight: float = 5.0,
         plan_lr_scale: float = 1.0,
     ) -> None:
         super().__init__()

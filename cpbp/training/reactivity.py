@@ -25,6 +25,7 @@ import lightning as L
 import numpy as np
 from lightning.pytorch.utilities import rank_zero_info
 
+from cpbp.models.cmp import CMP
 from cpbp.models.reactivity import follower_response, most_likely, plan_shuffle_gap
 
 
@@ -38,6 +39,7 @@ class ReactivityMonitor(L.Callback):
     def measure(self, pl_module: L.LightningModule, data: Any) -> dict[str, float]:
         """The figures of ``pl_module.net`` on ``data``'s validation split."""
         network = pl_module.net
+        assert isinstance(network, CMP)
         was_training = network.training
         network.eval()
         try:

@@ -21,7 +21,6 @@ from cpbp.models.reactivity import follower_response, most_likely
 from cpbp.training.run import build
 from womd_tools.cli.main import main as womd_prep
 
-
 pytestmark = pytest.mark.slow
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
