@@ -6,7 +6,7 @@ encoders of each agent's route waypoints and crosswalk points as map tokens, one
 query can pick out *where* along a route the interaction happens, as DIPP's Agent2Map) or
 one max-pooled token per route and crosswalk (``map_tokens=pooled``, for the ablation); a
 two-layer agent-agent Transformer, after which the AV is dropped, giving (N, D).
-Plan encoding (:mod:`cpbp.models.plan_encoder`): by default the plan as each agent sees it
+Plan encoding (:mod:`cpbp.models.plan_path`): by default the plan as each agent sees it
 (relative to its pose and to its own constant-velocity extrapolation), one token every
 ``plan_stride`` future steps, (N, T_f / plan_stride, D); ``plan_frame=av`` is the paper's
 AV-frame encoding, MLP + positional encoding + one self-attention layer, (T_f, D). Fusion
@@ -45,12 +45,13 @@ from cpbp.models.inputs import (
     history_features,
     route_features,
 )
-from cpbp.models.layers import CrossAttentionBlock, mlp
-from cpbp.models.plan_encoder import (
+from cpbp.models.layers import CrossAttentionBlock, masked_max, mlp
+from cpbp.models.plan_path import (
     PLAN_FRAMES,
     AgentFramePlanEncoder,
     AVFramePlanEncoder,
     PlanEncoder,
+    ReactionHead,
 )
 from womd_tools.cache.layout import TIME_STEP_S, AgentChannel
 from womd_tools.scenario.enums import ObjectType
@@ -110,13 +111,6 @@ class Scene:
     modes_kv: tuple[Tensor, Tensor]
     now: Tensor  # (B, N, 5) the agents' current states (AgentChannel), AV frame; 0 if invalid
     blind_modes: Tensor  # (B, N, K, D) the agent-map modes queried without the plan
-
-
-def _pool(tokens: Tensor, valid: Tensor) -> Tensor:
-    """Max over the point axis (-2) of valid points; zeros where none is valid."""
-    filled = tokens.masked_fill(~valid[..., None], float("-inf"))
-    pooled = filled.max(dim=-2).values
-    return torch.where(valid.any(-1, keepdim=True), pooled, torch.zeros_like(pooled))
 
 
 def _rows_of_type(kind: Tensor, encoder: int) -> Tensor:
@@ -225,8 +219,8 @@ class CMP(nn.Module):
         cross = self.crosswalk_mlp(batch["crosswalks"].float() / POSITION_SCALE)
         point_valid = batch["crosswalks_valid"].bool()[..., None].expand(cross.shape[:-1])
         if self.cfg.map_tokens == "pooled":
-            route_tokens, route_valid = _pool(encoded, route_valid), route_valid.any(-1)
-            cross_tokens, cross_valid = _pool(cross, point_valid), point_valid.any(-1)
+            route_tokens, route_valid = masked_max(encoded, route_valid), route_valid.any(-1)
+            cross_tokens, cross_valid = masked_max(cross, point_valid), point_valid.any(-1)
         else:
             route_tokens, route_valid = encoded.flatten(2, 3), route_valid.flatten(2, 3)
             cross_tokens, cross_valid = cross.flatten(2, 3), point_valid.flatten(2, 3)
@@ -298,9 +292,8 @@ class CMP(nn.Module):
         steps_out = self.cfg.future_steps
         encoding = encoding.transpose(-3, -2)  # (P, K, N, W)
         out = self.decoder(encoding).reshape(*encoding.shape[:-1], steps_out, 4)
-        p = encoding.shape[0]
-        valid = scene.agent_valid.expand(p, -1)[:, None, :, None]  # (P, 1, N, 1)
-        logits = self.scorer(_pool_agents(encoding, valid))[..., 0]
+        valid = scene.agent_valid[:, None]  # (B, 1, N): broadcast over plans and modes
+        logits = self.scorer(masked_max(encoding, valid))[..., 0]
         if reaction is not None:
             out, logits = out + reaction[0], logits + reaction[1]
         # The decoder predicts the departure from constant velocity, in units of OUTPUT_SCALE
@@ -343,53 +336,3 @@ class CMP(nn.Module):
         return Prediction(
             *(torch.cat([getattr(o, f) for o in outputs]) for f in ("mean", "scale", "logits"))
         )
-
-
-class ReactionHead(nn.Module):
-    """The plan's offset on the plan-blind decoding, decoded *time-aligned*: the output
-    steps of plan token l (the ``T_f / L`` steps it covers) are read from that token,
-    modulated per mode by what the fusion's influence changed in the agent's encoding.
-
-    A single vector decoded to the whole horizon learned the plan's effect slowly (the
-    follower's braking at t depends on where the plan is at t); a token per 0.5 s is one
-    linear layer from its own 0.5 s of output, as in the per-step decoders of
-    Predictive-Decision and DTPP. The output layers start at zero: a fresh network is the
-    non-conditional one."""
-
-    def __init__(self, dim: int, width: int, future_steps: int, dropout: float) -> None:
-        super().__init__()
-        self.future_steps = future_steps
-        self.token = nn.Linear(dim, dim)
-        self.change = nn.Linear(width, dim, bias=False)
-        self.drop = nn.Dropout(dropout)
-        self.hidden = dim
-        # (T_f * 4, D): with L tokens, token l reads the rows of the T_f / L steps it covers.
-        self.steps_out = nn.Linear(dim, 4 * future_steps)
-        self.logit = nn.Linear(width, 1, bias=False)
-        nn.init.zeros_(self.steps_out.weight)
-        nn.init.zeros_(self.steps_out.bias)
-        nn.init.zeros_(self.logit.weight)
-
-    def forward(self, tokens: Tensor, change: Tensor, agent_valid: Tensor) -> tuple[Tensor, Tensor]:
-        """``tokens`` ``(P, N or 1, L, D)``, ``change`` ``(P, N, K, W)`` -> offsets
-        ``(P, K, N, T_f, 4)`` (decoder units) and mode-logit offsets ``(P, K)``."""
-        p, n, k, _ = change.shape
-        length = tokens.shape[-2]
-        per_token = self.future_steps // length
-        context = self.change(change).transpose(1, 2)[..., None, :]  # (P, K, N, 1, D)
-        h = self.drop(torch.relu(self.token(tokens)[:, None] + context))  # (P, K, N, L, D)
-        # Token l's share of the output layer: the rows of its own steps.
-        weight = self.steps_out.weight.reshape(self.future_steps, 4, self.hidden)
-        weight = weight.reshape(length, per_token * 4, self.hidden)
-        bias = self.steps_out.bias.reshape(length, per_token * 4)
-        out = torch.einsum("pknld,lod->pknlo", h, weight) + bias
-        offsets = out.reshape(p, k, n, self.future_steps, 4)
-        valid = agent_valid.expand(p, -1)[:, None, :, None]  # (P, 1, N, 1)
-        logits = _pool_agents(self.logit(change.transpose(1, 2)), valid)[..., 0]
-        return offsets, logits
-
-
-def _pool_agents(encoding: Tensor, valid: Tensor) -> Tensor:
-    """``(P, K, N, W)`` -> ``(P, K, W)``: the max over valid agents (zeros where none)."""
-    pooled = encoding.masked_fill(~valid, float("-inf")).max(dim=-2).values
-    return torch.where(torch.isfinite(pooled), pooled, torch.zeros_like(pooled))

@@ -3,7 +3,7 @@
 Every fusion computes (or not) the *plan influence*, ``(P, N, D)``: a cross-attention with
 each agent's feature as query and its plan tokens ``(P, N or 1, L, D)`` as key/value, what
 the agent reads from the plan (no residual of the query)
-(:mod:`cpbp.models.plan_encoder`: the plan as that agent sees it, or the AV-frame plan shared
+(:mod:`cpbp.models.plan_path`: the plan as that agent sees it, or the AV-frame plan shared
 by all). It then says what the agent-map module is queried with (:meth:`Fusion.map_query`;
 ``early`` is True where that query depends on the plan) and what is concatenated to each
 mode's final encoding (:meth:`Fusion.final_parts`; ``extra_width`` counts those parts in

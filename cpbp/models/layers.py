@@ -74,6 +74,14 @@ class CrossAttentionBlock(nn.Module):
         return self.attend(query, self.project(memory), mask)
 
 
+def masked_max(x: Tensor, valid: Tensor) -> Tensor:
+    """``x`` ``(..., L, W)`` -> ``(..., W)``: the max over the valid entries of axis -2
+    (``valid`` broadcastable to ``(..., L)``), zeros where none is valid."""
+    filled = x.masked_fill(~valid[..., None], float("-inf"))
+    pooled = filled.max(dim=-2).values
+    return torch.where(valid.any(-1, keepdim=True), pooled, torch.zeros_like(pooled))
+
+
 def sinusoidal(steps: int, dim: int) -> Tensor:
     """``(steps, dim)`` positional encoding."""
     position = torch.arange(steps, dtype=torch.float32)[:, None]
