@@ -15,6 +15,7 @@ same fusion (seeds) are summarised as mean and 95 % t-interval. Writes ``<out>/p
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 from collections import defaultdict
@@ -33,7 +34,7 @@ from cpbp.evaluation.conditioning_pictures import draw_conditioning
 from cpbp.models.checkpoint import load_network
 from cpbp.models.cmp import CMP
 from cpbp.models.objectives import Targets, min_ade_fde, targets
-from cpbp.models.reactivity import follower_response, most_likely
+from cpbp.models.reactivity import follower_response, most_likely, plan_shuffle_gap
 from cpbp.training.run import ensure_cache
 
 matplotlib.use("Agg")
@@ -41,6 +42,7 @@ import matplotlib.pyplot as plt
 
 # Student's t 97.5 % quantiles by degrees of freedom (the normal's beyond the table).
 T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
+SHUFFLE_BATCHES = 8  # the plan-shuffle gap over this many batches of the split
 METRICS = (
     ("logged", "all"),
     ("logged", "interacting"),
@@ -102,6 +104,11 @@ def evaluate(
     for batch in loader:
         means.add("logged_all", *min_ade_fde(network(batch), targets(batch)))
     row: dict[str, Any] = {"checkpoint": str(checkpoint), "fusion": network.fusion.name}
+    row["plan_shuffle_gap"] = (
+        plan_shuffle_gap(network, itertools.islice(iter(loader), SHUFFLE_BATCHES))
+        if network.fusion.uses_plan
+        else 0.0
+    )
     if cf is not None and len(cf):
         _counterfactual_metrics(network, data, split, cf, means)
         source = _windows(data, split)
@@ -159,7 +166,8 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         keys = [
             k
             for k in members[0]
-            if k.endswith(("min_ade", "min_fde", "windows")) or k.startswith("follower")
+            if k.endswith(("min_ade", "min_fde", "windows"))
+            or k.startswith(("follower", "plan_shuffle"))
         ]
         for key in keys:
             summary[key], summary[f"{key}_ci"] = mean_interval(
@@ -194,15 +202,21 @@ def report(rows: list[dict[str, Any]], out: Path) -> Path:
             "The AV's followers (3-40 m behind in its lane) under the fastest vs the slowest "
             "stored plan of a decision window: how much farther they travel in 5 s.",
             "",
-            "| fusion | followers | predicted (m) | true (m) |",
-            "|---|---:|---:|---:|",
+            "| fusion | followers | predicted (m) | true (m) | plan-shuffle gap |",
+            "|---|---:|---:|---:|---:|",
         ]
         for r in summary:
             lines.append(
                 f"| {r['fusion']} | {r.get('followers', 0):.0f} | "
                 f"{r.get('follower_gap_predicted_m', float('nan')):.2f} | "
-                f"{r.get('follower_gap_true_m', float('nan')):.2f} |"
+                f"{r.get('follower_gap_true_m', float('nan')):.2f} | "
+                f"{r.get('plan_shuffle_gap', float('nan')):+.4f} |"
             )
+        lines += [
+            "",
+            "Plan-shuffle gap: the test loss with every window given another window's plan "
+            f"minus with its own ({SHUFFLE_BATCHES} batches).",
+        ]
     if any(r["runs"] > 1 for r in summary):
         lines.append("Mean over the runs of each fusion ± the 95 % t-interval's half-width.")
     table = out / "prediction.md"

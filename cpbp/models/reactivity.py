@@ -102,18 +102,25 @@ def most_likely(network: CMP) -> Callable[[dict[str, Any], np.ndarray], np.ndarr
 
 
 @torch.no_grad()
-def plan_shuffle_gap(network: CMP, batches: Iterable[dict[str, torch.Tensor]]) -> float:
-    """The mean over ``batches`` of the loss with each window's plan replaced by the next
-    window's (rolled by one across the batch) minus the loss with its own plan: 0 for a
-    network that ignores the plan, positive for one that uses it. Batches of one window
-    are skipped."""
+def plan_shuffle_gap(
+    network: CMP, batches: Iterable[dict[str, torch.Tensor]], seed: int = 0
+) -> float:
+    """The mean over ``batches`` of the loss with every window's plan replaced by the plan
+    of another window among them (a seeded permutation of all of them) minus the loss with
+    its own plan: 0 for a network that ignores the plan, positive for one that uses it.
+
+    The permutation spans all the batches: a loader's consecutive windows are the same AV
+    a second apart, whose plans are nearly alike."""
+    windows = list(batches)
+    if not windows:
+        return float("nan")
+    plans = torch.cat([b["plan_target"] for b in windows])
+    order = torch.randperm(len(plans), generator=torch.Generator().manual_seed(seed))
+    others = plans[order].split([len(b["plan_target"]) for b in windows])
     gaps = []
-    for batch in batches:
-        plan = batch["plan_target"]
-        if len(plan) < 2:
-            continue
+    for batch, other in zip(windows, others, strict=True):
         target = targets(batch)
-        own = loss(network(batch, plan), target)[0]
-        shuffled = loss(network(batch, plan.roll(1, dims=0)), target)[0]
+        own = loss(network(batch, batch["plan_target"]), target)[0]
+        shuffled = loss(network(batch, other), target)[0]
         gaps.append(float(shuffled - own))
-    return float(np.mean(gaps)) if gaps else float("nan")
+    return float(np.mean(gaps))
