@@ -54,15 +54,23 @@ def draw_conditioning(
     path: Path,
 ) -> Path:
     """Draws the most reactive window under its slowest and fastest plan for ``networks``
-    (label -> network); ``batch_of(rows)`` gives the cache rows' batch."""
+    (label -> network); ``batch_of(rows)`` gives the cache rows' batch. The view is cropped
+    to the AV and its followers (bold); other agents are drawn faint."""
     w, slow, fast = most_reactive_window(cf, batch_of)
     window = batch_of(cf.rows[[w]])
     history = window["agent_history"][0].numpy()
     hist_ok = window["agent_history_valid"][0].numpy()
     now = history[:, -1, :2]
+    follows = np.zeros(len(history), bool)
+    follows[1:] = followers(window)[0]
     routes, route_ok = window["routes"][0].float().numpy(), window["routes_valid"][0].numpy()
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.2), sharex=True, sharey=True)
-    titles = ("slowest plan (yield)", "fastest plan (pass)")
+    predicted = {
+        label: {k: most_likely(net)(window, cf.plan[[w], k])[0] for k in (slow, fast)}
+        for label, net in networks.items()
+    }  # label -> plan -> (N, T, 2) displacements
+    fig, axes = plt.subplots(2, 1, figsize=(11, 7.5), sharex=True, sharey=True)
+    titles = ("slowest plan (the AV yields)", "fastest plan (the AV goes)")
+    seen: list[np.ndarray] = [now[follows] if follows.any() else now]
     for ax, k, title in zip(axes, (slow, fast), titles, strict=True):
         for slot in range(routes.shape[0]):
             for r in range(routes.shape[1]):
@@ -71,36 +79,48 @@ def draw_conditioning(
                     ax.plot(routes[slot, r, ok, 0], routes[slot, r, ok, 1], color="#e4e4e4", lw=0.7)
         plan = cf.plan[w, k]
         ax.plot(plan[:, 0], plan[:, 1], color="#f28e2b", lw=3, label="AV plan")
-        ax.plot(plan[-1, 0], plan[-1, 1], "s", color="#f28e2b", ms=6)
-        for slot in range(1, history.shape[0]):
+        ax.plot(plan[-1, 0], plan[-1, 1], "s", color="#f28e2b", ms=7)
+        seen.append(plan[:, :2])
+        for slot in range(1, len(history)):
             ok = hist_ok[slot]
-            if not ok.any():
+            if not ok[-1]:
                 continue
-            ax.plot(history[slot, ok, 0], history[slot, ok, 1], color="#7f7f7f", lw=1.5)
-            ax.plot(*now[slot], "o", color="#7f7f7f", ms=4)
+            bold = bool(follows[slot])
+            ax.plot(*history[slot, ok, :2].T, color="#7f7f7f", lw=1.5 if bold else 0.8)
+            ax.plot(*now[slot], "o", color="#555555" if bold else "#bbbbbb", ms=5 if bold else 3)
             true_ok = cf.future_valid[w, k, slot]
             if true_ok.any():
                 xy = cf.future[w, k, slot, true_ok]
-                ax.plot(xy[:, 0], xy[:, 1], "k--", lw=1.2)
-        for colour, (label, net) in zip(COLOURS, networks.items(), strict=False):
-            predicted = most_likely(net)(window, cf.plan[[w], k])[0]  # (N, T, 2)
-            alive = hist_ok[1:, -1]
-            for n in np.flatnonzero(alive):
-                xy = predicted[n] + now[n + 1]
-                ax.plot(xy[:, 0], xy[:, 1], color=colour, lw=1.6, alpha=0.9, label=label)
+                ax.plot(*xy.T, "k--", lw=1.4 if bold else 0.6, alpha=1.0 if bold else 0.4)
+                if bold:
+                    ax.plot(*xy[-1], "kx", ms=8)
+                    seen.append(xy)
+            for colour, label in zip(COLOURS, predicted, strict=False):
+                xy = predicted[label][k][slot - 1] + now[slot]
+                ax.plot(
+                    *xy.T,
+                    color=colour,
+                    lw=2 if bold else 0.7,
+                    alpha=0.9 if bold else 0.4,
+                    label=label if bold else None,
+                )
+                if bold:
+                    ax.plot(*xy[-1], "o", color=colour, ms=5)
+                    seen.append(xy)
         handles, labels = ax.get_legend_handles_labels()
         unique = dict(zip(labels, handles, strict=True))
-        unique["true future"] = Line2D([], [], color="k", ls="--")
+        unique["true future (x: at 5 s)"] = Line2D([], [], color="k", ls="--", marker="x")
         ax.legend(unique.values(), unique.keys(), fontsize=8, loc="upper left")
         ax.set_title(f"{title}: final speed {plan[-1, 3]:.1f} m/s")
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m, AV frame)")
-    axes[0].set_ylabel("y (m)")
-    span = np.abs(np.concatenate([cf.plan[w, [slow, fast], :, :2].reshape(-1, 2), now]))
-    reach = float(min(max(span.max() + 10, 30), 120))
-    axes[0].set_xlim(-reach, reach)
-    axes[0].set_ylim(-reach / 2.5, reach / 2.5)
-    fig.suptitle("Predicted (solid, most likely mode) and true (dashed) 5 s futures")
+        ax.set_ylabel("y (m, AV frame)")
+    axes[1].set_xlabel("x (m, AV frame); followers of the AV bold")
+    points = np.concatenate(seen)
+    axes[0].set_xlim(points[:, 0].min() - 10, points[:, 0].max() + 10)
+    centre = float(np.median(points[:, 1]))
+    axes[0].set_ylim(centre - 12, centre + 12)
+    fig.suptitle(
+        "One scene under two plans: predicted (solid, most likely mode) and true 5 s futures"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
