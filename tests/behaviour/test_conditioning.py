@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
-from cpbp.data.module import CacheDataModule
 from cpbp.evaluation.prediction import split_counterfactuals
 from cpbp.models.reactivity import follower_response, most_likely
 from cpbp.training.run import build
 from womd_tools.cli.main import main as womd_prep
 
-pytestmark = pytest.mark.slow
+# The world and two trainings take minutes: beyond the suite's 300 s per test.
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
@@ -43,14 +43,16 @@ def world(tmp_path_factory):
 
 
 def _response(world, fusion: str, tmp_path) -> tuple[float, float, int]:
-    """Trains ``fusion`` for STEPS steps; the held-out followers' mean response to the
-    fastest vs the slowest stored plan, predicted and true, and their count."""
+    """Trains ``fusion`` for STEPS steps; the held-out followers' (validation and test
+    scenarios) mean response to the fastest vs the slowest stored plan, predicted and true,
+    and their count."""
     with initialize_config_dir(str(CONF), version_base="1.3"):
         cfg = compose(
             "train",
             overrides=[
                 f"data.root={world}",
                 "data.prepare=null",
+                "data.val_fraction=0.25",
                 f"fusion={fusion}",
                 *NETWORK,
                 f"+trainer.max_steps={STEPS}",
@@ -62,16 +64,19 @@ def _response(world, fusion: str, tmp_path) -> tuple[float, float, int]:
         )
     trainer, module, data = build(cfg, tmp_path)
     trainer.fit(module, datamodule=data)
-    test = CacheDataModule(str(world), batch_size=32, val_fraction=0.0)
-    test.setup()
-    cf = split_counterfactuals(cfg.data, test, "test")
-    network = module.net.eval()
-    response = follower_response(
-        most_likely(network), lambda rows: test.test_set[rows.tolist()], cf
-    )
-    predicted = float(np.mean(response.predicted_fast - response.predicted_slow))
-    true = float(np.mean(response.true_fast - response.true_slow))
-    return predicted, true, len(response)
+    predict = most_likely(module.net.eval())
+    held_out = [
+        (data.val_set, data.val_counterfactuals),
+        (data.test_set, split_counterfactuals(cfg.data, data, "test")),
+    ]
+    gaps: dict[str, list[np.ndarray]] = {"predicted": [], "true": []}
+    for source, cf in held_out:
+        assert cf is not None
+        response = follower_response(predict, lambda rows, s=source: s[rows.tolist()], cf)
+        gaps["predicted"].append(response.predicted_fast - response.predicted_slow)
+        gaps["true"].append(response.true_fast - response.true_slow)
+    predicted, true = np.concatenate(gaps["predicted"]), np.concatenate(gaps["true"])
+    return float(predicted.mean()), float(true.mean()), len(true)
 
 
 def test_early_fusion_makes_the_followers_respond_to_the_plan(world, tmp_path):
