@@ -10,14 +10,14 @@
 # Runs, each SEEDS times: none and early with the plan as each agent sees it. Once (the
 # first seed): late, early_late, early with the AV-frame plan (plan_frame=av), and the
 # ablations of early: no reaction head (plan_offset=false, the conditioned encoding decoded
-# directly), no counterfactual pairs (logged windows alone), no paired-difference term
-# (paired_weight=0), the plan path at the scene's learning rate (plan_lr_scale=1).
+# directly), no counterfactual pairs (logged windows alone), the plan path at the scene's
+# learning rate (plan_lr_scale=1).
 # PARALLEL trainings run at a time, one CPU thread each (default 2, for a 2-core machine).
 #
 # Writes OUT/report.md (every table, the wall time of each step), OUT/interaction.md,
 # OUT/eval/prediction.{md,json,png} and conditioning.png (one scene under its slowest and
-# fastest plan), OUT/eval_variants/ and OUT/planning/seed*/. A rerun reuses the world, the cache and finished trainings (a run folder
-# with checkpoints/last.ckpt and done is skipped).
+# fastest plan), OUT/eval_variants/ and OUT/planning/seed*/. A rerun reuses the world, the
+# cache and finished trainings (a run folder holding `done` is skipped).
 set -euo pipefail
 OUT=${1:-outputs/fusion_experiment}
 SCENARIOS=${2:-100}
@@ -59,7 +59,6 @@ runs+=(
     "early-no_offset $first fusion=early model.plan_offset=false"
     "early-logged_only $first fusion=early data.counterfactual_training=false"
     "early-plan_lr_1x $first fusion=early model.plan_lr_scale=1"
-    "early-no_paired $first fusion=early model.paired_weight=0"
 )
 train_one() {  # train_one NAME SEED OVERRIDES...: one training, skipped when done
     local name=$1 seed=$2
@@ -80,9 +79,8 @@ printf '%s\n' "${runs[@]}" | xargs -P "$PARALLEL" -I{} bash -c 'train_one {}'
 ckpt() { echo "$OUT/train/$1/checkpoints/last.ckpt"; }
 main=()
 for seed in $SEEDS; do main+=("$(ckpt none-seed$seed)" "$(ckpt early-seed$seed)"); done
-variants=()
-for name in late early_late early-av early-no_offset early-logged_only early-plan_lr_1x \
-    early-no_paired; do
+variants=("$(ckpt none-seed$first)" "$(ckpt early-seed$first)")  # the reference rows
+for name in late early_late early-av early-no_offset early-logged_only early-plan_lr_1x; do
     variants+=("$(ckpt $name-seed$first)")
 done
 list=$(IFS=,; echo "${main[*]}")
@@ -90,7 +88,7 @@ step "evaluate prediction" $BIN/python evaluate.py report=prediction $DATA out=$
     "report.checkpoints=[$list]"
 list=$(IFS=,; echo "${variants[*]}")
 step "evaluate variants" $BIN/python evaluate.py report=prediction $DATA out=$OUT/eval_variants report.group_by=run \
-    "report.checkpoints=[$list]"
+    report.pictures=false "report.checkpoints=[$list]"
 for seed in $SEEDS; do
     step "planning seed $seed" $BIN/python evaluate.py report=planning $DATA \
         out=$OUT/planning/seed$seed "report.predictions=[cmp,noncond]" "report.rankers=[maxent]" \

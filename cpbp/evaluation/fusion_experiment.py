@@ -180,8 +180,8 @@ def _variants(out: Path) -> list[str]:
         "`late`, `early_late`: the other fusions; `early-av`: the plan in the AV frame "
         "(the paper's encoding); `early-no_offset`: no reaction head, the conditioned "
         "encoding decoded directly; `early-logged_only`: no counterfactual pairs; "
-        "`early-no_paired`: pairs without the paired-difference term; `early-plan_lr_1x`: "
-        "the plan path at the scene's learning rate.",
+        "`early-plan_lr_1x`: the plan path at the scene's learning rate; `none` and "
+        "`early`: the first seed's, for reference.",
         "",
         table.read_text().strip(),
         "",
