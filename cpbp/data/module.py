@@ -185,8 +185,13 @@ class CacheDataModule(L.LightningDataModule):
         train_rows, val_rows = scenario_split(train, self.val_fraction, self.seed)
         self.train_set: WindowBatches | MixedBatches = WindowBatches(train, train_rows)
         self.val_set = WindowBatches(train, val_rows)
-        if self.counterfactuals is not None:
-            cf = load(Path(self.counterfactuals), Path(self.root), train.store)
+        # Without counterfactual training a missing file only leaves the reactivity monitor
+        # without followers to measure (a prep output whose world lies elsewhere).
+        wanted = self.counterfactuals is not None and (
+            self.counterfactual_training or Path(self.counterfactuals).is_file()
+        )
+        if wanted:
+            cf = load(Path(str(self.counterfactuals)), Path(self.root), train.store)
             self.val_counterfactuals = cf.restricted_to(val_rows)
             if self.counterfactual_training:
                 pairs = PairedCounterfactualBatches(train, cf.among(train_rows))
