@@ -190,18 +190,18 @@ class CacheDataModule(L.LightningDataModule):
         wanted = self.counterfactuals is not None and (
             self.counterfactual_training or Path(self.counterfactuals).is_file()
         )
-        if wanted:
-            cf = load(Path(str(self.counterfactuals)), Path(self.root), train.store)
-            self.val_counterfactuals = cf.restricted_to(val_rows)
-            if self.counterfactual_training:
-                pairs = PairedCounterfactualBatches(train, cf.among(train_rows))
-                self.train_set = MixedBatches(self.train_set, pairs)
+        cf = load(Path(str(self.counterfactuals)), Path(self.root), train.store) if wanted else None
+        if cf is not None and self.counterfactual_training:
+            pairs = PairedCounterfactualBatches(train, cf.among(train_rows))
+            self.train_set = MixedBatches(self.train_set, pairs)
         test = CacheSplit(folder, "test")
         self.test_set = WindowBatches(test, np.arange(len(test)))
         rank, world = self._rank_and_world()
         if world > 1:
             for data in (self.train_set, self.val_set, self.test_set):
                 data.share(rank, world)
+        if cf is not None:  # positions in this rank's validation windows
+            self.val_counterfactuals = cf.restricted_to(self.val_set.indices)
 
     def _rank_and_world(self) -> tuple[int, int]:
         trainer = getattr(self, "trainer", None)

@@ -117,10 +117,8 @@ def draw_conditioning(
     points = np.concatenate(seen)
     axes[0].set_xlim(points[:, 0].min() - 10, points[:, 0].max() + 10)
     centre = float(np.median(points[:, 1]))
-    axes[0].set_ylim(centre - 12, centre + 12)
-    fig.suptitle(
-        "One scene under two plans: predicted (solid, most likely mode) and true 5 s futures"
-    )
+    axes[0].set_ylim(centre - 7, centre + 7)
+    fig.suptitle("One scene under two plans: predicted (most likely mode) and true 5 s futures")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -124,7 +124,8 @@ def test_batched_plan_inference_equals_one_plan_at_a_time_in_every_plan_path(
     cfg = CMPConfig(**TINY, fusion="early_late", plan_frame=plan_frame, plan_offset=plan_offset)
     net = CMP(cfg).eval()
     if plan_offset:  # a trained reaction head: a zero one would hide a broadcasting error
-        torch.nn.init.normal_(net.reaction[-1].weight, std=0.1)
+        torch.nn.init.normal_(net.reaction.steps_out.weight, std=0.1)
+        torch.nn.init.normal_(net.reaction.logit.weight, std=0.1)
     window = split.batch([0])
     plans = split.batch(np.arange(6) % len(split))["plan_target"]
     batched = net.predict_plans(window, plans, batched=True)

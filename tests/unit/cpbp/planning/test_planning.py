@@ -48,8 +48,13 @@ def test_labels_are_the_proposal_nearest_the_logged_end(batch):
 
 
 def _tiny(fusion: str) -> CMP:
+    """A tiny network whose reaction head is not zero, as a trained one's is not (a fresh
+    one predicts alike under every plan, by design)."""
     torch.manual_seed(0)
-    return CMP(CMPConfig(dim=32, heads=4, ff=64, fusion=fusion)).eval()
+    net = CMP(CMPConfig(dim=32, heads=4, ff=64, fusion=fusion)).eval()
+    if net.fusion.uses_plan:
+        torch.nn.init.normal_(net.reaction.steps_out.weight, std=0.1)
+    return net
 
 
 @pytest.mark.parametrize(
