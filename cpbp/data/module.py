@@ -21,6 +21,7 @@ from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, S
 
 from cpbp.data.cache import CacheSplit, cache_dir
 from cpbp.data.counterfactual import Counterfactuals, load
+from womd_tools.errors import ConfigError
 
 
 def _share(indices: np.ndarray, rank: int, world: int) -> np.ndarray:
@@ -176,7 +177,10 @@ class CacheDataModule(L.LightningDataModule):
         self.counterfactual_training = counterfactual_training
         self.val_counterfactuals: Counterfactuals | None = None
         if counterfactual_training and counterfactuals is None:
-            raise ValueError("counterfactual training needs a counterfactuals file")
+            raise ConfigError(
+                "data.counterfactual_training=true needs data.counterfactuals (a synthetic "
+                "world's counterfactuals.parquet)"
+            )
 
     def setup(self, stage: str | None = None) -> None:
         folder = cache_dir(Path(self.root), self.config_hash)

@@ -19,7 +19,7 @@ import torch
 
 from cpbp.data.counterfactual import Counterfactuals
 from cpbp.models.cmp import CMP
-from cpbp.models.reactivity import followers, most_likely
+from cpbp.models.reactivity import followers, most_likely, slowest_and_fastest
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -33,8 +33,7 @@ def most_reactive_window(cf: Counterfactuals, batch_of: BatchOf) -> tuple[int, i
     """``(w, slow, fast)``: the decision window whose followers' true response to its
     slowest vs fastest stored plan is the largest (any agent if it has no follower), and
     those plans' indices."""
-    speed = np.where(cf.plan_valid, cf.plan[:, :, -1, 3], np.nan)
-    slow, fast = np.nanargmin(speed, axis=1), np.nanargmax(speed, axis=1)
+    slow, fast, _ = slowest_and_fastest(cf)
     rows = np.arange(len(cf))
     gap = cf.future[rows, fast, :, -1, 0] - cf.future[rows, slow, :, -1, 0]  # (W, S)
     known = cf.future_valid[rows, fast, :, -1] & cf.future_valid[rows, slow, :, -1]

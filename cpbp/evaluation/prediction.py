@@ -114,10 +114,8 @@ def evaluate(
         source = _windows(data, split)
         response = follower_response(most_likely(network), lambda rows: source[rows.tolist()], cf)
         if len(response):
-            row["follower_gap_predicted_m"] = float(
-                (response.predicted_fast - response.predicted_slow).mean()
-            )
-            row["follower_gap_true_m"] = float((response.true_fast - response.true_slow).mean())
+            row["follower_gap_predicted_m"] = response.predicted_gap_m
+            row["follower_gap_true_m"] = response.true_gap_m
             row["followers"] = len(response)
     return row | means.result()
 

@@ -34,6 +34,28 @@ class FollowerResponse:
     def __len__(self) -> int:
         return len(self.true_slow)
 
+    @property
+    def predicted_gap_m(self) -> float:
+        """Mean extra distance under the fastest plan, predicted."""
+        return float(np.mean(self.predicted_fast - self.predicted_slow))
+
+    @property
+    def true_gap_m(self) -> float:
+        """Mean extra distance under the fastest plan, as the world rolled it out."""
+        return float(np.mean(self.true_fast - self.true_slow))
+
+
+def slowest_and_fastest(cf: Counterfactuals) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per decision window ``(W,)``: the stored plans with the lowest and the highest final
+    speed, and how far apart those speeds are (m/s)."""
+    if not len(cf):
+        empty = np.zeros(0, np.int64)
+        return empty, empty, np.zeros(0)
+    final_speed = np.where(cf.plan_valid, cf.plan[:, :, -1, 3], np.nan)
+    slow, fast = np.nanargmin(final_speed, axis=1), np.nanargmax(final_speed, axis=1)
+    rows = np.arange(len(cf))
+    return slow, fast, final_speed[rows, fast] - final_speed[rows, slow]
+
 
 def followers(batch: dict[str, Any]) -> np.ndarray:
     """``(B, N)`` other agents valid now 3-40 m behind the AV within half a lane of its
@@ -58,22 +80,14 @@ def follower_response(
     agents under ``plan`` ``(B, T, 4)``; ``windows(rows)`` the batch of cf's rows. Windows
     whose slowest and fastest stored plans end less than ``min_speed_gap`` m/s apart are
     left out."""
-    final_speed = np.where(cf.plan_valid, cf.plan[:, :, -1, 3], np.nan)
-    spread = (
-        np.nan_to_num(np.nanmax(final_speed, 1) - np.nanmin(final_speed, 1))
-        if len(cf)
-        else np.zeros(0)
-    )
+    slow, fast, spread = slowest_and_fastest(cf)
     usable = np.flatnonzero(spread >= min_speed_gap)
     parts: dict[str, list[np.ndarray]] = {k: [] for k in FollowerResponse.__dataclass_fields__}
     for start in range(0, len(usable), 32):
         chunk = usable[start : start + 32]
         batch = windows(cf.rows[chunk])
         current_x = np.asarray(batch["agent_history"][:, 1:, -1, 0], np.float64)
-        plans = {
-            "slow": np.nanargmin(final_speed[chunk], axis=1),
-            "fast": np.nanargmax(final_speed[chunk], axis=1),
-        }
+        plans = {"slow": slow[chunk], "fast": fast[chunk]}
         known = followers(batch)  # a follower counts where both of its futures are known
         for k in plans.values():
             known &= cf.future_valid[chunk, k, 1:, -1]

@@ -22,7 +22,6 @@ import itertools
 from typing import Any
 
 import lightning as L
-import numpy as np
 from lightning.pytorch.utilities import rank_zero_info
 
 from cpbp.models.cmp import CMP
@@ -56,8 +55,7 @@ class ReactivityMonitor(L.Callback):
                     most_likely(network), lambda rows: source[rows.tolist()], cf
                 )
                 if len(response):
-                    predicted = float(np.mean(response.predicted_fast - response.predicted_slow))
-                    true = float(np.mean(response.true_fast - response.true_slow))
+                    predicted, true = response.predicted_gap_m, response.true_gap_m
                     out["val/follower_response_m"] = predicted
                     out["val/follower_response_true_m"] = true
                     out["val/follower_response_ratio"] = predicted / true if true else float("nan")

@@ -22,7 +22,6 @@ from cpbp.data.module import CacheDataModule
 from cpbp.parts import make
 from cpbp.training.cmp_module import CMPModule
 from cpbp.training.reactivity import ReactivityMonitor, describe
-from womd_tools.errors import ConfigError
 
 NETWORK_KEYS = (
     "dim",
@@ -91,11 +90,6 @@ def build(cfg: DictConfig, output_dir: Path) -> tuple[L.Trainer, CMPModule, Cach
         plan_lr_scale=cfg.model.plan_lr_scale,
     )
     d = cfg.data
-    if d.get("counterfactual_training") and d.get("counterfactuals") is None:
-        raise ConfigError(
-            "data.counterfactual_training=true needs data.counterfactuals (a synthetic "
-            "world's counterfactuals.parquet)"
-        )
     counterfactuals = d.get("counterfactuals")
     data = CacheDataModule(
         d.root,

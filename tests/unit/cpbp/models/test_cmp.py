@@ -115,6 +115,15 @@ def test_the_plan_is_learned_in_only_with_fusion(split, fusion, sensitive):
     assert (float(gap) > 0.05) is sensitive, float(gap)
 
 
+def _assert_batched_equals_one_at_a_time(net: CMP, split) -> None:
+    window = split.batch([0])
+    plans = split.batch(np.arange(6) % len(split))["plan_target"]
+    batched = net.predict_plans(window, plans, batched=True)
+    single = net.predict_plans(window, plans, batched=False)
+    torch.testing.assert_close(batched.mean, single.mean, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(batched.logits, single.logits, rtol=1e-4, atol=1e-4)
+
+
 @pytest.mark.parametrize("plan_frame", ["agent", "av"])
 @pytest.mark.parametrize("plan_offset", [True, False])
 def test_batched_plan_inference_equals_one_plan_at_a_time_in_every_plan_path(
@@ -126,24 +135,14 @@ def test_batched_plan_inference_equals_one_plan_at_a_time_in_every_plan_path(
     if plan_offset:  # a trained reaction head: a zero one would hide a broadcasting error
         torch.nn.init.normal_(net.reaction.steps_out.weight, std=0.1)
         torch.nn.init.normal_(net.reaction.logit.weight, std=0.1)
-    window = split.batch([0])
-    plans = split.batch(np.arange(6) % len(split))["plan_target"]
-    batched = net.predict_plans(window, plans, batched=True)
-    single = net.predict_plans(window, plans, batched=False)
-    torch.testing.assert_close(batched.mean, single.mean, rtol=1e-4, atol=1e-4)
-    torch.testing.assert_close(batched.logits, single.logits, rtol=1e-4, atol=1e-4)
+    _assert_batched_equals_one_at_a_time(net, split)
 
 
 @pytest.mark.parametrize("map_tokens", ["points", "pooled"])
 def test_batched_plan_inference_equals_one_plan_at_a_time(split, map_tokens):
     torch.manual_seed(0)
     net = CMP(CMPConfig(**TINY, fusion="early_late", map_tokens=map_tokens)).eval()
-    window = split.batch([0])
-    plans = split.batch(np.arange(6) % len(split))["plan_target"]
-    batched = net.predict_plans(window, plans, batched=True)
-    single = net.predict_plans(window, plans, batched=False)
-    torch.testing.assert_close(batched.mean, single.mean, rtol=1e-4, atol=1e-4)
-    torch.testing.assert_close(batched.logits, single.logits, rtol=1e-4, atol=1e-4)
+    _assert_batched_equals_one_at_a_time(net, split)
 
 
 def test_loader_batches_without_a_python_loop_per_sample(synth_cache):
