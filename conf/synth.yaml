@@ -22,19 +22,13 @@ counterfactuals: 5         # per decision window, the rollouts under this many o
                            # (and the chosen one) go to counterfactuals.parquet
 temperature: 0.5           # choice noise: P ~ exp(-w.f / temperature); 0 = always the cheapest
                            # (at 1.0 the chosen proposal has P ~ 0.1: IRL needs far more decisions)
-weights:                   # the planted linear cost over the paper's seven features
-  travel_efficiency: 3.0
-  max_acceleration: 1.0
-  max_jerk: 1.0
-  max_lateral_acceleration: 2.0
-  headway: 2.0
-  lateral_distance: 0.5
-  safety: 1.0
+weights: {}                # the planted linear cost: each feature's planted_weight in the
+                           # registry (womd_tools/behaviour/features.py); +weights.safety=2
+                           # overrides one
 
 proposals:                 # the Frenet behaviour generator the planner uses too
   num_speeds: 10
   horizon_s: 5.0
-  dt: 0.1
   min_speed_mps: 0.0
 
 observation:               # what the AV decides from: what the cache's window will hold

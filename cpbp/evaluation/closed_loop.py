@@ -25,9 +25,9 @@ from __future__ import annotations
 import numpy as np
 
 from cpbp.planning.closed_loop import Loop
-from womd_tools.behaviour.features import FEATURE_NAMES, Traffic, features
+from womd_tools.behaviour.features import Plans, Traffic, features
 from womd_tools.synth.roads import LANE_WIDTH
-from womd_tools.synth.world import DT
+from womd_tools.timing import STEP_S, steps
 
 METRICS = (
     "collision",
@@ -47,7 +47,6 @@ METRICS = (
     "cost_gap",
 )
 STALLED_S, STOOD_MPS = 2.0, 0.5
-SAFETY = FEATURE_NAMES.index("safety")
 
 
 def _driven(loop: Loop) -> slice:
@@ -60,7 +59,6 @@ def collision_steps(loop: Loop) -> int:
     total = 0
     for start in range(loop.cfg.start_step, loop.end_step, steps):
         part = slice(start + 1, min(start + steps, loop.end_step) + 1)
-        t = part.stop - part.start
         others = np.arange(1, loop.xy.shape[0])
         traffic = Traffic(
             xy=loop.xy[others, part][None, None],
@@ -69,19 +67,13 @@ def collision_steps(loop: Loop) -> int:
             size=size[others][None],
             probability=np.ones((1, 1)),
         )
-        zeros = np.zeros((1, 1, t))
-        f = features(
+        driven = Plans.driven(
             loop.xy[0, part][None, None],
             loop.heading[0, part][None, None],
             loop.speed[0, part][None, None],
-            zeros,
-            zeros,
-            zeros,
-            np.ones(1),
             size[:1],
-            traffic,
         )
-        total += int(f[0, 0, SAFETY])
+        total += int(features(driven, traffic, names=["safety"])[0, 0, 0])
     return total
 
 
@@ -118,16 +110,16 @@ def run_metrics(loop: Loop, reference: Loop | None) -> dict[str, float]:
     driven = _driven(loop)
     xy, speed, heading = loop.xy[0, driven], loop.speed[0, driven], loop.heading[0, driven]
     step = np.linalg.norm(np.diff(xy, axis=0), axis=-1)
-    accel = np.diff(speed) / DT
-    jerk = np.diff(accel) / DT
-    yaw_rate = np.diff(np.unwrap(heading)) / DT
+    accel = np.diff(speed) / STEP_S
+    jerk = np.diff(accel) / STEP_S
+    yaw_rate = np.diff(np.unwrap(heading)) / STEP_S
     lateral = speed[1:] * yaw_rate
     offsets = np.asarray(loop.route_offset[driven])
     out = {
         "collision": float(collision_steps(loop) > 0),
         "off_route": float(np.mean(np.abs(offsets) > LANE_WIDTH)),
         "progress_m": float(step.sum()),
-        "stalled": float(np.all(speed[-round(STALLED_S / DT) :] < STOOD_MPS)),
+        "stalled": float(np.all(speed[-steps(STALLED_S) :] < STOOD_MPS)),
         "max_accel": float(np.abs(accel).max(initial=0.0)),
         "max_jerk": float(np.abs(jerk).max(initial=0.0)),
         "max_lateral_accel": float(np.abs(lateral).max(initial=0.0)),
@@ -138,7 +130,7 @@ def run_metrics(loop: Loop, reference: Loop | None) -> dict[str, float]:
     out |= {"ade_5s": nan, "fde_5s": nan, "ade_run": nan, "fde_run": nan}
     if reference is not None:
         gap = np.linalg.norm(xy - reference.xy[0, _driven(reference)], axis=-1)
-        five = min(round(5.0 / DT), len(gap) - 1)
+        five = min(steps(5.0), len(gap) - 1)
         out |= {
             "ade_5s": float(gap[1 : five + 1].mean()),
             "fde_5s": float(gap[five]),

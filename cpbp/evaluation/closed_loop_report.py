@@ -21,7 +21,6 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from cpbp.evaluation.closed_loop import METRICS, run_metrics
-from cpbp.evaluation.explore import load_weights
 from cpbp.parts import group_option
 from cpbp.planning.closed_loop import (
     AlwaysBrake,
@@ -35,6 +34,7 @@ from cpbp.planning.closed_loop import (
 )
 from cpbp.planning.planner import Planner
 from cpbp.planning.predictors import CTRVPredictor
+from cpbp.planning.rankers import load_weights
 from cpbp.planning.scored import bootstrap_interval
 from womd_tools.synth.world import WorldConfig
 

@@ -13,7 +13,6 @@ broken down as feature x weight, which sum to the cost that gives the probabilit
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -23,23 +22,12 @@ from omegaconf import DictConfig
 from cpbp.data.cache import CacheSplit
 from cpbp.parts import group_option
 from cpbp.planning.planner import Plan, Planner
+from cpbp.planning.rankers import load_weights
 from cpbp.training.run import ensure_cache
-from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.behaviour.features import feature_names
 from womd_tools.behaviour.frenet import Lateral
-from womd_tools.errors import ConfigError, InputError
+from womd_tools.errors import ConfigError
 from womd_tools.explore import AV_COLOUR, html_document, selector
-
-
-def load_weights(path: str | Path) -> np.ndarray:
-    """A ``weights.json`` of ``train.py model=irl`` (feature name -> weight), in
-    :data:`FEATURE_NAMES` order."""
-    try:
-        named = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as err:
-        raise InputError(f"{path}: cannot read the cost weights: {err}") from err
-    if not isinstance(named, dict) or set(named) != set(FEATURE_NAMES):
-        raise InputError(f"{path}: expected one weight for each of {list(FEATURE_NAMES)}")
-    return np.array([float(named[name]) for name in FEATURE_NAMES])
 
 
 def cost_table(plan: Plan, weights: np.ndarray, order: list[int]) -> dict[str, list[Any]]:
@@ -55,7 +43,7 @@ def cost_table(plan: Plan, weights: np.ndarray, order: list[int]) -> dict[str, l
         "lateral": [Lateral(int(plan.proposals.lateral[m])).name.lower() for m in order],
         "cost": [float(contributions[m].sum()) for m in order],
     }
-    for i, name in enumerate(FEATURE_NAMES):
+    for i, name in enumerate(feature_names()):
         table[name] = [float(contributions[m, i]) for m in order]
     return table
 
@@ -161,7 +149,10 @@ def planning_page(window: dict[str, Any], plan: Plan, weights: np.ndarray, title
         ),
         TableColumn(field="lateral", title="lane"),
         TableColumn(field="cost", title="cost = sum", formatter=number),
-        *(TableColumn(field=name, title=f"{name} x w", formatter=number) for name in FEATURE_NAMES),
+        *(
+            TableColumn(field=name, title=f"{name} x w", formatter=number)
+            for name in feature_names()
+        ),
     ]
     grid = DataTable(source=rows, columns=columns, width=1280, height=330, index_position=None)
     labels = [
@@ -188,7 +179,7 @@ def planning_page(window: dict[str, Any], plan: Plan, weights: np.ndarray, title
         ),
     )
     rows.selected.js_on_change("indices", CustomJS(args={"slider": slider}, code=PICK_FROM_TABLE))
-    weights_text = ", ".join(f"{n} {w:+.3f}" for n, w in zip(FEATURE_NAMES, weights, strict=True))
+    weights_text = ", ".join(f"{n} {w:+.3f}" for n, w in zip(feature_names(), weights, strict=True))
     legend = Div(
         text=(
             "proposals coloured by probability; red: chosen; magenta: the proposal picked "

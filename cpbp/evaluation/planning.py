@@ -31,7 +31,7 @@ from cpbp.planning.rankers import LinearCost
 from cpbp.planning.run import run_planning
 from cpbp.planning.scored import METRICS
 from cpbp.training.run import decisions_file, ensure_cache
-from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.behaviour.features import feature_names
 from womd_tools.errors import ConfigError
 
 matplotlib.use("Agg")
@@ -136,8 +136,8 @@ def planning_report(cfg: DictConfig) -> Path:
     lines += ["Means with 95 % scenario-bootstrap intervals.", "", *_table(results)]
     lines += ["", "| timing | ms |", "|---|---:|"]
     lines += [f"| {name} | {ms:.1f} |" for name, ms in timings.items()]
-    lines += ["", "| weights | " + " | ".join(FEATURE_NAMES) + " |"]
-    lines += ["|---|" + "---:|" * len(FEATURE_NAMES)]
+    lines += ["", "| weights | " + " | ".join(feature_names()) + " |"]
+    lines += ["|---|" + "---:|" * len(feature_names())]
     lines += [f"| {n} | " + " | ".join(f"{v:.2f}" for v in w) + " |" for n, w in learned.items()]
     lines += ["", "![by prediction](by_prediction.png)", "", "![by ranker](by_ranker.png)", ""]
     if planners and r.pictures:

@@ -24,23 +24,14 @@ from omegaconf import DictConfig
 
 from cpbp.parts import group_option
 from cpbp.planning.predictors import CMPPredictor, LoggedFuturePredictor, Predictor
-from cpbp.planning.recovery import StageResult, pipeline_stage, planted_weights, world_stage
-from womd_tools.behaviour.features import FEATURE_NAMES
+from cpbp.planning.recovery import StageResult, pipeline_stage, planted_weights_of, world_stage
+from womd_tools.behaviour.features import cost_features, feature_names
 from womd_tools.cache.store import cache_dir
 from womd_tools.errors import ConfigError
 from womd_tools.jobs.prepare import prepare
 from womd_tools.jobs.synth_job import compose_synth, run_synth
 
 REPO = Path(__file__).resolve().parents[2]
-SHORT = {
-    "travel_efficiency": "travel",
-    "max_acceleration": "acc",
-    "max_jerk": "jerk",
-    "max_lateral_acceleration": "lat",
-    "headway": "HW",
-    "lateral_distance": "LD",
-    "safety": "safety",
-}
 
 
 def _prepared(cfg: DictConfig, seed: int) -> tuple[Path, Path]:
@@ -118,7 +109,7 @@ def _summary(by_seed: dict[int, list[StageResult]]) -> list[str]:
 
 
 def _per_seed(by_seed: dict[int, list[StageResult]], planted: np.ndarray) -> list[str]:
-    names = [SHORT[n] for n in FEATURE_NAMES]
+    names = [f.short for f in cost_features()]
     lines = [
         "| seed | stage | " + " | ".join(names) + " | cosine | top-3 learned [95 %] | "
         "top-3 planted [95 %] |",
@@ -131,7 +122,7 @@ def _per_seed(by_seed: dict[int, list[StageResult]], planted: np.ndarray) -> lis
             plo, phi = s.top3_planted_interval
             lines.append(
                 f"| {seed} | {s.stage} | "
-                + " | ".join(f"{s.weights[n]:.2f}" for n in FEATURE_NAMES)
+                + " | ".join(f"{s.weights[n]:.2f}" for n in feature_names())
                 + f" | {s.cosine:.3f} | {100 * s.top3_learned:.1f} [{100 * lo:.0f}, {100 * hi:.0f}]"
                 f" | {100 * s.top3_planted:.1f} [{100 * plo:.0f}, {100 * phi:.0f}] |"
             )
@@ -143,7 +134,7 @@ def recovery_report(cfg: DictConfig) -> dict[int, list[StageResult]]:
     if not r.seeds:
         raise ConfigError("report.seeds is empty")
     by_seed = {int(seed): _stages(cfg, int(seed)) for seed in r.seeds}
-    planted = planted_weights(Path(r.root) / f"seed_{r.seeds[0]}" / "world")
+    planted = planted_weights_of(Path(r.root) / f"seed_{r.seeds[0]}" / "world")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     text = [

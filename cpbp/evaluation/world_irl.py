@@ -15,18 +15,18 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 from cpbp.parts import group_option
-from cpbp.planning.recovery import StageResult, planted_weights, world_stage
-from womd_tools.behaviour.features import FEATURE_NAMES
+from cpbp.planning.recovery import StageResult, planted_weights_of, world_stage
+from womd_tools.behaviour.features import feature_names
 
 
 def world_irl_report(cfg: DictConfig) -> StageResult:
     world = Path(cfg.report.world)
     result = world_stage(world, group_option("ranker", cfg.report.ranker))
-    planted = planted_weights(world)
+    planted = planted_weights_of(world)
     fitted, held = result.fit_decisions, result.test_decisions
     print(f"{fitted} AV decisions of {world} fitted, {held} held out")
     print(f"{'feature':26s} {'planted':>8s} {'learned':>8s}")
-    for name, w in zip(FEATURE_NAMES, planted, strict=True):
+    for name, w in zip(feature_names(), planted, strict=True):
         print(f"{name:26s} {w:8.2f} {result.weights[name]:8.2f}")
     print(f"cosine similarity {result.cosine:.3f}; every sign right: {result.signs_right}")
     for name, hit in (("planted", result.top3_planted), ("learned", result.top3_learned)):

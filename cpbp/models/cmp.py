@@ -53,8 +53,9 @@ from cpbp.models.plan_path import (
     PlanEncoder,
     ReactionHead,
 )
-from womd_tools.cache.layout import TIME_STEP_S, AgentChannel
+from womd_tools.cache.layout import AgentChannel
 from womd_tools.scenario.enums import ObjectType
+from womd_tools.timing import STEP_S
 
 OUTPUT_SCALE = 5.0  # metres per unit of decoder output
 
@@ -68,7 +69,7 @@ class CMPConfig:
     dropout: float = 0.1
     future_steps: int = 50
     fusion: str = "early"  # a fusion's name or its class path (conf/fusion/*.yaml _target_)
-    time_step_s: float = TIME_STEP_S
+    time_step_s: float = STEP_S
     map_tokens: str = "points"  # points | pooled
     route_stride: int = 5
     plan_frame: str = "agent"  # agent: the plan as each agent sees it | av: the paper's

@@ -30,7 +30,8 @@ from enum import IntEnum
 import torch
 from torch import Tensor, nn
 
-from womd_tools.cache.layout import AgentChannel, PlanChannel, RouteChannel
+from womd_tools.behaviour.frenet import PlanChannel
+from womd_tools.cache.layout import AgentChannel, RouteChannel
 
 POSITION_SCALE = 20.0  # metres per unit of network input
 SPEED_SCALE = 10.0  # metres per second per unit

@@ -17,6 +17,7 @@ import torch
 from cpbp.data.counterfactual import Counterfactuals
 from cpbp.models.cmp import CMP
 from cpbp.models.objectives import loss, targets
+from womd_tools.behaviour.frenet import PlanChannel
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,7 @@ def slowest_and_fastest(cf: Counterfactuals) -> tuple[np.ndarray, np.ndarray, np
     if not len(cf):
         empty = np.zeros(0, np.int64)
         return empty, empty, np.zeros(0)
-    final_speed = np.where(cf.plan_valid, cf.plan[:, :, -1, 3], np.nan)
+    final_speed = np.where(cf.plan_valid, cf.plan[:, :, -1, PlanChannel.SPEED], np.nan)
     slow, fast = np.nanargmin(final_speed, axis=1), np.nanargmax(final_speed, axis=1)
     rows = np.arange(len(cf))
     return slow, fast, final_speed[rows, fast] - final_speed[rows, slow]

@@ -23,6 +23,7 @@ import torch
 from cpbp.planning.pipeline import LANE_OFFSET_M as LANE_OFFSET
 from cpbp.planning.scored import ScoredWindows
 from womd_tools.behaviour.frenet import Lateral
+from womd_tools.timing import STEP_S
 
 
 def _idm_rollout(
@@ -31,7 +32,7 @@ def _idm_rollout(
     v_lead: np.ndarray,
     limit: np.ndarray,
     steps: int = 50,
-    dt: float = 0.1,
+    dt: float = STEP_S,
 ) -> np.ndarray:
     """Speed after ``steps`` of IDM behind a leader at constant speed; ``(B,)`` arrays."""
     a_max, b_comf, headway, s0 = 1.5, 2.0, 1.5, 2.0

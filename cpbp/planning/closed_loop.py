@@ -33,17 +33,18 @@ import torch
 from cpbp.planning.planner import Planner
 from cpbp.planning.predictors import Batch, Predicted
 from womd_tools.behaviour.features import maxent_probabilities
-from womd_tools.behaviour.frenet import Proposals, headings_along
+from womd_tools.behaviour.frenet import Proposals
 from womd_tools.cache.build import build_arrays, to_frame
+from womd_tools.geometry import headings_along, wrap_angle
 from womd_tools.jobs.config import PrepSettings, compose
 from womd_tools.jobs.stage import registry
-from womd_tools.maps.geometry import wrap_angle
 from womd_tools.scenario.decode import scenario_from_proto
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth import pedestrians
 from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.roads import SPACING
-from womd_tools.synth.world import DT, Recording, Scored, World, WorldConfig
+from womd_tools.synth.world import Recording, Scored, World, WorldConfig
+from womd_tools.timing import STEP_S, steps
 from womd_tools.windows.extract import windows_from_scenario
 
 HISTORY_STEPS = 20  # the windows' T_h (the current step included)
@@ -57,11 +58,11 @@ class LoopConfig:
 
     @property
     def steps(self) -> int:
-        return round(self.duration_s / DT)
+        return steps(self.duration_s)
 
     @property
     def replan_steps(self) -> int:
-        return round(self.replan_s / DT)
+        return steps(self.replan_s)
 
 
 @dataclass
@@ -131,7 +132,7 @@ class Loop:
         self.xy[n:, t] = ped
         self.heading[n:, t] = np.arctan2(velocity[:, 1], velocity[:, 0])
         self.speed[n:, t] = np.hypot(velocity[:, 0], velocity[:, 1])
-        self.valid[n:, t] = pedestrians.shown(world.walkers, world.walking, t * DT)[0]
+        self.valid[n:, t] = pedestrians.shown(world.walkers, world.walking, t * STEP_S)[0]
         self.route_offset[t] = world.state.d[0, 0]
         line = world.stop_line(t, int(world.state.route[0, 0]))
         if line is not None:
@@ -293,7 +294,7 @@ def window_now(loop: Loop, t: int) -> Window:
     # the AV's mission: its route ahead at its current speed, along the lane centre
     route = world.av_route_now()
     s_now, v_now = float(world.state.s[0, 0]), max(float(world.state.v[0, 0]), 1.0)
-    ahead = s_now + v_now * DT * np.arange(1, horizon + 1)
+    ahead = s_now + v_now * STEP_S * np.arange(1, horizon + 1)
     mission, mission_heading = world.table.pose(np.full(horizon, route), ahead, np.zeros(horizon))
     x[0, HISTORY_STEPS:], y[0, HISTORY_STEPS:] = mission[:, 0], mission[:, 1]
     heading[0, HISTORY_STEPS:] = mission_heading
@@ -308,7 +309,7 @@ def window_now(loop: Loop, t: int) -> Window:
         road=world.road,
         x=x,
         y=y,
-        heading=np.angle(np.exp(1j * heading)),
+        heading=wrap_angle(heading),
         vx=vx,
         vy=vy,
         valid=valid,
@@ -375,7 +376,7 @@ def scripts(loop: Loop, window: Window, plans: Proposals) -> tuple[np.ndarray, .
     along = delta[..., 0] * np.cos(h) + delta[..., 1] * np.sin(h)
     across = -delta[..., 0] * np.sin(h) + delta[..., 1] * np.cos(h)
     s = nearest * SPACING + along
-    d_rate = np.gradient(across, DT, axis=-1)
+    d_rate = np.gradient(across, STEP_S, axis=-1)
     return s, across, plans.speed[0], d_rate
 
 

@@ -25,13 +25,13 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, TensorDataset
 
-from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.behaviour.features import feature_names
 
 
 class MaxEntIRL(L.LightningModule):
     def __init__(
         self,
-        num_features: int = len(FEATURE_NAMES),
+        num_features: int | None = None,  # None: every registered cost feature
         lr: float = 1e-2,
         weight_decay: float = 1e-2,
         decay_every: int = 50,
@@ -40,7 +40,8 @@ class MaxEntIRL(L.LightningModule):
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
-        self.weights = torch.nn.Parameter(torch.ones(num_features))
+        count = len(feature_names()) if num_features is None else num_features
+        self.weights = torch.nn.Parameter(torch.ones(count))
 
     def logits(self, features: Tensor, valid: Tensor) -> Tensor:
         """``(B, M)`` log-probabilities up to a constant; invalid proposals get -inf."""

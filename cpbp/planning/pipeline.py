@@ -25,9 +25,10 @@ import numpy as np
 import torch
 
 from cpbp.planning.predictors import Predicted, _np
-from womd_tools.behaviour.features import Traffic, features, with_obstacles
+from womd_tools.behaviour.features import Plans, Traffic, features, with_obstacles
 from womd_tools.behaviour.frenet import (
     Paths,
+    PlanChannel,
     ProposalConfig,
     Proposals,
     generate,
@@ -37,7 +38,6 @@ from womd_tools.behaviour.observation import STOP_LINE_SIZE_M, arc_length, stop_
 from womd_tools.cache.layout import (
     AgentChannel,
     LaneChangeChannel,
-    PlanChannel,
     RouteChannel,
     SizeChannel,
 )
@@ -145,17 +145,7 @@ def proposal_features(
                 np.ones((1, t), bool),
                 np.array([STOP_LINE_SIZE_M]),
             )
-        f = features(
-            plans.xy[k][:, None],
-            plans.heading[k][:, None],
-            plans.speed[k][:, None],
-            plans.accel[k][:, None],
-            plans.jerk[k][:, None],
-            plans.lateral_accel[k][:, None],
-            np.full(m, plans.target_speed[k].max()),
-            np.repeat(footprint[k, :1], m, axis=0),
-            traffic,
-        )
+        f = features(Plans.each_its_own_row(plans, k, footprint[k, 0]), traffic)
         out.append(f[:, 0])
     return np.stack(out)
 

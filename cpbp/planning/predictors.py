@@ -24,7 +24,9 @@ import torch
 from cpbp.models.checkpoint import CheckpointError, load_network
 from cpbp.models.cmp import CMP
 from womd_tools.behaviour.frenet import Proposals
-from womd_tools.cache.layout import TIME_STEP_S, AgentChannel
+from womd_tools.cache.layout import AgentChannel
+from womd_tools.geometry import wrap_angle
+from womd_tools.timing import STEP_S
 
 Batch = dict[str, torch.Tensor]
 
@@ -98,7 +100,7 @@ class CTRVPredictor:
 
     name = "ctrv"
 
-    def __init__(self, time_step_s: float = TIME_STEP_S) -> None:
+    def __init__(self, time_step_s: float = STEP_S) -> None:
         self.dt = time_step_s
 
     def predict(self, batch: Batch, plans: Proposals) -> Predicted:
@@ -107,7 +109,7 @@ class CTRVPredictor:
         now, before = history[:, :, -1], history[:, :, -2]
         t = plans.xy.shape[2]
         speed = np.hypot(now[..., c.VX], now[..., c.VY])
-        turn = np.angle(np.exp(1j * (now[..., c.HEADING] - before[..., c.HEADING]))) / self.dt
+        turn = wrap_angle(now[..., c.HEADING] - before[..., c.HEADING]) / self.dt
         heading = now[..., c.HEADING, None] + turn[..., None] * np.arange(1, t + 1) * self.dt
         step = np.stack([np.cos(heading), np.sin(heading)], -1) * (speed[..., None, None] * self.dt)
         xy = now[..., None, [c.X, c.Y]] + np.cumsum(step, axis=-2)

@@ -11,7 +11,9 @@ paper's IRL), :class:`MaxMarginCost`, :class:`ManualCost` (weights set by hand).
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -26,7 +28,8 @@ from cpbp.planning.baselines import (
 )
 from cpbp.planning.irl import fit_weights
 from cpbp.planning.scored import ScoredWindows
-from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.behaviour.features import feature_names, manual_weights, weights_in_order
+from womd_tools.errors import InputError
 
 
 class Ranker(Protocol):
@@ -38,6 +41,18 @@ class Ranker(Protocol):
     def scores(self, data: ScoredWindows) -> np.ndarray: ...
 
 
+def load_weights(path: str | Path) -> np.ndarray:
+    """A ``weights.json`` of ``train.py model=irl`` (feature name -> weight) as a vector in
+    the cost features' order."""
+    try:
+        named = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as err:
+        raise InputError(f"{path}: cannot read the cost weights: {err}") from err
+    if not isinstance(named, dict) or set(named) != set(feature_names()):
+        raise InputError(f"{path}: expected one weight for each of {list(feature_names())}")
+    return weights_in_order(named, str(path))
+
+
 class LinearCost:
     """A linear cost w.f over the features; ranks by -cost."""
 
@@ -45,7 +60,7 @@ class LinearCost:
     uses_predictions = True
 
     def __init__(self) -> None:
-        self.weights = np.ones(len(FEATURE_NAMES))
+        self.weights = np.ones(len(feature_names()))
 
     def fit(self, train: ScoredWindows) -> None:
         """A fixed cost learns nothing."""
@@ -55,7 +70,7 @@ class LinearCost:
         return scores
 
     def named_weights(self) -> dict[str, float]:
-        return dict(zip(FEATURE_NAMES, self.weights.tolist(), strict=True))
+        return dict(zip(feature_names(), self.weights.tolist(), strict=True))
 
 
 class MaxEntCost(LinearCost):
@@ -127,20 +142,17 @@ class MaxMarginCost(MaxEntCost):
 
 
 class ManualCost(LinearCost):
-    """Weights set by hand (``conf/ranker/manual.yaml`` gives them, with the reasoning)."""
+    """Weights set by hand: each feature's ``manual_weight`` in the registry
+    (:mod:`womd_tools.behaviour.features`, with the reasoning), ``weights`` overriding some."""
 
     name = "manual"
 
     def __init__(self, weights: Mapping[str, float] | None = None) -> None:
         super().__init__()
-        if weights is not None:
-            unknown = set(weights) - set(FEATURE_NAMES)
-            missing = set(FEATURE_NAMES) - set(weights)
-            if unknown or missing:
-                raise ValueError(
-                    f"manual weights: unknown {sorted(unknown)}, missing {sorted(missing)}"
-                )
-            self.weights = np.array([float(weights[n]) for n in FEATURE_NAMES])
+        given = dict(weights or {})
+        if unknown := sorted(set(given) - set(feature_names())):
+            raise ValueError(f"manual weights: unknown {unknown}; known: {list(feature_names())}")
+        self.weights = weights_in_order(manual_weights() | given, "manual weights")
 
 
 class IdmMobil:

@@ -30,7 +30,7 @@ from cpbp.planning.predictors import Predictor
 from cpbp.planning.rankers import ManualCost, MaxEntCost
 from cpbp.planning.run import run_planning
 from cpbp.planning.scored import ScoredWindows, bootstrap_interval, per_window_metrics
-from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.behaviour.features import feature_names, weights_in_order
 from womd_tools.errors import InputError
 from womd_tools.jobs.synth_job import DECISIONS_FILE, WORLD_FILE
 
@@ -51,12 +51,12 @@ class StageResult:
     extra: dict[str, float] = field(default_factory=dict)
 
 
-def planted_weights(world: Path) -> np.ndarray:
+def planted_weights_of(world: Path) -> np.ndarray:
     path = world / WORLD_FILE
     if not path.is_file():
         raise InputError(f"{path}: missing; expected a womd-prep synth output folder")
     planted = json.loads(path.read_text())["planted_weights"]
-    return np.array([float(planted[name]) for name in FEATURE_NAMES])
+    return weights_in_order(planted, f"{path}: planted_weights")
 
 
 def cosine(a: np.ndarray, b: np.ndarray) -> float:
@@ -67,7 +67,8 @@ def merged_cosine(a: np.ndarray, b: np.ndarray) -> float:
     """The cosine with the acceleration and jerk weights summed: their features correlate
     about 0.86 within a decision (both follow the speed change), so a few hundred decisions
     fix their sum far better than their split."""
-    acc, jerk = FEATURE_NAMES.index("max_acceleration"), FEATURE_NAMES.index("max_jerk")
+    names = feature_names()
+    acc, jerk = names.index("max_acceleration"), names.index("max_jerk")
 
     def merge(w: np.ndarray) -> np.ndarray:
         out = np.delete(w, jerk)
@@ -99,7 +100,7 @@ def _result(
         stage=stage,
         fit_decisions=fit_decisions,
         test_decisions=len(learned_hits),
-        weights=dict(zip(FEATURE_NAMES, learned.round(4).tolist(), strict=True)),
+        weights=dict(zip(feature_names(), learned.round(4).tolist(), strict=True)),
         cosine=cosine(learned, planted),
         cosine_merged=merged_cosine(learned, planted),
         signs_right=bool((np.sign(learned) == np.sign(planted)).all()),
@@ -126,7 +127,7 @@ def world_stage(world: Path, ranker: MaxEntCost, test_share: float = 0.2) -> Sta
     held = np.array([int(s[:8], 16) / 16**8 < test_share for s in scenario])
     if held.all() or not held.any():
         raise InputError(f"{path}: too few scenarios to hold {test_share:.0%} of them out")
-    planted = planted_weights(world)
+    planted = planted_weights_of(world)
     learned = ranker.fit_arrays(features[~held], valid[~held], choice[~held])
     test = features[held], valid[held], choice[held]
     hits = (_top3(learned, *test), _top3(planted, *test))
@@ -144,13 +145,13 @@ def pipeline_stage(
     """Stage b or c: a planning run (cache -> proposals -> ``predictor`` -> features ->
     end-point labels) on the decision windows; the learned cost against the planted one on
     the same scored test windows."""
-    planted = planted_weights(world)
+    planted = planted_weights_of(world)
     run = run_planning(
         folder, predictor, {ranker.name: ranker}, max_windows, decisions=world / DECISIONS_FILE
     )
     test = run.test
     learned_scores = ranker.scores(test)
-    planted_ranker = ManualCost(dict(zip(FEATURE_NAMES, planted.tolist(), strict=True)))
+    planted_ranker = ManualCost(dict(zip(feature_names(), planted.tolist(), strict=True)))
     hits = (
         per_window_metrics(learned_scores, test)["top3_accuracy"],
         per_window_metrics(planted_ranker.scores(test), test)["top3_accuracy"],

@@ -14,8 +14,8 @@ import numpy as np
 from cpbp.data.cache import CacheSplit
 from cpbp.planning.pipeline import labels, proposal_features, proposals
 from cpbp.planning.predictors import Predictor, _np, alive_now
-from womd_tools.behaviour.frenet import Lateral, ProposalConfig
-from womd_tools.cache.layout import AgentChannel, PlanChannel, SizeChannel
+from womd_tools.behaviour.frenet import Lateral, PlanChannel, ProposalConfig
+from womd_tools.cache.layout import AgentChannel, SizeChannel
 
 
 @dataclass(frozen=True)

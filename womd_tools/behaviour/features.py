@@ -32,19 +32,14 @@ Shapes: plans ``(B, M, T, ...)``; predictions ``(B, K, N, T, 2)`` with headings,
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-FEATURE_NAMES = (
-    "travel_efficiency",
-    "max_acceleration",
-    "max_jerk",
-    "max_lateral_acceleration",
-    "headway",
-    "lateral_distance",
-    "safety",
-)
+from womd_tools.behaviour.frenet import Proposals
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +62,86 @@ class Traffic:
     probability: np.ndarray  # (B, K)
 
 
+@dataclass(frozen=True, slots=True)
+class Plans:
+    """The AV's candidate futures ``(B, M, T, ...)``, the speed limit ``(B,)`` and the AV's
+    footprint ``(B, 2)`` (length, width)."""
+
+    xy: np.ndarray  # (B, M, T, 2)
+    heading: np.ndarray
+    speed: np.ndarray
+    accel: np.ndarray
+    jerk: np.ndarray
+    lateral_accel: np.ndarray
+    speed_limit: np.ndarray  # (B,)
+    av_size: np.ndarray  # (B, 2)
+
+    @classmethod
+    def driven(
+        cls, xy: np.ndarray, heading: np.ndarray, speed: np.ndarray, av_size: np.ndarray
+    ) -> Plans:
+        """Paths whose derivatives nobody asks for (a collision check, a driven log): the
+        comfort features of these read zeros, and efficiency a speed limit of 1 m/s."""
+        zeros = np.zeros(speed.shape)
+        return cls(xy, heading, speed, zeros, zeros, zeros, np.ones(xy.shape[0]), av_size)
+
+    @classmethod
+    def each_its_own_row(cls, proposals: Proposals, row: int, av_size: np.ndarray) -> Plans:
+        """Row ``row`` of Frenet proposals as ``M`` rows of one plan each, so that every
+        proposal meets its own traffic (traffic that reacts to it); the speed limit is the
+        fastest target speed (the generator's limit), ``av_size`` ``(2,)``."""
+
+        def one(a: np.ndarray) -> np.ndarray:
+            rows: np.ndarray = a[row][:, None]
+            return rows
+
+        m = proposals.xy.shape[1]
+        return cls(
+            one(proposals.xy),
+            one(proposals.heading),
+            one(proposals.speed),
+            one(proposals.accel),
+            one(proposals.jerk),
+            one(proposals.lateral_accel),
+            np.full(m, proposals.target_speed[row].max()),
+            np.tile(av_size, (m, 1)),
+        )
+
+
+class Interaction:
+    """What the interaction features share, each part computed once on first use: every
+    agent in each plan's frame at each step ``(B, M, K, N, T)``, who leads, who follows."""
+
+    def __init__(self, plans: Plans, traffic: Traffic, cfg: FeatureConfig) -> None:
+        self.plans, self.traffic, self.cfg = plans, traffic, cfg
+        self.valid = traffic.valid[:, None]
+        self.length = traffic.size[:, None, None, :, None, 0]
+        self.width = traffic.size[:, None, None, :, None, 1]
+        self.av_length = plans.av_size[:, None, None, None, None, 0]
+        self.av_width = plans.av_size[:, None, None, None, None, 1]
+        self.probability = traffic.probability[:, None, :]  # (B, 1, K)
+
+    @cached_property
+    def frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Longitudinal and lateral offsets of every agent in the plan's frame."""
+        rel = self.traffic.xy[:, None] - self.plans.xy[:, :, None, None]
+        heading = self.plans.heading
+        c, s = np.cos(heading)[:, :, None, None], np.sin(heading)[:, :, None, None]
+        return rel[..., 0] * c + rel[..., 1] * s, -rel[..., 0] * s + rel[..., 1] * c
+
+    @cached_property
+    def ahead(self) -> np.ndarray:
+        """Agents the AV answers for: not followers (behind, no overlap, at the start)."""
+        lon = self.frame[0]
+        follows = lon[..., :1] < -(self.length + self.av_length) / 2
+        return ~follows if self.cfg.followers_yield else np.ones_like(follows)
+
+    def expected(self, per_mode: np.ndarray) -> np.ndarray:
+        """``(B, M)``: the mode probabilities' expectation of ``(B, M, K)``."""
+        expectation: np.ndarray = np.sum(self.probability * per_mode, axis=-1)
+        return expectation
+
+
 def _circles(xy: np.ndarray, heading: np.ndarray, length: np.ndarray, count: int) -> np.ndarray:
     """Circle centres ``(..., count, 2)`` spread along a box's length."""
     spread = (np.arange(count) - (count - 1) / 2) / max(count, 1)
@@ -76,58 +151,56 @@ def _circles(xy: np.ndarray, heading: np.ndarray, length: np.ndarray, count: int
     return centres
 
 
-def features(
-    xy: np.ndarray,
-    heading: np.ndarray,
-    speed: np.ndarray,
-    accel: np.ndarray,
-    jerk: np.ndarray,
-    lateral_accel: np.ndarray,
-    speed_limit: np.ndarray,
-    av_size: np.ndarray,
-    traffic: Traffic,
-    cfg: FeatureConfig | None = None,
-) -> np.ndarray:
-    """``(B, M, 7)`` features of plans (``xy`` ``(B, M, T, 2)``, the rest ``(B, M, T)``;
-    ``speed_limit`` ``(B,)``, ``av_size`` ``(B, 2)``) against ``traffic``."""
-    cfg = cfg or FeatureConfig()
-    limit = np.maximum(speed_limit, 0.1)[:, None, None]
-    efficiency = np.mean(np.abs(speed - limit) / limit, axis=-1)
-    max_accel = np.max(np.abs(accel), axis=-1) / 5.0
-    max_jerk = np.max(np.abs(jerk), axis=-1) / 10.0
-    max_lateral = np.max(np.abs(lateral_accel), axis=-1) / 5.0
+# The seven features, each ``(B, M)`` of an Interaction.
 
-    # Every agent in the AV's frame at each step: (B, M, K, N, T).
-    plan_xy = xy[:, :, None, None]  # (B, M, 1, 1, T, 2)
-    rel = traffic.xy[:, None] - plan_xy
-    c, s = np.cos(heading)[:, :, None, None], np.sin(heading)[:, :, None, None]
-    lon = rel[..., 0] * c + rel[..., 1] * s
-    lat = -rel[..., 0] * s + rel[..., 1] * c
-    valid = traffic.valid[:, None]
-    length = traffic.size[:, None, None, :, None, 0]
-    width = traffic.size[:, None, None, :, None, 1]
-    av_length = av_size[:, None, None, None, None, 0]
-    av_width = av_size[:, None, None, None, None, 1]
-    probability = traffic.probability[:, None, :]  # (B, 1, K)
 
-    gap = lon - (length + av_length) / 2
-    follows = lon[..., :1] < -(length + av_length) / 2  # behind, no overlap, at the start
-    ahead = ~follows if cfg.followers_yield else np.ones_like(follows)
-    leader = valid & ahead & (gap > 0) & (np.abs(lat) < cfg.lane_half_width)
-    av_speed = np.maximum(speed, cfg.min_speed_mps)[:, :, None, None]
+def travel_efficiency(c: Interaction) -> np.ndarray:
+    limit = np.maximum(c.plans.speed_limit, 0.1)[:, None, None]
+    mean: np.ndarray = np.mean(np.abs(c.plans.speed - limit) / limit, axis=-1)
+    return mean
+
+
+def max_acceleration(c: Interaction) -> np.ndarray:
+    peak: np.ndarray = np.max(np.abs(c.plans.accel), axis=-1) / 5.0
+    return peak
+
+
+def max_jerk(c: Interaction) -> np.ndarray:
+    peak: np.ndarray = np.max(np.abs(c.plans.jerk), axis=-1) / 10.0
+    return peak
+
+
+def max_lateral_acceleration(c: Interaction) -> np.ndarray:
+    peak: np.ndarray = np.max(np.abs(c.plans.lateral_accel), axis=-1) / 5.0
+    return peak
+
+
+def headway(c: Interaction) -> np.ndarray:
+    lon, lat = c.frame
+    gap = lon - (c.length + c.av_length) / 2
+    leader = c.valid & c.ahead & (gap > 0) & (np.abs(lat) < c.cfg.lane_half_width)
+    av_speed = np.maximum(c.plans.speed, c.cfg.min_speed_mps)[:, :, None, None]
     time_gap = np.where(leader, gap / av_speed, np.inf)
-    headway_per_mode = np.exp(-(np.min(time_gap, axis=(-1, -2)) ** 2))  # (B, M, K), 0 if none
-    headway = np.sum(probability * headway_per_mode, axis=-1)
+    nearest = np.min(time_gap, axis=(-1, -2), initial=np.inf)
+    return c.expected(np.exp(-(nearest**2)))  # 0 if no leader
 
-    overlap = np.abs(lon) < (length + av_length) / 2
-    clearance = np.abs(lat) - (width + av_width) / 2
-    beside = valid & ahead & overlap & (clearance > 0) & (clearance < cfg.beside_m)
+
+def lateral_distance(c: Interaction) -> np.ndarray:
+    lon, lat = c.frame
+    overlap = np.abs(lon) < (c.length + c.av_length) / 2
+    clearance = np.abs(lat) - (c.width + c.av_width) / 2
+    beside = c.valid & c.ahead & overlap & (clearance > 0) & (clearance < c.cfg.beside_m)
     lateral_gap = np.where(beside, clearance, np.inf)
-    lateral_per_mode = np.exp(-(np.min(lateral_gap, axis=(-1, -2)) ** 2))
-    lateral = np.sum(probability * lateral_per_mode, axis=-1)
+    return c.expected(np.exp(-(np.min(lateral_gap, axis=(-1, -2), initial=np.inf) ** 2)))
 
+
+def safety(c: Interaction) -> np.ndarray:
+    plans, traffic, cfg = c.plans, c.traffic, c.cfg
     av_circles = _circles(
-        xy, heading, np.broadcast_to(av_size[:, None, None, 0], heading.shape), cfg.circles
+        plans.xy,
+        plans.heading,
+        np.broadcast_to(plans.av_size[:, None, None, 0], plans.heading.shape),
+        cfg.circles,
     )
     other = _circles(
         traffic.xy,
@@ -138,15 +211,94 @@ def features(
     # (B, M, K, N, T, circles, circles) distances between circle centres
     diff = other[:, None, :, :, :, None, :, :] - av_circles[:, :, None, None, :, :, None, :]
     distance = np.sqrt(np.sum(diff**2, axis=-1))
-    radius = (width + av_width)[..., None, None] / 2
-    colliding = valid & ahead & np.any(distance < radius, axis=(-1, -2))
+    radius = (c.width + c.av_width)[..., None, None] / 2
+    colliding = c.valid & c.ahead & np.any(distance < radius, axis=(-1, -2))
     if cfg.followers_yield:  # rear-ended in its own lane
+        lon, lat = c.frame
         colliding &= ~((lon < 0) & (np.abs(lat) < cfg.lane_half_width))
     steps_in_collision = np.any(colliding, axis=-2).sum(axis=-1)  # (B, M, K)
-    safety = np.sum(probability * steps_in_collision, axis=-1)
-    return np.stack(
-        [efficiency, max_accel, max_jerk, max_lateral, headway, lateral, safety], axis=-1
+    return c.expected(steps_in_collision)
+
+
+@dataclass(frozen=True, slots=True)
+class CostFeature:
+    """One feature of the linear cost, declared once: the world's AV, the rankers, the
+    reports and the stored files all read the registry below."""
+
+    name: str
+    compute: Callable[[Interaction], np.ndarray]  # (B, M)
+    short: str  # the reports' column label
+    manual_weight: float  # the cost an engineer sets by hand (``ranker=manual``)
+    planted_weight: float  # the synthetic world AV's cost (``womd-prep synth``)
+
+
+# Order is the feature vector's order. The manual weights' reasoning: make progress (1 m/s
+# in 10 below the limit costs 0.1); comfort matters half as much, and jerk is bounded by
+# the generator anyway; lateral discomfort is felt more than longitudinal; e^{-HW^2} is near
+# 1 only under ~1 s; someone beside is mildly unpleasant, not dangerous; a colliding step
+# outweighs every comfort term.
+_REGISTRY: dict[str, CostFeature] = {
+    f.name: f
+    for f in (
+        CostFeature("travel_efficiency", travel_efficiency, "travel", 1.0, 3.0),
+        CostFeature("max_acceleration", max_acceleration, "acc", 0.5, 1.0),
+        CostFeature("max_jerk", max_jerk, "jerk", 0.5, 1.0),
+        CostFeature("max_lateral_acceleration", max_lateral_acceleration, "lat", 1.0, 2.0),
+        CostFeature("headway", headway, "HW", 1.0, 2.0),
+        CostFeature("lateral_distance", lateral_distance, "LD", 0.5, 0.5),
+        CostFeature("safety", safety, "safety", 5.0, 1.0),
     )
+}
+
+
+def cost_features() -> tuple[CostFeature, ...]:
+    return tuple(_REGISTRY.values())
+
+
+def feature_names() -> tuple[str, ...]:
+    return tuple(_REGISTRY)
+
+
+def planted_weights() -> dict[str, float]:
+    return {f.name: f.planted_weight for f in _REGISTRY.values()}
+
+
+def manual_weights() -> dict[str, float]:
+    return {f.name: f.manual_weight for f in _REGISTRY.values()}
+
+
+def weights_in_order(weights: dict[str, float], where: str) -> np.ndarray:
+    """``weights`` by name as a vector in feature order; one line naming what is wrong."""
+    unknown, missing = set(weights) - set(_REGISTRY), set(_REGISTRY) - set(weights)
+    if unknown or missing:
+        raise ValueError(f"{where}: unknown {sorted(unknown)}, missing {sorted(missing)}")
+    return np.array([float(weights[name]) for name in _REGISTRY])
+
+
+@contextmanager
+def registered(feature: CostFeature) -> Iterator[CostFeature]:
+    """``feature`` appended to the registry while the block runs (an experiment's extra
+    feature, the test that proves one entry is all a new feature takes)."""
+    if feature.name in _REGISTRY:
+        raise ValueError(f"cost feature {feature.name!r} exists already")
+    _REGISTRY[feature.name] = feature
+    try:
+        yield feature
+    finally:
+        del _REGISTRY[feature.name]
+
+
+def features(
+    plans: Plans,
+    traffic: Traffic,
+    cfg: FeatureConfig | None = None,
+    names: Sequence[str] | None = None,
+) -> np.ndarray:
+    """``(B, M, F)`` features of ``plans`` against ``traffic``: every registered feature,
+    or the ``names`` asked for, in that order."""
+    context = Interaction(plans, traffic, cfg or FeatureConfig())
+    chosen = [_REGISTRY[name] for name in (names or _REGISTRY)]
+    return np.stack([f.compute(context) for f in chosen], axis=-1)
 
 
 def with_obstacles(

@@ -19,6 +19,30 @@ from enum import IntEnum
 
 import numpy as np
 
+from womd_tools.geometry import curvature_along, headings_along
+from womd_tools.timing import STEP_S
+
+
+class PlanChannel(IntEnum):
+    """An AV plan ``(..., T, 4)``: what the cache's ``plan_target``, the counterfactual
+    plans and the proposals the CMP network reads all hold."""
+
+    X = 0
+    Y = 1
+    HEADING = 2
+    SPEED = 3
+
+
+def plan_tensor(xy: np.ndarray, heading: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """``(..., T, 4)`` plans from positions ``(..., T, 2)``, headings and speeds, channels
+    placed by :class:`PlanChannel`."""
+    plan = np.empty((*heading.shape, len(PlanChannel)), dtype=np.result_type(xy, heading, speed))
+    plan[..., PlanChannel.X] = xy[..., 0]
+    plan[..., PlanChannel.Y] = xy[..., 1]
+    plan[..., PlanChannel.HEADING] = heading
+    plan[..., PlanChannel.SPEED] = speed
+    return plan
+
 
 class Lateral(IntEnum):
     KEEP = 0
@@ -30,7 +54,7 @@ class Lateral(IntEnum):
 class ProposalConfig:
     num_speeds: int = 10  # target speeds evenly in [0, v_limit]
     horizon_s: float = 5.0
-    dt: float = 0.1
+    dt: float = STEP_S
     min_speed_mps: float = 0.0
 
     @property
@@ -43,23 +67,6 @@ class ProposalConfig:
 
 
 SMOOTHING_M = 5.0  # the path's heading and curvature are averaged over this length
-
-
-def headings_along(xy: np.ndarray) -> np.ndarray:
-    """``(B, P)`` headings of waypoints ``(B, P, 2)``: the direction of the central
-    difference (one-sided at the ends)."""
-    heading: np.ndarray = np.arctan2(
-        np.gradient(xy[..., 1], axis=1), np.gradient(xy[..., 0], axis=1)
-    )
-    return heading
-
-
-def curvature_along(heading: np.ndarray, spacing: float) -> np.ndarray:
-    """``(B, P)`` curvature: the forward difference of the unwrapped headings over the
-    spacing, the last repeated (no +-2 pi where a path's heading crosses +-pi)."""
-    unwrapped = np.unwrap(heading, axis=1)
-    curvature: np.ndarray = np.diff(unwrapped, axis=1, append=unwrapped[:, -1:]) / spacing
-    return curvature
 
 
 def _box(values: np.ndarray, width: int) -> np.ndarray:
@@ -171,11 +178,8 @@ class Proposals:
 
     @property
     def plan(self) -> np.ndarray:
-        """``(B, M, T, 4)``: x, y, heading, speed, the plan tensor the CMP network reads."""
-        stacked: np.ndarray = np.concatenate(
-            [self.xy, self.heading[..., None], self.speed[..., None]], axis=-1
-        )
-        return stacked
+        """``(B, M, T, 4)``: the plan tensor the CMP network reads."""
+        return plan_tensor(self.xy, self.heading, self.speed)
 
 
 def _quartic(

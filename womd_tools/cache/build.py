@@ -6,8 +6,8 @@ import numpy as np
 import pyarrow as pa
 
 from womd_tools.cache.layout import ROUTE_CHANNELS, cache_layout
+from womd_tools.geometry import wrap_angle
 from womd_tools.maps.context import MapConfig
-from womd_tools.maps.geometry import wrap_angle
 from womd_tools.windows.extract import WindowConfig
 
 

@@ -14,10 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
+from womd_tools.behaviour.frenet import PlanChannel
 from womd_tools.maps.context import MapConfig
 from womd_tools.windows.extract import WindowConfig
-
-TIME_STEP_S = 0.1  # WOMD's 10 Hz; every window step of the cache is one
 
 
 class AgentChannel(IntEnum):
@@ -28,15 +27,6 @@ class AgentChannel(IntEnum):
     HEADING = 2
     VX = 3
     VY = 4
-
-
-class PlanChannel(IntEnum):
-    """``plan_target`` and every AV plan ``(..., T_f, 4)``."""
-
-    X = 0
-    Y = 1
-    HEADING = 2
-    SPEED = 3
 
 
 class RouteChannel(IntEnum):

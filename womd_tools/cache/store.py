@@ -22,12 +22,12 @@ from womd_tools.cache.layout import (
     AGENT_CHANNELS,
     PLAN_CHANNELS,
     ROUTE_CHANNELS,
-    TIME_STEP_S,
     ArraySpec,
 )
 from womd_tools.cache.packing import PACKED, unpack_routes
 from womd_tools.errors import WomdError
 from womd_tools.io.atomic import write_bytes_atomically
+from womd_tools.timing import STEP_S
 
 LAYOUT_FILE = "layout.json"
 INDEX_FILE = "index.parquet"  # per shard: scenario_id and window_index of each row
@@ -43,7 +43,7 @@ class Layout:
     config_hash: str
     arrays: dict[str, ArraySpec]  # what readers get, per window
     files: dict[str, ArraySpec]  # what a shard folder holds (``packing.stored_layout``)
-    time_step_s: float = TIME_STEP_S
+    time_step_s: float = STEP_S
     history_steps: int = 20
     future_steps: int = 50
     window_stride: int = 10

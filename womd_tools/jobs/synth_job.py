@@ -26,7 +26,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
-from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.behaviour.features import feature_names, planted_weights
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.io import TFRecordWriter
 from womd_tools.io.atomic import (
@@ -88,6 +88,8 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
     # The world's own settings: the top-level ones and the traffic group, checked by type
     # (with the traffic group's names in messages), then by WorldConfig's own checks.
     world_raw = {k: raw[k] for k in _WORLD_KEYS} | dict(traffic)
+    if isinstance(world_raw["weights"], dict):  # the registry's planted cost, some overridden
+        world_raw["weights"] = planted_weights() | world_raw["weights"]
     world = typed(WorldConfig, world_raw, "", layouts=tuple(str(x) for x in layouts))
     return SynthSettings(
         out=Path(str(raw["out"])),
@@ -196,7 +198,7 @@ def _decisions_table(rows: list[dict[str, Any]]) -> pa.Table:
             ("target_speed", pa.float32()),
             ("lateral", pa.int8()),
             ("probability", pa.float32()),
-            ("features", pa.list_(pa.list_(pa.float32(), len(FEATURE_NAMES)))),
+            ("features", pa.list_(pa.list_(pa.float32(), len(feature_names())))),
             ("valid", pa.list_(pa.bool_())),
             # Per observed agent valid at the horizon under every valid proposal: its type,
             # the P-weighted mean residual against constant velocity there, the P-weighted
@@ -210,7 +212,7 @@ def _decisions_table(rows: list[dict[str, Any]]) -> pa.Table:
             ("reaction_residual_any", pa.list_(pa.list_(pa.float32(), 2))),
             ("reaction_variance_any", pa.list_(pa.float32())),
         ],
-        metadata={"feature_names": json.dumps(FEATURE_NAMES)},
+        metadata={"feature_names": json.dumps(feature_names())},
     )
     return pa.Table.from_pylist(rows, schema=schema)
 
@@ -294,7 +296,7 @@ def _write_world(settings: SynthSettings) -> Path:
         "generator": "womd_tools.synth",
         "settings": description,
         "planted_weights": dict(settings.world.weights),
-        "feature_names": list(FEATURE_NAMES),
+        "feature_names": list(feature_names()),
         "choice_rule": "P(proposal) = exp(-w.f / temperature) / Z over valid proposals",
         "observation": (
             "at each decision the AV sees what the cache's window at that step holds: the "

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from womd_tools.maps.geometry import along_lanes, wrap_angle
+from womd_tools.geometry import along_lanes, wrap_angle
 from womd_tools.scenario.enums import NeighborField
 from womd_tools.scenario.types import Lanes, Ragged
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from womd_tools.maps.geometry import along_lanes
+from womd_tools.geometry import along_lanes
 from womd_tools.maps.inferred_links import with_inferred_links
 from womd_tools.scenario.enums import BoundaryField, LaneType, NeighborField
 from womd_tools.scenario.types import Ragged, Scenario

@@ -20,8 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from womd_tools.behaviour.frenet import curvature_along, headings_along
-from womd_tools.maps.geometry import wrap_angle
+from womd_tools.geometry import curvature_along, headings_along, wrap_angle
 from womd_tools.maps.lane_graph import LaneGraph
 from womd_tools.scenario.enums import LaneType, NeighborField, ObjectType
 

@@ -11,9 +11,11 @@ from typing import Any
 
 import numpy as np
 
+from womd_tools.geometry import wrap_angle
 from womd_tools.scenario.protos import scenario_pb2
 from womd_tools.synth.roads import Road
-from womd_tools.synth.world import DT, Recording
+from womd_tools.synth.world import Recording
+from womd_tools.timing import STEP_S
 
 
 def _frame(rng: np.random.Generator) -> tuple[float, np.ndarray]:
@@ -94,11 +96,11 @@ def scenario_message(recording: Recording, rng: np.random.Generator) -> Any:
     theta, shift = _frame(rng)
     message = pb.Scenario(scenario_id=recording.scenario_id)
     steps = recording.x.shape[1]
-    message.timestamps_seconds.extend((np.arange(steps) * DT).round(6).tolist())
+    message.timestamps_seconds.extend((np.arange(steps) * STEP_S).round(6).tolist())
     message.current_time_index = recording.current_index
     xy = _to_global(np.stack([recording.x, recording.y], axis=-1).reshape(-1, 2), theta, shift)
     x, y = xy.reshape((*recording.x.shape, 2)).transpose(2, 0, 1)
-    heading = np.angle(np.exp(1j * (recording.heading + theta)))
+    heading = wrap_angle(recording.heading + theta)
     c, s = np.cos(theta), np.sin(theta)
     vx = c * recording.vx - s * recording.vy
     vy = s * recording.vx + c * recording.vy

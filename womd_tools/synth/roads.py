@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from womd_tools.geometry import arc_length, bezier, crossing, offset, resample
 from womd_tools.scenario.enums import LaneType, RoadEdgeType, RoadLineType, SignalState
-from womd_tools.synth.geometry import arc_length, bezier, crossing, offset, resample
 
 LANE_WIDTH = 3.5
 SPACING = 0.5

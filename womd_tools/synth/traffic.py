@@ -20,8 +20,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from womd_tools.geometry import resample
 from womd_tools.scenario.enums import SignalState
-from womd_tools.synth.geometry import resample
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road
 
 LANE_CHANGE_S = 4.0  # at LANE_CHANGE_SPEED or faster; longer when slower

@@ -31,10 +31,12 @@ from typing import NamedTuple
 import numpy as np
 
 from womd_tools.behaviour.features import (
-    FEATURE_NAMES,
+    Plans,
     Traffic,
     features,
     maxent_probabilities,
+    planted_weights,
+    weights_in_order,
     with_obstacles,
 )
 from womd_tools.behaviour.frenet import (
@@ -42,9 +44,8 @@ from womd_tools.behaviour.frenet import (
     Paths,
     ProposalConfig,
     Proposals,
-    curvature_along,
     generate,
-    headings_along,
+    plan_tensor,
     proposal_speed_limit,
 )
 from womd_tools.behaviour.observation import (
@@ -53,24 +54,16 @@ from womd_tools.behaviour.observation import (
     nearest_agents,
     stop_line,
 )
+from womd_tools.geometry import curvature_along, headings_along, wrap_angle
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth import pedestrians
 from womd_tools.synth.pedestrians import Crossings, WalkerState
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
 from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State, step, take_drivers
+from womd_tools.timing import STEP_S, steps
 
-DT = 0.1
 ROUTE_SPACING_M = 1.0  # the maps stage's maps.spacing_m
 ROLLOUT_RADIUS_M = 120.0  # agents farther from the AV cannot reach it within the horizon
-PLANTED_WEIGHTS = {
-    "travel_efficiency": 3.0,
-    "max_acceleration": 1.0,
-    "max_jerk": 1.0,
-    "max_lateral_acceleration": 2.0,
-    "headway": 2.0,
-    "lateral_distance": 0.5,
-    "safety": 1.0,
-}
 
 
 @dataclass(frozen=True)
@@ -80,7 +73,7 @@ class WorldConfig:
     replan_s: float = 5.0  # the AV commits to a draw this long (5 s: label = decision)
     safety_check_s: float = 1.0  # and checks it this often, redrawing if it would collide
     first_decision_step: int = 19  # the windows' first current step (history steps - 1)
-    weights: dict[str, float] = field(default_factory=lambda: dict(PLANTED_WEIGHTS))
+    weights: dict[str, float] = field(default_factory=planted_weights)
     temperature: float = 0.5  # the choice noise: 0 picks the cheapest proposal
     vehicle_spacing_m: float = 35.0  # mean distance between vehicles placed along a lane
     spawn_rate_per_s: float = 0.12  # arrivals per entry lane
@@ -94,21 +87,19 @@ class WorldConfig:
     counterfactuals: int = 5  # proposals besides the chosen one whose rollouts are stored
 
     def __post_init__(self) -> None:
-        missing = set(FEATURE_NAMES) - set(self.weights)
-        if missing:
-            raise ValueError(f"synth weights lack {sorted(missing)}")
+        weights_in_order(self.weights, "synth weights")
         if self.duration_s <= 1.0:
             raise ValueError("synth duration_s must be above 1 s")
-        if not DT <= self.replan_s <= self.proposals.horizon_s or self.first_decision_step < 0:
+        if not STEP_S <= self.replan_s <= self.proposals.horizon_s or self.first_decision_step < 0:
             raise ValueError(
-                f"synth replan_s must lie in [{DT}, {self.proposals.horizon_s}] s (the "
+                f"synth replan_s must lie in [{STEP_S}, {self.proposals.horizon_s}] s (the "
                 f"proposal horizon), first_decision_step at least 0; got {self.replan_s}, "
                 f"{self.first_decision_step}"
             )
         if self.counterfactuals < 0:
             raise ValueError("synth counterfactuals must be at least 0")
-        if self.safety_check_s < DT:
-            raise ValueError(f"synth safety_check_s must be at least {DT} s")
+        if self.safety_check_s < STEP_S:
+            raise ValueError(f"synth safety_check_s must be at least {STEP_S} s")
         if min(self.view_radius_m, self.observation.max_distance_m) > ROLLOUT_RADIUS_M:
             raise ValueError(
                 f"synth: the AV observes agents up to {ROLLOUT_RADIUS_M} m away (the rollout "
@@ -118,8 +109,8 @@ class WorldConfig:
     @property
     def num_steps(self) -> int:
         """WOMD's shapes: 9.1 s gives 91 steps, 20 s gives 199 (``training_20s``)."""
-        steps = round(self.duration_s / DT)
-        return steps if self.duration_s < 10 else steps - 1
+        count = steps(self.duration_s)
+        return count if self.duration_s < 10 else count - 1
 
     @property
     def current_index(self) -> int:
@@ -127,7 +118,7 @@ class WorldConfig:
 
     @property
     def weight_vector(self) -> np.ndarray:
-        return np.array([self.weights[n] for n in FEATURE_NAMES])
+        return weights_in_order(self.weights, "synth weights")
 
 
 @dataclass
@@ -340,7 +331,7 @@ class _World:
         cycle = sum(d for d, _ in road.cycle) if road.cycle else 1.0
         self.signal_start = float(rng.uniform(0, cycle))
         self.signals_over_time = road.signal_states(
-            np.arange(self.total_steps) * DT, self.signal_start
+            np.arange(self.total_steps) * STEP_S, self.signal_start
         )
         self.signal_per_lane = (
             self.signals_over_time[:, table.signal_phase]
@@ -355,7 +346,7 @@ class _World:
         starts = [(av_route, av_s), *placed, *riders]
         kinds = [ObjectType.VEHICLE] * (1 + len(placed)) + [ObjectType.CYCLIST] * len(riders)
         entries = sorted({int(table.lanes[r, 0]) for r in range(len(road.routes))})
-        expected = cfg.spawn_rate_per_s * len(entries) * cfg.num_steps * DT
+        expected = cfg.spawn_rate_per_s * len(entries) * cfg.num_steps * STEP_S
         capacity = len(starts) + int(expected * 2 + 4)
         kinds += [ObjectType.VEHICLE] * (capacity - len(starts))
         self.kinds = kinds
@@ -364,7 +355,7 @@ class _World:
         self.next_spawn = len(starts)
         self.state = _initial_state(rng, table, self.drivers, starts, capacity)
         self.walkers = pedestrians.draw_walkers(
-            rng, road, cfg.pedestrian_rate_per_s, self.total_steps, DT, self.signal_start
+            rng, road, cfg.pedestrian_rate_per_s, self.total_steps, STEP_S, self.signal_start
         )
         self.walking = pedestrians.initial_state(self.walkers)  # the real world's pedestrians
         self.crossings = Crossings.of(road, table)
@@ -381,8 +372,8 @@ class _World:
         (see the module docstring) or when, at a safety check, the committed plan would now
         collide."""
         cfg, first = self.cfg, self.cfg.first_decision_step
-        due = t == 0 or t == first or (t > first and self.since >= round(cfg.replan_s / DT))
-        checked = t > 0 and (t - first) % round(cfg.safety_check_s / DT) == 0
+        due = t == 0 or t == first or (t > first and self.since >= steps(cfg.replan_s))
+        checked = t > 0 and (t - first) % steps(cfg.safety_check_s) == 0
         if due or (checked and not self.plan_still_safe(t, self._rest_of_plan())):
             self.plan, self.since = self.decide(t), 0
             return True
@@ -395,7 +386,7 @@ class _World:
         more = self.horizon - len(s)
         if more <= 0:
             return s, d, v, d_rate
-        ahead = s[-1] + v[-1] * DT * np.arange(1, more + 1)
+        ahead = s[-1] + v[-1] * STEP_S * np.arange(1, more + 1)
         return (
             np.concatenate([s, ahead]),
             np.concatenate([d, np.full(more, d[-1])]),
@@ -433,10 +424,10 @@ class _World:
             conflicts=self.conflicts,
             scripted=scripted,
             decide_changes=(t + phase) % 10 == 0,
-            dt=DT,
+            dt=STEP_S,
         )
         walked = pedestrians.step(
-            self.walkers, walking, state, drivers, self.table, crossings, rules, t * DT, DT
+            self.walkers, walking, state, drivers, self.table, crossings, rules, t * STEP_S, STEP_S
         )
         return moved, walked
 
@@ -451,7 +442,7 @@ class _World:
         for lane in self.entries:
             if (
                 self.next_spawn >= st.s.shape[1]
-                or self.rng.random() > self.cfg.spawn_rate_per_s * DT
+                or self.rng.random() > self.cfg.spawn_rate_per_s * STEP_S
             ):
                 continue
             routes = [r for r in range(len(self.road.routes)) if self.table.lanes[r, 0] == lane]
@@ -544,7 +535,7 @@ class _World:
             heading_t.append(heading)
             valid_t.append(rollout.active.copy())
             ped_t.append(pedestrians.positions(self.walkers, walking))
-            shown_t.append(pedestrians.shown(self.walkers, walking, (t + k + 1) * DT))
+            shown_t.append(pedestrians.shown(self.walkers, walking, (t + k + 1) * STEP_S))
         return Rollouts(
             agents,
             np.stack(xy_t, axis=2),
@@ -557,7 +548,7 @@ class _World:
     @staticmethod
     def script(props: Proposals) -> tuple[np.ndarray, ...]:
         """The proposals as AV scripts ``(s, d, v, d')``, each ``(M, T)``."""
-        d_rate = np.gradient(props.d[0], DT, axis=-1)
+        d_rate = np.gradient(props.d[0], STEP_S, axis=-1)
         return props.s[0], props.d[0], props.speed[0], d_rate
 
     def observed(self, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -566,7 +557,7 @@ class _World:
         st, cfg = self.state, self.cfg
         n = st.s.shape[1]
         xy_now, _ = self.pose(st)
-        walkers_now = pedestrians.shown(self.walkers, self.walking, t * DT)[0]
+        walkers_now = pedestrians.shown(self.walkers, self.walking, t * STEP_S)[0]
         positions = np.vstack([xy_now[0], pedestrians.positions(self.walkers, self.walking)[0]])
         seen = np.concatenate([st.active[0], walkers_now]) & ~self.hidden[:, t]
         distance = np.linalg.norm(positions - positions[0], axis=-1)
@@ -596,20 +587,10 @@ class _World:
         """The AV's proposals now, as scripts, with their features against the observed
         agents' rollouts under each (what a decision weighs), without drawing."""
         props, route, _ = self.proposals()
-        m = props.s.shape[1]
         script = self.script(props)
         traffic, _, _, cars, peds = self._observed_traffic(t, route, script)
-        f = features(
-            props.xy[0][:, None],
-            props.heading[0][:, None],
-            props.speed[0][:, None],
-            props.accel[0][:, None],
-            props.jerk[0][:, None],
-            props.lateral_accel[0][:, None],
-            np.full(m, props.target_speed[0].max()),
-            np.tile([[self.drivers.length[0], self.drivers.width[0]]], (m, 1)),
-            traffic,
-        )[:, 0]
+        av_size = np.array([self.drivers.length[0], self.drivers.width[0]])
+        f = features(Plans.each_its_own_row(props, 0, av_size), traffic)[:, 0]
         valid = props.valid[0].copy()
         if t < self.cfg.first_decision_step:
             # The start-up decision keeps the lane: a change begun now would still be under
@@ -662,7 +643,7 @@ class _World:
         ped_now = pedestrians.positions(self.walkers, self.walking)[0, peds]
         start = np.concatenate([xy_now[0, cars], ped_now])
         velocity = np.concatenate([car_velocity, ped_velocity])
-        horizon_s = traffic.xy.shape[3] * DT
+        horizon_s = traffic.xy.shape[3] * STEP_S
         residual = end - (start + velocity * horizon_s)
 
         def moments(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -748,20 +729,9 @@ class _World:
         script = tuple(part[None] for part in rest)  # in the route of its decision
         route = int(self.state.route[0, 0])
         traffic, xy, heading, _, _ = self._observed_traffic(t, route, script)
-        steps = script[0].shape[1]
-        zeros = np.zeros((1, 1, steps))
-        f = features(
-            xy[None],
-            heading[None],
-            script[2][None],
-            zeros,
-            zeros,
-            zeros,
-            np.ones(1),
-            np.array([[self.drivers.length[0], self.drivers.width[0]]]),
-            traffic,
-        )
-        return bool(f[0, 0, FEATURE_NAMES.index("safety")] == 0)
+        av_size = np.array([[self.drivers.length[0], self.drivers.width[0]]])
+        plan = Plans.driven(xy[None], heading[None], script[2][None], av_size)
+        return bool(features(plan, traffic, names=["safety"])[0, 0, 0] == 0)
 
     def _draw(self, cost: np.ndarray, valid: np.ndarray) -> tuple[int, np.ndarray]:
         """The max-ent draw over proposals (the cheapest at temperature 0): index, P."""
@@ -817,7 +787,7 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         vx[:, t], vy[:, t] = speed * np.cos(h[0]), speed * np.sin(h[0])
         valid[:, t] = world.state.active[0]
         peds[:, t] = pedestrians.positions(world.walkers, world.walking)[0]
-        shown[:, t] = pedestrians.shown(world.walkers, world.walking, t * DT)[0]
+        shown[:, t] = pedestrians.shown(world.walkers, world.walking, t * STEP_S)[0]
         if t == n_steps - 1:
             break
         if world.drive(t):
@@ -828,7 +798,7 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         world.spawn(t)
 
     # Pedestrians join the tracks after the vehicles.
-    ped_v = np.asarray(np.gradient(peds, DT, axis=1)) if n_steps > 1 else np.zeros_like(peds)
+    ped_v = np.asarray(np.gradient(peds, STEP_S, axis=1)) if n_steps > 1 else np.zeros_like(peds)
     ped_heading = np.arctan2(ped_v[..., 1], ped_v[..., 0])
     x = np.vstack([x, peds[..., 0]])
     y = np.vstack([y, peds[..., 1]])
@@ -872,7 +842,7 @@ def simulate(index: int, scenario_id: str, layout: str, seed: int, cfg: WorldCon
         road=world.road,
         x=x[order],
         y=y[order],
-        heading=np.angle(np.exp(1j * heading[order])),
+        heading=wrap_angle(heading[order]),
         vx=vx[order],
         vy=vy[order],
         valid=valid[order],
@@ -902,10 +872,8 @@ def _in_av_frame(
         dx, dy = xy[..., 0] - x0, xy[..., 1] - y0
         return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
 
-    heading = np.angle(np.exp(1j * (raw["plan_heading"] - h0)))
-    plan = np.concatenate(
-        [frame(raw["plan_xy"]), heading[..., None], raw["plan_speed"][..., None]], axis=-1
-    )
+    heading = wrap_angle(raw["plan_heading"] - h0)
+    plan = plan_tensor(frame(raw["plan_xy"]), heading, raw["plan_speed"])
     return Counterfactual(
         step=t,
         proposals=raw["proposals"],

@@ -26,8 +26,8 @@ import numpy as np
 
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.types import Tracks
+from womd_tools.timing import STEP_S
 
-DT_S = 0.1
 ACCELERATION_WINDOW_STEPS = 10  # 1 s
 
 
@@ -61,7 +61,7 @@ def step_flags(tracks: Tracks) -> np.ndarray:
     speed = np.hypot(tracks.vx, tracks.vy)
     flags[valid & (speed > speed_bound)] |= Implausible.SPEED
     both = valid[:, 1:] & valid[:, :-1]
-    step = np.hypot(np.diff(tracks.x, axis=1), np.diff(tracks.y, axis=1)) / DT_S
+    step = np.hypot(np.diff(tracks.x, axis=1), np.diff(tracks.y, axis=1)) / STEP_S
     flags[:, 1:][both & (step > speed_bound)] |= Implausible.JUMP
     k = ACCELERATION_WINDOW_STEPS
     if valid.shape[1] > k:
@@ -69,7 +69,7 @@ def step_flags(tracks: Tracks) -> np.ndarray:
         change = np.hypot(
             tracks.vx[:, k:] - tracks.vx[:, :-k], tracks.vy[:, k:] - tracks.vy[:, :-k]
         )
-        flags[:, k:][apart & (change / (k * DT_S) > accel_bound)] |= Implausible.ACCELERATION
+        flags[:, k:][apart & (change / (k * STEP_S) > accel_bound)] |= Implausible.ACCELERATION
     return flags
 
 

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from womd_tools.behaviour.features import Traffic, features
+from womd_tools.behaviour.features import Plans, Traffic, features
 from womd_tools.behaviour.frenet import Lateral, Paths, ProposalConfig, _quartic, _quintic, generate
 
 CFG = ProposalConfig()
@@ -81,17 +81,10 @@ def _scene(others_xy: np.ndarray, width: float = 2.0, length: float = 4.0):
         size=np.tile([[length, width]], (1, n, 1)),
         probability=np.ones((1, 1)),
     )
-    return features(
-        xy,
-        zeros,
-        speed,
-        zeros,
-        zeros,
-        zeros,
-        np.array([10.0]),
-        np.array([[length, width]]),
-        traffic,
-    )[0, 0]
+    plans = Plans(
+        xy, zeros, speed, zeros, zeros, zeros, np.array([10.0]), np.array([[length, width]])
+    )
+    return features(plans, traffic)[0, 0]
 
 
 def test_a_leader_at_a_known_gap_gives_the_known_headway():

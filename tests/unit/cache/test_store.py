@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from womd_tools.cache.layout import AgentChannel, PlanChannel, RouteChannel
+from womd_tools.behaviour.frenet import PlanChannel
+from womd_tools.cache.layout import AgentChannel, RouteChannel
 from womd_tools.cache.store import LAYOUT_FILE, CacheError, CacheSplit, Layout, cache_dir
 
 REPO = Path(__file__).resolve().parents[3]

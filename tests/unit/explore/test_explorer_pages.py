@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from cpbp.data.cache import CacheSplit
-from cpbp.evaluation.explore import cost_table, load_weights, planning_page, proposal_order
+from cpbp.evaluation.explore import cost_table, planning_page, proposal_order
 from cpbp.planning.planner import Planner
 from cpbp.planning.predictors import CTRVPredictor
+from cpbp.planning.rankers import load_weights
 from tests.browser import pixels_of, screenshot
-from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.behaviour.features import feature_names
 from womd_tools.cache.store import cache_dir
 from womd_tools.cli.main import main
 from womd_tools.errors import InputError
@@ -68,7 +69,7 @@ def test_the_explore_command_page_opens_in_chromium(synth_cache, tmp_path):
 
 @pytest.fixture(scope="module")
 def planned(synth_cache):
-    weights = np.linspace(-0.5, 2.0, len(FEATURE_NAMES))
+    weights = np.linspace(-0.5, 2.0, len(feature_names()))
     window = CacheSplit(cache_dir(synth_cache), "test").batch([0])
     return window, Planner(weights, CTRVPredictor()).plan(window), weights
 
@@ -78,7 +79,7 @@ def test_the_cost_table_is_feature_times_weight_and_gives_the_probabilities(plan
     order = proposal_order(plan)
     table = cost_table(plan, weights, order)
     assert table["probability"] == sorted(table["probability"], reverse=True)
-    parts = np.array([table[name] for name in FEATURE_NAMES]).T  # (rows, 7)
+    parts = np.array([table[name] for name in feature_names()]).T  # (rows, 7)
     np.testing.assert_allclose(parts.sum(axis=1), table["cost"], atol=1e-9)
     # max-ent: P proportional to exp(-cost) over the valid proposals, from the table alone
     cost = np.array(table["cost"])
@@ -103,8 +104,8 @@ def test_the_planning_page_opens_in_chromium(planned, tmp_path):
 
 def test_weights_files_are_checked(tmp_path):
     good = tmp_path / "weights.json"
-    good.write_text(json.dumps({name: float(i) for i, name in enumerate(FEATURE_NAMES)}))
-    assert load_weights(good).tolist() == list(range(len(FEATURE_NAMES)))
+    good.write_text(json.dumps({name: float(i) for i, name in enumerate(feature_names())}))
+    assert load_weights(good).tolist() == list(range(len(feature_names())))
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"speed": 1.0}))
     with pytest.raises(InputError, match="expected one weight for each of"):

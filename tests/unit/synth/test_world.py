@@ -10,7 +10,7 @@ import numpy as np
 import polars as pl
 import pytest
 
-from womd_tools.behaviour.features import FEATURE_NAMES
+from womd_tools.behaviour.features import feature_names
 from womd_tools.cli.main import main
 from womd_tools.io import TFRecordReader
 from womd_tools.jobs.synth_job import FORMAT_VERSION, scenario_id
@@ -159,7 +159,7 @@ def _unavoidable(decisions: pl.DataFrame, scenario_id: str, step: int) -> bool:
     ).sort("step")[-1]
     features = np.asarray(governing.get_column("features")[0].to_list())
     valid = np.asarray(governing.get_column("valid")[0].to_list())
-    return bool(features[valid, FEATURE_NAMES.index("safety")].min() > 0)
+    return bool(features[valid, feature_names().index("safety")].min() > 0)
 
 
 def test_traffic_is_physically_plausible(worlds):

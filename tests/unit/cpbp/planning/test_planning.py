@@ -15,6 +15,7 @@ from cpbp.models.cmp import CMP, CMPConfig
 from cpbp.planning.pipeline import labels, proposal_features, proposals
 from cpbp.planning.predictors import CMPPredictor, CTRVPredictor, LoggedFuturePredictor
 from cpbp.planning.scored import score_windows
+from womd_tools.behaviour.features import feature_names
 
 CONF = Path(__file__).resolve().parents[4] / "conf"
 
@@ -71,7 +72,7 @@ def test_features_for_every_predictor(batch, predictor):
     plans = proposals(batch)
     predicted = predictor.predict(batch, plans)
     f = proposal_features(batch, plans, predicted)
-    assert f.shape == (plans.xy.shape[0], 30, 7)
+    assert f.shape == (plans.xy.shape[0], 30, len(feature_names()))
     assert np.isfinite(f).all()
     assert (f >= 0).all()
     if predictor.name == "cmp":  # conditional predictions differ between proposals
@@ -129,7 +130,7 @@ def test_train_py_model_irl_fits_and_reports(synth_cache, tmp_path, prediction, 
     )
     result = train_irl(cfg, tmp_path)
     weights = json.loads((tmp_path / "weights.json").read_text())
-    assert len(weights) == 7
+    assert len(weights) == len(feature_names())
     assert all(np.isfinite(v) for v in weights.values())
     assert json.loads((tmp_path / "metrics.json").read_text()) == result
 

@@ -15,7 +15,7 @@ import pytest
 
 from cpbp.planning.predictors import LoggedFuturePredictor
 from cpbp.planning.rankers import MaxEntCost
-from cpbp.planning.recovery import pipeline_stage, planted_weights, world_stage
+from cpbp.planning.recovery import pipeline_stage, planted_weights_of, world_stage
 from womd_tools.cache.store import cache_dir
 from womd_tools.cli.main import main
 
@@ -54,7 +54,7 @@ def test_stage_b_recovers_them_through_the_pipeline_and_labels_are_draws(world_c
     assert result.extra["label_is_draw"] >= 0.7, result.extra
     assert result.cosine >= 0.6, result
     learned = np.array(list(result.weights.values()))
-    planted = planted_weights(world)
+    planted = planted_weights_of(world)
     # The weights that carry most of the cost come out with the planted signs (travel
     # efficiency came out negative through the pipeline before the observation model).
     big = planted >= 2.0

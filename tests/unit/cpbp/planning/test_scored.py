@@ -13,6 +13,7 @@ from cpbp.planning.scored import (
     per_window_metrics,
     ranking_metrics,
 )
+from womd_tools.behaviour.features import feature_names
 
 
 def _windows() -> ScoredWindows:
@@ -24,7 +25,7 @@ def _windows() -> ScoredWindows:
     lateral = np.zeros((2, 4), np.int64)
     lateral[1, 3] = 1
     return ScoredWindows(
-        features=np.zeros((2, 4, 7)),
+        features=np.zeros((2, 4, len(feature_names()))),
         valid=np.ones((2, 4), bool),
         target_speed=np.tile([0.0, 5.0, 10.0, 15.0], (2, 1)),
         lateral=lateral,

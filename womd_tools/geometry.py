@@ -1,0 +1,116 @@
+"""Plane geometry shared by every package: angles, polylines and lanes laid end to end.
+
+The map stage (lane graph, routes, links inferred from geometry), the cache, the synthetic
+world's roads and traffic, the Frenet proposals and the planner's closed loop all read their
+geometry here, so a convention (the wrap's half-open interval, a heading's finite
+difference) has one definition.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Angles into [-pi, pi)."""
+    wrapped: np.ndarray = (angle + np.pi) % (2 * np.pi) - np.pi
+    return wrapped
+
+
+def headings_along(xy: np.ndarray) -> np.ndarray:
+    """``(B, P)`` headings of waypoints ``(B, P, 2)``: the direction of the central
+    difference (one-sided at the ends)."""
+    heading: np.ndarray = np.arctan2(
+        np.gradient(xy[..., 1], axis=1), np.gradient(xy[..., 0], axis=1)
+    )
+    return heading
+
+
+def curvature_along(heading: np.ndarray, spacing: float) -> np.ndarray:
+    """``(B, P)`` curvature: the forward difference of the unwrapped headings over the
+    spacing, the last repeated (no +-2 pi where a path's heading crosses +-pi)."""
+    unwrapped = np.unwrap(heading, axis=1)
+    curvature: np.ndarray = np.diff(unwrapped, axis=1, append=unwrapped[:, -1:]) / spacing
+    return curvature
+
+
+def along_lanes(points: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per point of lanes laid end to end as one flat ``(n, 2)`` array: the owning lane,
+    the arc from the lane's start and the direction of the segment leaving the point (the
+    last point: the previous segment's; one-point lanes: 0)."""
+    size = points.shape[0]
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    owner = np.repeat(np.arange(len(lengths), dtype=np.int32), lengths)
+    same_lane = np.zeros(size, dtype=bool)
+    same_lane[:-1] = owner[1:] == owner[:-1]  # point i and i + 1 belong to one lane
+    step = np.zeros(size)
+    step[:-1] = np.hypot(*(points[1:] - points[:-1]).T)
+    step[~same_lane] = 0.0
+    arc = np.zeros(size)
+    arc[1:] = np.cumsum(step[:-1])
+    arc -= arc[offsets[:-1]][owner]
+    delta = np.zeros_like(points)
+    delta[:-1] = points[1:] - points[:-1]
+    heading = np.arctan2(delta[:, 1], delta[:, 0])
+    last = np.flatnonzero(~same_lane & np.r_[False, same_lane[:-1]])  # last of a multi-point lane
+    heading[last] = heading[last - 1]
+    heading[np.flatnonzero(~same_lane & ~np.r_[False, same_lane[:-1]])] = 0.0  # one-point lanes
+    return offsets, owner, arc, heading
+
+
+def resample(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Points every ``spacing`` metres along ``points`` ``(n, 2)``, both ends kept."""
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    count = max(int(np.ceil(arc[-1] / spacing)), 1) + 1
+    s = np.linspace(0.0, arc[-1], count)
+    return np.stack([np.interp(s, arc, points[:, 0]), np.interp(s, arc, points[:, 1])], axis=1)
+
+
+def normals(points: np.ndarray) -> np.ndarray:
+    """Unit left normals ``(n, 2)`` of a polyline."""
+    tangent = np.gradient(points, axis=0)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    return np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+
+
+def offset(points: np.ndarray, distance: float) -> np.ndarray:
+    """The polyline ``distance`` metres to the left (negative: right)."""
+    shifted: np.ndarray = points + distance * normals(points)
+    return shifted
+
+
+def arc_length(points: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(points, axis=0).T).sum())
+
+
+def bezier(p0: np.ndarray, h0: float, p1: np.ndarray, h1: float, count: int = 60) -> np.ndarray:
+    """A cubic Bezier from ``p0`` leaving at heading ``h0`` to ``p1`` arriving at ``h1``."""
+    reach = np.linalg.norm(p1 - p0) / 2.5
+    c0 = p0 + reach * np.array([np.cos(h0), np.sin(h0)])
+    c1 = p1 - reach * np.array([np.cos(h1), np.sin(h1)])
+    t = np.linspace(0.0, 1.0, count)[:, None]
+    curve: np.ndarray = (
+        (1 - t) ** 3 * p0 + 3 * (1 - t) ** 2 * t * c0 + 3 * (1 - t) * t**2 * c1 + t**3 * p1
+    )
+    return curve
+
+
+def crossing(a: np.ndarray, b: np.ndarray) -> tuple[float, float] | None:
+    """Arc lengths along polylines ``a`` and ``b`` of their first crossing, or None."""
+    p, r = a[:-1], np.diff(a, axis=0)
+    q, s = b[:-1], np.diff(b, axis=0)
+    denom = r[:, None, 0] * s[None, :, 1] - r[:, None, 1] * s[None, :, 0]
+    qp = q[None, :, :] - p[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (qp[..., 0] * s[None, :, 1] - qp[..., 1] * s[None, :, 0]) / denom
+        u = (qp[..., 0] * r[:, None, 1] - qp[..., 1] * r[:, None, 0]) / denom
+    hit = (np.abs(denom) > 1e-12) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
+    if not hit.any():
+        return None
+    i, j = np.argwhere(hit)[0]
+    arc_a = np.concatenate([[0.0], np.cumsum(np.linalg.norm(r, axis=1))])
+    arc_b = np.concatenate([[0.0], np.cumsum(np.linalg.norm(s, axis=1))])
+    return (
+        float(arc_a[i] + t[i, j] * np.linalg.norm(r[i])),
+        float(arc_b[j] + u[i, j] * np.linalg.norm(s[j])),
+    )
