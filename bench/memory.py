@@ -34,7 +34,7 @@ REPO = Path(__file__).resolve().parents[1]
 # Runs in the measured process: the job, then its own peak RSS and window count as JSON.
 _CHILD = """
 import json, resource, sys
-from womd_tools.jobs.config import compose
+from womd_tools.jobs.compose import compose
 from womd_tools.jobs.runner import run_job
 summaries = run_job(compose(sys.argv[1:]))
 peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

@@ -33,7 +33,7 @@ from tests.shards import write_shards
 from womd_tools.cache.store import CacheSplit, cache_dir
 from womd_tools.io import TFRecordReader
 from womd_tools.io.atomic import dictionary_columns
-from womd_tools.jobs.config import compose
+from womd_tools.jobs.compose import compose
 from womd_tools.jobs.runner import run_job
 from womd_tools.scenario.reader import read_scenarios
 

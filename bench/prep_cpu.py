@@ -29,7 +29,7 @@ from womd_tools.io import TFRecordReader
 
 _JOB = """
 import sys, time
-from womd_tools.jobs.config import compose
+from womd_tools.jobs.compose import compose
 from womd_tools.jobs.runner import run_job
 settings = compose([f"input={sys.argv[1]}", f"out={sys.argv[2]}", "progress=false",
                     "+stages=[windows,maps,cache]", "executor=sequential"])

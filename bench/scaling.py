@@ -38,7 +38,7 @@ REPO = Path(__file__).resolve().parents[1]
 _FULL = ["+stages=[windows,maps,cache]"]
 _JOB = """
 import json, resource, sys, time
-from womd_tools.jobs.config import compose
+from womd_tools.jobs.compose import compose
 from womd_tools.jobs.runner import run_job
 start = time.perf_counter()
 summaries = run_job(compose(sys.argv[1:]))

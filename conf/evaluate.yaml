@@ -12,4 +12,5 @@ hydra:
   run:
     dir: ${out}/.hydra-runs/${now:%Y%m%d-%H%M%S}
   job:
+    name: evaluate   # the run folder's evaluate.log
     chdir: false

@@ -7,6 +7,7 @@ defaults:
   - fusion: early
   - trainer: cpu
   - logger: default
+  - callbacks: default   # early_stopping: the same and early stopping
   - optional prediction: null   # model=irl: cmp | noncond | ctrv | oracle
   - optional ranker: null       # model=irl: maxent | maxmargin | manual | idm_mobil | nn_classifier | nn_regressor
   - optional experiment: null
@@ -20,4 +21,5 @@ hydra:
   run:
     dir: outputs/train/${model.name}-${hydra:runtime.choices.fusion}/${now:%Y%m%d-%H%M%S}
   job:
+    name: train   # the run folder's train.log
     chdir: false

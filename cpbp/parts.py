@@ -1,15 +1,16 @@
-"""Making the swappable parts (fusions, predictors, rankers) from their ``_target_`` configs."""
+"""Making the swappable parts (fusions, predictors, rankers, loggers, callbacks) from their
+``_target_`` configs, and finding the functions configs name (reports, training tasks)."""
 
 from __future__ import annotations
 
 from typing import Any
 
 from hydra.errors import InstantiationException
-from hydra.utils import instantiate
+from hydra.utils import get_method, instantiate
 from omegaconf import OmegaConf
 
+from womd_tools.configs import conf_dir
 from womd_tools.errors import ConfigError, WomdError
-from womd_tools.jobs.config import conf_dir
 
 
 def make(node: Any, **kwargs: Any) -> Any:
@@ -30,3 +31,14 @@ def group_option(group: str, name: str, **overrides: Any) -> Any:
         known = sorted(p.stem for p in path.parent.glob("*.yaml"))
         raise ConfigError(f"no {group} {name!r} (looked for {path}); known: {known}")
     return make(OmegaConf.merge(OmegaConf.load(path), overrides))
+
+
+def function(node: Any, what: str) -> Any:
+    """The function a config's ``_target_`` names (a report, a training task), imported."""
+    target = node.get("_target_") if node is not None else None
+    if not target:
+        raise ConfigError(f"{what}: no _target_ names the function to run")
+    try:
+        return get_method(str(target))
+    except Exception as err:  # Hydra wraps the import error; one line is enough
+        raise ConfigError(f"{what}._target_ {target!r}: cannot import it ({err})") from None

@@ -2,6 +2,8 @@
 # width and learning rate are sized for a 2-core CPU (experiment=paper: D 256, 8 heads,
 # feed-forward 1024, lr 2e-4).
 name: cmp
+task:                # what train.py runs with this model
+  _target_: cpbp.tasks.train_network
 dim: 64
 modes: 3
 heads: 4
@@ -19,8 +21,6 @@ plan_offset: true    # the plan adds a zero-started offset to the plan-blind dec
 paired_weight: 5.0   # weight of the paired-difference loss on counterfactual pairs
                      # (data.counterfactual_training=true); 0: off
 plan_lr_scale: 10.0  # the plan path (plan encoder, influence, reaction head) learns at 10 x lr
-reactivity_every_n_steps: 100   # log the followers' response and plan-shuffle gap this often; null: off
 lr: 1.0e-3
 lr_step_epochs: 5
 lr_gamma: 0.5
-early_stopping_patience: null   # stop after this many epochs without a better val/min_ade; null: off

@@ -3,5 +3,7 @@
 # model's futures, and scored on the test split (cpbp/planning/run.py). Optimiser settings
 # are the ranker's.
 name: irl
+task:                # what train.py runs with this model
+  _target_: cpbp.tasks.learn_cost
 max_windows: 2000   # IRL windows and test windows scored
 test_filter: irl_eligible   # or all: the test windows scored

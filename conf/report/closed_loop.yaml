@@ -1,6 +1,6 @@
 # The closed-loop table: drivers in the reactive synthetic world from the same starts
 # (python evaluate.py report=closed_loop report.weights=... [report.checkpoint=...]).
-kind: closed_loop
+_target_: cpbp.evaluation.closed_loop_report.closed_loop_report   # the report: a function of the composed config
 seed: 5                  # the world's seed (womd-prep synth seed=)
 layouts: [straight, curved, intersection, merge]
 scenarios: 3             # scenarios per layout (indices 0..N-1)

@@ -1,7 +1,7 @@
 # The planning report: every ranker with every prediction model (Figs. 7-9 of the paper).
 # Each name is a file of conf/prediction/ or conf/ranker/; a CMP prediction whose network
 # is null here is left out.
-kind: planning
+_target_: cpbp.evaluation.planning.planning_report   # the report: a function of the composed config
 predictions: [cmp, noncond, ctrv, oracle]
 rankers: [maxent, maxmargin, manual, idm_mobil, nn_classifier, nn_regressor]
 networks:

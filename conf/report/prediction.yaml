@@ -1,5 +1,5 @@
 # Prediction metrics of CMP checkpoints (joint minADE / minFDE, Fig. 4 of the paper).
-kind: prediction
+_target_: cpbp.evaluation.prediction.prediction_report   # the report: a function of the composed config
 checkpoints: ???    # a list of CMP checkpoints; each one's fusion is read from it
 split: test         # test | val
 batch_size: 32

@@ -1,7 +1,7 @@
 # Staged recovery of the planted cost on synthetic worlds, one per seed
 # (cpbp/planning/recovery.py): a. the world's own records, b. the pipeline with logged
 # futures, c. the pipeline with a trained early-fusion CMP. Reuses what is already made.
-kind: recovery
+_target_: cpbp.evaluation.recovery.recovery_report   # the report: a function of the composed config
 root: outputs/recovery     # per seed: seed_S/{world, windows, maps, cache, cmp}
 seeds: [1, 2, 3]
 num_scenarios: 200         # 20 s scenes: about 5 AV decisions each

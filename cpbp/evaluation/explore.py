@@ -23,7 +23,7 @@ from cpbp.data.cache import CacheSplit
 from cpbp.parts import group_option
 from cpbp.planning.planner import Plan, Planner
 from cpbp.planning.rankers import load_weights
-from cpbp.training.run import ensure_cache
+from cpbp.tasks import ensure_cache
 from womd_tools.behaviour.features import feature_names
 from womd_tools.behaviour.frenet import Lateral
 from womd_tools.errors import ConfigError

@@ -30,7 +30,7 @@ from cpbp.planning.planner import Planner
 from cpbp.planning.rankers import LinearCost
 from cpbp.planning.run import run_planning
 from cpbp.planning.scored import METRICS
-from cpbp.training.run import decisions_file, ensure_cache
+from cpbp.tasks import decisions_file, ensure_cache
 from womd_tools.behaviour.features import feature_names
 from womd_tools.errors import ConfigError
 

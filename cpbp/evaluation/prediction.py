@@ -35,7 +35,7 @@ from cpbp.models.checkpoint import load_network
 from cpbp.models.cmp import CMP
 from cpbp.models.objectives import Targets, min_ade_fde, targets
 from cpbp.models.reactivity import follower_response, most_likely, plan_shuffle_gap
-from cpbp.training.run import ensure_cache
+from cpbp.tasks import ensure_cache
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt

@@ -36,7 +36,8 @@ from womd_tools.behaviour.features import maxent_probabilities
 from womd_tools.behaviour.frenet import Proposals
 from womd_tools.cache.build import build_arrays, to_frame
 from womd_tools.geometry import headings_along, wrap_angle
-from womd_tools.jobs.config import PrepSettings, compose
+from womd_tools.jobs.compose import compose
+from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.stage import registry
 from womd_tools.scenario.decode import scenario_from_proto
 from womd_tools.scenario.enums import ObjectType

@@ -41,6 +41,9 @@ class Ranker(Protocol):
     def scores(self, data: ScoredWindows) -> np.ndarray: ...
 
 
+WEIGHTS_FILE = "weights.json"  # what train.py model=irl writes beside its metrics
+
+
 def load_weights(path: str | Path) -> np.ndarray:
     """A ``weights.json`` of ``train.py model=irl`` (feature name -> weight) as a vector in
     the cost features' order."""

@@ -32,7 +32,7 @@ from cpbp.planning.run import run_planning
 from cpbp.planning.scored import ScoredWindows, bootstrap_interval, per_window_metrics
 from womd_tools.behaviour.features import feature_names, weights_in_order
 from womd_tools.errors import InputError
-from womd_tools.jobs.synth_job import DECISIONS_FILE, WORLD_FILE
+from womd_tools.synth.files import DECISIONS_FILE, WORLD_FILE
 
 
 @dataclass

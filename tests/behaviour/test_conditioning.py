@@ -59,7 +59,7 @@ def _response(world, fusion: str, tmp_path) -> tuple[float, float, int]:
                 "trainer.max_epochs=100",
                 "logger.csv=false",
                 "logger.tensorboard=false",
-                "model.reactivity_every_n_steps=null",
+                "callbacks.reactivity=null",
             ],
         )
     trainer, module, data = build(cfg, tmp_path)

@@ -25,10 +25,10 @@ from womd_tools.cache.store import CacheError, CacheSplit, cache_dir
 from womd_tools.cli.main import main
 from womd_tools.errors import ConfigError
 from womd_tools.io.atomic import temporary_name
-from womd_tools.jobs.config import compose
+from womd_tools.jobs.compose import compose
 from womd_tools.jobs.lock import LeaseLost, check_output_folder
-from womd_tools.jobs.manifest import InputIdentity, read_entries
-from womd_tools.jobs.shard import ShardTask, run_shard, shard_key
+from womd_tools.jobs.manifest import InputIdentity, read_entries, shard_key
+from womd_tools.jobs.shard import ShardTask, run_shard
 
 STAGES = "+stages=[windows,maps,cache]"
 

@@ -10,7 +10,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from womd_tools.errors import InputError
-from womd_tools.jobs.synth_job import DECISIONS_FILE, WORLD_FILE
+from womd_tools.synth.files import DECISIONS_FILE, WORLD_FILE
 from womd_tools.synth.interaction import Reactions, markdown, report
 
 

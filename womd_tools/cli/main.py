@@ -112,9 +112,10 @@ def _verb_help(name: str, args: Sequence[str]) -> str:
     verb = VERBS[name]
     text = f"usage: womd-prep {verb.synopsis}\n\n{verb.about}\n"
     if verb.config is not None:
-        from womd_tools.jobs.config import conf_dir, settings_listing
+        from womd_tools.configs import conf_dir, settings_listing
+        from womd_tools.jobs.compose import expand_job
 
-        overrides = [a for a in args if "=" in a]
+        overrides = expand_job([a for a in args if "=" in a])
         listing = settings_listing(verb.config, overrides)
         width = max(len(key) for key, _ in listing)
         text += f"\nsettings (conf/{verb.config}.yaml; ??? = required), as key=value:\n"

@@ -8,8 +8,10 @@ or damaged output) means it is redone.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +28,20 @@ from womd_tools.tables.schemas import SPLIT_COLUMN
 
 MANIFEST_DIR = "_manifest"
 OutputLike = Output | str | os.PathLike[str]
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
+
+
+def shard_key(path: str) -> str:
+    """A file-name-safe key for an input; data-derived strings never become raw paths.
+    A name that had to be changed (``é.tfrecord``) gets a digest of the original, so two
+    names never share a key (``_.tfrecord-3f2a…`` and ``_.tfrecord-91c0…``)."""
+    original = Path(path).name
+    name = _UNSAFE.sub("_", original).lstrip(".") or "shard"
+    if name != original:
+        name += "-" + hashlib.sha256(original.encode("utf-8", "surrogateescape")).hexdigest()[:8]
+    return name
 
 
 @dataclass(frozen=True, slots=True)

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from womd_tools.jobs.config import PrepSettings, compose, job_synth_overrides
+from womd_tools.jobs.compose import compose, job_synth_overrides
+from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.runner import run_job
 from womd_tools.jobs.summary import StageSummary
 from womd_tools.jobs.synth_job import compose_synth, run_synth

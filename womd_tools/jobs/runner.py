@@ -21,9 +21,10 @@ from womd_tools.jobs.manifest import (
     collect_garbage,
     damage,
     read_entries,
+    shard_key,
 )
-from womd_tools.jobs.shard import QUARANTINE_TABLE, ShardTask, run_shard, shard_key
-from womd_tools.jobs.stage import registry
+from womd_tools.jobs.shard import QUARANTINE_TABLE, ShardTask, run_shard
+from womd_tools.jobs.stage import config_hash, registry
 from womd_tools.jobs.summary import SUMMARY_FILE, StageSummary, write_summary
 
 
@@ -49,12 +50,12 @@ def clean_up(settings: PrepSettings) -> None:
 
 def _refuse_changed_config(settings: PrepSettings, stage: str) -> None:
     entries = read_entries(settings.out, stage)
-    config_hash = settings.config_hash(stage)
-    other = sorted({e.config_hash for e in entries.values()} - {config_hash})
+    current = config_hash(settings, stage)
+    other = sorted({e.config_hash for e in entries.values()} - {current})
     if other and not settings.force:
         raise InputError(
             f"{settings.out}: {stage} was built with config hash {other[0]}, this job's is "
-            f"{config_hash}; use another out= or force=true to rebuild (stage={stage} "
+            f"{current}; use another out= or force=true to rebuild (stage={stage} "
             "force=true rebuilds this stage alone)"
         )
 

@@ -5,12 +5,8 @@ process the executor picks; reads nothing global."""
 
 from __future__ import annotations
 
-import hashlib
-import re
 import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING
 
 import pyarrow as pa
 
@@ -26,6 +22,7 @@ from womd_tools.jobs.manifest import (
     stamp,
     write_entry,
 )
+from womd_tools.jobs.stage import Stage, config_hash, registry
 from womd_tools.scenario.reader import read_scenarios
 from womd_tools.tables.schemas import (
     QUARANTINE_SCHEMA,
@@ -35,22 +32,7 @@ from womd_tools.tables.schemas import (
 from womd_tools.tables.window_table import split_of
 from womd_tools.windows.extract import windows_from_scenario
 
-if TYPE_CHECKING:
-    from womd_tools.jobs.stage import Stage
-
 QUARANTINE_TABLE = "quarantine"
-_UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
-
-
-def shard_key(path: str) -> str:
-    """A file-name-safe key for an input; data-derived strings never become raw paths.
-    A name that had to be changed (``é.tfrecord``) gets a digest of the original, so two
-    names never share a key (``_.tfrecord-3f2a…`` and ``_.tfrecord-91c0…``)."""
-    original = Path(path).name
-    name = _UNSAFE.sub("_", original).lstrip(".") or "shard"
-    if name != original:
-        name += "-" + hashlib.sha256(original.encode("utf-8", "surrogateescape")).hexdigest()[:8]
-    return name
 
 
 def split_output(stage: str, split: str, shard: str, attempt: str = "") -> str:
@@ -85,7 +67,6 @@ def run_shard(task: ShardTask) -> ShardResult:
     s, out = task.settings, task.settings.out
     for stage in task.stages:
         forget_entry(out, stage, task.shard)  # from here on the shard counts as not done
-    from womd_tools.jobs.stage import registry  # its stage modules import this module
 
     stages_by_name = registry()
     stages = {name: stages_by_name[name] for name in task.stages}
@@ -93,7 +74,7 @@ def run_shard(task: ShardTask) -> ShardResult:
     for name, declared in stages.items():
         assert declared.schema is not None
         schemas[name] = with_metadata(
-            declared.schema(s), config_hash=s.config_hash(name), source=task.input.path
+            declared.schema(s), config_hash=config_hash(s, name), source=task.input.path
         )
     streams: dict[tuple[str, str], ParquetStream] = {}
     attempt = out.attempt_tag()
@@ -125,7 +106,7 @@ def run_shard(task: ShardTask) -> ShardResult:
                 shard=task.shard,
                 input=task.input,
                 input_crc32c=checksum,
-                config_hash=s.config_hash(stage),
+                config_hash=config_hash(s, stage),
                 code_version=CODE_VERSION,
                 outputs=outputs,
                 records=records,

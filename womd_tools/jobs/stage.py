@@ -11,25 +11,30 @@ Two kinds of stage:
   each shard it has just made, in the same worker (no waiting for the slowest shard of
   the pass), and ``run`` does only what is left.
 
-Each stage is one module of this package named ``*_stage.py`` that defines ``STAGE``; the
-registry finds them and orders them by their upstream stages. ``PrepSettings.config_hash``
-covers the windows settings, the split, the layout and the schema version for every stage,
-plus the settings groups ``hash_settings`` names and the constants ``hash_extra`` holds.
+Each stage is one module of :mod:`womd_tools.jobs.stages` that defines ``STAGE``; the
+registry finds them and orders them by their upstream stages. :func:`config_hash` covers
+the windows settings, the split, the layout and the schema version for every stage, plus
+the settings groups ``hash_settings`` names and the constants ``hash_extra`` holds.
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import json
 import pkgutil
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import cache
 from typing import TYPE_CHECKING, Any
 
-if TYPE_CHECKING:  # the stages' own modules import this one
+from womd_tools.errors import ConfigError
+from womd_tools.jobs.config import PrepSettings
+from womd_tools.tables.schemas import SCHEMA_VERSION
+
+if TYPE_CHECKING:
     import pyarrow as pa
 
-    from womd_tools.jobs.config import PrepSettings
     from womd_tools.jobs.manifest import ShardEntry
     from womd_tools.jobs.summary import StageSummary
     from womd_tools.scenario.types import Scenario
@@ -66,14 +71,13 @@ class Stage:
 @cache
 def registry() -> dict[str, Stage]:
     """Every stage, in data-flow order (upstream first, then by name)."""
-    import womd_tools.jobs as package
+    import womd_tools.jobs.stages as package
 
     found: dict[str, Stage] = {}
     for info in pkgutil.iter_modules(package.__path__):
-        if info.name.endswith("_stage"):
-            module: Any = importlib.import_module(f"{package.__name__}.{info.name}")
-            stage: Stage = module.STAGE
-            found[stage.name] = stage
+        module: Any = importlib.import_module(f"{package.__name__}.{info.name}")
+        stage: Stage = module.STAGE
+        found[stage.name] = stage
     ordered: dict[str, Stage] = {}
     while len(ordered) < len(found):
         ready = sorted(
@@ -86,3 +90,25 @@ def registry() -> dict[str, Stage]:
             raise ValueError(f"stages {missing}: upstream stages missing or in a cycle")
         ordered[ready[0]] = found[ready[0]]
     return ordered
+
+
+def check_stages(names: tuple[str, ...]) -> None:
+    known = tuple(registry())
+    if unknown := [s for s in names if s not in known]:
+        raise ConfigError(f"stage {unknown[0]!r} is not one of {known}")
+
+
+def config_hash(settings: PrepSettings, stage: str) -> str:
+    """What the stage's output content depends on; not where it runs or how it is shown."""
+    declared = registry()[stage]
+    relevant: dict[str, object] = {
+        "stage": stage,
+        "schema_version": SCHEMA_VERSION,
+        "layout": settings.layout,
+        "windows": asdict(settings.windows),
+        "split": settings.split_fractions,
+    }
+    relevant |= {key: asdict(getattr(settings, key)) for key in declared.hash_settings}
+    relevant |= declared.hash_extra
+    text = json.dumps(relevant, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -10,7 +10,7 @@ from womd_tools.cache.build import build_arrays
 from womd_tools.cache.layout import RouteChannel
 from womd_tools.cache.packing import pack_routes, unpack_routes
 from womd_tools.cache.store import CacheSplit, cache_dir
-from womd_tools.jobs.config import compose
+from womd_tools.jobs.compose import compose
 
 
 def test_readers_get_the_builders_dense_routes(synth_cache):

@@ -11,7 +11,8 @@ from hydra.utils import instantiate
 
 from cpbp.models.cmp import CMP, CMPConfig
 from cpbp.models.fusion import Fusion
-from cpbp.training.run import train
+from cpbp.parts import function
+from cpbp.tasks import train_network
 
 CONF = Path(__file__).resolve().parents[3] / "conf"
 
@@ -59,7 +60,7 @@ def test_every_prediction_and_ranker_composes(prediction, ranker, tmp_path):
 @pytest.mark.parametrize("report", _options("report"))
 def test_every_report_composes(report):
     cfg = _compose("evaluate", f"report={report}", "++report.world=W")
-    assert cfg.report.kind == report
+    assert callable(function(cfg.report, "report"))
 
 
 @pytest.mark.parametrize("data", _options("data"))
@@ -86,4 +87,4 @@ def test_every_fusion_trains_one_fast_dev_run_batch(synth_cache, tmp_path, fusio
         "data.prepare=null",
         "logger.tensorboard=false",
     )
-    assert "train/loss" in train(cfg, tmp_path)
+    assert "train/loss" in train_network(cfg, tmp_path)

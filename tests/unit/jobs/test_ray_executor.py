@@ -76,7 +76,7 @@ def test_without_retries_the_failure_stops_the_job(shards, tmp_path, monkeypatch
 def test_every_command_validates_its_executor_once(tmp_path, command, override, message):
     """One parser for the executor group: synth once ran ``executor.kind=rya`` sequentially."""
     from womd_tools.errors import ConfigError
-    from womd_tools.jobs.config import compose
+    from womd_tools.jobs.compose import compose
     from womd_tools.jobs.synth_job import compose_synth
 
     def make() -> object:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from womd_tools.jobs.config import compose
-from womd_tools.jobs.stage import Stage, registry
+from womd_tools.jobs.compose import compose
+from womd_tools.jobs.stage import Stage, config_hash, registry
 
 
 def test_the_stages_are_found_and_ordered_upstream_first():
@@ -26,7 +26,7 @@ def test_a_stage_is_either_a_scenario_stage_or_a_folder_stage():
 def test_config_hashes_cover_what_each_stage_declares(tmp_path):
     base = compose([f"input={tmp_path}", f"out={tmp_path}"])
     other_maps = compose([f"input={tmp_path}", f"out={tmp_path}", "maps.max_crosswalks=2"])
-    assert base.config_hash("windows") == other_maps.config_hash("windows")
+    assert config_hash(base, "windows") == config_hash(other_maps, "windows")
     for stage in ("maps", "cache", "card"):
-        assert base.config_hash(stage) != other_maps.config_hash(stage)
-    assert len({base.config_hash(stage) for stage in registry()}) == len(registry())
+        assert config_hash(base, stage) != config_hash(other_maps, stage)
+    assert len({config_hash(base, stage) for stage in registry()}) == len(registry())

@@ -13,10 +13,10 @@ import pytest
 from womd_tools.behaviour.features import feature_names
 from womd_tools.cli.main import main
 from womd_tools.io import TFRecordReader
-from womd_tools.jobs.synth_job import FORMAT_VERSION, scenario_id
 from womd_tools.scenario.enums import ObjectType, SignalState
 from womd_tools.scenario.protos import scenario_pb2
 from womd_tools.scenario.reader import read_scenarios
+from womd_tools.synth.files import FORMAT_VERSION, scenario_id
 from womd_tools.synth.roads import LAYOUTS, build_road
 from womd_tools.synth.world import WorldConfig, reaction_to_av, simulate
 from womd_tools.tables.content import read_table

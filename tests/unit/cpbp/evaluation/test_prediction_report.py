@@ -10,7 +10,7 @@ from PIL import Image
 
 from cpbp.evaluation.fusion_experiment import prediction_targets, response_table
 from cpbp.evaluation.prediction import prediction_report, run_label
-from cpbp.training.run import train
+from cpbp.tasks import train_network
 
 CONF = Path(__file__).resolve().parents[4] / "conf"
 
@@ -35,7 +35,7 @@ def test_runs_are_grouped_by_their_folder_and_the_scene_is_drawn(synth_cache, tm
             "test=false",
             *extra,
         )
-        train(cfg, tmp_path / run)
+        train_network(cfg, tmp_path / run)
         checkpoints.append(str(tmp_path / run / "checkpoints" / "last.ckpt"))
     out = tmp_path / "eval"
     cfg = _compose(

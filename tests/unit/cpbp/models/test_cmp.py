@@ -14,8 +14,9 @@ from cpbp.data.cache import CacheSplit, cache_dir
 from cpbp.data.module import CacheDataModule
 from cpbp.models.cmp import CMP, CMPConfig
 from cpbp.models.objectives import loss, min_ade_fde, targets
+from cpbp.tasks import train_network
 from cpbp.training.cmp_module import CMPModule
-from cpbp.training.run import build, train
+from cpbp.training.run import build
 
 CONF = Path(__file__).resolve().parents[4] / "conf"
 TINY = {"dim": 32, "heads": 4, "ff": 64, "dropout": 0.0}
@@ -181,14 +182,14 @@ def _config(synth_cache, *overrides):
 @pytest.mark.parametrize("experiment", ["smoke", "paper"])
 def test_every_experiment_config_runs_fast_dev_run(synth_cache, tmp_path, experiment):
     cfg = _config(synth_cache, f"experiment={experiment}", "debug=fast_dev_run")
-    metrics = train(cfg, tmp_path)
+    metrics = train_network(cfg, tmp_path)
     assert "train/loss" in metrics
 
 
 def test_seeded_runs_repeat_and_checkpoints_round_trip(synth_cache, tmp_path):
     cfg = _config(synth_cache, "experiment=smoke", "fusion=early")
-    first = train(cfg, tmp_path / "a")
-    second = train(cfg, tmp_path / "b")
+    first = train_network(cfg, tmp_path / "a")
+    second = train_network(cfg, tmp_path / "b")
     assert first["val/min_ade"] == second["val/min_ade"]
     assert first["train/loss"] == second["train/loss"]
     last = tmp_path / "a" / "checkpoints" / "last.ckpt"
@@ -209,7 +210,7 @@ def test_last_ckpt_is_the_last_state_and_resumes_there(synth_cache, tmp_path):
     score twice): ``best.ckpt`` stays at epoch 0, ``last.ckpt`` is step 2x, and resuming
     from it continues there."""
     worse = ["experiment=smoke", "trainer.max_epochs=2", "model.lr=0", "data.batch_size=4"]
-    train(_config(synth_cache, *worse), tmp_path / "a")
+    train_network(_config(synth_cache, *worse), tmp_path / "a")
     folder = tmp_path / "a" / "checkpoints"
     assert sorted(p.name for p in folder.iterdir()) == ["best.ckpt", "last.ckpt"]
     last = torch.load(folder / "last.ckpt", weights_only=True)
@@ -221,7 +222,7 @@ def test_last_ckpt_is_the_last_state_and_resumes_there(synth_cache, tmp_path):
         synth_cache, worse[0], worse[3], f"ckpt_path={folder / 'last.ckpt'}", "trainer.max_epochs=3"
     )
     with pytest.warns(UserWarning, match="exists and is not empty"):
-        train(resumed, tmp_path / "a")
+        train_network(resumed, tmp_path / "a")
     again = torch.load(folder / "last.ckpt", weights_only=True)
     assert (again["epoch"], again["global_step"]) == (2, 3 * steps_per_epoch)
 
@@ -235,9 +236,9 @@ def test_reactivity_is_logged_while_training_and_reported_last(
         "experiment=smoke",
         f"fusion={fusion}",
         "data.counterfactual_training=true",
-        "model.reactivity_every_n_steps=2",
+        "callbacks.reactivity.every_n_steps=2",
     )
-    metrics = train(cfg, tmp_path)
+    metrics = train_network(cfg, tmp_path)
     assert "train/paired" in metrics or fusion == "none"
     (log,) = tmp_path.glob("csv/version_*/metrics.csv")
     header = log.read_text().splitlines()[0].split(",")

@@ -109,7 +109,7 @@ def test_the_report_writes_its_table_and_animation(tmp_path):
     from omegaconf import OmegaConf
 
     from cpbp.evaluation.closed_loop_report import REFERENCE, closed_loop_report
-    from womd_tools.jobs.config import conf_dir
+    from womd_tools.configs import conf_dir
 
     weights = tmp_path / "weights.json"
     weights.write_text(json.dumps(WORLD.weights))

@@ -118,7 +118,7 @@ def _compose(name: str, *overrides: str):
 
 @pytest.mark.parametrize(("prediction", "ranker"), [("oracle", "maxent"), ("ctrv", "manual")])
 def test_train_py_model_irl_fits_and_reports(synth_cache, tmp_path, prediction, ranker):
-    from cpbp.training.run import train_irl
+    from cpbp.tasks import learn_cost
 
     cfg = _compose(
         "train",
@@ -128,7 +128,7 @@ def test_train_py_model_irl_fits_and_reports(synth_cache, tmp_path, prediction, 
         f"data.root={synth_cache}",
         "data.prepare=null",
     )
-    result = train_irl(cfg, tmp_path)
+    result = learn_cost(cfg, tmp_path)
     weights = json.loads((tmp_path / "weights.json").read_text())
     assert len(weights) == len(feature_names())
     assert all(np.isfinite(v) for v in weights.values())

@@ -1,11 +1,10 @@
-"""The cache stage: per shard, its windows and maps Parquet rows to AV-centric ``.npy``.
+"""The cache stage: per shard, its windows and maps Parquet rows to AV-centric ``.npy``
+(:mod:`womd_tools.cache.write` writes them).
 
 Output: ``<out>/cache/<config_hash>/split=<split>/<shard>/<array>.npy`` plus ``index.parquet``
-(scenario id and window index per row) and ``<out>/cache/<config_hash>/layout.json``
-naming every array's shape, dtype and channels. A shard folder is written under a hidden
-name and renamed into place whole; its manifest entry comes last. Arrays are built from
-batches of windows and written into preallocated ``.npy`` files (the bytes ``np.save``
-writes), so memory stays bounded by a batch, not by the shard.
+and ``<out>/cache/<config_hash>/layout.json``. A shard folder is written under a hidden
+name and renamed into place whole; its manifest entry comes last. A shard is redone when
+its upstream windows and maps entries change or its files are damaged.
 """
 
 from __future__ import annotations
@@ -16,23 +15,13 @@ import shutil
 import sys
 import time
 from collections.abc import Mapping
-from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import BinaryIO
 
-import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
-
-from womd_tools import faults
-from womd_tools.cache.build import build_arrays, column, same_windows
-from womd_tools.cache.layout import cache_layout
-from womd_tools.cache.packing import pack_routes, stored_layout
-from womd_tools.cache.store import INDEX_FILE, Layout
+from womd_tools.cache.write import write_arrays, write_cache_layout
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import remove_path, temporary_name
-from womd_tools.io.output import Output, local_folder
+from womd_tools.io.output import local_folder
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.manifest import (
     CODE_VERSION,
@@ -42,11 +31,11 @@ from womd_tools.jobs.manifest import (
     forget_entry,
     read_entries,
     read_entry,
+    shard_key,
     stamp,
     write_entry,
 )
-from womd_tools.jobs.shard import shard_key
-from womd_tools.jobs.stage import Stage
+from womd_tools.jobs.stage import Stage, config_hash
 from womd_tools.jobs.summary import StageSummary
 from womd_tools.tables.schemas import SPLIT_COLUMN
 
@@ -55,7 +44,7 @@ CACHE_TABLE = "cache"
 
 def cache_root(settings: PrepSettings) -> Path:
     out = local_folder(settings.out, "the cache (memory-mapped arrays)")
-    return out / CACHE_TABLE / settings.config_hash("cache")
+    return out / CACHE_TABLE / config_hash(settings, "cache")
 
 
 def _split_file(entry: ShardEntry, split: str) -> str | None:
@@ -72,9 +61,6 @@ class CacheTask:
     settings: PrepSettings
     tables: tuple[ShardEntry, ShardEntry]  # the windows and maps entries, committed
     lease: str | None = None  # the job's lock token; a shard commits only while it holds
-
-
-BATCH_WINDOWS = 16  # windows per batch: building takes ~2 MB of arrays per window
 
 
 def _upstream_digest(entries: list[ShardEntry]) -> str:
@@ -99,7 +85,7 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
         tmp = temporary_name(final)
         try:
             tmp.mkdir(parents=True)
-            rows = _write_arrays(tmp, s.table_source, windows_file, maps_file, s)
+            rows = write_arrays(tmp, s.table_source, windows_file, maps_file, s.windows, s.maps)
             shutil.rmtree(final, ignore_errors=True)
             tmp.rename(final)
         finally:
@@ -110,7 +96,7 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
         shard=task.shard,
         input=task.input,
         input_crc32c=task.upstream,
-        config_hash=s.config_hash("cache"),
+        config_hash=config_hash(s, "cache"),
         code_version=CODE_VERSION,
         outputs=outputs,
         records=0,
@@ -123,90 +109,10 @@ def run_cache_shard(task: CacheTask) -> ShardEntry:
     return entry
 
 
-def _write_arrays(
-    folder: Path, tables: Output, windows_name: str, maps_name: str, s: PrepSettings
-) -> int:
-    """The shard's files and index into ``folder`` from its tables (local or in a bucket),
-    which are closed after; returns the windows."""
-    with (
-        pq.ParquetFile(tables.path(windows_name), filesystem=tables.fs) as windows_parquet,
-        pq.ParquetFile(tables.path(maps_name), filesystem=tables.fs) as maps_parquet,
-    ):
-        return _arrays_into(folder, windows_parquet, maps_parquet, tables.uri(windows_name), s)
-
-
-def _arrays_into(
-    folder: Path,
-    windows_parquet: pq.ParquetFile,
-    maps_parquet: pq.ParquetFile,
-    where: str,
-    s: PrepSettings,
-) -> int:
-    """Batch by batch (routes packed, ``womd_tools/cache/packing.py``)."""
-    total = int(windows_parquet.metadata.num_rows)
-    routes_total = int(column(maps_parquet.read(columns=["route_count"]), "route_count").sum())
-    specs = {spec.name: spec for spec in stored_layout(s.windows, s.maps)}
-    batches = zip(
-        windows_parquet.iter_batches(batch_size=BATCH_WINDOWS),
-        maps_parquet.iter_batches(batch_size=BATCH_WINDOWS),
-        strict=False,
-    )
-    maps_whole: pa.Table | None = None  # only when the maps rows come in another order
-    with ExitStack() as files:
-        streams: dict[str, BinaryIO] = {}
-        row = routes = 0
-        for windows_batch, maps_batch in batches:
-            windows = pa.Table.from_batches([windows_batch])
-            maps = pa.Table.from_batches([maps_batch])
-            if not same_windows(windows, maps):
-                maps_whole = maps_whole if maps_whole is not None else maps_parquet.read()
-                maps = maps_whole
-            arrays = build_arrays(windows, maps, s.windows, s.maps)
-            arrays |= pack_routes(arrays.pop("routes"), arrays.pop("routes_valid"), routes)
-            routes += len(arrays["route_length"])
-            for name, array in arrays.items():
-                if name not in streams:
-                    rows = routes_total if specs[name].per == "route" else total
-                    streams[name] = files.enter_context(
-                        _npy_stream(folder / f"{name}.npy", array.dtype, (rows, *array.shape[1:]))
-                    )
-                streams[name].write(np.ascontiguousarray(array).tobytes())
-                faults.checkpoint("cache_array")
-            row += windows.num_rows
-        if (row, routes) != (total, routes_total):
-            raise InputError(
-                f"{where}: {row} windows and {routes} routes read, the tables say {total} "
-                f"and {routes_total}"
-            )
-    if not streams:  # a split file with no windows: empty files of the layout's shapes
-        for spec in specs.values():
-            np.save(folder / f"{spec.name}.npy", np.zeros((0, *spec.shape), spec.dtype))
-    index = windows_parquet.read(columns=["scenario_id", "window_index"])
-    pq.write_table(index, folder / INDEX_FILE)
-    return total
-
-
-def _npy_stream(path: Path, dtype: np.dtype, shape: tuple[int, ...]) -> BinaryIO:
-    """A ``.npy`` file opened for its rows to be appended in order: the header ``np.save``
-    writes for an array of ``shape``, then the caller's bytes. Written this way rather
-    than memory-mapped, the pages do not stay in the worker's resident set."""
-    f = path.open("wb")
-    header = {"descr": np.lib.format.dtype_to_descr(dtype), "fortran_order": False, "shape": shape}
-    np.lib.format.write_array_header_1_0(f, header)
-    return f
-
-
 def write_layout(settings: PrepSettings) -> None:
-    w = settings.windows
-    specs = cache_layout(w, settings.maps)
-    Layout(
-        config_hash=settings.config_hash("cache"),
-        arrays={spec.name: spec for spec in specs},
-        files={spec.name: spec for spec in stored_layout(w, settings.maps)},
-        history_steps=w.history_steps,
-        future_steps=w.future_steps,
-        window_stride=w.stride,
-    ).write(cache_root(settings))
+    write_cache_layout(
+        cache_root(settings), config_hash(settings, "cache"), settings.windows, settings.maps
+    )
 
 
 def _task(

@@ -2,6 +2,8 @@
 
 Everything is computed with polars from what the tables hold; the schema tables are
 generated from the ``pyarrow`` schemas. The wording lives in ``data_cards/template.md``.
+The card stage (:mod:`womd_tools.jobs.stages.card`) gathers what the job knows (settings,
+the tables' committed files, the manifest's counts) into a :class:`CardInputs`.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import json
 import math
 import tempfile
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -18,27 +21,44 @@ import pyarrow as pa
 
 from womd_tools.cache.layout import ArraySpec, cache_layout
 from womd_tools.cache.packing import stored_layout
+from womd_tools.configs import card_template
 from womd_tools.errors import InputError
 from womd_tools.io.output import Output
-from womd_tools.jobs.config import REPO_ROOT, PrepSettings
-from womd_tools.jobs.manifest import CODE_VERSION, committed_files, read_entries
-from womd_tools.jobs.synth_job import WORLD_FILE
+from womd_tools.maps.context import MapConfig
 from womd_tools.maps.filters import REFERENCE_TOLERANCE_M, ReferenceReason
 from womd_tools.maps.routes import NoRouteReason
 from womd_tools.scenario.enums import ObjectType
+from womd_tools.synth.files import WORLD_FILE
 from womd_tools.tables.schemas import QUARANTINE_SCHEMA, maps_schema, windows_schema
+from womd_tools.windows.extract import WindowConfig
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-TEMPLATE = REPO_ROOT / "data_cards" / "template.md"
+
+@dataclass(frozen=True)
+class CardInputs:
+    """What a card is written from."""
+
+    dataset: str
+    card_dir: str  # a local folder or a bucket prefix
+    out: str
+    inputs: tuple[str, ...]
+    windows: WindowConfig
+    maps: MapConfig
+    tables: Output  # where the windows and maps tables are
+    files: dict[str, list[str]]  # the committed files of the windows and maps tables
+    hashes: dict[str, str]  # config hash by stage
+    shards: int
+    records: int
+    bad_records: int
+    code_version: str
 
 
-def _scan(tables: Output, table: str) -> pl.LazyFrame:
-    """The committed files of a table (in a bucket, other attempts' may lie beside them)."""
-    files = committed_files(tables, table)
+def _scan(card: CardInputs, table: str) -> pl.LazyFrame:
+    files = card.files[table]
     if not files:
-        raise InputError(f"{tables}: no finished {table} shards; run stage={table} first")
+        raise InputError(f"{card.tables}: no finished {table} shards; run stage={table} first")
     return pl.scan_parquet(files, hive_partitioning=True)
 
 
@@ -102,15 +122,14 @@ def _histogram(path: Path, values: list[float], title: str, xlabel: str) -> None
     plt.close(fig)
 
 
-def write_card(settings: PrepSettings) -> str:
+def write_card(settings: CardInputs) -> str:
     """Writes ``<card_dir>/<dataset>.md`` and its PNGs (in ``<card_dir>/<dataset>/``), a
     local folder or a bucket prefix; returns the markdown's name."""
     target = Output.of(settings.card_dir)
-    tables = settings.table_source
-    windows, maps = _card_tables(tables)
+    windows, maps = _card_tables(settings)
     funnel = _funnel(maps, settings)
-    fields = _fields(settings, windows, funnel) | _agent_tables(tables)
-    text = TEMPLATE.read_text().format(**fields)
+    fields = _fields(settings, windows, funnel) | _agent_tables(settings)
+    text = card_template().read_text().format(**fields)
     with tempfile.TemporaryDirectory(prefix="womd-card-") as scratch:
         folder = target.local or Path(scratch)
         (folder / settings.dataset).mkdir(parents=True, exist_ok=True)
@@ -123,7 +142,7 @@ def write_card(settings: PrepSettings) -> str:
     return target.uri(card)
 
 
-def _card_tables(out: Output) -> tuple[pl.DataFrame, pl.DataFrame]:
+def _card_tables(out: CardInputs) -> tuple[pl.DataFrame, pl.DataFrame]:
     """The columns of the windows and maps tables the card reads."""
     windows = (
         _scan(out, "windows")
@@ -154,7 +173,7 @@ def _card_tables(out: Output) -> tuple[pl.DataFrame, pl.DataFrame]:
     return windows, maps
 
 
-def _funnel(maps: pl.DataFrame, settings: PrepSettings) -> list[tuple[str, int]]:
+def _funnel(maps: pl.DataFrame, settings: CardInputs) -> list[tuple[str, int]]:
     """The IRL filter's steps, in the order ``maps/filters.py`` applies them, and the
     windows left after each."""
     m = settings.maps
@@ -168,7 +187,7 @@ def _funnel(maps: pl.DataFrame, settings: PrepSettings) -> list[tuple[str, int]]
     ]
 
 
-def _agent_tables(out: Output) -> dict[str, str]:
+def _agent_tables(out: CardInputs) -> dict[str, str]:
     """Per agent type: why agents have no routes and which plausibility bounds they break;
     per window: why the AV has no reference route."""
     keys = ["scenario_id", "window_index"]
@@ -307,10 +326,9 @@ def _world_section(inputs: tuple[str, ...]) -> str:
 
 
 def _fields(
-    settings: PrepSettings, windows: pl.DataFrame, funnel: list[tuple[str, int]]
+    settings: CardInputs, windows: pl.DataFrame, funnel: list[tuple[str, int]]
 ) -> dict[str, object]:
     """What ``data_cards/template.md`` is filled with."""
-    entries = read_entries(settings.table_source, "windows")
     w, m = settings.windows, settings.maps
     arrays = cache_layout(w, m)
     packed_files = [f for f in stored_layout(w, m) if f.name not in {a.name for a in arrays}]
@@ -329,12 +347,12 @@ def _fields(
     return {
         "dataset": settings.dataset,
         "out": settings.out,
-        "code_version": CODE_VERSION,
-        "windows_hash": settings.config_hash("windows"),
-        "maps_hash": settings.config_hash("maps"),
-        "num_shards": len(entries),
-        "records": sum(e.records for e in entries.values()),
-        "bad_records": sum(e.bad_records for e in entries.values()),
+        "code_version": settings.code_version,
+        "windows_hash": settings.hashes["windows"],
+        "maps_hash": settings.hashes["maps"],
+        "num_shards": settings.shards,
+        "records": settings.records,
+        "bad_records": settings.bad_records,
         "split_rows": split_rows,
         "source_world": _world_section(settings.inputs),
         "history_steps": w.history_steps,
