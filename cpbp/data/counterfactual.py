@@ -2,14 +2,13 @@
 
 A synthetic world stores, at each decision window, the observed agents' futures under the
 chosen proposal and a few others (``counterfactuals.parquet``, AV frame of the window, agents
-by track id; see :mod:`womd_tools.jobs.synth_job`). Here they are joined to a cache split's
+by track id; see :mod:`womd_tools.synth.files`). Here they are joined to a cache split's
 rows (by scenario and window, the window's current step being the decision step) and slots
 (by the windows table's ``agent_id``), so that a network can be scored under plans the AV did
 not take, as planning uses it.
 
 An agent *interacts* in a window when its stored futures end more than
-``INTERACTING_SPAN_M`` apart across the stored plans (the world's definition of
-:mod:`womd_tools.synth.interaction`, over the stored plans instead of all proposals).
+``INTERACTING_SPAN_M`` apart across the stored plans (:mod:`womd_tools.behaviour.reaction`).
 """
 
 from __future__ import annotations
@@ -20,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from womd_tools.behaviour.reaction import INTERACTING_SPAN_M
 from womd_tools.cache.store import CacheSplit
 from womd_tools.errors import InputError
-from womd_tools.synth.interaction import INTERACTING_SPAN_M
 from womd_tools.tables.content import read_table
 
 

@@ -26,10 +26,10 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from womd_tools.behaviour.reaction import INTERACTING_SPAN_M
 from womd_tools.errors import InputError
 from womd_tools.scenario.enums import ObjectType
 
-INTERACTING_SPAN_M = 0.5
 BOOTSTRAP_DRAWS = 500
 
 
