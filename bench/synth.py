@@ -22,7 +22,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from womd_tools.jobs.synth_job import compose_synth, run_synth
-from womd_tools.synth import world
+from womd_tools.synth import scene
 from womd_tools.synth.roads import LAYOUTS
 from womd_tools.synth.world import WorldConfig, simulate
 
@@ -30,15 +30,15 @@ from womd_tools.synth.world import WorldConfig, simulate
 def breakdown(cfg: WorldConfig) -> None:
     """Per layout: how many rollouts of each kind, of how many agents, and their time."""
     timed: list[tuple[bool, int, float]] = []  # (at a decision, agents, seconds)
-    rollouts = world._World.rollouts
+    rollouts = scene.Scene.rollouts
 
-    def timed_rollouts(self: world._World, script: tuple, t: int) -> world.Rollouts:
+    def timed_rollouts(self: scene.Scene, script: tuple, t: int) -> scene.Rollouts:
         start = time.perf_counter()
         out = rollouts(self, script, t)
         timed.append((script[0].shape[0] > 1, len(out.agents), time.perf_counter() - start))
         return out
 
-    world._World.rollouts = timed_rollouts  # type: ignore[method-assign]
+    scene.Scene.rollouts = timed_rollouts  # type: ignore[method-assign]
     print(
         "| layout | scenario s | decision rollouts | agents | ms each | safety rollouts | ms each |"
     )
@@ -57,7 +57,7 @@ def breakdown(cfg: WorldConfig) -> None:
             f"| {layout} | {total:.2f} | {len(decisions)} | {agents:.1f} | {per_decision:.1f} | "
             f"{len(checks)} | {per_check:.1f} |"
         )
-    world._World.rollouts = rollouts  # type: ignore[method-assign]
+    scene.Scene.rollouts = rollouts  # type: ignore[method-assign]
 
 
 def main() -> None:

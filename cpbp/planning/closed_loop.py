@@ -2,8 +2,10 @@
 ``replan_s``, the AV executes the first second of its choice, the traffic and pedestrians
 react, and the world's state, not a log, feeds the next decision.
 
-The world (``womd_tools.synth.world``) brings every run to its start step with its own
-planted-cost AV; from there a :class:`Driver` takes over:
+The world's loop (``womd_tools.synth.loop``, its driver seam ``womd_tools.synth.driver``)
+runs every run; its own planted-cost AV brings the scene to the start step, and from there
+a :class:`Driver` takes over (:class:`_Handover` is the synthetic-world driver that asks
+it):
 
 - :class:`PlantedDriver` - the world's own AV (the reference): its proposals, the traffic
   rolled out under each, the planted cost, a max-ent draw;
@@ -42,9 +44,17 @@ from womd_tools.jobs.stage import registry
 from womd_tools.scenario.decode import scenario_from_proto
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth import pedestrians
+from womd_tools.synth.config import WorldConfig
+from womd_tools.synth.driver import Commitment
+from womd_tools.synth.driver import Decision as PlanChoice
+from womd_tools.synth.loop import drive
+from womd_tools.synth.observe import stop_line
+from womd_tools.synth.planted import PlantedDriver as PlantedAV
+from womd_tools.synth.planted import Scored
 from womd_tools.synth.proto import scenario_message
+from womd_tools.synth.recording import Recording
 from womd_tools.synth.roads import SPACING
-from womd_tools.synth.world import Recording, Scored, World, WorldConfig
+from womd_tools.synth.scene import Scene
 from womd_tools.timing import STEP_S, steps
 from womd_tools.windows.extract import windows_from_scenario
 
@@ -86,27 +96,13 @@ class Driver(Protocol):
     def decide(self, loop: Loop, t: int) -> Decision: ...
 
 
-class _LoopWorld(World):
-    """The world with the AV's draws on their own generator (see the module docstring)."""
-
-    def __init__(self, rng: np.random.Generator, layout: str, cfg: WorldConfig, draws: int) -> None:
-        super().__init__(rng, layout, cfg)
-        self.draw_rng = np.random.default_rng(draws)
-
-    def _draw(self, cost: np.ndarray, valid: np.ndarray) -> tuple[int, np.ndarray]:
-        traffic_rng, self.rng = self.rng, self.draw_rng
-        try:
-            return super()._draw(cost, valid)
-        finally:
-            self.rng = traffic_rng
-
-
 @dataclass
 class Loop:
     """One closed-loop run: the world, what happened at every step so far (in the road's
     frame: vehicles first, then pedestrians), and the decisions."""
 
-    world: World
+    world: Scene
+    planted: PlantedAV  # the world's own AV, drawing on its own generator
     layout: str
     cfg: LoopConfig
     xy: np.ndarray  # (A, steps, 2)
@@ -135,7 +131,7 @@ class Loop:
         self.speed[n:, t] = np.hypot(velocity[:, 0], velocity[:, 1])
         self.valid[n:, t] = pedestrians.shown(world.walkers, world.walking, t * STEP_S)[0]
         self.route_offset[t] = world.state.d[0, 0]
-        line = world.stop_line(t, int(world.state.route[0, 0]))
+        line = stop_line(world, t, int(world.state.route[0, 0]))
         if line is not None:
             self.stop_lines[t] = line[0]
 
@@ -176,13 +172,13 @@ def run(
             f"start_step {loop.start_step} + {loop.duration_s} s passes the world's "
             f"{cfg.duration_s} s (duration_s=...)"
         )
-    the_world = _LoopWorld(
-        np.random.default_rng([seed, index]), layout, cfg, draws=seed * 7919 + index
-    )
-    agents = the_world.state.s.shape[1] + len(the_world.walkers.start)
+    scene = Scene(np.random.default_rng([seed, index]), layout, cfg)
+    planted = PlantedAV(cfg, np.random.default_rng(seed * 7919 + index))
+    agents = scene.state.s.shape[1] + len(scene.walkers.start)
     steps = loop.start_step + loop.steps + 1
     state = Loop(
-        the_world,
+        scene,
+        planted,
         layout,
         loop,
         xy=np.zeros((agents, steps, 2)),
@@ -191,25 +187,33 @@ def run(
         valid=np.zeros((agents, steps), bool),
         route_offset=np.zeros(steps),
     )
-    for t in range(steps):
-        state.record(t)
-        if t == steps - 1:
-            break
-        if t < loop.start_step:
-            the_world.drive(t)  # the world's AV brings every driver to the same start
-        elif (t - loop.start_step) % loop.replan_steps == 0:
-            planted = state.scored_now = the_world.scored(t)  # the planted driver's view
-            decision = driver.decide(state, t)
-            decision.planted_cost = planted.features @ cfg.weight_vector
-            decision.planted_probabilities = planted_probabilities(
-                the_world, planted.features, planted.valid
-            )
-            the_world.plan, the_world.since = decision.script, 0
-            state.decisions.append(decision)
-        w = the_world
-        w.state, w.walking = w.advance(w.state, w.walking, t, w.av_target())
-        w.spawn(t)
+    drive(scene, _Handover(state, driver), steps, on_step=state.record)
     return state
+
+
+@dataclass
+class _Handover:
+    """The synthetic world's driver of a closed-loop run: the planted AV up to the start
+    step, then ``driver`` every ``replan_s``, each decision stored with what the planted AV
+    would weigh at the same state."""
+
+    loop: Loop
+    driver: Driver
+
+    def decide(self, scene: Scene, t: int, plan: Commitment) -> PlanChoice | None:
+        loop, cfg = self.loop, self.loop.cfg
+        if t < cfg.start_step:  # the world's AV brings every driver to the same start
+            return loop.planted.decide(scene, t, plan)
+        if (t - cfg.start_step) % cfg.replan_steps:
+            return None
+        planted = loop.scored_now = loop.planted.scored(scene, t)  # the planted driver's view
+        decision = self.driver.decide(loop, t)
+        decision.planted_cost = planted.features @ scene.cfg.weight_vector
+        decision.planted_probabilities = planted_probabilities(
+            scene.cfg, planted.features, planted.valid
+        )
+        loop.decisions.append(decision)
+        return PlanChoice(t, decision.script)
 
 
 class PlantedDriver:
@@ -219,13 +223,13 @@ class PlantedDriver:
 
     def decide(self, loop: Loop, t: int) -> Decision:
         world = loop.world
-        scored = loop.scored_now if loop.scored_now is not None else world.scored(t)
+        scored = loop.scored_now if loop.scored_now is not None else loop.planted.scored(world, t)
         cost = scored.features @ world.cfg.weight_vector
-        choice, _ = world._draw(cost, scored.valid)
+        choice, _ = loop.planted.draw(cost, scored.valid)
         return Decision(
             t,
             tuple(part[choice] for part in scored.script),
-            planted_probabilities(world, scored.features, scored.valid),
+            planted_probabilities(world.cfg, scored.features, scored.valid),
             choice,
             scored.proposals.target_speed[0],
             scored.proposals.lateral,
@@ -240,7 +244,9 @@ class AlwaysBrake:
     name = "always brake"
 
     def decide(self, loop: Loop, t: int) -> Decision:
-        scored = loop.scored_now if loop.scored_now is not None else loop.world.scored(t)
+        scored = loop.scored_now
+        if scored is None:
+            scored = loop.planted.scored(loop.world, t)
         props = scored.proposals
         keep = np.flatnonzero(props.lateral == 0)
         choice = int(keep[np.argmin(props.target_speed[0, keep])])
@@ -250,9 +256,9 @@ class AlwaysBrake:
         return Decision(t, script, p, choice, props.target_speed[0], props.lateral, scored.valid)
 
 
-def planted_probabilities(world: World, features: np.ndarray, valid: np.ndarray) -> np.ndarray:
+def planted_probabilities(cfg: WorldConfig, features: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """The planted driver's choice distribution over proposals with these features."""
-    cost = features @ world.cfg.weight_vector / max(world.cfg.temperature, 1e-6)
+    cost = features @ cfg.weight_vector / max(cfg.temperature, 1e-6)
     p: np.ndarray = maxent_probabilities(cost[None], valid[None])[0]
     return p
 

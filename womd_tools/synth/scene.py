@@ -1,0 +1,330 @@
+"""One scenario's scene and its state: the road, the drivers and their constants, the
+traffic and pedestrian state, the signals, occlusions, arrivals, and the traffic step that
+moves it all on, for the real world (a batch of one) and for rollouts under many AV scripts
+at once. The AV is slot 0; what it does is its driver's (:mod:`womd_tools.synth.driver`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from womd_tools.scenario.enums import ObjectType
+from womd_tools.synth import pedestrians
+from womd_tools.synth.config import ROLLOUT_RADIUS_M, WorldConfig
+from womd_tools.synth.pedestrians import Crossings, WalkerState
+from womd_tools.synth.roads import LANE_WIDTH, Road, build_road
+from womd_tools.synth.traffic import Drivers, RouteTable, State, step, take_drivers
+from womd_tools.timing import STEP_S
+
+
+@cache
+def _road(layout: str) -> tuple[Road, RouteTable]:
+    road = build_road(layout)
+    return road, RouteTable.build(road)
+
+
+def _drivers(rng: np.random.Generator, kinds: list[ObjectType]) -> Drivers:
+    n = len(kinds)
+    cyclist = np.array([k == ObjectType.CYCLIST for k in kinds])
+    length = np.where(cyclist, rng.uniform(1.6, 1.9, n), rng.uniform(4.2, 5.2, n))
+    length[1:] = np.where(rng.random(n - 1) < 0.08, rng.uniform(8, 11, n - 1), length[1:])
+    length = np.where(cyclist, rng.uniform(1.6, 1.9, n), length)
+    width = np.where(
+        cyclist, rng.uniform(0.6, 0.8, n), np.where(length > 7, 2.5, rng.uniform(1.8, 2.1, n))
+    )
+    scripted = np.zeros(n, bool)
+    scripted[0] = True
+    return Drivers(
+        length=length,
+        width=width,
+        speed_factor=np.where(cyclist, rng.uniform(0.25, 0.35, n), rng.uniform(0.85, 1.1, n)),
+        headway_s=rng.uniform(1.0, 1.8, n),
+        min_gap_m=rng.uniform(2.0, 3.0, n),
+        max_accel=np.where(cyclist, 1.0, rng.uniform(1.2, 2.0, n)),
+        comfort_decel=rng.uniform(1.8, 2.5, n),
+        can_change=~cyclist & ~scripted,
+        scripted=scripted,
+    )
+
+
+def _place_traffic(
+    rng: np.random.Generator,
+    road: Road,
+    table: RouteTable,
+    cfg: WorldConfig,
+    av: tuple[int, float],
+    cyclists: list[int],
+) -> tuple[list[tuple[int, float]], list[tuple[int, float]]]:
+    """(route, s) of vehicles spread along every route, 14 m clear of each other and the AV
+    along any lane they share."""
+    placed: list[tuple[int, float]] = []
+
+    def clear(route: int, s: float) -> bool:
+        for other_route, other_s in [av, *placed]:
+            q = int(table.lane_index(np.array(other_route), np.array(other_s)))
+            lane = int(table.lanes[other_route, q])
+            at = table.offset[route, lane]
+            s_in = other_s - float(table.lane_start[other_route, q])
+            if not np.isnan(at) and abs(at + s_in - s) < 14.0:
+                return False
+        return True
+
+    riders = []
+    for route in cyclists:
+        for _ in range(10):
+            s = float(rng.uniform(10, 80))
+            if clear(route, s):
+                placed.append((route, s))
+                riders.append((route, s))
+                break
+    for route in rng.permutation(len(road.routes)).tolist():
+        s = rng.uniform(0, cfg.vehicle_spacing_m)
+        while s < table.length[route] - 40:
+            q = int(table.lane_index(np.array(route), np.array(s)))
+            on_connector = road.lanes[int(table.lane_ids[table.lanes[route, q]])].interpolating
+            if not on_connector and clear(route, s):
+                placed.append((route, s))
+            s += rng.uniform(0.5, 1.5) * cfg.vehicle_spacing_m
+    return [p for p in placed if p not in riders], riders
+
+
+def _initial_state(
+    rng: np.random.Generator,
+    table: RouteTable,
+    drivers: Drivers,
+    starts: list[tuple[int, float]],
+    capacity: int,
+) -> State:
+    """``capacity`` agent slots, the first ``len(starts)`` active at their (route, s), at a
+    share of their lanes' limits (the AV, slot 0, at 40-90 %)."""
+    n = capacity
+    route = np.zeros(n, np.int64)
+    s = np.zeros(n)
+    active = np.zeros(n, bool)
+    for i, (r, s0) in enumerate(starts):
+        route[i], s[i], active[i] = r, s0, True
+    limit = table.speed_limit[table.lanes[route, 0]]
+    v = np.where(active, limit * drivers.speed_factor * rng.uniform(0.6, 0.95, n), 0.0)
+    v[0] = float(limit[0] * rng.uniform(0.4, 0.9))
+    return State(
+        active=active[None],
+        route=route[None],
+        s=s[None],
+        v=v[None],
+        d=np.zeros((1, n)),
+        d_rate=np.zeros((1, n)),
+        change_start=np.zeros((1, n)),
+        change_age=np.full((1, n), np.inf),
+        accel=np.zeros((1, n)),
+    )
+
+
+def _occlusions(rng: np.random.Generator, count: int, cfg: WorldConfig) -> np.ndarray:
+    """``(A, T)``: the steps at which each agent (vehicle slots, then pedestrians) is hidden:
+    a share of them drop out of view once for 0.3-1.5 s; never the AV."""
+    hidden = np.zeros((count, cfg.num_steps), bool)
+    for i in np.flatnonzero(rng.random(count) < cfg.occlusion_share).tolist():
+        if i == 0:
+            continue
+        start = int(rng.integers(0, cfg.num_steps))
+        hidden[i, start : start + int(rng.integers(3, 16))] = True
+    return hidden
+
+
+def _conflicts(road: Road, table: RouteTable) -> tuple[np.ndarray, ...]:
+    """Conflicts (yielding lane, arc, priority lane, arc) in the route table's lane
+    positions, as the traffic step takes them."""
+    pos = {int(lane_id): i for i, lane_id in enumerate(table.lane_ids)}
+    return (
+        np.array([pos[c.yielding] for c in road.conflicts], np.int64),
+        np.array([c.s_yielding for c in road.conflicts]),
+        np.array([pos[c.priority] for c in road.conflicts], np.int64),
+        np.array([c.s_priority for c in road.conflicts]),
+    )
+
+
+@dataclass(frozen=True)
+class Rollouts:
+    """The world under ``M`` AV scripts over ``K`` steps: the vehicles rolled out (the AV
+    first) with ``(M, A, K, 2)`` positions, headings and validity, and every pedestrian's
+    ``(M, P, K, 2)`` positions and whether it is in the scene."""
+
+    agents: np.ndarray
+    xy: np.ndarray
+    heading: np.ndarray
+    valid: np.ndarray
+    ped_xy: np.ndarray
+    ped_shown: np.ndarray
+
+
+class Scene:
+    """The scenario being simulated; ``state`` and ``walking`` are the real world (a batch
+    of one). ``rng`` draws the scene and its arrivals."""
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        layout: str,
+        cfg: WorldConfig,
+    ) -> None:
+        self.cfg, self.rng = cfg, rng
+        self.road, self.table = _road(layout)
+        road, table = self.road, self.table
+        self.horizon = cfg.proposals.num_steps
+        self.total_steps = cfg.num_steps + self.horizon + 1
+        cycle = sum(d for d, _ in road.cycle) if road.cycle else 1.0
+        self.signal_start = float(rng.uniform(0, cycle))
+        self.signals_over_time = road.signal_states(
+            np.arange(self.total_steps) * STEP_S, self.signal_start
+        )
+        self.signal_per_lane = (
+            self.signals_over_time[:, table.signal_phase]
+            if table.signal_lane.size
+            else np.zeros((self.total_steps, 0), np.int8)
+        )
+        av_route = int(rng.choice(road.av_routes))
+        first_lane = float(table.lane_length[table.lanes[av_route, 0]])
+        av_s = float(rng.uniform(15.0, min(90.0, first_lane + 60.0)))
+        cyclist_routes = road.cyclist_routes[: cfg.cyclists]
+        placed, riders = _place_traffic(rng, road, table, cfg, (av_route, av_s), cyclist_routes)
+        starts = [(av_route, av_s), *placed, *riders]
+        kinds = [ObjectType.VEHICLE] * (1 + len(placed)) + [ObjectType.CYCLIST] * len(riders)
+        entries = sorted({int(table.lanes[r, 0]) for r in range(len(road.routes))})
+        expected = cfg.spawn_rate_per_s * len(entries) * cfg.num_steps * STEP_S
+        capacity = len(starts) + int(expected * 2 + 4)
+        kinds += [ObjectType.VEHICLE] * (capacity - len(starts))
+        self.kinds = kinds
+        self.drivers = _drivers(rng, kinds)
+        self.entries = entries
+        self.next_spawn = len(starts)
+        self.state = _initial_state(rng, table, self.drivers, starts, capacity)
+        self.walkers = pedestrians.draw_walkers(
+            rng, road, cfg.pedestrian_rate_per_s, self.total_steps, STEP_S, self.signal_start
+        )
+        self.walking = pedestrians.initial_state(self.walkers)  # the real world's pedestrians
+        self.crossings = Crossings.of(road, table)
+        self.conflicts = _conflicts(road, table)
+        self.decide_phase = rng.integers(0, 10, capacity)
+        self.hidden = _occlusions(rng, capacity + len(self.walkers), cfg)
+
+    def advance(
+        self,
+        state: State,
+        walking: WalkerState,
+        t: int,
+        scripted: tuple[np.ndarray, ...] | None,
+        agents: np.ndarray | None = None,
+    ) -> tuple[State, WalkerState]:
+        """One step of ``state`` (of all vehicles, or of the subset ``agents``) and of the
+        pedestrians, who react to those vehicles."""
+        drivers = self.drivers if agents is None else take_drivers(self.drivers, agents)
+        phase = self.decide_phase if agents is None else self.decide_phase[agents]
+        rules, crossings = self.cfg.rules, self.crossings
+        moved = step(
+            self.table,
+            rules,
+            drivers,
+            state,
+            signal=self.signal_per_lane[t],
+            blocked_crossings=pedestrians.blocked(self.walkers, walking, crossings, rules),
+            crossings=(crossings.lane, crossings.arc),
+            conflicts=self.conflicts,
+            scripted=scripted,
+            decide_changes=(t + phase) % 10 == 0,
+            dt=STEP_S,
+        )
+        walked = pedestrians.step(
+            self.walkers, walking, state, drivers, self.table, crossings, rules, t * STEP_S, STEP_S
+        )
+        return moved, walked
+
+    def pose(self, state: State) -> tuple[np.ndarray, np.ndarray]:
+        xy, path_heading = self.table.pose(state.route, state.s, state.d)
+        heading = path_heading + np.arctan2(state.d_rate, np.maximum(state.v, 0.1))
+        return xy, heading
+
+    def spawn(self, t: int) -> None:
+        """Poisson arrivals at every entry lane that is clear near its start."""
+        st = self.state
+        for lane in self.entries:
+            if (
+                self.next_spawn >= st.s.shape[1]
+                or self.rng.random() > self.cfg.spawn_rate_per_s * STEP_S
+            ):
+                continue
+            routes = [r for r in range(len(self.road.routes)) if self.table.lanes[r, 0] == lane]
+            route = int(self.rng.choice(routes))
+            on_lane = st.active[0] & (self.table.lanes[st.route[0], 0] == lane) & (st.s[0] < 20.0)
+            if on_lane.any():
+                continue
+            i = self.next_spawn
+            self.next_spawn += 1
+            limit = self.table.speed_limit[lane]
+            st.active[0, i], st.route[0, i], st.s[0, i] = True, route, 0.0
+            st.v[0, i] = limit * self.drivers.speed_factor[i] * 0.8
+
+    def av_lane_switch(self) -> None:
+        """After the AV crosses into a neighbour lane its route becomes that lane's."""
+        st, table = self.state, self.table
+        d = float(st.d[0, 0])
+        if abs(d) <= LANE_WIDTH / 2:
+            return
+        route = int(st.route[0, 0])
+        q = int(table.lane_index(np.array(route), np.array(st.s[0, 0])))
+        side = 0 if d > 0 else 1
+        target = int(table.change[route, q, side])
+        lane = int(table.lanes[route, q])
+        beside = int((table.left if side == 0 else table.right)[lane])
+        if target < 0 or beside < 0:
+            return
+        s_in = float(st.s[0, 0] - table.lane_start[route, q])
+        st.route[0, 0] = target
+        st.s[0, 0] = (
+            table.offset[target, beside]
+            + s_in * table.lane_length[beside] / table.lane_length[lane]
+        )
+        st.d[0, 0] = d - LANE_WIDTH if side == 0 else d + LANE_WIDTH
+
+    def av_route_now(self) -> int:
+        """The AV's route now (after a lane change it has crossed, the new lane's)."""
+        self.av_lane_switch()
+        return int(self.state.route[0, 0])
+
+    def rollouts(self, script: tuple[np.ndarray, ...], t: int) -> Rollouts:
+        """The traffic and the pedestrians under each of ``M`` AV scripts at once (``s, d,
+        v, d'``, each ``(M, K)``) over the script's ``K`` steps."""
+        st = self.state
+        m, steps = script[0].shape
+        # Only the agents that can matter within the horizon are rolled out.
+        xy_now, _ = self.pose(st)
+        near = st.active[0] & (np.linalg.norm(xy_now[0] - xy_now[0, 0], axis=-1) < ROLLOUT_RADIUS_M)
+        near[0] = True
+        agents = np.flatnonzero(near)
+        rollout, walking = st.take(agents).tile(m), self.walking.tile(m)
+        xy_t, heading_t, valid_t, ped_t, shown_t = [], [], [], [], []
+        for k in range(steps):
+            scripted = tuple(part[:, k] for part in script)
+            rollout, walking = self.advance(rollout, walking, t + k, scripted, agents)
+            xy, heading = self.pose(rollout)
+            xy_t.append(xy)
+            heading_t.append(heading)
+            valid_t.append(rollout.active.copy())
+            ped_t.append(pedestrians.positions(self.walkers, walking))
+            shown_t.append(pedestrians.shown(self.walkers, walking, (t + k + 1) * STEP_S))
+        return Rollouts(
+            agents,
+            np.stack(xy_t, axis=2),
+            np.stack(heading_t, axis=2),
+            np.stack(valid_t, axis=2),
+            np.stack(ped_t, axis=2),
+            np.stack(shown_t, axis=2),
+        )
+
+    def tick(self, t: int, av_target: tuple[np.ndarray, ...]) -> None:
+        """The real world one step on, the AV at ``av_target`` (its plan's ``s, d, v, d'``
+        now), then the arrivals."""
+        self.state, self.walking = self.advance(self.state, self.walking, t, av_target)
+        self.spawn(t)
