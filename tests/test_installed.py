@@ -4,6 +4,7 @@ template, and every program finds them inside the installed package, not in a ch
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -18,8 +19,18 @@ ROOT = Path(__file__).resolve().parents[1]
 def installed(tmp_path_factory):
     """The wheel unpacked into a folder of its own (what pip puts in site-packages)."""
     tmp = tmp_path_factory.mktemp("wheel")
+    source = tmp / "source"  # built from a copy: setuptools writes build/ beside the source
+    source.mkdir()
+    for name in ("pyproject.toml", "setup.py", "README.md", "womd_tools", "cpbp", "conf", "jobs"):
+        if (ROOT / name).is_dir():
+            ignore = shutil.ignore_patterns("__pycache__", "*.egg-info")
+            shutil.copytree(ROOT / name, source / name, ignore=ignore)
+        else:
+            shutil.copy(ROOT / name, source / name)
+    (source / "data_cards").mkdir()
+    shutil.copy(ROOT / "data_cards" / "template.md", source / "data_cards")
     build = [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation"]
-    subprocess.run([*build, str(ROOT), "-w", str(tmp)], check=True, capture_output=True)
+    subprocess.run([*build, str(source), "-w", str(tmp)], check=True, capture_output=True)
     (wheel,) = tmp.glob("*.whl")
     site = tmp / "site"
     with zipfile.ZipFile(wheel) as archive:

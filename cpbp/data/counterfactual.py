@@ -71,6 +71,7 @@ def load(path: Path, prep_out: Path, split: CacheSplit) -> Counterfactuals:
     except (OSError, ValueError) as err:
         raise InputError(f"{path}: cannot read the counterfactuals ({err})") from err
     layout = split.layout
+    layout.check_world(path.parent)
     slots = layout.arrays["agent_valid"].shape[0]
     row_of = {key: i for i, key in enumerate(split.keys())}
     windows = read_table(prep_out, "windows").select(["scenario_id", "window_index", "agent_id"])

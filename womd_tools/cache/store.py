@@ -27,6 +27,7 @@ from womd_tools.cache.layout import (
 from womd_tools.cache.packing import PACKED, unpack_routes
 from womd_tools.errors import WomdError
 from womd_tools.io.atomic import write_bytes_atomically
+from womd_tools.synth.files import check_agrees
 from womd_tools.timing import STEP_S
 
 LAYOUT_FILE = "layout.json"
@@ -86,6 +87,12 @@ class Layout:
             ) from err
         layout._check_channels(path)
         return layout
+
+    def check_world(self, world_folder: Path) -> None:
+        """Refuses, in one line, a synthetic world whose decision grid these windows do not
+        sit on (:func:`womd_tools.synth.files.check_agrees`)."""
+        agents = self.arrays["agent_valid"].shape[0] - 1  # slot 0 is the AV
+        check_agrees(world_folder, self.window_stride, agents, "cache")
 
     def current_step(self, window_index: int) -> int:
         """The scenario step that is window ``window_index``'s current step."""

@@ -10,6 +10,7 @@ from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.runner import run_job
 from womd_tools.jobs.summary import StageSummary
 from womd_tools.jobs.synth_job import compose_synth, run_synth
+from womd_tools.synth.files import check_settings_agree
 
 
 def prepare(overrides: Sequence[str]) -> tuple[PrepSettings, list[StageSummary]]:
@@ -18,9 +19,11 @@ def prepare(overrides: Sequence[str]) -> tuple[PrepSettings, list[StageSummary]]
     with a one-line message for bad settings or input."""
     overrides = list(overrides)
     synth = job_synth_overrides(overrides)
+    settings = compose(overrides)
     if synth is not None:
         progress = [o for o in overrides if o.startswith("progress=")]
-        world = run_synth(compose_synth([*synth, *progress]))
-        print(f"synth: {world}")
-    settings = compose(overrides)
+        made = compose_synth([*synth, *progress])
+        w = settings.windows
+        check_settings_agree(made.world, w.stride, w.num_agents, "job")
+        print(f"synth: {run_synth(made)}")
     return settings, run_job(settings)

@@ -26,6 +26,7 @@ from womd_tools.jobs.manifest import (
 from womd_tools.jobs.shard import QUARANTINE_TABLE, ShardTask, run_shard
 from womd_tools.jobs.stage import config_hash, registry
 from womd_tools.jobs.summary import SUMMARY_FILE, StageSummary, write_summary
+from womd_tools.synth.files import check_agrees
 
 
 def owned_folders(settings: PrepSettings) -> list[Path]:
@@ -139,6 +140,9 @@ def run_job(settings: PrepSettings) -> list[StageSummary]:
     """Checks the inputs, takes the output's lock (which checks the folder), runs the
     stages in data-flow order."""
     files = expand_inputs(settings.inputs)
+    for given in settings.inputs:  # a synthetic world's windows sit on its decision grid
+        if "://" not in given and Path(given).is_dir():
+            check_agrees(Path(given), settings.windows.stride, settings.windows.num_agents, "input")
     chosen = [stage for name, stage in registry().items() if name in settings.stages]
     scenario_stages = [stage.name for stage in chosen if stage.reads_scenarios]
     with OutputLock(settings.out) as lock, one_start_per_job():

@@ -14,27 +14,25 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from tqdm import tqdm
 
 from womd_tools.behaviour.features import planted_weights
 from womd_tools.configs import compose_raw, typed
 from womd_tools.errors import ConfigError, InputError
+from womd_tools.io import TFRecordWriter
 from womd_tools.io.atomic import (
+    remove_path,
     remove_temporaries,
+    temporary_name,
     write_bytes_atomically,
 )
 from womd_tools.jobs.executors import Executor, executor_from
 from womd_tools.jobs.lock import OutputLock
-from womd_tools.synth.files import (
-    WORLD_FILE,
-    ShardJob,
-    ShardRows,
-    world_document,
-    write_shard,
-    write_world_tables,
-)
+from womd_tools.synth.files import WORLD_FILE, scenario_id, world_document, write_world_tables
+from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.roads import LAYOUTS
-from womd_tools.synth.world import WorldConfig
+from womd_tools.synth.world import WorldConfig, simulate
 
 
 @dataclass(frozen=True)
@@ -119,6 +117,54 @@ _WORLD_KEYS = (
 )
 # The traffic group of conf/synth.yaml: WorldConfig's other fields.
 _TRAFFIC_KEYS = frozenset(f.name for f in fields(WorldConfig)) - {*_WORLD_KEYS, "layouts"}
+
+
+@dataclass(frozen=True)
+class ShardJob:
+    path: Path
+    indices: tuple[int, ...]
+    seed: int
+    world: WorldConfig
+
+
+ShardRows = tuple[list[dict[str, Any]], list[dict[str, Any]]]
+
+
+def write_shard(job: ShardJob) -> tuple[Path, ShardRows]:
+    """Simulates the shard's scenarios and writes them; returns the shard's AV decisions
+    and counterfactual rows."""
+    rows, counterfactual_rows = [], []
+    tmp = temporary_name(job.path)
+    try:
+        with TFRecordWriter(tmp) as writer:
+            for index in job.indices:
+                layout = job.world.layouts[index % len(job.world.layouts)]
+                sid = scenario_id(job.seed, index)
+                recording = simulate(index, sid, layout, job.seed, job.world)
+                frame_rng = np.random.default_rng([job.seed, index, 1])
+                message = scenario_message(recording, frame_rng)
+                writer.write(message.SerializeToString())
+                for decision in recording.decisions:
+                    rows.append({"scenario_id": sid, "layout": layout, **decision})
+                track_ids = np.array([track.id for track in message.tracks], np.int64)
+                for cf in recording.counterfactuals:
+                    for k, proposal in enumerate(cf.proposals.tolist()):
+                        counterfactual_rows.append(
+                            {
+                                "scenario_id": sid,
+                                "step": cf.step,
+                                "proposal": proposal,
+                                "chosen": k == 0,
+                                "plan": cf.plan[k].astype(np.float32).tolist(),
+                                "agent_id": track_ids[cf.agents].tolist(),
+                                "future_xy": cf.xy[k].astype(np.float32).tolist(),
+                                "future_valid": cf.valid[k].tolist(),
+                            }
+                        )
+        tmp.rename(job.path)
+    finally:
+        remove_path(tmp)  # a failed or interrupted shard leaves nothing behind
+    return job.path, (rows, counterfactual_rows)
 
 
 def run_synth(settings: SynthSettings) -> Path:

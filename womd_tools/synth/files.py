@@ -15,19 +15,17 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from womd_tools.behaviour.features import feature_names
-from womd_tools.io import TFRecordWriter
-from womd_tools.io.atomic import remove_path, temporary_name, write_bytes_atomically
-from womd_tools.synth.proto import scenario_message
-from womd_tools.synth.world import WorldConfig, simulate
+from womd_tools.errors import ConfigError, InputError
+from womd_tools.io.atomic import write_bytes_atomically
+from womd_tools.synth.config import WorldConfig
+from womd_tools.timing import steps
 
 # 2: the AV decides at the windows' current steps from what the cache holds (observation
 # model), commits for replan_s (5 s), rear collisions are the follower's.
@@ -41,54 +39,6 @@ COUNTERFACTUALS_FILE = "counterfactuals.parquet"
 def scenario_id(seed: int, index: int) -> str:
     """16 hex digits, like WOMD's ids, fixed by seed and index."""
     return hashlib.sha256(f"womd-synth/{seed}/{index}".encode()).hexdigest()[:16]
-
-
-@dataclass(frozen=True)
-class ShardJob:
-    path: Path
-    indices: tuple[int, ...]
-    seed: int
-    world: WorldConfig
-
-
-ShardRows = tuple[list[dict[str, Any]], list[dict[str, Any]]]
-
-
-def write_shard(job: ShardJob) -> tuple[Path, ShardRows]:
-    """Simulates the shard's scenarios and writes them; returns the shard's AV decisions
-    and counterfactual rows."""
-    rows, counterfactual_rows = [], []
-    tmp = temporary_name(job.path)
-    try:
-        with TFRecordWriter(tmp) as writer:
-            for index in job.indices:
-                layout = job.world.layouts[index % len(job.world.layouts)]
-                sid = scenario_id(job.seed, index)
-                recording = simulate(index, sid, layout, job.seed, job.world)
-                frame_rng = np.random.default_rng([job.seed, index, 1])
-                message = scenario_message(recording, frame_rng)
-                writer.write(message.SerializeToString())
-                for decision in recording.decisions:
-                    rows.append({"scenario_id": sid, "layout": layout, **decision})
-                track_ids = np.array([track.id for track in message.tracks], np.int64)
-                for cf in recording.counterfactuals:
-                    for k, proposal in enumerate(cf.proposals.tolist()):
-                        counterfactual_rows.append(
-                            {
-                                "scenario_id": sid,
-                                "step": cf.step,
-                                "proposal": proposal,
-                                "chosen": k == 0,
-                                "plan": cf.plan[k].astype(np.float32).tolist(),
-                                "agent_id": track_ids[cf.agents].tolist(),
-                                "future_xy": cf.xy[k].astype(np.float32).tolist(),
-                                "future_valid": cf.valid[k].tolist(),
-                            }
-                        )
-        tmp.rename(job.path)
-    finally:
-        remove_path(tmp)  # a failed or interrupted shard leaves nothing behind
-    return job.path, (rows, counterfactual_rows)
 
 
 def decisions_table(rows: list[dict[str, Any]]) -> pa.Table:
@@ -175,3 +125,36 @@ def world_document(
         "num_steps": world.num_steps,
         "current_index": world.current_index,
     }
+
+
+def check_agrees(world_folder: Path, stride: int, num_agents: int, where: str) -> None:
+    """Refuses, in one line, windows of a world that do not sit on its decision grid: the
+    world's AV checks its plan every ``safety_check_s`` (a window's stride apart) and
+    observes the ``observation.num_agents`` nearest agents (the window's slots), so a
+    ``windows.stride`` or ``windows.num_agents`` of another value would label windows with
+    decisions the AV did not take from what they hold. No ``world.json``: not a world."""
+    path = world_folder / WORLD_FILE
+    if not path.is_file():
+        return
+    try:
+        world = json.loads(path.read_text())["settings"]["world"]
+        check_s, seen = float(world["safety_check_s"]), int(world["observation"]["num_agents"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise InputError(f"{path}: not a womd-prep synth world.json ({err})") from err
+    if steps(check_s) != stride or seen != num_agents:
+        raise ConfigError(
+            f"{where}: windows.stride={stride} and windows.num_agents={num_agents}, but the "
+            f"world {world_folder} was made with safety_check_s={check_s:g} "
+            f"({steps(check_s)} steps) and observation.num_agents={seen}; they must agree"
+        )
+
+
+def check_settings_agree(world: WorldConfig, stride: int, num_agents: int, where: str) -> None:
+    """The same check before a world is made, from its settings."""
+    if steps(world.safety_check_s) != stride or world.observation.num_agents != num_agents:
+        raise ConfigError(
+            f"{where}: the world's safety_check_s={world.safety_check_s:g} "
+            f"({steps(world.safety_check_s)} steps) and observation.num_agents="
+            f"{world.observation.num_agents} must equal the windows' stride={stride} and "
+            f"num_agents={num_agents}"
+        )
