@@ -22,6 +22,7 @@ import numpy as np
 
 from womd_tools.geometry import resample
 from womd_tools.scenario.enums import SignalState
+from womd_tools.synth import kernels
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road
 
 LANE_CHANGE_S = 4.0  # at LANE_CHANGE_SPEED or faster; longer when slower
@@ -217,43 +218,28 @@ def _occupancy(table: RouteTable, state: State) -> tuple[np.ndarray, ...]:
     return primary, s_in * ratio_p, secondary, s_in * ratio_s
 
 
-def _positions_on(table: RouteTable, routes: np.ndarray, occ: tuple[np.ndarray, ...]) -> np.ndarray:
-    """``(M, A_i, A_j)`` arc of agent j along route ``routes[m, i]`` (NaN if j is not on
-    it); ``routes`` may hold a subset of the agents as rows."""
-    primary, s_p, secondary, s_s = occ
-    r = routes[:, :, None]
-    pos = table.offset[r, primary[:, None, :]] + s_p[:, None, :]
-    pos_s = table.offset[r, np.maximum(secondary, 0)[:, None, :]] + s_s[:, None, :]
-    pos_s = np.where((secondary >= 0)[:, None, :], pos_s, np.nan)
-    # The nearer of the two lanes the agent occupies.
-    out: np.ndarray = np.fmin(pos, pos_s)
-    return out
-
-
 def _nearby_in_front(
-    table: RouteTable, drivers: Drivers, state: State, not_self: np.ndarray, anticipation_s: float
+    table: RouteTable, drivers: Drivers, state: State, anticipation_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Gap to and speed (along the follower) of the nearest agent within 15 m ahead whose
     body overlaps the follower's path laterally, or will within ``anticipation_s`` at its
     present lateral rate (a vehicle cutting in is yielded to before it is in the lane),
     ``(M, A)``."""
     xy, heading = table.pose(state.route, state.s, state.d)
-    rel = xy[:, None, :, :] - xy[:, :, None, :]  # (M, A_i, A_j, 2)
-    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
-    lon = rel[..., 0] * c + rel[..., 1] * s
-    lat = -rel[..., 0] * s + rel[..., 1] * c
-    half = (drivers.width[:, None] + drivers.width[None, :]) / 2 + 0.5
-    gap = lon - (drivers.length[:, None] + drivers.length[None, :]) / 2
-    # Lateral rates are along each path's normal; neighbours' paths run alongside.
-    lat_rate = state.d_rate[:, None, :] - state.d_rate[:, :, None]
-    coming = np.abs(lat + lat_rate * anticipation_s) < half
-    overlapping = (np.abs(lat) < half) | (coming & (np.abs(lat) < half + LANE_WIDTH))
-    ahead = state.active[:, None, :] & not_self & (lon > 0) & (gap < 15.0) & overlapping
-    gap = np.where(ahead, gap, np.inf)
-    j = np.argmin(gap, axis=-1)
+    gap, j = kernels.nearby_in_front(
+        xy,
+        np.cos(heading),
+        np.sin(heading),
+        state.d_rate,
+        state.active,
+        drivers.length,
+        drivers.width,
+        anticipation_s,
+        LANE_WIDTH,
+    )
     along = np.cos(np.take_along_axis(heading, j, -1) - heading)
     speed = np.maximum(np.take_along_axis(state.v, j, -1) * along, 0.0)
-    return np.take_along_axis(gap, j[..., None], -1)[..., 0], speed
+    return gap, speed
 
 
 def _idm(
@@ -267,20 +253,33 @@ def _idm(
     return accel
 
 
-def _leaders(
+def _leaders_along(
+    table: RouteTable,
+    routes: np.ndarray,
     s: np.ndarray,
-    length_rows: np.ndarray,
-    length: np.ndarray,
-    pos: np.ndarray,
-    active: np.ndarray,
-    not_self: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Gap to, and index of, the nearest agent ahead of each row: ``pos`` ``(M, A_i, A_j)``."""
-    gap = pos - s[..., None] - (length_rows[:, None] + length[None, :]) / 2
-    ahead = active[:, None, :] & not_self & (pos > s[..., None]) & (gap < LOOKAHEAD_M)
-    gap = np.where(ahead, gap, np.inf)
-    j = np.argmin(gap, axis=-1)
-    return np.take_along_axis(gap, j[..., None], axis=-1)[..., 0], j
+    rows: np.ndarray,
+    drivers: Drivers,
+    state: State,
+    occ: tuple[np.ndarray, ...],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For the agents ``rows`` at arcs ``s`` along ``routes`` (both ``(M, R)``): the gap to
+    and index of the nearest agent ahead along that route, and every agent's arc along it
+    ``(M, R, A)`` (NaN if not on it): the nearer of the two lanes it occupies."""
+    primary, s_p, secondary, s_s = occ
+    return kernels.leaders(
+        s,
+        drivers.length[rows],
+        rows,
+        routes,
+        table.offset,
+        primary,
+        s_p,
+        secondary,
+        s_s,
+        drivers.length,
+        state.active,
+        LOOKAHEAD_M,
+    )
 
 
 def step(
@@ -328,15 +327,12 @@ def _gap_to_leader(
     occ: tuple[np.ndarray, ...],
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(M, A)`` gap to and speed of what each agent follows, before the rules."""
-    not_self = ~np.eye(state.s.shape[1], dtype=bool)[None]
-    pos = _positions_on(table, state.route, occ)
-    gap, j = _leaders(state.s, drivers.length, drivers.length, pos, state.active, not_self)
+    everyone = np.arange(state.s.shape[1])
+    gap, j, _ = _leaders_along(table, state.route, state.s, everyone, drivers, state, occ)
     v_lead = np.take_along_axis(state.v, j, axis=-1)
     # Whoever is right in front, whatever lane it is on: a vehicle that turned off into a
     # sibling connector, one merging or crossing, one cutting in. Lanes alone miss these.
-    near_gap, near_v = _nearby_in_front(
-        table, drivers, state, not_self, road_rules.cut_in_anticipation_s
-    )
+    near_gap, near_v = _nearby_in_front(table, drivers, state, road_rules.cut_in_anticipation_s)
     closer = near_gap < gap
     return np.where(closer, near_gap, gap), np.where(closer, near_v, v_lead)
 
@@ -489,8 +485,8 @@ def _lane_changes(
         s_new = table.offset[target, beside.clip(0)] + occ[1][:, rows]
         ok &= np.isfinite(s_new)
         s_new = np.where(ok, s_new, s_rows)
-        pos = _positions_on(table, target, occ)  # (M, rows, A) everyone along the target
-        gap, j = _leaders(s_new, length[rows], length, pos, state.active, not_self)
+        # everyone along the target route (M, rows, A) and who leads there
+        gap, j, pos = _leaders_along(table, target, s_new, rows, drivers, state, occ)
         gain = (
             _idm(v_rows, gap, np.take_along_axis(state.v, j, -1), row_drivers, limit)
             - (accel[:, rows])

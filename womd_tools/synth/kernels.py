@@ -1,0 +1,99 @@
+"""The traffic step's pairwise searches, compiled: for every agent of every world in a batch,
+the nearest agent in front (on its lanes, or on any lane right ahead). In numpy each is a
+dozen ``(M, A, A)`` temporaries per step; compiled, one pass over the pairs.
+
+Each kernel computes exactly the float operations of the numpy expressions it replaces (the
+same products and sums in the same order, no fused multiply-add, no fast-math), and keeps
+the first of equal minima as ``argmin`` does, so the world's bytes do not change
+(``tests/unit/synth/test_kernels.py`` checks both against numpy). Compiled on first use and
+cached beside the module (``numba``'s ``cache=True``; a read-only install caches in the
+user's cache folder)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def nearby_in_front(
+    xy: np.ndarray,  # (M, A, 2) positions
+    cos_h: np.ndarray,  # (M, A)
+    sin_h: np.ndarray,
+    d_rate: np.ndarray,  # (M, A) lateral rates
+    active: np.ndarray,  # (M, A)
+    length: np.ndarray,  # (A,)
+    width: np.ndarray,  # (A,)
+    anticipation_s: float,
+    lane_width: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per agent the gap to the nearest agent within 15 m ahead whose body overlaps its path
+    laterally or will within ``anticipation_s`` (inf if none) and that agent (0 if none)."""
+    m, a = active.shape
+    best = np.full((m, a), np.inf)
+    index = np.zeros((m, a), np.int64)
+    for k in range(m):
+        for i in range(a):
+            c, s = cos_h[k, i], sin_h[k, i]
+            for j in range(a):
+                if j == i or not active[k, j]:
+                    continue
+                rx = xy[k, j, 0] - xy[k, i, 0]
+                ry = xy[k, j, 1] - xy[k, i, 1]
+                lon = rx * c + ry * s
+                if not lon > 0:
+                    continue
+                gap = lon - (length[i] + length[j]) / 2
+                if not gap < 15.0:
+                    continue
+                lat = -rx * s + ry * c
+                half = (width[i] + width[j]) / 2 + 0.5
+                lat_rate = d_rate[k, j] - d_rate[k, i]
+                coming = abs(lat + lat_rate * anticipation_s) < half
+                overlapping = abs(lat) < half or (coming and abs(lat) < half + lane_width)
+                if overlapping and gap < best[k, i]:
+                    best[k, i], index[k, i] = gap, j
+    return best, index
+
+
+@njit(cache=True)
+def leaders(
+    s: np.ndarray,  # (M, R) the rows' arcs along their routes
+    length_rows: np.ndarray,  # (R,)
+    rows: np.ndarray,  # (R,) the rows' agent indices (-1: none, as a target route)
+    route: np.ndarray,  # (M, R) the route each row looks along
+    offset: np.ndarray,  # (routes, lanes) a lane's start along a route, NaN off it
+    primary: np.ndarray,  # (M, A) occupancy: the lane each agent is in, its arc there
+    s_primary: np.ndarray,
+    secondary: np.ndarray,  # (M, A) the lane it straddles into (-1 none), its arc there
+    s_secondary: np.ndarray,
+    length: np.ndarray,  # (A,)
+    active: np.ndarray,  # (M, A)
+    lookahead_m: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row the gap to the nearest agent ahead along its route (inf if none), that
+    agent (0 if none), and every agent's arc along the row's route ``(M, R, A)`` (NaN off
+    it): the nearer of the two lanes it occupies."""
+    m, r_count = s.shape
+    a = length.shape[0]
+    best = np.full((m, r_count), np.inf)
+    index = np.zeros((m, r_count), np.int64)
+    pos = np.empty((m, r_count, a))
+    for k in range(m):
+        for i in range(r_count):
+            r = route[k, i]
+            for j in range(a):
+                p = offset[r, primary[k, j]] + s_primary[k, j]
+                if secondary[k, j] >= 0:
+                    q = offset[r, secondary[k, j]] + s_secondary[k, j]
+                    if math.isnan(p) or (not math.isnan(q) and q < p):
+                        p = q
+                pos[k, i, j] = p
+                if j == rows[i] or not active[k, j] or not p > s[k, i]:
+                    continue
+                gap = p - s[k, i] - (length_rows[i] + length[j]) / 2
+                if gap < lookahead_m and gap < best[k, i]:
+                    best[k, i], index[k, i] = gap, j
+    return best, index, pos
