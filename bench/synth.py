@@ -9,11 +9,15 @@ In one run: the simulation alone per layout (one core), then ``womd-prep synth``
 (simulation + protos + TFRecords) for ``--total`` scenarios on a process pool of two.
 ``--breakdown`` instead times, in one 20 s scenario per layout, the AV's rollouts of the
 traffic: at decisions (all proposals at once) and at safety checks (its committed plan).
+Each run first says what the compiled traffic kernels (``womd_tools/synth/kernels.py``) cost
+a fresh process: a short scenario with an empty compile cache, then with the cache.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -60,6 +64,29 @@ def breakdown(cfg: WorldConfig) -> None:
     scene.Scene.rollouts = rollouts  # type: ignore[method-assign]
 
 
+_FIRST_USE = (
+    "import time; t = time.perf_counter()\n"
+    "from womd_tools.synth.world import WorldConfig, simulate\n"
+    "simulate(0, 'first', 'merge', 1, WorldConfig(duration_s=3.0))\n"
+    "print(time.perf_counter() - t)\n"
+)
+
+
+def first_use() -> None:
+    """Seconds for a fresh process to import the world and simulate a 3 s scenario, with an
+    empty compile cache (the kernels compile) and then with the cache it left."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = os.environ | {"NUMBA_CACHE_DIR": cache}
+        root = str(Path(__file__).resolve().parents[1])
+        env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+        run = [sys.executable, "-c", _FIRST_USE]
+        cold, warm = (
+            float(subprocess.run(run, env=env, capture_output=True, text=True, check=True).stdout)
+            for _ in range(2)
+        )
+    print(f"first use in a fresh process: {cold:.1f} s compiling the kernels, {warm:.1f} s cached")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--per-layout", type=int, default=3)
@@ -67,6 +94,7 @@ def main() -> None:
     parser.add_argument("--breakdown", action="store_true")
     args = parser.parse_args()
     cfg = WorldConfig(duration_s=20.0)
+    first_use()
     if args.breakdown:
         breakdown(cfg)
         return
