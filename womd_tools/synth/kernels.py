@@ -97,3 +97,81 @@ def leaders(
                 if gap < lookahead_m and gap < best[k, i]:
                     best[k, i], index[k, i] = gap, j
     return best, index, pos
+
+
+@njit(cache=True)
+def crossings_blocked(
+    progress: np.ndarray,  # (M, P) the pedestrians' progress along their crossings
+    started_at: np.ndarray,  # (M, P)
+    finished_at: np.ndarray,  # (M, P)
+    start: np.ndarray,  # (P, 2) where each crossing begins and ends
+    end: np.ndarray,
+    speed: np.ndarray,  # (P,)
+    length: np.ndarray,  # (P,) each crossing's length
+    walkway: np.ndarray,  # (P,)
+    point: np.ndarray,  # (E, 2) where lanes cross walkways
+    point_walkway: np.ndarray,  # (E,)
+    radius_m: float,
+    anticipation_s: float,
+) -> np.ndarray:
+    """``(M, E)``: a pedestrian who has started is within ``radius_m`` of the crossing point
+    now or will be within ``anticipation_s`` (the segment it walks next)."""
+    m, p = progress.shape
+    out = np.zeros((m, point.shape[0]), np.bool_)
+    for k in range(m):
+        for i in range(p):
+            if not (math.isfinite(started_at[k, i]) and not math.isfinite(finished_at[k, i])):
+                continue
+            ahead = min(progress[k, i] + speed[i] * anticipation_s / max(length[i], 1e-6), 1.0)
+            ax = start[i, 0] + progress[k, i] * (end[i, 0] - start[i, 0])
+            ay = start[i, 1] + progress[k, i] * (end[i, 1] - start[i, 1])
+            sx = start[i, 0] + ahead * (end[i, 0] - start[i, 0]) - ax
+            sy = start[i, 1] + ahead * (end[i, 1] - start[i, 1]) - ay
+            for e in range(point.shape[0]):
+                if walkway[i] != point_walkway[e]:
+                    continue
+                rx, ry = point[e, 0] - ax, point[e, 1] - ay
+                along = (rx * sx + ry * sy) / max(sx * sx + sy * sy, 1e-9)
+                along = min(max(along, 0.0), 1.0)
+                dx = ax + along * sx - point[e, 0]
+                dy = ay + along * sy - point[e, 1]
+                if math.sqrt(dx * dx + dy * dy) < radius_m:
+                    out[k, e] = True
+    return out
+
+
+@njit(cache=True)
+def crossing_threats(
+    s: np.ndarray,  # (M, A) the vehicles' arcs along their routes
+    v: np.ndarray,  # (M, A)
+    route: np.ndarray,  # (M, A)
+    active: np.ndarray,  # (M, A)
+    length: np.ndarray,  # (A,)
+    offset: np.ndarray,  # (routes, lanes) a lane's start along a route, NaN off it
+    lane: np.ndarray,  # (E,) the crossings' lanes
+    arc: np.ndarray,  # (E,) and arcs along them
+    gap_s: float,
+    yield_decel: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(M, E)`` per crossing: a vehicle is on it or due within ``gap_s`` (a pedestrian's
+    gap is missing), and one is on it or due and cannot stop (even a bold walker waits)."""
+    m, a = s.shape
+    e_count = lane.shape[0]
+    gap_missing = np.zeros((m, e_count), np.bool_)
+    hard = np.zeros((m, e_count), np.bool_)
+    for k in range(m):
+        for j in range(a):
+            if not active[k, j]:
+                continue
+            front = s[k, j] + length[j] / 2
+            speed = max(v[k, j], 0.1)
+            for e in range(e_count):
+                distance = offset[route[k, j], lane[e]] + arc[e] - front
+                on_it = distance < 0 and distance > -(length[j] + 1.0)
+                coming = distance >= 0 and distance < 60.0 and distance / speed < gap_s
+                cannot_stop = distance < v[k, j] * v[k, j] / (2 * yield_decel) + 2.0
+                if on_it or coming:
+                    gap_missing[k, e] = True
+                if on_it or (coming and cannot_stop):
+                    hard[k, e] = True
+    return gap_missing, hard

@@ -16,11 +16,12 @@ The state carries a leading batch axis ``M`` like the traffic's.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from womd_tools.scenario.enums import SignalState
+from womd_tools.synth import kernels
 from womd_tools.synth.roads import Road
 from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State
 
@@ -167,27 +168,20 @@ def blocked(walkers: Walkers, state: WalkerState, crossings: Crossings, rules: R
     m = state.progress.shape[0]
     if not len(walkers) or not len(crossings.lane):
         return np.zeros((m, len(crossings.lane)), bool)
-    walking = np.isfinite(state.started_at) & ~np.isfinite(state.finished_at)  # (M, P)
-    ahead = np.minimum(
-        state.progress
-        + walkers.speed * rules.crosswalk_anticipation_s / np.maximum(walkers.length, 1e-6),
-        1.0,
+    return kernels.crossings_blocked(
+        state.progress,
+        state.started_at,
+        state.finished_at,
+        walkers.start,
+        walkers.end,
+        walkers.speed,
+        walkers.length,
+        walkers.walkway,
+        crossings.point,
+        crossings.walkway,
+        rules.crosswalk_radius_m,
+        rules.crosswalk_anticipation_s,
     )
-    a = positions(walkers, state)  # (M, P, 2) now
-    b = positions(walkers, replace(state, progress=ahead))  # where it will be
-    # Distance from each crossing point to the segment the pedestrian walks next.
-    seg = b - a
-    rel = crossings.point[None, None] - a[:, :, None]  # (M, P, E, 2)
-    along = np.clip(
-        (rel * seg[:, :, None]).sum(-1) / np.maximum((seg**2).sum(-1), 1e-9)[..., None], 0.0, 1.0
-    )
-    nearest = a[:, :, None] + along[..., None] * seg[:, :, None]
-    close = (
-        np.linalg.norm(nearest - crossings.point[None, None], axis=-1) < rules.crosswalk_radius_m
-    )
-    same_walkway = walkers.walkway[:, None] == crossings.walkway[None, :]  # (P, E)
-    out: np.ndarray = (close & same_walkway[None] & walking[..., None]).any(axis=1)
-    return out
 
 
 def step(
@@ -207,19 +201,21 @@ def step(
     m = state.progress.shape[0]
     threat = np.zeros((m, len(walkers)), bool)
     if len(crossings.lane):
-        front = traffic.s + drivers.length / 2
-        at = table.offset[traffic.route][..., crossings.lane] + crossings.arc  # (M, A, E)
-        distance = at - front[..., None]
-        speed = np.maximum(traffic.v, 0.1)[..., None]
-        on_it = (distance < 0) & (distance > -(drivers.length[:, None] + 1.0))
-        coming = (distance >= 0) & (distance < 60.0) & (distance / speed < rules.pedestrian_gap_s)
-        cannot_stop = distance < traffic.v[..., None] ** 2 / (2 * rules.yield_decel) + 2.0
+        by_crossing, hard = kernels.crossing_threats(
+            traffic.s,
+            traffic.v,
+            traffic.route,
+            traffic.active,
+            drivers.length,
+            table.offset,
+            crossings.lane,
+            crossings.arc,
+            rules.pedestrian_gap_s,
+            rules.yield_decel,
+        )
         waited = (
             time_s - np.maximum(walkers.wants_at, walkers.arrives_at) > rules.pedestrian_max_wait_s
         )
-        active = traffic.active[..., None]
-        by_crossing = (active & (on_it | coming)).any(axis=1)  # (M, E) a gap is missing
-        hard = (active & (on_it | (coming & cannot_stop))).any(axis=1)  # even a bold walker waits
         member = walkers.walkway[:, None] == crossings.walkway[None, :]  # (P, E)
         threat_gap = (by_crossing[:, None, :] & member[None]).any(-1)
         threat_hard = (hard[:, None, :] & member[None]).any(-1)

@@ -85,3 +85,81 @@ def test_leaders_equal_numpy(seed):
         assert np.array_equal(got[0], want[0])
         assert np.array_equal(got[1], want[1])
         assert np.array_equal(got[2], want[2], equal_nan=True)
+
+
+def _blocked_reference(
+    progress,
+    started_at,
+    finished_at,
+    start,
+    end,
+    speed,
+    walkway,
+    point,
+    point_walkway,
+    radius,
+    anticipation,
+):
+    length = np.linalg.norm(end - start, axis=-1)
+    walking = np.isfinite(started_at) & ~np.isfinite(finished_at)
+    ahead = np.minimum(progress + speed * anticipation / np.maximum(length, 1e-6), 1.0)
+    a = start + progress[..., None] * (end - start)
+    b = start + ahead[..., None] * (end - start)
+    seg = b - a
+    rel = point[None, None] - a[:, :, None]
+    along = np.clip(
+        (rel * seg[:, :, None]).sum(-1) / np.maximum((seg**2).sum(-1), 1e-9)[..., None], 0.0, 1.0
+    )
+    nearest = a[:, :, None] + along[..., None] * seg[:, :, None]
+    close = np.linalg.norm(nearest - point[None, None], axis=-1) < radius
+    same = walkway[:, None] == point_walkway[None, :]
+    return (close & same[None] & walking[..., None]).any(axis=1), length
+
+
+def _threats_reference(s, v, route, active, length, offset, lane, arc, gap_s, decel):
+    front = s + length / 2
+    at = offset[route][..., lane] + arc
+    distance = at - front[..., None]
+    speed = np.maximum(v, 0.1)[..., None]
+    on_it = (distance < 0) & (distance > -(length[:, None] + 1.0))
+    coming = (distance >= 0) & (distance < 60.0) & (distance / speed < gap_s)
+    cannot_stop = distance < v[..., None] ** 2 / (2 * decel) + 2.0
+    act = active[..., None]
+    return (act & (on_it | coming)).any(axis=1), (act & (on_it | (coming & cannot_stop))).any(1)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_crossings_blocked_equal_numpy(seed):
+    rng = np.random.default_rng(seed)
+    m, p, e = 3, 9, 5
+    start, end = rng.uniform(-8, 8, (p, 2)), rng.uniform(-8, 8, (p, 2))
+    end[0] = start[0]  # a crossing of no length
+    progress = rng.uniform(0, 1, (m, p))
+    started_at = np.where(rng.random((m, p)) < 0.7, rng.uniform(0, 5, (m, p)), np.inf)
+    finished_at = np.where(rng.random((m, p)) < 0.2, 6.0, np.inf)
+    speed, walkway = rng.uniform(1.1, 1.6, p), rng.integers(0, 2, p)
+    point, point_walkway = rng.uniform(-8, 8, (e, 2)), rng.integers(0, 2, e)
+    args = (progress, started_at, finished_at, start, end, speed)
+    want, length = _blocked_reference(*args, walkway, point, point_walkway, 3.5, 4.0)
+    got = kernels.crossings_blocked(*args, length, walkway, point, point_walkway, 3.5, 4.0)
+    assert np.array_equal(got, want)
+    assert want.any()
+    assert not want.all()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_crossing_threats_equal_numpy(seed):
+    rng = np.random.default_rng(seed)
+    m, a, routes_count, lanes, e = 3, 15, 4, 6, 4
+    offset = np.where(
+        rng.random((routes_count, lanes)) < 0.6, rng.uniform(0, 80, (routes_count, lanes)), np.nan
+    )
+    s, v = rng.uniform(0, 120, (m, a)), rng.uniform(0, 15, (m, a))
+    route, active = rng.integers(0, routes_count, (m, a)), rng.random((m, a)) < 0.8
+    length = rng.uniform(1.6, 11, a)
+    lane, arc = rng.integers(0, lanes, e), rng.uniform(0, 20, e)
+    args = (s, v, route, active, length, offset, lane, arc, 3.0, 4.0)
+    want, got = _threats_reference(*args), kernels.crossing_threats(*args)
+    assert np.array_equal(got[0], want[0])
+    assert np.array_equal(got[1], want[1])
+    assert want[0].any()
