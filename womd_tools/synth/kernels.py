@@ -175,3 +175,50 @@ def crossing_threats(
                 if on_it or (coming and cannot_stop):
                     hard[k, e] = True
     return gap_missing, hard
+
+
+@njit(cache=True)
+def occupancy(
+    route: np.ndarray,  # (M, A)
+    s: np.ndarray,  # (M, A) arcs along the routes
+    d: np.ndarray,  # (M, A) lateral offsets
+    lanes: np.ndarray,  # (R, Q) each route's lanes
+    lane_start: np.ndarray,  # (R, Q) where each starts along it, +inf padding
+    left: np.ndarray,  # (L,) neighbour lanes, -1 none
+    right: np.ndarray,
+    lane_length: np.ndarray,  # (L,)
+    lane_width: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per agent the lane it is in and, while straddling a lane line, the other one, with
+    its arc within each (``-1`` none)."""
+    m, a = s.shape
+    primary = np.empty((m, a), np.int64)
+    secondary = np.empty((m, a), np.int64)
+    s_primary = np.empty((m, a))
+    s_secondary = np.empty((m, a))
+    for k in range(m):
+        for i in range(a):
+            r = route[k, i]
+            count = 0
+            for q in range(lane_start.shape[1]):
+                if lane_start[r, q] <= s[k, i]:
+                    count += 1
+            q = max(count - 1, 0)
+            lane = lanes[r, q]
+            s_in = s[k, i] - lane_start[r, q]
+            shift = np.int64(np.rint(d[k, i] / lane_width))
+            here = lane
+            if shift >= 1:
+                here = left[lane]
+            if shift <= -1:
+                here = right[lane]
+            if here < 0:
+                here = lane
+            residual = d[k, i] - shift * lane_width
+            other = left[here] if residual > 0 else right[here]
+            beside = other if abs(residual) > lane_width / 2 - 1.0 else -1
+            base = max(lane_length[lane], 1e-6)
+            primary[k, i], secondary[k, i] = here, beside
+            s_primary[k, i] = s_in * (lane_length[here] / base)
+            s_secondary[k, i] = s_in * (lane_length[max(beside, 0)] / base)
+    return primary, s_primary, secondary, s_secondary

@@ -197,25 +197,17 @@ class Rules:
 def _occupancy(table: RouteTable, state: State) -> tuple[np.ndarray, ...]:
     """Per agent the lane it is in and, while straddling a lane line, the other one, with
     its arc within each: ``(M, A)`` positions (-1 none) and arcs."""
-    q = table.lane_index(state.route, state.s)
-    lane = np.take_along_axis(table.lanes[state.route], q[..., None], axis=-1)[..., 0]
-    s_in = (
-        state.s - np.take_along_axis(table.lane_start[state.route], q[..., None], axis=-1)[..., 0]
+    return kernels.occupancy(
+        state.route,
+        state.s,
+        state.d,
+        table.lanes,
+        table.lane_start,
+        table.left,
+        table.right,
+        table.lane_length,
+        LANE_WIDTH,
     )
-    shift = np.rint(state.d / LANE_WIDTH).astype(np.int64)
-    primary = lane.copy()
-    primary = np.where(shift >= 1, table.left[lane], primary)
-    primary = np.where(shift <= -1, table.right[lane], primary)
-    primary = np.where(primary < 0, lane, primary)
-    residual = state.d - shift * LANE_WIDTH
-    straddle = np.abs(residual) > LANE_WIDTH / 2 - 1.0
-    other = np.where(residual > 0, table.left[primary], table.right[primary])
-    secondary = np.where(straddle, other, -1)
-    ratio_p = table.lane_length[primary] / np.maximum(table.lane_length[lane], 1e-6)
-    ratio_s = table.lane_length[np.maximum(secondary, 0)] / np.maximum(
-        table.lane_length[lane], 1e-6
-    )
-    return primary, s_in * ratio_p, secondary, s_in * ratio_s
 
 
 def _nearby_in_front(

@@ -162,3 +162,38 @@ def test_crossing_threats_equal_numpy(seed):
     want, got = _threats_reference(*args), kernels.crossing_threats(*args)
     assert np.array_equal(got[0], want[0])
     assert np.array_equal(got[1], want[1])
+
+
+def _occupancy_reference(route, s, d, lanes, lane_start, left, right, lane_length, width):
+    q = np.maximum((lane_start[route] <= s[..., None]).sum(axis=-1) - 1, 0)
+    lane = np.take_along_axis(lanes[route], q[..., None], axis=-1)[..., 0]
+    s_in = s - np.take_along_axis(lane_start[route], q[..., None], axis=-1)[..., 0]
+    shift = np.rint(d / width).astype(np.int64)
+    primary = np.where(shift >= 1, left[lane], lane)
+    primary = np.where(shift <= -1, right[lane], primary)
+    primary = np.where(primary < 0, lane, primary)
+    residual = d - shift * width
+    straddle = np.abs(residual) > width / 2 - 1.0
+    secondary = np.where(straddle, np.where(residual > 0, left[primary], right[primary]), -1)
+    ratio_p = lane_length[primary] / np.maximum(lane_length[lane], 1e-6)
+    ratio_s = lane_length[np.maximum(secondary, 0)] / np.maximum(lane_length[lane], 1e-6)
+    return primary, s_in * ratio_p, secondary, s_in * ratio_s
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_occupancy_equals_numpy(seed):
+    rng = np.random.default_rng(seed)
+    m, a, routes_count, q_max, lanes_count = 3, 20, 4, 3, 7
+    lanes = rng.integers(0, lanes_count, (routes_count, q_max))
+    lane_start = np.sort(rng.uniform(0, 100, (routes_count, q_max)), axis=1)
+    lane_start[:, 0] = 0.0
+    lane_start[0, -1] = np.inf  # a route of fewer lanes
+    left = np.where(rng.random(lanes_count) < 0.6, rng.integers(0, lanes_count, lanes_count), -1)
+    right = np.where(rng.random(lanes_count) < 0.6, rng.integers(0, lanes_count, lanes_count), -1)
+    lane_length = rng.uniform(20, 120, lanes_count)
+    route, s = rng.integers(0, routes_count, (m, a)), rng.uniform(0, 150, (m, a))
+    d = rng.uniform(-5, 5, (m, a))
+    d[0, :3] = [1.75, -1.75, 5.25]  # halfway between lanes: rint rounds half to even
+    args = (route, s, d, lanes, lane_start, left, right, lane_length, 3.5)
+    for got, want in zip(kernels.occupancy(*args), _occupancy_reference(*args), strict=True):
+        assert np.array_equal(got, want)
