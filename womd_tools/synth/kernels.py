@@ -222,3 +222,55 @@ def occupancy(
             s_primary[k, i] = s_in * (lane_length[here] / base)
             s_secondary[k, i] = s_in * (lane_length[max(beside, 0)] / base)
     return primary, s_primary, secondary, s_secondary
+
+
+@njit(cache=True)
+def conflict_stops(
+    route: np.ndarray,  # (M, A)
+    s: np.ndarray,  # (M, A)
+    v: np.ndarray,  # (M, A)
+    active: np.ndarray,  # (M, A)
+    front: np.ndarray,  # (M, A) arcs of the agents' fronts
+    length: np.ndarray,  # (A,)
+    max_accel: np.ndarray,  # (A,)
+    offset: np.ndarray,  # (routes, lanes) a lane's start along a route, NaN off it
+    lane_y: np.ndarray,  # (C,) each conflict's yielding lane and arc, priority lane and arc
+    arc_y: np.ndarray,
+    lane_p: np.ndarray,
+    arc_p: np.ndarray,
+    gap_s: float,
+    lookahead_m: float,
+) -> tuple[np.ndarray, bool]:
+    """``(M, A, C)`` distance ahead at which a yielding agent waits for priority traffic
+    (inf where it need not), and whether anybody approaches a conflict at all."""
+    m, a = s.shape
+    c_count = lane_y.shape[0]
+    stop_at = np.full((m, a, c_count), np.inf)
+    anybody = False
+    for k in range(m):
+        for i in range(a):
+            if not active[k, i]:
+                continue
+            for c in range(c_count):
+                dist_i = offset[route[k, i], lane_y[c]] + arc_y[c] - front[k, i]
+                if not (dist_i > 0.5 and dist_i < 80.0):
+                    continue
+                anybody = True
+                # The yielding vehicle needs the time to clear the conflict (its length and
+                # a margin beyond it) at its own acceleration, not just the time to reach it.
+                v_i, a_i = v[k, i], max_accel[i]
+                clear = dist_i + length[i] + 2.0
+                t_i = (math.sqrt(v_i * v_i + 2 * a_i * clear) - v_i) / a_i
+                for j in range(a):
+                    if j == i or not active[k, j]:
+                        continue
+                    dist_j = offset[route[k, j], lane_p[c]] + arc_p[c] - s[k, j]
+                    t_j = dist_j / max(v[k, j], 1.0)
+                    if (
+                        dist_j > -(length[j] / 2 + 2.0)
+                        and dist_j < lookahead_m
+                        and t_j < t_i + gap_s
+                    ):
+                        stop_at[k, i, c] = dist_i - 1.0
+                        break
+    return stop_at, anybody

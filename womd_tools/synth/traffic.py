@@ -377,33 +377,23 @@ def _conflict_stops(
     """``(M, A, C)`` distance ahead at which a yielding agent waits for priority traffic
     (inf where it need not), or None when nobody approaches a conflict."""
     lane_y, arc_y, lane_p, arc_p = conflicts
-    off = table.offset[state.route]  # (M, A, L)
-    dist_i = off[..., lane_y] + arc_y - front[..., None]  # (M, A, C) front to conflict
-    approaching = (dist_i > 0.5) & (dist_i < 80.0) & state.active[..., None]
-    mm, ii, cc = np.nonzero(approaching)
-    if not mm.size:
-        return None
-    # Each approaching (world, agent, conflict): is a priority agent due too soon?
-    dist_j = off[mm, :, lane_p[cc]] + arc_p[cc, None] - state.s[mm]  # (K, A_j)
-    t_j = dist_j / np.maximum(state.v[mm], 1.0)
-    # The yielding vehicle needs the time to clear the conflict (its length and a
-    # margin beyond it) at its own acceleration, not just the time to reach it.
-    v_i, a_i = state.v[mm, ii], drivers.max_accel[ii]
-    clear = dist_i[mm, ii, cc] + drivers.length[ii] + 2.0
-    t_i = (np.sqrt(v_i**2 + 2 * a_i * clear) - v_i) / a_i
-    threat = (
-        state.active[mm]
-        & (dist_j > -(drivers.length[None, :] / 2 + 2.0))
-        & (dist_j < LOOKAHEAD_M)
-        & (t_j < t_i[:, None] + road_rules.gap_s)
+    stop_at, anybody = kernels.conflict_stops(
+        state.route,
+        state.s,
+        state.v,
+        state.active,
+        front,
+        drivers.length,
+        drivers.max_accel,
+        table.offset,
+        lane_y,
+        arc_y,
+        lane_p,
+        arc_p,
+        road_rules.gap_s,
+        LOOKAHEAD_M,
     )
-    threat[np.arange(mm.size), ii] = False
-    waiting = threat.any(axis=1)
-    stop_at = np.full(dist_i.shape, np.inf)
-    stop_at[mm[waiting], ii[waiting], cc[waiting]] = (
-        dist_i[mm[waiting], ii[waiting], cc[waiting]] - 1.0
-    )
-    return stop_at
+    return stop_at if anybody else None
 
 
 def _integrate(

@@ -197,3 +197,54 @@ def test_occupancy_equals_numpy(seed):
     args = (route, s, d, lanes, lane_start, left, right, lane_length, 3.5)
     for got, want in zip(kernels.occupancy(*args), _occupancy_reference(*args), strict=True):
         assert np.array_equal(got, want)
+
+
+def _conflicts_reference(route, s, v, active, front, length, max_accel, offset, conflicts, gap_s):
+    lane_y, arc_y, lane_p, arc_p = conflicts
+    off = offset[route]
+    dist_i = off[..., lane_y] + arc_y - front[..., None]
+    approaching = (dist_i > 0.5) & (dist_i < 80.0) & active[..., None]
+    mm, ii, cc = np.nonzero(approaching)
+    dist_j = off[mm, :, lane_p[cc]] + arc_p[cc, None] - s[mm]
+    t_j = dist_j / np.maximum(v[mm], 1.0)
+    v_i, a_i = v[mm, ii], max_accel[ii]
+    clear = dist_i[mm, ii, cc] + length[ii] + 2.0
+    t_i = (np.sqrt(v_i**2 + 2 * a_i * clear) - v_i) / a_i
+    threat = (
+        active[mm]
+        & (dist_j > -(length[None, :] / 2 + 2.0))
+        & (dist_j < 150.0)
+        & (t_j < t_i[:, None] + gap_s)
+    )
+    threat[np.arange(mm.size), ii] = False
+    waiting = threat.any(axis=1)
+    stop_at = np.full(dist_i.shape, np.inf)
+    stop_at[mm[waiting], ii[waiting], cc[waiting]] = (
+        dist_i[mm[waiting], ii[waiting], cc[waiting]] - 1.0
+    )
+    return stop_at, bool(mm.size)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_conflict_stops_equal_numpy(seed):
+    rng = np.random.default_rng(seed)
+    m, a, routes_count, lanes, c = 3, 30, 4, 6, 3
+    offset = np.where(
+        rng.random((routes_count, lanes)) < 0.7, rng.uniform(0, 60, (routes_count, lanes)), np.nan
+    )
+    route, active = rng.integers(0, routes_count, (m, a)), rng.random((m, a)) < 0.8
+    s, v = rng.uniform(0, 80, (m, a)), rng.uniform(0, 15, (m, a))
+    length, max_accel = rng.uniform(1.6, 11, a), rng.uniform(1.0, 2.0, a)
+    front = s + length / 2
+    conflicts = (
+        rng.integers(0, lanes, c),
+        rng.uniform(0, 30, c),
+        rng.integers(0, lanes, c),
+        rng.uniform(0, 30, c),
+    )
+    args = (route, s, v, active, front, length, max_accel, offset)
+    want = _conflicts_reference(*args, conflicts, 3.0)
+    got = kernels.conflict_stops(*args, *conflicts, 3.0, 150.0)
+    assert np.array_equal(got[0], want[0])
+    assert got[1] == want[1]
+    assert np.isfinite(want[0]).any()
