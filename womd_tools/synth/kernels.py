@@ -274,3 +274,28 @@ def conflict_stops(
                         stop_at[k, i, c] = dist_i - 1.0
                         break
     return stop_at, anybody
+
+
+@njit(cache=True)
+def along_routes(
+    xy: np.ndarray,  # (R, P, 2) every route's points, ``spacing`` apart
+    heading: np.ndarray,  # (R, P)
+    route: np.ndarray,  # (N,)
+    s: np.ndarray,  # (N,) arcs along them
+    spacing: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The points and path headings at arcs ``s`` along ``route``, interpolated linearly
+    between the two points around each (held at the ends)."""
+    n = s.shape[0]
+    last = xy.shape[1] - 1.001
+    base = np.empty((n, 2))
+    h = np.empty(n)
+    for k in range(n):
+        r = route[k]
+        u = min(max(s[k] / spacing, 0.0), last)
+        i = math.floor(u)
+        t = u - i
+        base[k, 0] = xy[r, i, 0] * (1 - t) + xy[r, i + 1, 0] * t
+        base[k, 1] = xy[r, i, 1] * (1 - t) + xy[r, i + 1, 1] * t
+        h[k] = heading[r, i] * (1 - t) + heading[r, i + 1] * t
+    return base, h

@@ -134,11 +134,11 @@ class RouteTable:
         self, route: np.ndarray, s: np.ndarray, d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Global x, y and path heading at (route, s, d)."""
-        u = np.clip(s / SPACING, 0, self.xy.shape[1] - 1.001)
-        i = np.floor(u).astype(np.int64)
-        t = u - i
-        base = self.xy[route, i] * (1 - t)[..., None] + self.xy[route, i + 1] * t[..., None]
-        h = self.heading[route, i] * (1 - t) + self.heading[route, i + 1] * t
+        route, s = np.broadcast_arrays(route, s)
+        flat_base, flat_h = kernels.along_routes(
+            self.xy, self.heading, route.ravel(), s.ravel().astype(np.float64), SPACING
+        )
+        base, h = flat_base.reshape(*s.shape, 2), flat_h.reshape(s.shape)
         normal = np.stack([-np.sin(h), np.cos(h)], axis=-1)
         return base + d[..., None] * normal, h
 

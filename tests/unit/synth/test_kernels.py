@@ -248,3 +248,19 @@ def test_conflict_stops_equal_numpy(seed):
     assert np.array_equal(got[0], want[0])
     assert got[1] == want[1]
     assert np.isfinite(want[0]).any()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_along_routes_equals_numpy(seed):
+    rng = np.random.default_rng(seed)
+    xy = np.cumsum(rng.uniform(0, 0.5, (3, 40, 2)), axis=1)
+    heading = rng.uniform(-np.pi, np.pi, (3, 40))
+    route, s = rng.integers(0, 3, 50), rng.uniform(-5, 30, 50)  # beyond both ends too
+    u = np.clip(s / 0.5, 0, xy.shape[1] - 1.001)
+    i = np.floor(u).astype(np.int64)
+    t = u - i
+    base = xy[route, i] * (1 - t)[..., None] + xy[route, i + 1] * t[..., None]
+    h = heading[route, i] * (1 - t) + heading[route, i + 1] * t
+    got = kernels.along_routes(xy, heading, route, s, 0.5)
+    assert np.array_equal(got[0], base)
+    assert np.array_equal(got[1], h)
