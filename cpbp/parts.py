@@ -3,10 +3,11 @@
 
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
 from hydra.errors import InstantiationException
-from hydra.utils import get_method, instantiate
+from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from womd_tools.configs import conf_dir
@@ -35,10 +36,14 @@ def group_option(group: str, name: str, **overrides: Any) -> Any:
 
 def function(node: Any, what: str) -> Any:
     """The function a config's ``_target_`` names (a report, a training task), imported."""
-    target = node.get("_target_") if node is not None else None
-    if not target:
-        raise ConfigError(f"{what}: no _target_ names the function to run")
+    target = str(node.get("_target_") or "") if node is not None else ""
+    module_name, _, name = target.rpartition(".")
+    if not module_name:
+        raise ConfigError(f"{what}: no _target_ (module.function) names the function to run")
     try:
-        return get_method(str(target))
-    except Exception as err:  # Hydra wraps the import error; one line is enough
+        found = getattr(importlib.import_module(module_name), name)
+    except (ImportError, AttributeError) as err:
         raise ConfigError(f"{what}._target_ {target!r}: cannot import it ({err})") from None
+    if not callable(found):
+        raise ConfigError(f"{what}._target_ {target!r} is not a function")
+    return found

@@ -88,3 +88,17 @@ def test_every_fusion_trains_one_fast_dev_run_batch(synth_cache, tmp_path, fusio
         "logger.tensorboard=false",
     )
     assert "train/loss" in train_network(cfg, tmp_path)
+
+
+def test_a_report_or_task_that_does_not_import_is_refused_in_one_line():
+    from womd_tools.errors import ConfigError
+
+    with pytest.raises(
+        ConfigError, match=r"'cpbp.tasks.nothing': cannot import it \(module"
+    ) as err:
+        function({"_target_": "cpbp.tasks.nothing"}, "model.task")
+    assert "\n" not in str(err.value)
+    with pytest.raises(ConfigError, match="no _target_"):
+        function({}, "report")
+    with pytest.raises(ConfigError, match="is not a function"):
+        function({"_target_": "cpbp.tasks.__doc__"}, "model.task")
