@@ -1,13 +1,14 @@
-"""The traffic step's pairwise searches, compiled: for every agent of every world in a batch,
-the nearest agent in front (on its lanes, or on any lane right ahead). In numpy each is a
-dozen ``(M, A, A)`` temporaries per step; compiled, one pass over the pairs.
+"""The traffic and pedestrian step's hot loops, compiled: the searches over pairs of agents
+(the nearest agent right in front, the leaders along a route, priority traffic at
+conflicts), lane occupancy, crosswalk checks and poses along routes. In numpy each is a
+dozen ``(M, A, A)`` temporaries or small calls per step; compiled, one pass.
 
 Each kernel computes exactly the float operations of the numpy expressions it replaces (the
-same products and sums in the same order, no fused multiply-add, no fast-math), and keeps
-the first of equal minima as ``argmin`` does, so the world's bytes do not change
-(``tests/unit/synth/test_kernels.py`` checks both against numpy). Compiled on first use and
-cached beside the module (``numba``'s ``cache=True``; a read-only install caches in the
-user's cache folder)."""
+same products and sums in the same order, no fused multiply-add, no fast-math; the
+trigonometry stays numpy's), and keeps the first of equal minima as ``argmin`` does, so the
+world's bytes do not change (``tests/unit/synth/test_kernels.py`` checks each against its
+numpy expression). Compiled on first use and cached beside the module (``numba``'s
+``cache=True``; a read-only install caches in the user's cache folder)."""
 
 from __future__ import annotations
 
