@@ -63,7 +63,7 @@ def nearby_in_front(
 def leaders(
     s: np.ndarray,  # (M, R) the rows' arcs along their routes
     length_rows: np.ndarray,  # (R,)
-    rows: np.ndarray,  # (R,) the rows' agent indices (-1: none, as a target route)
+    rows: np.ndarray,  # (R,) the rows' agent indices (an agent never leads itself)
     route: np.ndarray,  # (M, R) the route each row looks along
     offset: np.ndarray,  # (routes, lanes) a lane's start along a route, NaN off it
     primary: np.ndarray,  # (M, A) occupancy: the lane each agent is in, its arc there
@@ -73,15 +73,17 @@ def leaders(
     length: np.ndarray,  # (A,)
     active: np.ndarray,  # (M, A)
     lookahead_m: float,
+    keep_positions: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per row the gap to the nearest agent ahead along its route (inf if none), that
-    agent (0 if none), and every agent's arc along the row's route ``(M, R, A)`` (NaN off
-    it): the nearer of the two lanes it occupies."""
+    agent (0 if none), and, with ``keep_positions``, every agent's arc along the row's
+    route ``(M, R, A)`` (NaN off it; else ``(M, R, 0)``): the nearer of the two lanes it
+    occupies."""
     m, r_count = s.shape
     a = length.shape[0]
     best = np.full((m, r_count), np.inf)
     index = np.zeros((m, r_count), np.int64)
-    pos = np.empty((m, r_count, a))
+    pos = np.empty((m, r_count, a if keep_positions else 0))
     for k in range(m):
         for i in range(r_count):
             r = route[k, i]
@@ -91,7 +93,8 @@ def leaders(
                     q = offset[r, secondary[k, j]] + s_secondary[k, j]
                     if math.isnan(p) or (not math.isnan(q) and q < p):
                         p = q
-                pos[k, i, j] = p
+                if keep_positions:
+                    pos[k, i, j] = p
                 if j == rows[i] or not active[k, j] or not p > s[k, i]:
                     continue
                 gap = p - s[k, i] - (length_rows[i] + length[j]) / 2

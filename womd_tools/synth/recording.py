@@ -173,8 +173,7 @@ class Recorder:
 
     def __init__(self, scene: Scene, side_rng: np.random.Generator) -> None:
         self.scene, self.side_rng = scene, side_rng
-        cfg, n_steps = scene.cfg, scene.cfg.num_steps
-        n = scene.state.s.shape[1]
+        n_steps, n = scene.cfg.num_steps, scene.state.s.shape[1]
         self.x = np.zeros((n, n_steps))
         self.y, self.heading, self.vx, self.vy = (np.zeros((n, n_steps)) for _ in range(4))
         self.valid = np.zeros((n, n_steps), bool)
@@ -182,7 +181,6 @@ class Recorder:
         self.shown = np.zeros((len(scene.walkers), n_steps), bool)
         self.decisions: list[dict[str, object]] = []
         self.counterfactuals: list[tuple[int, dict[str, np.ndarray]]] = []
-        self.first_window = cfg.first_decision_step
 
     def on_step(self, t: int) -> None:
         scene = self.scene
@@ -222,7 +220,7 @@ class Recorder:
         stored = counterfactual(
             scene, self.side_rng, count, props, traffic, cars, peds, choice, valid
         )
-        if t >= self.first_window:  # a window's current step
+        if t >= scene.cfg.first_decision_step:  # a window's current step
             self.counterfactuals.append((t, stored))
 
     def recording(self, scenario_id: str, layout: str) -> Recording:

@@ -253,10 +253,13 @@ def _leaders_along(
     drivers: Drivers,
     state: State,
     occ: tuple[np.ndarray, ...],
+    *,
+    keep_positions: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For the agents ``rows`` at arcs ``s`` along ``routes`` (both ``(M, R)``): the gap to
-    and index of the nearest agent ahead along that route, and every agent's arc along it
-    ``(M, R, A)`` (NaN if not on it): the nearer of the two lanes it occupies."""
+    and index of the nearest agent ahead along that route, and with ``keep_positions``
+    every agent's arc along it ``(M, R, A)`` (NaN if not on it): the nearer of the two
+    lanes it occupies."""
     primary, s_p, secondary, s_s = occ
     return kernels.leaders(
         s,
@@ -271,6 +274,7 @@ def _leaders_along(
         drivers.length,
         state.active,
         LOOKAHEAD_M,
+        keep_positions,
     )
 
 
@@ -320,7 +324,9 @@ def _gap_to_leader(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(M, A)`` gap to and speed of what each agent follows, before the rules."""
     everyone = np.arange(state.s.shape[1])
-    gap, j, _ = _leaders_along(table, state.route, state.s, everyone, drivers, state, occ)
+    gap, j, _ = _leaders_along(
+        table, state.route, state.s, everyone, drivers, state, occ, keep_positions=False
+    )
     v_lead = np.take_along_axis(state.v, j, axis=-1)
     # Whoever is right in front, whatever lane it is on: a vehicle that turned off into a
     # sibling connector, one merging or crossing, one cutting in. Lanes alone miss these.
@@ -468,7 +474,9 @@ def _lane_changes(
         ok &= np.isfinite(s_new)
         s_new = np.where(ok, s_new, s_rows)
         # everyone along the target route (M, rows, A) and who leads there
-        gap, j, pos = _leaders_along(table, target, s_new, rows, drivers, state, occ)
+        gap, j, pos = _leaders_along(
+            table, target, s_new, rows, drivers, state, occ, keep_positions=True
+        )
         gain = (
             _idm(v_rows, gap, np.take_along_axis(state.v, j, -1), row_drivers, limit)
             - (accel[:, rows])

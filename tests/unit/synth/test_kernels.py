@@ -81,10 +81,14 @@ def test_leaders_equal_numpy(seed):
         s = rng.uniform(0, 200, (m, len(rows))).round(0)
         args = (s, length[rows], rows, routes, offset)
         want = _leaders_reference(*args, occ, length, active, 150.0)
-        got = kernels.leaders(*args, *occ, length, active, 150.0)
+        got = kernels.leaders(*args, *occ, length, active, 150.0, True)
         assert np.array_equal(got[0], want[0])
         assert np.array_equal(got[1], want[1])
         assert np.array_equal(got[2], want[2], equal_nan=True)
+        gap, j, none = kernels.leaders(*args, *occ, length, active, 150.0, False)
+        assert np.array_equal(gap, want[0])
+        assert np.array_equal(j, want[1])
+        assert none.shape == (*want[2].shape[:2], 0)
 
 
 def _blocked_reference(
