@@ -25,14 +25,16 @@ from womd_tools.cache.layout import (
     ArraySpec,
 )
 from womd_tools.cache.packing import PACKED, unpack_routes
-from womd_tools.errors import WomdError
+from womd_tools.cache.window import WindowSettings
+from womd_tools.errors import ConfigError, WomdError
 from womd_tools.io.atomic import write_bytes_atomically
 from womd_tools.synth.files import check_agrees
 from womd_tools.timing import STEP_S
 
 LAYOUT_FILE = "layout.json"
 INDEX_FILE = "index.parquet"  # per shard: scenario_id and window_index of each row
-LAYOUT_VERSION = 4  # 2: time step, history / future lengths; 3: window stride; 4: files
+LAYOUT_VERSION = 5  # 2: time step, history / future lengths; 3: window stride; 4: files;
+# 5: the windows and maps settings (``settings``)
 
 
 class CacheError(WomdError, ValueError):
@@ -44,11 +46,24 @@ class Layout:
     config_hash: str
     arrays: dict[str, ArraySpec]  # what readers get, per window
     files: dict[str, ArraySpec]  # what a shard folder holds (``packing.stored_layout``)
+    # the settings the arrays were built with: a window built from them in memory
+    # (:func:`womd_tools.cache.window.build_windows`) is one this cache would hold
+    settings: WindowSettings
     time_step_s: float = STEP_S
-    history_steps: int = 20
-    future_steps: int = 50
-    window_stride: int = 10
     frame: str = "AV at the current step: x forward, y left; headings relative to the AV"
+
+    # the file writes these three for readers without this code; here they are the settings'
+    @property
+    def history_steps(self) -> int:
+        return self.settings.windows.history_steps
+
+    @property
+    def future_steps(self) -> int:
+        return self.settings.windows.future_steps
+
+    @property
+    def window_stride(self) -> int:
+        return self.settings.windows.stride
 
     @classmethod
     def read(cls, folder: Path) -> Layout:
@@ -75,13 +90,11 @@ class Layout:
                 raw["config_hash"],
                 arrays,
                 files,
+                WindowSettings.of(raw["settings"], str(path)),
                 float(raw["time_step_s"]),
-                int(raw["history_steps"]),
-                int(raw["future_steps"]),
-                int(raw["window_stride"]),
                 raw["frame"],
             )
-        except (OSError, ValueError, KeyError, TypeError) as err:
+        except (OSError, ValueError, KeyError, TypeError, ConfigError) as err:
             raise CacheError(
                 f"{path}: unreadable layout ({err}); rebuild with womd-prep stage=cache force=true"
             ) from err
@@ -107,6 +120,7 @@ class Layout:
             "history_steps": self.history_steps,
             "future_steps": self.future_steps,
             "window_stride": self.window_stride,
+            "settings": self.settings.record(),
             "arrays": [asdict(spec) for spec in self.arrays.values()],
             "files": [asdict(spec) for spec in self.files.values()],
         }

@@ -20,6 +20,7 @@ from womd_tools.cache.build import build_arrays, column, same_windows
 from womd_tools.cache.layout import cache_layout
 from womd_tools.cache.packing import pack_routes, stored_layout
 from womd_tools.cache.store import INDEX_FILE, Layout
+from womd_tools.cache.window import WindowSettings
 from womd_tools.errors import InputError
 from womd_tools.io.output import Output
 from womd_tools.maps.context import MapConfig
@@ -110,7 +111,5 @@ def write_cache_layout(root: Path, config_hash: str, w: WindowConfig, m: MapConf
         config_hash=config_hash,
         arrays={spec.name: spec for spec in specs},
         files={spec.name: spec for spec in stored_layout(w, m)},
-        history_steps=w.history_steps,
-        future_steps=w.future_steps,
-        window_stride=w.stride,
+        settings=WindowSettings(w, m),
     ).write(root)

@@ -22,7 +22,6 @@ from womd_tools.io.fs import file_identity, is_glob_candidate, is_tfrecord_name,
 from womd_tools.io.output import Output
 from womd_tools.jobs.executors import Executor, executor_from
 from womd_tools.maps.context import MapConfig
-from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.reader import LAYOUTS
 from womd_tools.windows.extract import WindowConfig
 
@@ -113,11 +112,6 @@ class PrepSettings:
 def settings_from(raw: dict[str, Any]) -> PrepSettings:
     """The settings of a composed, resolved ``conf/prep.yaml``."""
     inputs = raw["input"] if isinstance(raw["input"], list) else [raw["input"]]
-    w = raw["windows"]
-    try:
-        types = tuple(ObjectType[str(t).upper()] for t in w["agent_types"])
-    except KeyError as err:
-        raise ConfigError(f"windows.agent_types: unknown type {err}") from err
     scalars = typed(_JobScalars, {k: raw[k] for k in _JOB_SCALARS}, "")
     stages = raw.get("stages") or [raw["stage"]]
     if not isinstance(stages, list) or not all(isinstance(x, str) for x in stages):
@@ -136,7 +130,7 @@ def settings_from(raw: dict[str, Any]) -> PrepSettings:
         progress=scalars.progress,
         verify=scalars.verify,
         pool=executor_from(raw["executor"]),
-        windows=typed(WindowConfig, w, "windows", agent_types=types),
+        windows=WindowConfig.of(raw["windows"]),
         maps=typed(MapConfig, raw["maps"], "maps"),
         split_fractions={
             str(k): checked(v, float, f"split.fractions.{k}") for k, v in fractions.items()

@@ -11,11 +11,15 @@ A window whose AV is not valid at ``t`` is skipped and counted.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
 from womd_tools.behaviour.observation import nearest_agents
+from womd_tools.configs import typed
+from womd_tools.errors import ConfigError
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.types import Scenario
 from womd_tools.windows.plausibility import step_flags, window_flags
@@ -51,6 +55,20 @@ class WindowConfig:
     def current_steps(self, num_steps: int) -> np.ndarray:
         """Current steps ``t`` of every window a scenario of ``num_steps`` steps holds."""
         return np.arange(self.history_steps - 1, num_steps - self.future_steps, self.stride)
+
+    def record(self) -> dict[str, Any]:
+        """The settings as the ``windows:`` group writes them (agent types by name)."""
+        names = [ObjectType(t).name.lower() for t in self.agent_types]
+        return asdict(self) | {"agent_types": names}
+
+    @classmethod
+    def of(cls, raw: dict[str, Any], where: str = "windows") -> WindowConfig:
+        """From a ``windows:`` group (or a :meth:`record`), every setting checked."""
+        try:
+            types = tuple(ObjectType[str(t).upper()] for t in raw.get("agent_types", ()))
+        except KeyError as err:
+            raise ConfigError(f"{where}.agent_types: unknown type {err}") from err
+        return typed(cls, raw, where, **({"agent_types": types} if "agent_types" in raw else {}))
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,12 +126,25 @@ def _gather(values: np.ndarray, index: np.ndarray, steps: np.ndarray) -> np.ndar
     return out
 
 
-def windows_from_scenario(scenario: Scenario, cfg: WindowConfig) -> Windows:
-    """All windows of one scenario (see the module docstring for the rules)."""
+def windows_from_scenario(
+    scenario: Scenario, cfg: WindowConfig, at: Sequence[int] | None = None
+) -> Windows:
+    """All windows of one scenario (see the module docstring for the rules), or only those
+    whose current steps are ``at`` (any steps with a whole history and future in the
+    scenario, on the grid or not; ``window_index`` is then their position in ``at``)."""
     tracks = scenario.tracks
-    all_steps = cfg.current_steps(scenario.num_steps)
+    if at is None:
+        all_steps = cfg.current_steps(scenario.num_steps)
+    else:
+        all_steps = np.asarray(at, dtype=np.int64).reshape(-1)
+        last = scenario.num_steps - cfg.future_steps - 1
+        if np.any(all_steps < cfg.history_steps - 1) or np.any(all_steps > last):
+            raise ValueError(
+                f"{scenario.scenario_id}: window steps {all_steps.tolist()} outside "
+                f"[{cfg.history_steps - 1}, {last}] (a whole history and future)"
+            )
     av_valid = tracks.valid[scenario.sdc_index, all_steps]
-    window_index = np.flatnonzero(av_valid).astype(np.int16)
+    window_index = np.flatnonzero(av_valid).astype(np.int16)  # position among all_steps
     steps = all_steps[av_valid]
     flags = window_flags(
         step_flags(tracks), steps - cfg.history_steps + 1, steps + cfg.future_steps

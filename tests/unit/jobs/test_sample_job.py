@@ -166,3 +166,33 @@ def test_readme_maps_join_query_runs(sample_out):
         .collect()
     )
     assert result.get_column("windows").sum() == 6
+
+
+def test_the_window_builder_gives_the_cache_stage_arrays(sample_out, scenario_path, example_path):
+    """The builder in memory, with the settings the cache's layout records, on the scenarios
+    the job read: the very arrays the cache stage wrote, every window of every split."""
+    from womd_tools.cache.window import build_windows
+    from womd_tools.scenario.reader import read_scenarios
+
+    folder = cache_dir(sample_out)
+    cached = {}
+    for split in ("train", "val", "test"):
+        store = CacheSplit(folder, split).store
+        for i, key in enumerate(store.keys()):
+            cached[key] = store.window(i)
+    settings = store.layout.settings
+    built = {}
+    for path in (scenario_path, example_path):
+        for record in read_scenarios(str(path)):
+            assert record.scenario is not None, record.error
+            scenario = record.scenario
+            result = build_windows(scenario, settings)
+            for row, index in enumerate(result.windows.window_index.tolist()):
+                built[(scenario.scenario_id, index)] = {
+                    name: array[row] for name, array in result.arrays.items()
+                }
+    assert built.keys() == cached.keys()
+    assert len(built) >= 6
+    for key, arrays in cached.items():
+        for name, array in arrays.items():
+            np.testing.assert_array_equal(built[key][name], array, err_msg=f"{key} {name}")

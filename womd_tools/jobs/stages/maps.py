@@ -5,20 +5,18 @@ from __future__ import annotations
 
 import pyarrow as pa
 
+from womd_tools.cache.window import map_rows
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.stage import Stage
-from womd_tools.maps.context import map_context
 from womd_tools.scenario.types import Scenario
 from womd_tools.tables.schemas import maps_schema
-from womd_tools.tables.window_table import maps_table
 from womd_tools.windows.extract import Windows
 
 
 def _rows(
     scenario: Scenario, windows: Windows, s: PrepSettings, source_path: str, record_index: int
 ) -> pa.Table:
-    context = map_context(scenario, windows, s.maps)
-    return maps_table(scenario, windows, context, s.windows, s.maps)
+    return map_rows(scenario, windows, s.windows, s.maps)
 
 
 STAGE = Stage(

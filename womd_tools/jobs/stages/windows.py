@@ -4,18 +4,18 @@ from __future__ import annotations
 
 import pyarrow as pa
 
+from womd_tools.cache.window import window_rows
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.stage import Stage
 from womd_tools.scenario.types import Scenario
 from womd_tools.tables.schemas import windows_schema
-from womd_tools.tables.window_table import windows_table
 from womd_tools.windows.extract import Windows
 
 
 def _rows(
     scenario: Scenario, windows: Windows, s: PrepSettings, source_path: str, record_index: int
 ) -> pa.Table:
-    return windows_table(scenario, windows, s.windows, source_path, record_index)
+    return window_rows(scenario, windows, s.windows, source_path, record_index)
 
 
 STAGE = Stage(
