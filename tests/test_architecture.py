@@ -57,6 +57,7 @@ RANKS = {
         "training": 3,
         "tasks": 4,  # train.py's programs
         "evaluation": 4,
+        "closed_loop": 4,  # drives the planner and the rankers in a world
         "cli": 5,
     },
 }
@@ -96,8 +97,23 @@ def test_imports_run_down_the_data_flow(package):
 
 # cpbp's core learns from caches: it never runs prep jobs nor simulates. Only these modules
 # (relative to cpbp/) may use the prep engine or the synthetic world.
-JOB_USERS = ("tasks.py", "cli.py", "evaluation/", "planning/closed_loop.py")
-WORLD_USERS = ("evaluation/", "planning/closed_loop.py", "planning/recovery.py")
+JOB_USERS = ("tasks.py", "cli.py", "evaluation/")
+WORLD_USERS = ("evaluation/", "closed_loop/", "planning/recovery.py")
+# what the closed loop may use of the world: its public face, its driver seam and loop,
+# and the parts of a scene it reads (never a private name)
+WORLD_SEAM = (
+    "womd_tools.synth.world",
+    "womd_tools.synth.config",
+    "womd_tools.synth.driver",
+    "womd_tools.synth.loop",
+    "womd_tools.synth.planted",
+    "womd_tools.synth.scene",
+    "womd_tools.synth.recording",
+    "womd_tools.synth.observe",
+    "womd_tools.synth.pedestrians",
+    "womd_tools.synth.proto",
+    "womd_tools.synth.roads",
+)
 
 
 def test_cpbp_core_uses_neither_the_prep_engine_nor_the_world():
@@ -110,6 +126,29 @@ def test_cpbp_core_uses_neither_the_prep_engine_nor_the_world():
                 found.append(f"cpbp/{where} imports {name}")
             if name.startswith("womd_tools.synth") and not where.startswith(WORLD_USERS):
                 found.append(f"cpbp/{where} imports {name}")
+    assert not found, "\n".join(found)
+
+
+def test_the_closed_loop_uses_only_the_worlds_public_seam():
+    """``cpbp/closed_loop`` imports no private name of ``womd_tools.synth`` and no module
+    outside its seam, and never the prep engine (its windows come from the shared builder)."""
+    root = Path(__file__).resolve().parents[1] / "cpbp" / "closed_loop"
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ImportFrom) or not node.module:
+                continue
+            if node.module.startswith("womd_tools.jobs"):
+                found.append(f"{path.name} imports {node.module}")
+            if node.module.startswith("womd_tools.synth"):
+                modules = (
+                    [f"{node.module}.{a.name}" for a in node.names]
+                    if node.module == "womd_tools.synth"  # from womd_tools.synth import MODULE
+                    else [node.module]
+                )
+                found += [f"{path.name} imports {m}" for m in modules if m not in WORLD_SEAM]
+                private = [a.name for a in node.names if a.name.startswith("_")]
+                found += [f"{path.name} imports {node.module}.{name}" for name in private]
     assert not found, "\n".join(found)
 
 

@@ -58,9 +58,14 @@ def along_lanes(points: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, ..
     return offsets, owner, arc, heading
 
 
+def arc_lengths(points: np.ndarray) -> np.ndarray:
+    """``(n,)`` the arc length from the first point to each point of ``points`` ``(n, 2)``."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+
+
 def resample(points: np.ndarray, spacing: float) -> np.ndarray:
     """Points every ``spacing`` metres along ``points`` ``(n, 2)``, both ends kept."""
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+    arc = arc_lengths(points)
     count = max(int(np.ceil(arc[-1] / spacing)), 1) + 1
     s = np.linspace(0.0, arc[-1], count)
     return np.stack([np.interp(s, arc, points[:, 0]), np.interp(s, arc, points[:, 1])], axis=1)
@@ -114,3 +119,56 @@ def crossing(a: np.ndarray, b: np.ndarray) -> tuple[float, float] | None:
         float(arc_a[i] + t[i, j] * np.linalg.norm(r[i])),
         float(arc_b[j] + u[i, j] * np.linalg.norm(s[j])),
     )
+
+
+def distance_to_segments(points: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """``(n,)`` the distance from each of ``points`` ``(n, 2)`` to the nearest of the
+    segments ``start[k] -> end[k]`` (``(K, 2)`` each; inf when there are none)."""
+    if not len(start):
+        return np.full(len(points), np.inf)
+    step = end - start
+    length2 = np.maximum((step**2).sum(-1), 1e-12)
+    rel = points[:, None] - start[None]
+    u = np.clip((rel * step[None]).sum(-1) / length2, 0.0, 1.0)
+    gap = rel - u[..., None] * step[None]
+    distance: np.ndarray = np.sqrt((gap**2).sum(-1)).min(axis=1)
+    return distance
+
+
+def box_corners(center: np.ndarray, heading: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """``(..., 4, 2)`` corners of boxes: centres ``(..., 2)``, headings ``(...)``, length
+    and width ``(..., 2)``."""
+    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
+    half_l, half_w = size[..., 0:1] / 2, size[..., 1:2] / 2
+    signs_l = np.array([1.0, 1.0, -1.0, -1.0])
+    signs_w = np.array([1.0, -1.0, -1.0, 1.0])
+    x = center[..., 0:1] + c * half_l * signs_l - s * half_w * signs_w
+    y = center[..., 1:2] + s * half_l * signs_l + c * half_w * signs_w
+    return np.stack([x, y], -1)
+
+
+def boxes_overlap(
+    center: np.ndarray,
+    heading: float,
+    size: np.ndarray,
+    others: np.ndarray,
+    headings: np.ndarray,
+    sizes: np.ndarray,
+) -> np.ndarray:
+    """``(N,)`` whether one box (centre ``(2,)``, heading, length and width ``(2,)``)
+    overlaps each of ``N`` others, by the separating-axis test on both boxes' axes."""
+    mine = box_corners(center, np.asarray(heading), size)  # (4, 2)
+    theirs = box_corners(others, headings, sizes)  # (N, 4, 2)
+    angles = np.concatenate(
+        [
+            np.broadcast_to(np.array([heading, heading + np.pi / 2]), (len(others), 2)),
+            np.stack([headings, headings + np.pi / 2], -1),
+        ],
+        axis=1,
+    )  # (N, 4) the four axes of each pair
+    axes = np.stack([np.cos(angles), np.sin(angles)], -1)  # (N, 4, 2)
+    a = np.einsum("kd,nad->nak", mine, axes)  # (N, axes, 4 corners)
+    b = np.einsum("nkd,nad->nak", theirs, axes)
+    apart = (a.max(-1) < b.min(-1)) | (b.max(-1) < a.min(-1))
+    overlap: np.ndarray = ~apart.any(axis=1)
+    return overlap

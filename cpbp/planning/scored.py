@@ -13,8 +13,8 @@ import numpy as np
 
 from cpbp.data.cache import CacheSplit
 from cpbp.planning.pipeline import labels, proposal_features, proposals
-from cpbp.planning.predictors import Predictor, _np, alive_now
-from womd_tools.behaviour.frenet import Lateral, PlanChannel, ProposalConfig
+from cpbp.planning.predictors import Batch, Predicted, Predictor, _np, alive_now
+from womd_tools.behaviour.frenet import Lateral, PlanChannel, ProposalConfig, Proposals
 from womd_tools.cache.layout import AgentChannel, SizeChannel
 
 
@@ -49,6 +49,35 @@ class ScoredWindows:
         )
 
 
+def scored_batch(
+    batch: Batch, plans: Proposals, predicted: Predicted, rows: np.ndarray, scenario: np.ndarray
+) -> ScoredWindows:
+    """What a ranker sees of a batch of windows with their proposals and predictions
+    (``rows`` and ``scenario`` label the windows for the metrics)."""
+    history = _np(batch, "agent_history")[:, :, -1]  # (B, S, 5) now
+    speed = np.hypot(history[..., AgentChannel.VX], history[..., AgentChannel.VY])
+    length = _np(batch, "agent_size")[..., SizeChannel.LENGTH]
+    alive = alive_now(batch)
+    c = AgentChannel
+    return ScoredWindows(
+        features=proposal_features(batch, plans, predicted),
+        valid=plans.valid,
+        target_speed=plans.target_speed,
+        lateral=np.broadcast_to(plans.lateral, plans.valid.shape),
+        ends=plans.xy[:, :, -1],
+        av_speed=speed[:, 0],
+        av_length=length[:, 0],
+        others=np.stack(
+            [history[:, 1:, c.X], history[:, 1:, c.Y], speed[:, 1:], length[:, 1:]], -1
+        ),
+        others_alive=alive[:, 1:],
+        label=labels(batch, plans),
+        human_end=_np(batch, "plan_target")[:, -1, [PlanChannel.X, PlanChannel.Y]],
+        rows=np.asarray(rows),
+        scenario=np.asarray(scenario),
+    )
+
+
 def score_windows(
     split: CacheSplit,
     rows: np.ndarray,
@@ -64,30 +93,8 @@ def score_windows(
         chunk = rows[start : start + batch_size]
         batch = split.batch(chunk)
         plans = proposals(batch, cfg)
-        history = _np(batch, "agent_history")[:, :, -1]  # (B, S, 5) now
-        speed = np.hypot(history[..., AgentChannel.VX], history[..., AgentChannel.VY])
-        length = _np(batch, "agent_size")[..., SizeChannel.LENGTH]
-        alive = alive_now(batch)
-        c = AgentChannel
-        parts.append(
-            ScoredWindows(
-                features=proposal_features(batch, plans, predictor.predict(batch, plans)),
-                valid=plans.valid,
-                target_speed=plans.target_speed,
-                lateral=np.broadcast_to(plans.lateral, plans.valid.shape),
-                ends=plans.xy[:, :, -1],
-                av_speed=speed[:, 0],
-                av_length=length[:, 0],
-                others=np.stack(
-                    [history[:, 1:, c.X], history[:, 1:, c.Y], speed[:, 1:], length[:, 1:]], -1
-                ),
-                others_alive=alive[:, 1:],
-                label=labels(batch, plans),
-                human_end=_np(batch, "plan_target")[:, -1, [PlanChannel.X, PlanChannel.Y]],
-                rows=np.asarray(chunk),
-                scenario=np.array([keys[r][0] for r in chunk.tolist()]),
-            )
-        )
+        scenario = np.array([keys[r][0] for r in chunk.tolist()])
+        parts.append(scored_batch(batch, plans, predictor.predict(batch, plans), chunk, scenario))
     if not parts:
         raise ValueError(f"split {split.split}: no windows to score")
     return ScoredWindows.concat(parts)

@@ -3,7 +3,7 @@ scene (and of the plan it committed to) that at each step returns a new plan or 
 the *loop* (:mod:`womd_tools.synth.loop`) owns time: it asks the driver, holds the committed
 plan, moves the AV along it and the world on. The planted driver
 (:mod:`womd_tools.synth.planted`) is one driver; the planner's closed loop
-(``cpbp.planning.closed_loop``) plugs in another."""
+(``cpbp.closed_loop.synthetic``) plugs in another."""
 
 from __future__ import annotations
 

@@ -9,12 +9,12 @@ it):
 
 - :class:`PlantedDriver` - the world's own AV (the reference): its proposals, the traffic
   rolled out under each, the planted cost, a max-ent draw;
-- :class:`PlannerDriver` - the planner (``cpbp.planning.planner``: generation, predictions,
-  a learned cost, the choice) on the window the prep pipeline makes of the world's state
-  at that step (:func:`window_now`: a ``Scenario`` of the last 2 s as a sensor saw them,
-  through the windows and maps stages into the cache's arrays). Its predictions come from
-  any predictor, or from :class:`WorldRollouts`, the world's own rollouts under each of the
-  planner's proposals (the oracle).
+- any driver of :mod:`cpbp.closed_loop.drivers` (the planner, every ranker) on the window
+  the cache would hold of the world's state at that step (:func:`window_now`: a
+  ``Scenario`` of the last 2 s as a sensor saw them, built into the cache's arrays by
+  :func:`womd_tools.cache.window.build_windows` with the settings of the cache the driver
+  learned from). The oracle it may ask is :class:`WorldRollouts`, the world's own rollouts
+  under each of its proposals.
 
 The planner sees no future: the window's AV future, from which the maps stage picks the
 reference route, is the AV's mission, its current route ahead at its current speed; the
@@ -25,22 +25,20 @@ until their choices make it react differently.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
-from functools import cache
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import torch
 
-from cpbp.planning.planner import Planner
+from cpbp.closed_loop.drivers import Choice, WindowDriver
 from cpbp.planning.predictors import Batch, Predicted
 from womd_tools.behaviour.features import maxent_probabilities
 from womd_tools.behaviour.frenet import Proposals
-from womd_tools.cache.build import build_arrays, to_frame
+from womd_tools.cache.build import to_frame
+from womd_tools.cache.window import WindowSettings, build_windows
 from womd_tools.geometry import headings_along, wrap_angle
-from womd_tools.jobs.compose import compose
-from womd_tools.jobs.config import PrepSettings
-from womd_tools.jobs.stage import registry
 from womd_tools.scenario.decode import scenario_from_proto
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth import pedestrians
@@ -56,14 +54,13 @@ from womd_tools.synth.recording import Recording
 from womd_tools.synth.roads import SPACING
 from womd_tools.synth.scene import Scene
 from womd_tools.timing import STEP_S, steps
-from womd_tools.windows.extract import windows_from_scenario
-
-HISTORY_STEPS = 20  # the windows' T_h (the current step included)
 
 
 @dataclass(frozen=True)
 class LoopConfig:
-    start_step: int = 19  # the first step the driver decides at (a window's current step)
+    # the first step the driver decides at (a window's current step); None: the first
+    # with a whole history (T_h - 1 of the cache's settings)
+    start_step: int | None = None
     duration_s: float = 10.0
     replan_s: float = 1.0
 
@@ -90,10 +87,16 @@ class Decision:
     planted_cost: np.ndarray | None = None  # (M,) w.f with the planted weights
 
 
-class Driver(Protocol):
+@runtime_checkable
+class WorldDriver(Protocol):
+    """A driver that sees the world itself (the planted driver and its variants)."""
+
     name: str
 
     def decide(self, loop: Loop, t: int) -> Decision: ...
+
+
+Driver = WorldDriver | WindowDriver
 
 
 @dataclass
@@ -104,7 +107,8 @@ class Loop:
     world: Scene
     planted: PlantedAV  # the world's own AV, drawing on its own generator
     layout: str
-    cfg: LoopConfig
+    cfg: LoopConfig  # its start_step resolved
+    settings: WindowSettings  # what a driver's window is built with
     xy: np.ndarray  # (A, steps, 2)
     heading: np.ndarray  # (A, steps)
     speed: np.ndarray  # (A, steps)
@@ -115,9 +119,19 @@ class Loop:
     stop_lines: dict[int, np.ndarray] = field(default_factory=dict)
     scored_now: Scored | None = None  # the planted driver's weighing at the current decision
 
+    av = 0  # the AV's row
+
     @property
     def vehicles(self) -> int:
         return int(self.world.state.s.shape[1])
+
+    @property
+    def pedestrian(self) -> np.ndarray:
+        return np.arange(self.xy.shape[0]) >= self.vehicles
+
+    def lines(self) -> list[np.ndarray]:
+        """The road's lane centres, for pictures."""
+        return list(self.world.table.xy)
 
     def record(self, t: int) -> None:
         world, n = self.world, self.vehicles
@@ -148,8 +162,14 @@ class Loop:
         )
 
     @property
+    def start_step(self) -> int:
+        if self.cfg.start_step is None:
+            raise ValueError("LoopConfig.start_step is unresolved (run resolves it)")
+        return self.cfg.start_step
+
+    @property
     def end_step(self) -> int:
-        return self.cfg.start_step + self.cfg.steps
+        return self.start_step + self.cfg.steps
 
 
 def run(
@@ -158,15 +178,27 @@ def run(
     layout: str,
     index: int,
     seed: int,
+    settings: WindowSettings,
     world: WorldConfig | None = None,
     loop: LoopConfig | None = None,
 ) -> Loop:
     """Scenario ``index`` of the world ``seed`` (as ``womd-prep synth`` draws it), driven by
-    ``driver`` from ``loop.start_step`` for ``loop.duration_s``."""
+    ``driver`` from ``loop.start_step`` for ``loop.duration_s``; a driver's windows are
+    built with ``settings`` (those of the cache it learned from)."""
     cfg = world or WorldConfig()
     loop = loop or LoopConfig()
-    if loop.start_step < HISTORY_STEPS - 1:
-        raise ValueError(f"start_step must be at least {HISTORY_STEPS - 1} (2 s of history)")
+    history = settings.windows.history_steps
+    if loop.start_step is None:
+        loop = dataclasses.replace(loop, start_step=history - 1)
+    if loop.start_step is None or loop.start_step < history - 1:
+        raise ValueError(
+            f"start_step must be at least {history - 1} (the cache's {history} steps of history)"
+        )
+    if settings.windows.future_steps != cfg.proposals.num_steps:
+        raise ValueError(
+            f"the cache's windows look {settings.windows.future_steps} steps ahead, the "
+            f"world's proposals {cfg.proposals.num_steps}"
+        )
     if loop.start_step + loop.steps > cfg.num_steps:
         raise ValueError(
             f"start_step {loop.start_step} + {loop.duration_s} s passes the world's "
@@ -181,6 +213,7 @@ def run(
         planted,
         layout,
         loop,
+        settings,
         xy=np.zeros((agents, steps, 2)),
         heading=np.zeros((agents, steps)),
         speed=np.zeros((agents, steps)),
@@ -189,6 +222,23 @@ def run(
     )
     drive(scene, _Handover(state, driver), steps, on_step=state.record)
     return state
+
+
+def decide_on_window(driver: WindowDriver, loop: Loop, t: int) -> Decision:
+    """A window driver's decision at step ``t``: on the window of the world now, with the
+    world's rollouts as the oracle, as a script along the AV's route."""
+    window = window_now(loop, t)
+    choice: Choice = driver.choose(window.batch, WorldRollouts(loop, window, t))
+    script = scripts(loop, window, choice.proposals)
+    return Decision(
+        t,
+        tuple(part[choice.choice] for part in script),
+        choice.probabilities,
+        choice.choice,
+        choice.proposals.target_speed[0],
+        choice.proposals.lateral,
+        choice.proposals.valid[0],
+    )
 
 
 @dataclass
@@ -202,12 +252,15 @@ class _Handover:
 
     def decide(self, scene: Scene, t: int, plan: Commitment) -> PlanChoice | None:
         loop, cfg = self.loop, self.loop.cfg
-        if t < cfg.start_step:  # the world's AV brings every driver to the same start
+        if t < loop.start_step:  # the world's AV brings every driver to the same start
             return loop.planted.decide(scene, t, plan)
-        if (t - cfg.start_step) % cfg.replan_steps:
+        if (t - loop.start_step) % cfg.replan_steps:
             return None
         planted = loop.scored_now = loop.planted.scored(scene, t)  # the planted driver's view
-        decision = self.driver.decide(loop, t)
+        if isinstance(self.driver, WorldDriver):
+            decision = self.driver.decide(loop, t)
+        else:
+            decision = decide_on_window(self.driver, loop, t)
         decision.planted_cost = planted.features @ scene.cfg.weight_vector
         decision.planted_probabilities = planted_probabilities(
             scene.cfg, planted.features, planted.valid
@@ -237,25 +290,6 @@ class PlantedDriver:
         )
 
 
-class AlwaysBrake:
-    """Keeps its lane and brakes to a stop whatever happens, among the planted driver's
-    proposals (a driver that freezes, which the metrics must flag)."""
-
-    name = "always brake"
-
-    def decide(self, loop: Loop, t: int) -> Decision:
-        scored = loop.scored_now
-        if scored is None:
-            scored = loop.planted.scored(loop.world, t)
-        props = scored.proposals
-        keep = np.flatnonzero(props.lateral == 0)
-        choice = int(keep[np.argmin(props.target_speed[0, keep])])
-        p = np.zeros(len(props.lateral))
-        p[choice] = 1.0
-        script = tuple(part[choice] for part in scored.script)
-        return Decision(t, script, p, choice, props.target_speed[0], props.lateral, scored.valid)
-
-
 def planted_probabilities(cfg: WorldConfig, features: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """The planted driver's choice distribution over proposals with these features."""
     cost = features @ cfg.weight_vector / max(cfg.temperature, 1e-6)
@@ -263,13 +297,7 @@ def planted_probabilities(cfg: WorldConfig, features: np.ndarray, valid: np.ndar
     return p
 
 
-# --- the planner's view: the window the prep pipeline makes of the world now ----------
-
-
-@cache
-def _settings() -> PrepSettings:
-    """The prep settings the cache (and so the planner's networks) were made with."""
-    return compose(["input=closed-loop", "out=closed-loop"])
+# --- a window driver's view: the window the cache would hold of the world now ---------
 
 
 @dataclass
@@ -283,31 +311,31 @@ def window_now(loop: Loop, t: int) -> Window:
     """The window at step ``t`` as the cache would hold it: the last 2 s as a sensor saw
     them (within the view radius, not occluded), the AV's mission as its future."""
     world, cfg = loop.world, loop.world.cfg
-    horizon = cfg.proposals.num_steps
-    past = slice(t - HISTORY_STEPS + 1, t + 1)
-    steps = HISTORY_STEPS + horizon
+    history, horizon = loop.settings.windows.history_steps, loop.settings.windows.future_steps
+    past = slice(t - history + 1, t + 1)
+    steps = history + horizon
     agents = loop.xy.shape[0]
     x = np.zeros((agents, steps))
     y, heading, vx, vy = (np.zeros((agents, steps)) for _ in range(4))
     valid = np.zeros((agents, steps), bool)
-    x[:, :HISTORY_STEPS], y[:, :HISTORY_STEPS] = loop.xy[:, past, 0], loop.xy[:, past, 1]
-    heading[:, :HISTORY_STEPS] = loop.heading[:, past]
-    vx[:, :HISTORY_STEPS] = loop.speed[:, past] * np.cos(loop.heading[:, past])
-    vy[:, :HISTORY_STEPS] = loop.speed[:, past] * np.sin(loop.heading[:, past])
+    x[:, :history], y[:, :history] = loop.xy[:, past, 0], loop.xy[:, past, 1]
+    heading[:, :history] = loop.heading[:, past]
+    vx[:, :history] = loop.speed[:, past] * np.cos(loop.heading[:, past])
+    vy[:, :history] = loop.speed[:, past] * np.sin(loop.heading[:, past])
     seen = loop.valid[:, past] & ~world.hidden[:agents, past]
     distance = np.linalg.norm(loop.xy[:, past] - loop.xy[:1, past], axis=-1)
-    valid[:, :HISTORY_STEPS] = seen & (distance <= cfg.view_radius_m)
-    valid[0, :HISTORY_STEPS] = True
+    valid[:, :history] = seen & (distance <= cfg.view_radius_m)
+    valid[0, :history] = True
     # the AV's mission: its route ahead at its current speed, along the lane centre
     route = world.av_route_now()
     s_now, v_now = float(world.state.s[0, 0]), max(float(world.state.v[0, 0]), 1.0)
     ahead = s_now + v_now * STEP_S * np.arange(1, horizon + 1)
     mission, mission_heading = world.table.pose(np.full(horizon, route), ahead, np.zeros(horizon))
-    x[0, HISTORY_STEPS:], y[0, HISTORY_STEPS:] = mission[:, 0], mission[:, 1]
-    heading[0, HISTORY_STEPS:] = mission_heading
-    vx[0, HISTORY_STEPS:] = v_now * np.cos(mission_heading)
-    vy[0, HISTORY_STEPS:] = v_now * np.sin(mission_heading)
-    valid[0, HISTORY_STEPS:] = True
+    x[0, history:], y[0, history:] = mission[:, 0], mission[:, 1]
+    heading[0, history:] = mission_heading
+    vx[0, history:] = v_now * np.cos(mission_heading)
+    vy[0, history:] = v_now * np.sin(mission_heading)
+    valid[0, history:] = True
     n = loop.vehicles
     types = np.array([*world.kinds, *[ObjectType.PEDESTRIAN] * (agents - n)], np.int8)
     recording = Recording(
@@ -323,26 +351,17 @@ def window_now(loop: Loop, t: int) -> Window:
         size=loop.size,
         types=types,
         signal_lanes=world.table.lane_ids[world.table.signal_lane],
-        signal_states=world.signal_per_lane[t - HISTORY_STEPS + 1 : t + 1 + horizon],
+        signal_states=world.signal_per_lane[t - history + 1 : t + 1 + horizon],
         tracks_to_predict=[],
-        current_index=HISTORY_STEPS - 1,
+        current_index=history - 1,
         decisions=[],
     )
     scenario = scenario_from_proto(scenario_message(recording, np.random.default_rng(0)))
-    settings = _settings()
-    windows = windows_from_scenario(scenario, settings.windows)
-    stages = registry()
-    if len(windows.current_step) != 1:
-        raise AssertionError(f"expected one window at step {t}, got {len(windows.current_step)}")
-    rows = {
-        name: stages[name].rows(scenario, windows, settings, "closed-loop", 0)  # type: ignore[misc]
-        for name in ("windows", "maps")
-    }
-    arrays = build_arrays(rows["windows"], rows["maps"], settings.windows, settings.maps)
+    built = build_windows(scenario, loop.settings, at=[history - 1])
     av_xy, av_heading = loop.xy[0, t], float(loop.heading[0, t])
     return Window(
-        {name: torch.from_numpy(a) for name, a in arrays.items()},
-        windows.track_index[0].astype(np.int64),
+        {name: torch.from_numpy(a) for name, a in built.arrays.items()},
+        built.windows.track_index[0].astype(np.int64),
         (av_xy, av_heading),
     )
 
@@ -387,22 +406,18 @@ def scripts(loop: Loop, window: Window, plans: Proposals) -> tuple[np.ndarray, .
     return s, across, plans.speed[0], d_rate
 
 
+@dataclass
 class WorldRollouts:
-    """The oracle predictor: the world's own traffic and pedestrians rolled out under each
-    of the planner's proposals, for the window's slots (:class:`PlannerDriver` binds it to
-    the loop and window before each plan)."""
+    """The synthetic world's oracle: its own traffic and pedestrians rolled out under each
+    of a driver's proposals, for the slots of the window at step ``t``."""
 
+    loop: Loop
+    window: Window
+    t: int
     name = "oracle (world rollouts)"
-
-    def __init__(self) -> None:
-        self.loop: Loop | None = None
-        self.window: Window | None = None
-        self.t = 0
 
     def predict(self, batch: Batch, plans: Proposals) -> Predicted:
         loop, window = self.loop, self.window
-        if loop is None or window is None:
-            raise RuntimeError("WorldRollouts predicts inside a closed loop (PlannerDriver)")
         rolled = loop.world.rollouts(scripts(loop, window, plans), self.t)
         m, steps = plans.xy.shape[1], plans.xy.shape[2]
         others = window.slots[1:]
@@ -428,29 +443,4 @@ class WorldRollouts:
             heading=heading[None, :, None],
             valid=valid[None],
             probability=np.ones((1, m, 1)),
-        )
-
-
-class PlannerDriver:
-    """The planner on the window the prep pipeline makes of the world now."""
-
-    def __init__(self, planner: Planner, name: str | None = None) -> None:
-        self.planner = planner
-        self.name = name or f"{planner.predictor.name} + cost"
-
-    def decide(self, loop: Loop, t: int) -> Decision:
-        window = window_now(loop, t)
-        predictor = self.planner.predictor
-        if isinstance(predictor, WorldRollouts):
-            predictor.loop, predictor.window, predictor.t = loop, window, t
-        plan = self.planner.plan(window.batch)
-        script = scripts(loop, window, plan.proposals)
-        return Decision(
-            t,
-            tuple(part[plan.choice] for part in script),
-            plan.probabilities,
-            plan.choice,
-            plan.proposals.target_speed[0],
-            plan.proposals.lateral,
-            plan.proposals.valid[0],
         )

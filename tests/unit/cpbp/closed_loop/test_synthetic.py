@@ -9,26 +9,25 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cpbp.evaluation.closed_loop import collision_steps, run_metrics
-from cpbp.planning.closed_loop import (
-    AlwaysBrake,
-    LoopConfig,
-    PlannerDriver,
-    PlantedDriver,
-    WorldRollouts,
-    run,
-)
-from cpbp.planning.planner import Planner
+from cpbp.closed_loop.drivers import AlwaysBrake, Oracle, PlannerDriver
+from cpbp.closed_loop.metrics import collision_steps, run_metrics
+from cpbp.closed_loop.synthetic import LoopConfig, PlantedDriver, run
 from cpbp.planning.predictors import CTRVPredictor
+from womd_tools.cache.window import WindowSettings
+from womd_tools.maps.context import MapConfig
 from womd_tools.synth.world import WorldConfig
+from womd_tools.windows.extract import WindowConfig
 
 WORLD = WorldConfig()
 SHORT = LoopConfig(duration_s=3.0)
 SEED = 5
+SETTINGS = WindowSettings(WindowConfig(), MapConfig())  # conf/prep.yaml's
 
 
-def _runs(driver, layout):
-    return run(driver, layout=layout, index=0, seed=SEED, world=WORLD, loop=SHORT)
+def _runs(driver, layout, loop=SHORT, settings=SETTINGS):
+    return run(
+        driver, layout=layout, index=0, seed=SEED, settings=settings, world=WORLD, loop=loop
+    )
 
 
 @pytest.fixture(scope="module")
@@ -44,25 +43,19 @@ def test_the_planted_cost_with_the_world_rollouts_reproduces_the_planted_driver(
     ADE 0.01-0.72 m; CTRV predictions instead give KL 6.4 and 1.9 on straight and merge."""
     weights = WORLD.weight_vector / WORLD.temperature
     for layout, reference in planted.items():
-        loop = _runs(PlannerDriver(Planner(weights, WorldRollouts())), layout)
+        loop = _runs(PlannerDriver(weights, Oracle()), layout)
         metrics = run_metrics(loop, reference)
         assert metrics["kl"] < 0.1, (layout, metrics)
         assert metrics["ade_run"] < 1.0, (layout, metrics)
         assert metrics["collision"] == 0.0, layout
     for layout in ("straight", "merge"):  # the bound tells an observation model apart
-        loop = _runs(PlannerDriver(Planner(weights, CTRVPredictor())), layout)
+        loop = _runs(PlannerDriver(weights, CTRVPredictor()), layout)
         assert run_metrics(loop, planted[layout])["kl"] > 1.0, layout
 
 
 def test_a_driver_that_always_brakes_stands_still_and_is_flagged(planted):
-    loop = run(
-        AlwaysBrake(), layout="straight", index=0, seed=SEED, world=WORLD,
-        loop=LoopConfig(duration_s=10.0),
-    )  # fmt: skip
-    reference = run(
-        PlantedDriver(), layout="straight", index=0, seed=SEED, world=WORLD,
-        loop=LoopConfig(duration_s=10.0),
-    )  # fmt: skip
+    loop = _runs(AlwaysBrake(), "straight", LoopConfig(duration_s=10.0))
+    reference = _runs(PlantedDriver(), "straight", LoopConfig(duration_s=10.0))
     braked, drove = run_metrics(loop, reference), run_metrics(reference, reference)
     last = slice(loop.end_step - 20, loop.end_step + 1)
     # each second it replans a stop over the proposals' 5 s: the speed halves every second
@@ -78,7 +71,7 @@ def test_collisions_are_counted_on_hand_placed_scenes_and_only_there(planted):
     apart = dataclasses.replace(loop, xy=loop.xy.copy())
     apart.xy[1:] += 1000.0  # everybody far away
     assert collision_steps(apart) == 0
-    driven = slice(loop.cfg.start_step, loop.end_step + 1)
+    driven = slice(loop.start_step, loop.end_step + 1)
     on_top = dataclasses.replace(apart, xy=apart.xy.copy(), valid=loop.valid.copy())
     on_top.xy[1, driven] = loop.xy[0, driven] + np.array([2.0, 0.0])  # inside the AV's box
     on_top.valid[1, driven] = True
@@ -88,7 +81,7 @@ def test_collisions_are_counted_on_hand_placed_scenes_and_only_there(planted):
 
 def test_a_red_line_is_counted_when_the_front_passes_it_and_not_before(planted):
     loop = planted["straight"]
-    start, h = loop.cfg.start_step, loop.heading[0, loop.cfg.start_step]
+    start, h = loop.start_step, loop.heading[0, loop.start_step]
     ahead = np.array([np.cos(h), np.sin(h)])
     moved = float(np.linalg.norm(loop.xy[0, start + 1] - loop.xy[0, start]))
     assert moved > 0.2
@@ -103,12 +96,14 @@ def test_a_red_line_is_counted_when_the_front_passes_it_and_not_before(planted):
     assert run_metrics(far, None)["red_crossings"] == 0.0
 
 
-def test_the_report_writes_its_table_and_animation(tmp_path):
+def test_the_report_writes_its_table_and_animation(tmp_path, synth_cache):
+    """Every driver, every ranker among them (fitted on the fixture's cache), in the table;
+    the GIF drawn."""
     import json
 
     from omegaconf import OmegaConf
 
-    from cpbp.evaluation.closed_loop_report import REFERENCE, closed_loop_report
+    from cpbp.closed_loop.report import REFERENCE, closed_loop_report
     from womd_tools.configs import conf_dir
 
     weights = tmp_path / "weights.json"
@@ -116,14 +111,19 @@ def test_the_report_writes_its_table_and_animation(tmp_path):
     report = OmegaConf.load(conf_dir() / "report" / "closed_loop.yaml")
     report.update(
         {"weights": str(weights), "layouts": ["straight"], "scenarios": 1, "duration_s": 2.0,
-         "workers": 1, "animate": ["straight"], "seed": SEED}
+         "workers": 1, "animate": ["straight"], "seed": SEED, "fit_windows": 64}
     )  # fmt: skip
-    page = closed_loop_report(OmegaConf.create({"report": report, "out": str(tmp_path)}))
-    text = page.read_text()
-    for driver in (REFERENCE, "oracle + planted cost", "ctrv + learned cost", "always brake"):
-        assert f"| {driver} | " in text
+    data = OmegaConf.load(conf_dir() / "data" / "synth_small.yaml")
+    data.root = str(synth_cache)
+    data.prepare = "job=the-cache-is-made-by-the-fixture"
+    cfg = OmegaConf.create({"report": report, "out": str(tmp_path / "page"), "data": data})
+    text = closed_loop_report(cfg).read_text()
+    drivers = (REFERENCE, "oracle + planted cost", "ctrv + learned cost", "always brake")
+    rankers = ("maxent", "maxmargin", "manual", "IDM + MOBIL", "NN classifier", "NN regressor")
+    for driver in (*drivers, *(f"{name} + oracle" for name in rankers)):
+        assert f"| {driver} | " in text, driver
     assert "![closed_loop_straight.gif](closed_loop_straight.gif)" in text
     from PIL import Image
 
-    with Image.open(tmp_path / "closed_loop_straight.gif") as gif:
+    with Image.open(tmp_path / "page" / "closed_loop_straight.gif") as gif:
         assert gif.n_frames >= 5

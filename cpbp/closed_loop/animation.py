@@ -1,5 +1,8 @@
-"""A closed-loop run as a GIF: the planted driver's run beside another driver's from the
-same start, the road's lanes, the agents, the AV and its trail (matplotlib, Pillow)."""
+"""A closed-loop run as a GIF: the reference run (the planted driver's, or the log's)
+beside another driver's from the same start, the lanes, the agents, the AV and its trail
+(matplotlib, Pillow). A run is a synthetic :class:`~cpbp.closed_loop.synthetic.Loop` or a
+log :class:`~cpbp.closed_loop.logs.Replay`: both give ``xy``, ``valid``, ``speed``,
+``av``, ``pedestrian``, ``lines()`` and their start and end steps."""
 
 from __future__ import annotations
 
@@ -8,7 +11,9 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from cpbp.planning.closed_loop import Loop
+from cpbp.closed_loop.logs import Replay
+from cpbp.closed_loop.synthetic import Loop
+from womd_tools.timing import STEP_S
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -20,14 +25,14 @@ EVERY = 3  # steps per frame: 0.3 s
 VEHICLE, PEDESTRIAN = np.array([0.23, 0.43, 0.66]), np.array([0.35, 0.63, 0.31])
 
 
-def animate(reference: Loop, other: Loop, path: Path, names: tuple[str, str] | None = None) -> None:
-    names = names or ("planted driver (reference)", "planner: oracle + learned cost")
+def animate(
+    reference: Loop | Replay, other: Loop | Replay, path: Path, names: tuple[str, str]
+) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 5), dpi=72)
     artists = []
     for ax, loop, name in zip(axes, (reference, other), names, strict=True):
-        table = loop.world.table
-        for route in range(table.xy.shape[0]):
-            ax.plot(table.xy[route, :, 0], table.xy[route, :, 1], color="#dddddd", lw=0.8)
+        for line in loop.lines():
+            ax.plot(line[:, 0], line[:, 1], color="#dddddd", lw=0.8)
         ax.set_aspect("equal")
         ax.set_title(name, fontsize=9)
         ax.set_xticks([])
@@ -37,22 +42,23 @@ def animate(reference: Loop, other: Loop, path: Path, names: tuple[str, str] | N
         (av,) = ax.plot([], [], "s", color="#f28e2b", ms=7)
         label = ax.text(0.02, 0.95, "", transform=ax.transAxes, fontsize=8, va="top")
         artists.append((ax, loop, others, trail, av, label))
-    start, end = reference.cfg.start_step, reference.end_step
+    start, end = reference.start_step, reference.end_step
     frames = list(range(start, end + 1, EVERY))
 
     def draw(t: int) -> list[Artist]:
         changed: list[Artist] = []
         for ax, loop, others, trail, av, label in artists:
-            seen = loop.valid[1:, t]
-            others.set_offsets(loop.xy[1:, t][seen] if seen.any() else np.zeros((0, 2)))
-            walking = np.arange(1, loop.xy.shape[0])[seen] >= loop.vehicles
-            others.set_color(np.where(walking[:, None], PEDESTRIAN, VEHICLE))
-            trail.set_data(loop.xy[0, start : t + 1, 0], loop.xy[0, start : t + 1, 1])
-            x, y = loop.xy[0, t]
+            ego = loop.av
+            seen = loop.valid[:, t].copy()
+            seen[ego] = False
+            others.set_offsets(loop.xy[seen, t] if seen.any() else np.zeros((0, 2)))
+            others.set_color(np.where(loop.pedestrian[seen][:, None], PEDESTRIAN, VEHICLE))
+            trail.set_data(loop.xy[ego, start : t + 1, 0], loop.xy[ego, start : t + 1, 1])
+            x, y = loop.xy[ego, t]
             av.set_data([x], [y])
             ax.set_xlim(x - VIEW_M, x + VIEW_M)
             ax.set_ylim(y - VIEW_M * 0.7, y + VIEW_M * 0.7)
-            label.set_text(f"t = {(t - start) / 10:.1f} s, v = {loop.speed[0, t]:.1f} m/s")
+            label.set_text(f"t = {(t - start) * STEP_S:.1f} s, v = {loop.speed[ego, t]:.1f} m/s")
             changed += [others, trail, av, label]
         return changed
 

@@ -1,0 +1,335 @@
+"""Closed loop on logged scenes (WOMD records, or any prepared folder's sources): the AV is
+driven by a window driver (:mod:`cpbp.closed_loop.drivers`) from its logged state at a
+window's current step; the other agents are replayed from the log, or driven by IDM along
+their logged paths (``agents="idm"``).
+
+Every ``replan_s`` the driver sees the window the cache would hold of the scene now
+(:func:`window_now`), built by :func:`womd_tools.cache.window.build_windows` with the
+settings of the cache it learned from:
+
+- history: the last ``T_h`` steps as they were driven (the AV's simulated states, the
+  others' logged or IDM states);
+- the AV's future is its *mission*, the path it drove in the log, from the point nearest
+  its position now, at its current speed, continued along the path's last heading past
+  the log's end. The maps stage picks the reference route from it, as from a logged
+  future; the driver sees no logged speed profile;
+- the others' futures are their logged ones: what playback agents will do, which
+  :class:`~cpbp.planning.predictors.LoggedFuturePredictor` reads (the oracle here).
+
+The driver's chosen proposal is executed for ``replan_s``: the AV takes its poses and
+speeds step by step. The log's AV itself (``driver=None``) is the reference every
+human-likeness metric compares against.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from cpbp.closed_loop.drivers import Choice, WindowDriver
+from cpbp.planning.predictors import LoggedFuturePredictor
+from womd_tools.cache.window import WindowSettings, build_windows
+from womd_tools.geometry import arc_lengths, wrap_angle
+from womd_tools.scenario.enums import ObjectType, SignalState
+from womd_tools.scenario.types import Scenario, SignalStates, Tracks
+from womd_tools.timing import STEP_S, steps
+
+AGENT_MODES = ("log", "idm")
+# IDM along a logged path (Treiber's parameters, the ones cpbp.planning.baselines uses)
+IDM_ACCEL, IDM_BRAKE, IDM_HEADWAY_S, IDM_GAP_M = 1.5, 2.0, 1.5, 2.0
+LEADER_LATERAL_M = 1.8  # an agent ahead within this of one's heading line leads it
+IDM_MOVING_MPS = 0.5  # agents whose logged speed never exceeds this stay on their log
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    duration_s: float = 5.0  # driven, cut where the log ends
+    replan_s: float = 1.0
+    agents: str = "log"  # "log": playback; "idm": IDM along each agent's logged path
+
+    def __post_init__(self) -> None:
+        if self.agents not in AGENT_MODES:
+            raise ValueError(f"agents must be one of {AGENT_MODES}, got {self.agents!r}")
+        if not self.duration_s > 0 or not self.replan_s > 0:
+            raise ValueError("duration_s and replan_s must be positive")
+
+
+@dataclass
+class Replay:
+    """One run on a logged scene: every agent's states over the log's steps (the log's up
+    to ``start_step``, then as driven; the AV is track ``av``)."""
+
+    scenario: Scenario
+    start_step: int
+    end_step: int
+    cfg: ReplayConfig
+    settings: WindowSettings
+    xy: np.ndarray  # (A, T, 2)
+    heading: np.ndarray  # (A, T)
+    speed: np.ndarray  # (A, T)
+    valid: np.ndarray  # (A, T)
+    driven: np.ndarray  # (A, T) the states the loop made (the rest are the log's)
+    size: np.ndarray  # (A, 2) length and width (:func:`sizes`)
+    choices: list[tuple[int, Choice]] = field(default_factory=list)
+
+    @property
+    def av(self) -> int:
+        return self.scenario.sdc_index
+
+    @property
+    def pedestrian(self) -> np.ndarray:
+        walking: np.ndarray = self.scenario.tracks.types == ObjectType.PEDESTRIAN
+        return walking
+
+    def lines(self) -> list[np.ndarray]:
+        """The lane centres, for pictures."""
+        lines: list[np.ndarray] = [line[:, :2] for line in self.scenario.map.lanes.polylines]
+        return lines
+
+
+def sizes(tracks: Tracks, t: int) -> np.ndarray:
+    """``(A, 2)`` each agent's length and width at step ``t``, the median over its log
+    where it is not valid then."""
+    out = np.stack([tracks.length[:, t], tracks.width[:, t]], axis=1).astype(float)
+    for a in np.flatnonzero(~tracks.valid[:, t]):
+        seen = tracks.valid[a]
+        if seen.any():
+            out[a] = np.median(tracks.length[a, seen]), np.median(tracks.width[a, seen])
+    return out
+
+
+def logged_path(tracks: Tracks, agent: int) -> np.ndarray:
+    """``(P, 2)`` the agent's valid logged positions, repeated points dropped."""
+    xy: np.ndarray = np.stack([tracks.x[agent], tracks.y[agent]], -1)[tracks.valid[agent]]
+    if len(xy) < 2:
+        return xy
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(xy, axis=0), axis=-1) > 1e-3])
+    out: np.ndarray = xy[keep]
+    return out
+
+
+def along(path: np.ndarray, point: np.ndarray) -> float:
+    """The arc length along ``path`` ``(P, 2)`` of the point on it nearest ``point``."""
+    if len(path) < 2:
+        return 0.0
+    start, step = path[:-1], np.diff(path, axis=0)
+    length2 = np.maximum((step**2).sum(-1), 1e-12)
+    u = np.clip(((point - start) * step).sum(-1) / length2, 0.0, 1.0)
+    nearest = start + u[:, None] * step
+    k = int(np.argmin(np.linalg.norm(nearest - point, axis=-1)))
+    return float(arc_lengths(path)[k] + u[k] * np.sqrt(length2[k]))
+
+
+def point_along(path: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``(K, 2)`` and headings at arc lengths ``s`` along ``path``, continued along
+    its last heading past its end (and its first before its start)."""
+    if len(path) < 2:
+        return np.repeat(path[:1], len(s), axis=0), np.zeros(len(s))
+    cumulative = arc_lengths(path)
+    k = np.clip(np.searchsorted(cumulative, s, side="right") - 1, 0, len(path) - 2)
+    rest = s - cumulative[k]
+    segment = np.diff(path, axis=0)
+    direction = segment / np.maximum(np.linalg.norm(segment, axis=-1, keepdims=True), 1e-9)
+    return path[k] + rest[:, None] * direction[k], np.arctan2(direction[k, 1], direction[k, 0])
+
+
+def replay(
+    scenario: Scenario,
+    start_step: int,
+    driver: WindowDriver | None,
+    settings: WindowSettings,
+    cfg: ReplayConfig | None = None,
+) -> Replay:
+    """``scenario`` from ``start_step``, the AV driven by ``driver`` (None: its log)."""
+    cfg = cfg or ReplayConfig()
+    tracks = scenario.tracks
+    history = settings.windows.history_steps
+    last = scenario.num_steps - 1
+    if not history - 1 <= start_step < last:
+        raise ValueError(
+            f"{scenario.scenario_id}: start step {start_step} outside [{history - 1}, {last}) "
+            f"(the cache's {history} steps of history, one step to drive)"
+        )
+    if not tracks.valid[scenario.sdc_index, start_step]:
+        raise ValueError(f"{scenario.scenario_id}: the AV is not valid at step {start_step}")
+    end = min(start_step + steps(cfg.duration_s), last)
+    speed = np.hypot(tracks.vx, tracks.vy).astype(float)
+    run = Replay(
+        scenario,
+        start_step,
+        end,
+        cfg,
+        settings,
+        xy=np.stack([tracks.x, tracks.y], -1).astype(float),
+        heading=tracks.heading.astype(float),
+        speed=speed,
+        valid=tracks.valid.copy(),
+        driven=np.zeros(tracks.valid.shape, bool),
+        size=sizes(tracks, start_step),
+    )
+    if driver is None and cfg.agents == "log":
+        return run  # the log itself
+    followers = _IdmAgents(run) if cfg.agents == "idm" else None
+    av, every = run.av, steps(cfg.replan_s)
+    script: tuple[np.ndarray, ...] | None = None
+    for t in range(start_step, end):
+        if driver is not None and (t - start_step) % every == 0:
+            batch = window_now(run, t)
+            choice = driver.choose(batch, LoggedFuturePredictor())
+            run.choices.append((t, choice))
+            script = _global_script(run, t, choice)
+        if script is not None:
+            k = (t - start_step) % every
+            xy, heading, v = script
+            run.xy[av, t + 1], run.heading[av, t + 1], run.speed[av, t + 1] = (
+                xy[k],
+                heading[k],
+                v[k],
+            )
+            run.valid[av, t + 1] = run.driven[av, t + 1] = True
+        if followers is not None:
+            followers.step(t)
+    return run
+
+
+def _global_script(run: Replay, t: int, choice: Choice) -> tuple[np.ndarray, ...]:
+    """The chosen proposal's poses and speeds in the scene's frame, from step ``t + 1``."""
+    x0, y0 = run.xy[run.av, t]
+    h = run.heading[run.av, t]
+    local = choice.proposals.xy[0, choice.choice]  # (T, 2) AV frame at t
+    c, s = np.cos(h), np.sin(h)
+    xy = np.stack(
+        [x0 + c * local[:, 0] - s * local[:, 1], y0 + s * local[:, 0] + c * local[:, 1]], -1
+    )
+    heading = wrap_angle(choice.proposals.heading[0, choice.choice] + h)
+    return xy, heading, choice.proposals.speed[0, choice.choice]
+
+
+class _IdmAgents:
+    """Vehicles and cyclists valid at the start step, moving in the log, follow their
+    logged path with IDM behind the nearest agent ahead (the AV included); the rest, and
+    each agent once its path runs out, keep their logged states."""
+
+    def __init__(self, run: Replay) -> None:
+        tracks, t = run.scenario.tracks, run.start_step
+        moving = run.speed.max(axis=1, where=run.valid, initial=0.0) > IDM_MOVING_MPS
+        kinds = np.isin(tracks.types, [ObjectType.VEHICLE, ObjectType.CYCLIST])
+        chosen = tracks.valid[:, t] & moving & kinds
+        chosen[run.av] = False
+        self.run = run
+        self.agents = np.flatnonzero(chosen)
+        self.paths = [logged_path(tracks, int(a)) for a in self.agents]
+        self.s = np.array(
+            [along(p, run.xy[a, t]) for a, p in zip(self.agents, self.paths, strict=True)]
+        )
+        self.end = np.array([arc_lengths(p)[-1] if len(p) else 0.0 for p in self.paths])
+        self.desired = run.speed.max(axis=1, where=run.valid, initial=0.0)[self.agents]
+
+    def step(self, t: int) -> None:
+        run, agents = self.run, self.agents
+        if not len(agents):
+            return
+        size = run.size
+        v = run.speed[agents, t]
+        xy, heading = run.xy[agents, t], run.heading[agents, t]
+        rel = run.xy[None, :, t] - xy[:, None]  # (n, A, 2)
+        c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+        lon = c * rel[..., 0] + s * rel[..., 1]
+        lat = -s * rel[..., 0] + c * rel[..., 1]
+        gap = lon - (size[None, :, 0] + size[agents, 0, None]) / 2
+        ahead = run.valid[None, :, t] & (lon > 0) & (np.abs(lat) < LEADER_LATERAL_M)
+        ahead[np.arange(len(agents)), agents] = False
+        gap = np.where(ahead, gap, np.inf)
+        leader = np.argmin(gap, axis=1)
+        lead_gap = gap[np.arange(len(agents)), leader]
+        lead_v = np.where(np.isfinite(lead_gap), run.speed[leader, t], v)
+        star = IDM_GAP_M + np.maximum(
+            v * IDM_HEADWAY_S + v * (v - lead_v) / (2 * np.sqrt(IDM_ACCEL * IDM_BRAKE)), 0.0
+        )
+        interaction = np.where(np.isfinite(lead_gap), (star / np.maximum(lead_gap, 0.5)) ** 2, 0.0)
+        accel = IDM_ACCEL * (1 - (v / np.maximum(self.desired, 1.0)) ** 4 - interaction)
+        v_next = np.maximum(v + np.clip(accel, -8.0, IDM_ACCEL) * STEP_S, 0.0)
+        self.s = self.s + v_next * STEP_S
+        for k, agent in enumerate(agents.tolist()):
+            if self.s[k] > self.end[k]:
+                continue  # past its logged path: it keeps its log
+            point, h = point_along(self.paths[k], self.s[k : k + 1])
+            run.xy[agent, t + 1], run.heading[agent, t + 1] = point[0], h[0]
+            run.speed[agent, t + 1] = v_next[k]
+            run.valid[agent, t + 1] = run.driven[agent, t + 1] = True
+
+
+# --- a window driver's view: the window the cache would hold of the scene now -------
+
+
+def window_now(run: Replay, t: int) -> dict[str, torch.Tensor]:
+    """The cache's arrays of the window at step ``t`` (see the module docstring)."""
+    scenario = _scenario_now(run, t)
+    history = run.settings.windows.history_steps
+    built = build_windows(scenario, run.settings, at=[history - 1])
+    return {name: torch.from_numpy(a) for name, a in built.arrays.items()}
+
+
+def _mission(run: Replay, t: int, horizon: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """The AV's mission (module docstring): ``(horizon, 2)`` points, headings, speed."""
+    path = logged_path(run.scenario.tracks, run.av)
+    v = max(float(run.speed[run.av, t]), 1.0)
+    s = along(path, run.xy[run.av, t]) + v * STEP_S * np.arange(1, horizon + 1)
+    xy, heading = point_along(path, s)
+    return xy, heading, v
+
+
+def _scenario_now(run: Replay, t: int) -> Scenario:
+    """The scene's last ``T_h`` steps as driven and the next ``T_f`` (the AV's mission, the
+    others' logged futures, invalid past the log), as a scenario of ``T_h + T_f`` steps."""
+    base, tracks = run.scenario, run.scenario.tracks
+    w = run.settings.windows
+    history, horizon = w.history_steps, w.future_steps
+    n = history + horizon
+    log_steps = np.arange(t - history + 1, t + horizon + 1)
+    inside = log_steps < base.num_steps
+    at = np.minimum(log_steps, base.num_steps - 1)
+
+    def window(values: np.ndarray) -> np.ndarray:
+        out = values[:, at].copy()
+        out[:, ~inside] = 0
+        return out
+
+    xy, heading, speed = window(run.xy), window(run.heading), window(run.speed)
+    valid = window(run.valid).astype(bool)
+    # the log's velocities, the driven states' from their speeds and headings
+    driven = window(run.driven).astype(bool)
+    vx = np.where(driven, speed * np.cos(heading), window(tracks.vx))
+    vy = np.where(driven, speed * np.sin(heading), window(tracks.vy))
+    av = run.av
+    mission, mission_heading, v = _mission(run, t, horizon)
+    xy[av, history:], heading[av, history:] = mission, mission_heading
+    vx[av, history:], vy[av, history:] = v * np.cos(mission_heading), v * np.sin(mission_heading)
+    valid[av, history:] = True
+    new_tracks = dataclasses.replace(
+        tracks,
+        x=xy[..., 0],
+        y=xy[..., 1],
+        z=window(tracks.z),
+        length=window(tracks.length),
+        width=window(tracks.width),
+        height=window(tracks.height),
+        heading=wrap_angle(heading).astype(np.float32),
+        vx=vx.astype(np.float32),
+        vy=vy.astype(np.float32),
+        valid=valid,
+    )
+    signals = base.signals
+    states = signals.states[at].copy()
+    observed = signals.observed[at].copy()
+    states[~inside], observed[~inside] = SignalState.UNKNOWN, False
+    return dataclasses.replace(
+        base,
+        timestamps_s=np.arange(n) * STEP_S,
+        current_index=history - 1,
+        tracks=new_tracks,
+        signals=SignalStates(signals.lane_ids, states, signals.stop_points, observed),
+    )
