@@ -132,8 +132,8 @@ def replay_metrics(run: Replay, reference: Replay | None) -> dict[str, float]:
     path = logged_path(run.scenario.tracks, av)
     gained = along(path, xy[-1]) - along(path, xy[0])
     logged = run.scenario.tracks
-    log_xy = np.stack([logged.x[av, driven], logged.y[av, driven]], -1)
-    log_gained = along(path, log_xy[-1]) - along(path, log_xy[0])
+    log_xy = np.stack([logged.x[av, driven], logged.y[av, driven]], -1)[logged.valid[av, driven]]
+    log_gained = along(path, log_xy[-1]) - along(path, log_xy[0]) if len(log_xy) else 0.0
     steps_overlapping = overlap_steps(run)
     return {
         "overlap": float(steps_overlapping > 0),

@@ -304,6 +304,7 @@ def _scenario_now(run: Replay, t: int) -> Scenario:
     driven = window(run.driven).astype(bool)
     vx = np.where(driven, speed * np.cos(heading), window(tracks.vx))
     vy = np.where(driven, speed * np.sin(heading), window(tracks.vy))
+    heading = np.where(driven, heading, window(tracks.heading))  # the log's, bit for bit
     av = run.av
     mission, mission_heading, v = _mission(run, t, horizon)
     xy[av, history:], heading[av, history:] = mission, mission_heading
@@ -317,7 +318,7 @@ def _scenario_now(run: Replay, t: int) -> Scenario:
         length=window(tracks.length),
         width=window(tracks.width),
         height=window(tracks.height),
-        heading=wrap_angle(heading).astype(np.float32),
+        heading=heading.astype(np.float32),
         vx=vx.astype(np.float32),
         vy=vy.astype(np.float32),
         valid=valid,

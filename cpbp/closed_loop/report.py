@@ -54,14 +54,17 @@ WORLDS = ("synthetic", "logs")
 
 
 def _fit_data(r: dict[str, Any], data: DictConfig) -> DictConfig:
-    """The data the rankers are fitted on: ``report.fit_data`` (a ``conf/data`` option),
-    or the evaluation's own."""
-    name = r.get("fit_data")
-    if name is None:
+    """The data the rankers are fitted on: ``report.fit_data``, a ``conf/data`` option by
+    name or a data config of its own, or (null) the evaluation's own."""
+    given = r.get("fit_data")
+    if given is None:
         return data
-    path = conf_dir() / "data" / f"{name}.yaml"
+    if isinstance(given, dict):
+        return OmegaConf.create(given)
+    path = conf_dir() / "data" / f"{given}.yaml"
     if not path.is_file():
-        raise ConfigError(f"report.fit_data={name}: no {path}")
+        known = sorted(p.stem for p in path.parent.glob("*.yaml"))
+        raise ConfigError(f"report.fit_data={given}: no such data option; known: {known}")
     node = OmegaConf.load(path)
     assert isinstance(node, DictConfig)
     return node

@@ -25,9 +25,7 @@ SETTINGS = WindowSettings(WindowConfig(), MapConfig())  # conf/prep.yaml's
 
 
 def _runs(driver, layout, loop=SHORT, settings=SETTINGS):
-    return run(
-        driver, layout=layout, index=0, seed=SEED, settings=settings, world=WORLD, loop=loop
-    )
+    return run(driver, layout=layout, index=0, seed=SEED, settings=settings, world=WORLD, loop=loop)
 
 
 @pytest.fixture(scope="module")
