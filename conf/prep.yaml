@@ -39,7 +39,7 @@ maps:
   crosswalk_points: 16       # Q points per resampled crosswalk polygon
   crosswalk_distance_m: 40.0
   crosswalk_behind_m: 5.0
-  lane_change_horizon_m: 50.0
+  lane_change_horizon_m: 0.0  # a neighbour lane beside the AV now (m ahead it may begin)
   stop_point_radius_m: 2.0
   irl_min_speed_mps: 3.0             # IRL drops windows where the AV is slower
   irl_keep_no_lane_change_share: 0.5 # ...and keeps this share of those without lane change

@@ -85,6 +85,7 @@ class Decision:
     # what the planted driver would weigh at the same state (``run`` fills them in):
     planted_probabilities: np.ndarray | None = None  # (M,) its choice distribution
     planted_cost: np.ndarray | None = None  # (M,) w.f with the planted weights
+    planted_valid: np.ndarray | None = None  # (M,) the proposals the world offers
 
 
 @runtime_checkable
@@ -262,6 +263,7 @@ class _Handover:
         else:
             decision = decide_on_window(self.driver, loop, t)
         decision.planted_cost = planted.features @ scene.cfg.weight_vector
+        decision.planted_valid = planted.valid
         decision.planted_probabilities = planted_probabilities(
             scene.cfg, planted.features, planted.valid
         )

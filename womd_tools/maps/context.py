@@ -32,7 +32,10 @@ class MapConfig:
     crosswalk_points: int = 16
     crosswalk_distance_m: float = 40.0
     crosswalk_behind_m: float = 5.0
-    lane_change_horizon_m: float = 50.0
+    # a lane change is offered where a neighbour lane lies beside the AV's point on its
+    # reference route, or begins within this many metres ahead of it: 0, beside the AV now,
+    # as the proposals' lateral offsets (and the synthetic world's) assume
+    lane_change_horizon_m: float = 0.0
     stop_point_radius_m: float = 2.0
     irl_min_speed_mps: float = 3.0
     irl_keep_no_lane_change_share: float = 0.5

@@ -8,12 +8,17 @@ knows the destination): the route a route planner would hand over. It must fit: 
 window's logged 5 s future lies farther than ``REFERENCE_TOLERANCE_M`` (mean) from the AV's
 routes (own and neighbour lanes: a lane change moves onto a neighbour's), there is none
 (``av_reference_reason`` says why). Only that choice uses the
-logged future; speeds and lateral offsets of the future never reach planning inputs. The
-AV can change lanes to a side when a neighbour lane exists there within
-``lane_change_horizon_m`` along its reference route. A window is IRL-eligible when it has a
-reference route, the AV's mean speed is at least ``min_speed_mps`` and it can change lanes,
-or else when it falls into the deterministic ``keep_share`` of the windows without that
-option.
+logged future; speeds and lateral offsets of the future never reach planning inputs.
+
+The AV can change lanes to a side when a neighbour lane lies there beside its point on its
+reference route (the route's first waypoint), or begins within ``lane_change_horizon_m``
+ahead of it (0 by default: the proposals move sideways from the AV's position now, so a
+neighbour lane that only begins 40 m on, past a junction, offers none), and the line
+between is not solid (:data:`UNCROSSABLE`).
+
+A window is IRL-eligible when it has a reference route, the AV's mean speed is at least
+``min_speed_mps`` and it can change lanes, or else when it falls into the deterministic
+``keep_share`` of the windows without that option.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 
 from womd_tools.maps.lane_graph import LaneGraph
 from womd_tools.maps.routes import RouteBatch, RoutePlan, StartKind
+from womd_tools.scenario.enums import RoadLineType
 from womd_tools.windows.extract import Windows
 
 # The window's logged 5 s future must lie this close (mean) to the reference route: a lane
@@ -88,6 +94,24 @@ def _mean_distance(xy: np.ndarray, batch: RouteBatch, rows: list[int]) -> float:
     return float(d.min(axis=1).mean())
 
 
+# lines a lane change does not cross (WOMD's road-line types); a boundary of unknown type,
+# or none recorded (most WOMD lanes), does not forbid it
+UNCROSSABLE = (
+    RoadLineType.SOLID_SINGLE_WHITE,
+    RoadLineType.SOLID_DOUBLE_WHITE,
+    RoadLineType.SOLID_SINGLE_YELLOW,
+    RoadLineType.SOLID_DOUBLE_YELLOW,
+)
+
+
+def changes_to(graph: LaneGraph, points: np.ndarray, side: str) -> bool:
+    """Whether a lane change to ``side`` is possible from one of the lane-graph ``points``:
+    a neighbour lane lies beside it and the boundary between is not a solid line."""
+    beside = getattr(graph, f"has_{side}")[points]
+    crossable = ~np.isin(getattr(graph, f"{side}_boundary")[points], UNCROSSABLE)
+    return bool((beside & crossable).any())
+
+
 def av_filters(
     graph: LaneGraph,
     windows: Windows,
@@ -129,8 +153,8 @@ def av_filters(
         out["av_reference_reason"][k] = reason
         if ref >= 0:
             points = batch.point[rows[ref]][batch.valid[rows[ref]] & within_horizon]
-            out["can_change_left"][k] = bool(graph.has_left[points].any())
-            out["can_change_right"][k] = bool(graph.has_right[points].any())
+            out["can_change_left"][k] = changes_to(graph, points, "left")
+            out["can_change_right"][k] = changes_to(graph, points, "right")
         fast = windows.av_mean_speed_mps[k] >= min_speed_mps
         options = out["can_change_left"][k] or out["can_change_right"][k]
         sampled = keep_share_hash(scenario_id, int(windows.window_index[k])) < keep_share

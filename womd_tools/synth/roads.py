@@ -132,11 +132,13 @@ def _corridor(
     for a, b in itertools.pairwise(cuts):
         piece = centre[a : b + 1]
         line_ids = []
+        # lanes that may not be left are parted by solid lines, as a real road marks them
+        between = (
+            RoadLineType.BROKEN_SINGLE_WHITE if lane_change else RoadLineType.SOLID_SINGLE_WHITE
+        )
         for k in range(1, num_lanes):
             line_id = ids()
-            lines.append(
-                (line_id, RoadLineType.BROKEN_SINGLE_WHITE, offset(piece, -k * LANE_WIDTH))
-            )
+            lines.append((line_id, between, offset(piece, -k * LANE_WIDTH)))
             line_ids.append(line_id)
         segment = []
         for k in range(num_lanes):
@@ -149,9 +151,9 @@ def _corridor(
             )
             lane.left_boundary = inner
             if k > 0:
-                lane.left_boundary = (line_ids[k - 1], RoadLineType.BROKEN_SINGLE_WHITE)
+                lane.left_boundary = (line_ids[k - 1], between)
             if k < num_lanes - 1:
-                lane.right_boundary = (line_ids[k], RoadLineType.BROKEN_SINGLE_WHITE)
+                lane.right_boundary = (line_ids[k], between)
             lanes[lane.id] = lane
             segment.append(lane.id)
         for k, lane_id in enumerate(segment):

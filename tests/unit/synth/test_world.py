@@ -234,13 +234,13 @@ def test_prep_on_the_world_and_lane_change_flags_agree_with_the_generator(worlds
         assert ref >= 0, "the AV always drives on a lane of the synthetic road"
         ids = np.asarray(row["route_lane_id"][0][ref])
         valid = np.asarray(row["route_valid"][0][ref])
-        ahead = valid & (np.arange(len(ids)) <= 50)
-        lane_ids = set(ids[ahead].tolist())
         lanes = roads[layout_of[row["scenario_id"]]].lanes
-        assert lane_ids <= set(lanes)
-        # The generator's lane graph: does a lane of the route within 50 m have a neighbour?
-        assert row["can_change_left"] == any(lanes[i].left is not None for i in lane_ids)
-        assert row["can_change_right"] == any(lanes[i].right is not None for i in lane_ids)
+        assert set(ids[valid].tolist()) <= set(lanes)
+        # The generator's lane graph: may the AV leave the lane at its point (the route's
+        # first waypoint) for a neighbour? (Neighbour ranges are whole synthetic lanes.)
+        here = lanes[int(ids[0])]
+        assert row["can_change_left"] == (here.lane_change and here.left is not None)
+        assert row["can_change_right"] == (here.lane_change and here.right is not None)
         checked += 1
     assert checked == SHORT * 3
     card = (tmp_path / "cards" / "synth.md").read_text()

@@ -51,6 +51,22 @@ def test_the_planted_cost_with_the_world_rollouts_reproduces_the_planted_driver(
         assert run_metrics(loop, planted[layout])["kl"] > 1.0, layout
 
 
+def test_the_window_offers_the_lane_changes_the_world_offers():
+    """At every decision the planner's proposals exist exactly where the world's do: the
+    maps stage offers a lane change only where the lane graph has a neighbour beside the
+    AV. At the intersection starts of seed 5 (scenarios 0-2) it once offered 20 proposals
+    where the world had 10 (a neighbour lane past the junction, within 50 m)."""
+    weights = WORLD.weight_vector / WORLD.temperature
+    for index in (0, 1):
+        loop = run(
+            PlannerDriver(weights, Oracle()), layout="intersection", index=index, seed=SEED,
+            settings=SETTINGS, world=WORLD, loop=LoopConfig(duration_s=3.0),
+        )  # fmt: skip
+        assert loop.decisions
+        for d in loop.decisions:
+            np.testing.assert_array_equal(d.valid, d.planted_valid, err_msg=f"{index} {d.step}")
+
+
 def test_a_driver_that_always_brakes_stands_still_and_is_flagged(planted):
     loop = _runs(AlwaysBrake(), "straight", LoopConfig(duration_s=10.0))
     reference = _runs(PlantedDriver(), "straight", LoopConfig(duration_s=10.0))
