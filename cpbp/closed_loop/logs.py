@@ -42,6 +42,7 @@ AGENT_MODES = ("log", "idm")
 IDM_ACCEL, IDM_BRAKE, IDM_HEADWAY_S, IDM_GAP_M = 1.5, 2.0, 1.5, 2.0
 LEADER_LATERAL_M = 1.8  # an agent ahead within this of one's heading line leads it
 IDM_MOVING_MPS = 0.5  # agents whose logged speed never exceeds this stay on their log
+STANDING_MPS = 0.5  # an AV slower than this keeps its heading
 
 
 @dataclass(frozen=True)
@@ -196,16 +197,30 @@ def replay(
 
 
 def _global_script(run: Replay, t: int, choice: Choice) -> tuple[np.ndarray, ...]:
-    """The chosen proposal's poses and speeds in the scene's frame, from step ``t + 1``."""
+    """What the AV does from step ``t + 1`` under the chosen proposal, in the scene's frame:
+    it travels the proposal's speeds along the polyline from its own position now through
+    the proposal's points, with the proposal's headings. The proposals start from the AV's
+    projection on its reference route, up to a waypoint spacing away; taking their points
+    literally would move a standing AV by that much in one step."""
     x0, y0 = run.xy[run.av, t]
     h = run.heading[run.av, t]
     local = choice.proposals.xy[0, choice.choice]  # (T, 2) AV frame at t
     c, s = np.cos(h), np.sin(h)
-    xy = np.stack(
+    points = np.stack(
         [x0 + c * local[:, 0] - s * local[:, 1], y0 + s * local[:, 0] + c * local[:, 1]], -1
     )
+    speed = choice.proposals.speed[0, choice.choice]
+    travelled = np.cumsum(speed) * STEP_S
+    xy, _ = point_along(np.vstack([[x0, y0], points]), travelled)
+    # the proposal's headings, but kept while the AV (nearly) stands: a standing
+    # proposal's heading is ill-defined (a tiny sideways drift of the path turns it)
     heading = wrap_angle(choice.proposals.heading[0, choice.choice] + h)
-    return xy, heading, choice.proposals.speed[0, choice.choice]
+    last = float(h)
+    for k in range(len(heading)):
+        if speed[k] < STANDING_MPS:
+            heading[k] = last
+        last = float(heading[k])
+    return xy, heading, speed
 
 
 class _IdmAgents:

@@ -219,13 +219,16 @@ def test_the_planner_drives_a_real_scene(sample):
     av = driven.av
     assert driven.driven[av, START + 1 : START + 31].all()
     assert driven.driven.sum() == 30  # playback: nobody else is driven
-    for t, choice in driven.choices:  # the AV is where its chosen proposal put it
-        local = choice.proposals.xy[0, choice.choice, 0]
+    for t, choice in driven.choices:  # the AV travels its chosen proposal from where it is
+        speed = choice.proposals.speed[0, choice.choice, :10]
+        steps = np.linalg.norm(np.diff(driven.xy[av, t : t + 11], axis=0), axis=-1)
+        assert np.all(steps <= speed * STEP_S + 1e-9)  # no jump onto the proposal's start
+        local = choice.proposals.xy[0, choice.choice, 9]
         x0, y0 = driven.xy[av, t]
         h = driven.heading[av, t]
-        expected = [x0 + np.cos(h) * local[0] - np.sin(h) * local[1],
-                    y0 + np.sin(h) * local[0] + np.cos(h) * local[1]]  # fmt: skip
-        np.testing.assert_allclose(driven.xy[av, t + 1], expected)
+        planned = [x0 + np.cos(h) * local[0] - np.sin(h) * local[1],
+                   y0 + np.sin(h) * local[0] + np.cos(h) * local[1]]  # fmt: skip
+        assert np.linalg.norm(driven.xy[av, t + 10] - planned) < 0.5
     metrics = replay_metrics(driven, reference)
     assert all(np.isfinite(v) or k == "progress_ratio" for k, v in metrics.items())
 
@@ -269,3 +272,16 @@ def test_the_report_replays_the_prepared_samples(
 
     with Image.open(tmp_path / "page" / "closed_loop_logs.gif") as gif:
         assert gif.n_frames >= 5
+
+
+def test_an_av_waiting_at_the_light_that_keeps_waiting_keeps_its_pose(sample):
+    """The Scenario sample's AV stands at step 19; braking, it stays where it is and as it
+    is turned (the proposals start a fraction of a metre ahead, on the route, and a
+    standing proposal's heading is ill-defined). It creeps 0.37 m in 3 s: the stop
+    proposal starts from the logged acceleration's noise."""
+    assert sample.tracks.vx[sample.sdc_index, START] ** 2 < 0.01
+    run = replay(sample, START, AlwaysBrake(), SETTINGS, ReplayConfig(duration_s=3.0))
+    av = run.av
+    driven = slice(START, START + 31)
+    assert np.linalg.norm(run.xy[av, driven] - run.xy[av, START], axis=-1).max() < 0.5
+    assert np.abs(run.heading[av, driven] - run.heading[av, START]).max() < 0.05

@@ -53,9 +53,10 @@ def test_the_planted_cost_with_the_world_rollouts_reproduces_the_planted_driver(
 
 def test_the_window_offers_the_lane_changes_the_world_offers():
     """At every decision the planner's proposals exist exactly where the world's do: the
-    maps stage offers a lane change only where the lane graph has a neighbour beside the
-    AV. At the intersection starts of seed 5 (scenarios 0-2) it once offered 20 proposals
-    where the world had 10 (a neighbour lane past the junction, within 50 m)."""
+    maps stage offers a lane change only where a neighbour lane lies beside the AV across
+    a line that is not solid. At the intersection starts of seed 5 it once offered 20
+    proposals where the world had 10: the arms' lanes, which the world lets nobody leave,
+    were parted by broken lines (23 of 96 decisions over 3 scenarios x 4 layouts, 8 s)."""
     weights = WORLD.weight_vector / WORLD.temperature
     for index in (0, 1):
         loop = run(
