@@ -156,6 +156,8 @@ def replay(
         )
     if not tracks.valid[scenario.sdc_index, start_step]:
         raise ValueError(f"{scenario.scenario_id}: the AV is not valid at step {start_step}")
+    if steps(cfg.replan_s) > settings.windows.future_steps:
+        raise ValueError(f"replan_s {cfg.replan_s} is longer than a proposal's horizon")
     end = min(start_step + steps(cfg.duration_s), last)
     speed = np.hypot(tracks.vx, tracks.vy).astype(float)
     run = Replay(
@@ -185,11 +187,9 @@ def replay(
         if script is not None:
             k = (t - start_step) % every
             xy, heading, v = script
-            run.xy[av, t + 1], run.heading[av, t + 1], run.speed[av, t + 1] = (
-                xy[k],
-                heading[k],
-                v[k],
-            )
+            run.xy[av, t + 1] = xy[k]
+            run.heading[av, t + 1] = heading[k]
+            run.speed[av, t + 1] = v[k]
             run.valid[av, t + 1] = run.driven[av, t + 1] = True
         if followers is not None:
             followers.step(t)
