@@ -29,7 +29,13 @@ from womd_tools.io.atomic import (
 )
 from womd_tools.jobs.executors import Executor, executor_from
 from womd_tools.jobs.lock import OutputLock
-from womd_tools.synth.files import WORLD_FILE, scenario_id, world_document, write_world_tables
+from womd_tools.synth.files import (
+    FORMAT_VERSION,
+    WORLD_FILE,
+    scenario_id,
+    world_document,
+    write_world_tables,
+)
 from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.roads import LAYOUTS
 from womd_tools.synth.world import WorldConfig, simulate
@@ -181,12 +187,20 @@ def _write_world(settings: SynthSettings) -> Path:
     description = settings.description()
     if world_file.exists() and not settings.force:
         previous = json.loads(world_file.read_text())
-        if previous.get("settings") == json.loads(json.dumps(description)):
+        same = previous.get("settings") == json.loads(json.dumps(description))
+        if same and previous.get("format_version") == FORMAT_VERSION:
             return world_file
-        raise InputError(
-            f"{out}: holds a synthetic world made with other settings; use another out= "
-            "or force=true to replace it"
-        )
+        if same:  # derived data of an older world format: made again, as a cache would be
+            print(
+                f"{out}: a world of format {previous.get('format_version')}, this code "
+                f"writes {FORMAT_VERSION}; making it again",
+                file=sys.stderr,
+            )
+        else:
+            raise InputError(
+                f"{out}: holds a synthetic world made with other settings; use another out= "
+                "or force=true to replace it"
+            )
     world_file.unlink(missing_ok=True)
     n = settings.num_shards
     jobs = [

@@ -30,7 +30,7 @@ from womd_tools.timing import steps
 # 2: the AV decides at the windows' current steps from what the cache holds (observation
 # model), commits for replan_s (5 s), rear collisions are the follower's.
 # 3: decisions carry reaction statistics; counterfactuals.parquet.
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4  # 4: lanes the world lets nobody leave are parted by solid lines
 WORLD_FILE = "world.json"
 DECISIONS_FILE = "av_decisions.parquet"
 COUNTERFACTUALS_FILE = "counterfactuals.parquet"

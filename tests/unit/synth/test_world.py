@@ -90,6 +90,13 @@ def test_same_settings_and_seed_give_the_same_bytes(worlds, tmp_path):
     # A rerun with the same settings does nothing; other settings are refused.
     assert main(["synth", f"out={tmp_path}", *args, "progress=false"]) == 0
     assert main(["synth", f"out={tmp_path}", *args[:-1], "seed=6", "progress=false"]) == 1
+    # A world of an older format with the same settings is made again.
+    world_file = tmp_path / "world.json"
+    old = json.loads(world_file.read_text()) | {"format_version": FORMAT_VERSION - 1}
+    world_file.write_text(json.dumps(old))
+    assert main(["synth", f"out={tmp_path}", *args, "progress=false"]) == 0
+    assert json.loads(world_file.read_text())["format_version"] == FORMAT_VERSION
+    assert (tmp_path / "synthetic.tfrecord-00000-of-00001").read_bytes() == first
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
