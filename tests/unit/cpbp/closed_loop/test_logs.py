@@ -164,6 +164,22 @@ def test_progress_against_the_log():
     assert aside["progress_ratio"] == pytest.approx(1.0)
 
 
+def test_comfort_from_a_known_speed_profile():
+    """2 m/s^2 for 2 s from 5 m/s, then constant, on a circle of 50 m radius at the end."""
+    from cpbp.closed_loop.metrics import comfort
+
+    t = np.arange(41) * STEP_S
+    speed = np.where(t <= 2.0, 5.0 + 2.0 * t, 9.0)
+    turning = t > 2.0
+    heading = np.cumsum(np.where(turning, speed * STEP_S / 50.0, 0.0))  # yaw rate v / r
+    xy = np.c_[np.cumsum(speed * STEP_S), np.zeros(41)]
+    m = comfort(xy, speed, heading)
+    assert m["max_accel"] == pytest.approx(2.0)
+    assert m["max_jerk"] == pytest.approx(2.0 / STEP_S)  # the one step where it stops accelerating
+    assert m["max_lateral_accel"] == pytest.approx(9.0**2 / 50.0, rel=0.01)
+    assert m["stalled"] == 0.0
+
+
 def test_a_red_stop_point_counts_once_when_the_front_passes_it():
     # from x = 19 the AV drives to x = 69: a stop point at x = 50 is passed, at 90 not
     assert red_crossings(_log(hand_scene(stop_x=50.0))) == 1
