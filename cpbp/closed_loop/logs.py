@@ -225,8 +225,8 @@ def _global_script(run: Replay, t: int, choice: Choice) -> tuple[np.ndarray, ...
 
 class _IdmAgents:
     """Vehicles and cyclists valid at the start step, moving in the log, follow their
-    logged path with IDM behind the nearest agent ahead (the AV included); the rest, and
-    each agent once its path runs out, keep their logged states."""
+    logged path with IDM behind the nearest agent ahead (the AV included), straight on past
+    the path's end; the rest keep their logged states."""
 
     def __init__(self, run: Replay) -> None:
         tracks, t = run.scenario.tracks, run.start_step
@@ -235,12 +235,12 @@ class _IdmAgents:
         chosen = tracks.valid[:, t] & moving & kinds
         chosen[run.av] = False
         self.run = run
-        self.agents = np.flatnonzero(chosen)
-        self.paths = [logged_path(tracks, int(a)) for a in self.agents]
+        paths = {int(a): logged_path(tracks, int(a)) for a in np.flatnonzero(chosen)}
+        self.paths = [p for p in paths.values() if len(p) >= 2]  # a path to follow
+        self.agents = np.array([a for a, p in paths.items() if len(p) >= 2], np.int64)
         self.s = np.array(
             [along(p, run.xy[a, t]) for a, p in zip(self.agents, self.paths, strict=True)]
         )
-        self.end = np.array([arc_lengths(p)[-1] if len(p) else 0.0 for p in self.paths])
         self.desired = run.speed.max(axis=1, where=run.valid, initial=0.0)[self.agents]
 
     def step(self, t: int) -> None:
@@ -268,9 +268,7 @@ class _IdmAgents:
         accel = IDM_ACCEL * (1 - (v / np.maximum(self.desired, 1.0)) ** 4 - interaction)
         v_next = np.maximum(v + np.clip(accel, -8.0, IDM_ACCEL) * STEP_S, 0.0)
         self.s = self.s + v_next * STEP_S
-        for k, agent in enumerate(agents.tolist()):
-            if self.s[k] > self.end[k]:
-                continue  # past its logged path: it keeps its log
+        for k, agent in enumerate(agents.tolist()):  # past its path's end: straight on
             point, h = point_along(self.paths[k], self.s[k : k + 1])
             run.xy[agent, t + 1], run.heading[agent, t + 1] = point[0], h[0]
             run.speed[agent, t + 1] = v_next[k]
