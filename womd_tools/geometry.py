@@ -121,6 +121,31 @@ def crossing(a: np.ndarray, b: np.ndarray) -> tuple[float, float] | None:
     )
 
 
+def arc_at_nearest(path: np.ndarray, point: np.ndarray) -> float:
+    """The arc length along ``path`` ``(P, 2)`` of the point on it nearest ``point``."""
+    if len(path) < 2:
+        return 0.0
+    start, step = path[:-1], np.diff(path, axis=0)
+    length2 = np.maximum((step**2).sum(-1), 1e-12)
+    u = np.clip(((point - start) * step).sum(-1) / length2, 0.0, 1.0)
+    nearest = start + u[:, None] * step
+    k = int(np.argmin(np.linalg.norm(nearest - point, axis=-1)))
+    return float(arc_lengths(path)[k] + u[k] * np.sqrt(length2[k]))
+
+
+def point_at_arc(path: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``(K, 2)`` and headings at arc lengths ``s`` along ``path``, continued along
+    its last heading past its end (and its first before its start)."""
+    if len(path) < 2:
+        return np.repeat(path[:1], len(s), axis=0), np.zeros(len(s))
+    cumulative = arc_lengths(path)
+    k = np.clip(np.searchsorted(cumulative, s, side="right") - 1, 0, len(path) - 2)
+    rest = s - cumulative[k]
+    segment = np.diff(path, axis=0)
+    direction = segment / np.maximum(np.linalg.norm(segment, axis=-1, keepdims=True), 1e-9)
+    return path[k] + rest[:, None] * direction[k], np.arctan2(direction[k, 1], direction[k, 0])
+
+
 def distance_to_segments(points: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
     """``(n,)`` the distance from each of ``points`` ``(n, 2)`` to the nearest of the
     segments ``start[k] -> end[k]`` (``(K, 2)`` each; inf when there are none)."""

@@ -9,6 +9,7 @@ from typing import Any
 import matplotlib
 import numpy as np
 
+from womd_tools.geometry import box_corners
 from womd_tools.maps.context import MapContext
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.types import Scenario
@@ -24,13 +25,6 @@ TYPE_COLOURS = {
     ObjectType.CYCLIST: "#9bbb59",
     ObjectType.OTHER: "#7f7f7f",
 }
-
-
-def _box(x: float, y: float, heading: float, length: float, width: float) -> np.ndarray:
-    c, s = np.cos(heading), np.sin(heading)
-    corners = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [length / 2, width / 2]
-    box: np.ndarray = corners @ np.array([[c, s], [-s, c]]) + [x, y]
-    return box
 
 
 def render_window(
@@ -121,7 +115,12 @@ def _draw_agent(ax: Any, windows: Windows, context: MapContext, k: int, slot: in
     face = "#f28e2b" if slot == 0 else colour
     ax.add_patch(
         Polygon(
-            _box(x, y, heading, length, width), closed=True, fc=face, ec="black", lw=0.8, zorder=6
+            box_corners(np.array([x, y]), np.asarray(heading), np.array([length, width])),
+            closed=True,
+            fc=face,
+            ec="black",
+            lw=0.8,
+            zorder=6,
         )
     )
     ax.annotate(

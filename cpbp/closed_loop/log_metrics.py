@@ -17,9 +17,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from cpbp.closed_loop.logs import Replay, along, logged_path
+from cpbp.closed_loop.logs import Replay, logged_path
 from cpbp.closed_loop.metrics import comfort, displacement
-from womd_tools.geometry import boxes_overlap, crossing, distance_to_segments, wrap_angle
+from womd_tools.geometry import (
+    arc_at_nearest,
+    boxes_overlap,
+    crossing,
+    distance_to_segments,
+    wrap_angle,
+)
 from womd_tools.scenario.enums import LaneType, SignalState
 
 REPLAY_METRICS = (
@@ -100,7 +106,9 @@ def red_crossings(run: Replay) -> int:
     front = run.size[run.av, 0] / 2
     lane_row = {int(i): k for k, i in enumerate(lanes.ids)}
     crossings = 0
-    for lane, (stop_x, stop_y, _) in zip(signals.lane_ids, signals.stop_points, strict=True):
+    for column, (lane, (stop_x, stop_y, _)) in enumerate(
+        zip(signals.lane_ids, signals.stop_points, strict=True)
+    ):
         k = lane_row.get(int(lane))
         if k is None or len(lanes.polylines[k]) < 2:
             continue
@@ -108,7 +116,6 @@ def red_crossings(run: Replay) -> int:
         nearest = int(np.argmin(np.linalg.norm(line - [stop_x, stop_y], axis=-1)))
         step = line[min(nearest + 1, len(line) - 1)] - line[max(nearest - 1, 0)]
         lane_heading = np.arctan2(step[1], step[0])
-        column = int(np.flatnonzero(signals.lane_ids == lane)[0])
         for t in range(run.start_step, run.end_step):
             if signals.states[t, column] not in STOP_STATES:
                 continue
@@ -130,10 +137,12 @@ def replay_metrics(run: Replay, reference: Replay | None) -> dict[str, float]:
     av = run.av
     xy, speed, heading = run.xy[av, driven], run.speed[av, driven], run.heading[av, driven]
     path = logged_path(run.scenario.tracks, av)
-    gained = along(path, xy[-1]) - along(path, xy[0])
+    gained = arc_at_nearest(path, xy[-1]) - arc_at_nearest(path, xy[0])
     logged = run.scenario.tracks
     log_xy = np.stack([logged.x[av, driven], logged.y[av, driven]], -1)[logged.valid[av, driven]]
-    log_gained = along(path, log_xy[-1]) - along(path, log_xy[0]) if len(log_xy) else 0.0
+    log_gained = (
+        arc_at_nearest(path, log_xy[-1]) - arc_at_nearest(path, log_xy[0]) if len(log_xy) else 0.0
+    )
     steps_overlapping = overlap_steps(run)
     return {
         "overlap": float(steps_overlapping > 0),

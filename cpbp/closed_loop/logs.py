@@ -32,7 +32,7 @@ import torch
 from cpbp.closed_loop.drivers import Choice, WindowDriver
 from cpbp.planning.predictors import LoggedFuturePredictor
 from womd_tools.cache.window import WindowSettings, build_windows
-from womd_tools.geometry import arc_lengths, wrap_angle
+from womd_tools.geometry import arc_at_nearest, point_at_arc, wrap_angle
 from womd_tools.scenario.enums import ObjectType, SignalState
 from womd_tools.scenario.types import Scenario, SignalStates, Tracks
 from womd_tools.timing import STEP_S, steps
@@ -112,31 +112,6 @@ def logged_path(tracks: Tracks, agent: int) -> np.ndarray:
     return out
 
 
-def along(path: np.ndarray, point: np.ndarray) -> float:
-    """The arc length along ``path`` ``(P, 2)`` of the point on it nearest ``point``."""
-    if len(path) < 2:
-        return 0.0
-    start, step = path[:-1], np.diff(path, axis=0)
-    length2 = np.maximum((step**2).sum(-1), 1e-12)
-    u = np.clip(((point - start) * step).sum(-1) / length2, 0.0, 1.0)
-    nearest = start + u[:, None] * step
-    k = int(np.argmin(np.linalg.norm(nearest - point, axis=-1)))
-    return float(arc_lengths(path)[k] + u[k] * np.sqrt(length2[k]))
-
-
-def point_along(path: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Points ``(K, 2)`` and headings at arc lengths ``s`` along ``path``, continued along
-    its last heading past its end (and its first before its start)."""
-    if len(path) < 2:
-        return np.repeat(path[:1], len(s), axis=0), np.zeros(len(s))
-    cumulative = arc_lengths(path)
-    k = np.clip(np.searchsorted(cumulative, s, side="right") - 1, 0, len(path) - 2)
-    rest = s - cumulative[k]
-    segment = np.diff(path, axis=0)
-    direction = segment / np.maximum(np.linalg.norm(segment, axis=-1, keepdims=True), 1e-9)
-    return path[k] + rest[:, None] * direction[k], np.arctan2(direction[k, 1], direction[k, 0])
-
-
 def replay(
     scenario: Scenario,
     start_step: int,
@@ -211,7 +186,7 @@ def _global_script(run: Replay, t: int, choice: Choice) -> tuple[np.ndarray, ...
     )
     speed = choice.proposals.speed[0, choice.choice]
     travelled = np.cumsum(speed) * STEP_S
-    xy, _ = point_along(np.vstack([[x0, y0], points]), travelled)
+    xy, _ = point_at_arc(np.vstack([[x0, y0], points]), travelled)
     # the proposal's headings, but kept while the AV (nearly) stands: a standing
     # proposal's heading is ill-defined (a tiny sideways drift of the path turns it)
     heading = wrap_angle(choice.proposals.heading[0, choice.choice] + h)
@@ -230,7 +205,8 @@ class _IdmAgents:
 
     def __init__(self, run: Replay) -> None:
         tracks, t = run.scenario.tracks, run.start_step
-        moving = run.speed.max(axis=1, where=run.valid, initial=0.0) > IDM_MOVING_MPS
+        fastest = run.speed.max(axis=1, where=run.valid, initial=0.0)  # its logged top speed
+        moving = fastest > IDM_MOVING_MPS
         kinds = np.isin(tracks.types, [ObjectType.VEHICLE, ObjectType.CYCLIST])
         chosen = tracks.valid[:, t] & moving & kinds
         chosen[run.av] = False
@@ -239,9 +215,9 @@ class _IdmAgents:
         self.paths = [p for p in paths.values() if len(p) >= 2]  # a path to follow
         self.agents = np.array([a for a, p in paths.items() if len(p) >= 2], np.int64)
         self.s = np.array(
-            [along(p, run.xy[a, t]) for a, p in zip(self.agents, self.paths, strict=True)]
+            [arc_at_nearest(p, run.xy[a, t]) for a, p in zip(self.agents, self.paths, strict=True)]
         )
-        self.desired = run.speed.max(axis=1, where=run.valid, initial=0.0)[self.agents]
+        self.desired = fastest[self.agents]
 
     def step(self, t: int) -> None:
         run, agents = self.run, self.agents
@@ -269,7 +245,7 @@ class _IdmAgents:
         v_next = np.maximum(v + np.clip(accel, -8.0, IDM_ACCEL) * STEP_S, 0.0)
         self.s = self.s + v_next * STEP_S
         for k, agent in enumerate(agents.tolist()):  # past its path's end: straight on
-            point, h = point_along(self.paths[k], self.s[k : k + 1])
+            point, h = point_at_arc(self.paths[k], self.s[k : k + 1])
             run.xy[agent, t + 1], run.heading[agent, t + 1] = point[0], h[0]
             run.speed[agent, t + 1] = v_next[k]
             run.valid[agent, t + 1] = run.driven[agent, t + 1] = True
@@ -290,8 +266,8 @@ def _mission(run: Replay, t: int, horizon: int) -> tuple[np.ndarray, np.ndarray,
     """The AV's mission (module docstring): ``(horizon, 2)`` points, headings, speed."""
     path = logged_path(run.scenario.tracks, run.av)
     v = max(float(run.speed[run.av, t]), 1.0)
-    s = along(path, run.xy[run.av, t]) + v * STEP_S * np.arange(1, horizon + 1)
-    xy, heading = point_along(path, s)
+    s = arc_at_nearest(path, run.xy[run.av, t]) + v * STEP_S * np.arange(1, horizon + 1)
+    xy, heading = point_at_arc(path, s)
     return xy, heading, v
 
 
