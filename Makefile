@@ -12,7 +12,7 @@ SAMPLES ?= $(or $(WOMD_SAMPLES_DIR),../shared/womd_samples)
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	# The CPU build of torch from the local wheel (see DESIGN: an open range pulls CUDA).
+	# torch pinned to its CPU build: an open range can resolve to a CUDA build.
 	$(BIN)/pip install --quiet "torch==2.13.0"
 	$(BIN)/pip install --quiet -e ".[train,ray,dev]"
 	# Scenario protos: the official wheel, without its unresolvable pins.

@@ -70,3 +70,15 @@ def synth_world_scenarios(synth_cache: Path) -> list:
         for path in list_tfrecords(str(synth_cache / "world"))
         for record in read_scenarios(path)
     ]
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:
+    """One line at the end when tests were skipped for want of the real samples: how many,
+    and the setting that points to them (expected in a clone not beside ``../shared``)."""
+    skipped = terminalreporter.stats.get("skipped", [])
+    missing = sum("real WOMD sample" in str(getattr(r, "longrepr", "")) for r in skipped)
+    if missing:
+        terminalreporter.write_line(
+            f"{missing} tests skipped: the real WOMD samples are not in {SAMPLES_DIR}; "
+            "set WOMD_SAMPLES_DIR to the folder holding them (README: Development)"
+        )

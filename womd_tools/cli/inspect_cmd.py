@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from womd_tools.errors import InputError
+from womd_tools.io.inputs import expand_inputs
 from womd_tools.scenario.reader import LAYOUTS, ScenarioRecord, read_scenarios
 
 
@@ -74,16 +75,24 @@ def _format(file: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="womd-prep inspect", description=__doc__)
-    parser.add_argument("paths", nargs="+", help="TFRecord files (local paths or URIs)")
+    parser.add_argument(
+        "paths", nargs="+", help="TFRecord files, folders of them or globs (local paths or URIs)"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON document")
     parser.add_argument("--layout", choices=LAYOUTS, default="auto")
     args = parser.parse_args(argv)
     files = []
-    for path in args.paths:
+    for spec in args.paths:  # files, folders, globs and URIs, as the stage jobs take them
         try:
-            files.append(inspect_file(path, args.layout))
+            paths = expand_inputs((spec,))
         except InputError as err:
-            files.append({"path": path, "error": str(err), "records": [], "num_bad": 1})
+            files.append({"path": spec, "error": str(err), "records": [], "num_bad": 1})
+            continue
+        for path in paths:
+            try:
+                files.append(inspect_file(path, args.layout))
+            except InputError as err:
+                files.append({"path": path, "error": str(err), "records": [], "num_bad": 1})
     if args.json:
         json.dump({"files": files}, sys.stdout, indent=2)
         print()

@@ -9,8 +9,8 @@ from pathlib import Path
 
 from womd_tools.cli.settings import window_key
 from womd_tools.errors import ConfigError, InputError
+from womd_tools.io.inputs import expand_inputs
 from womd_tools.jobs.compose import compose
-from womd_tools.jobs.config import expand_inputs
 from womd_tools.maps.context import map_context
 from womd_tools.scenario.reader import read_scenarios
 

@@ -10,8 +10,9 @@ from tqdm import tqdm
 
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import remove_temporaries
+from womd_tools.io.inputs import expand_inputs
 from womd_tools.io.output import Output
-from womd_tools.jobs.config import PrepSettings, expand_inputs
+from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.executors import one_start_per_job
 from womd_tools.jobs.lock import OutputLock
 from womd_tools.jobs.manifest import (

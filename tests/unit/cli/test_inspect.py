@@ -51,3 +51,23 @@ def test_console_script_help_and_usage_errors():
     )
     assert missing.returncode == 1
     assert "/no/such.tfrecord: no such file" in missing.stdout
+
+
+def test_inspect_reads_folders_and_globs_as_the_stage_jobs_do(tmp_path, scenario_bytes, capsys):
+    """One input rule for every verb (womd_tools/io/inputs.py): a folder is its TFRecord
+    shards, a quoted glob its matching files, and a name matching nothing one line."""
+    from womd_tools.io.inputs import expand_inputs
+
+    for name in ("a.tfrecord-00000-of-00002", "a.tfrecord-00001-of-00002"):
+        with TFRecordWriter(tmp_path / name) as writer:
+            writer.write(scenario_bytes)
+    (tmp_path / "notes.txt").write_text("not a shard")
+    for spec in (str(tmp_path), str(tmp_path / "a.tfrecord-*")):
+        assert main(["inspect", "--json", spec]) == 0
+        files = json.loads(capsys.readouterr().out)["files"]
+        assert [f["path"] for f in files] == expand_inputs((spec,))
+        assert [f["num_records"] for f in files] == [1, 1]
+    assert main(["inspect", str(tmp_path / "b.*")]) == 1
+    assert capsys.readouterr().out.strip() == (
+        f"input {tmp_path / 'b.*'}: no such file, or it matches no TFRecord files"
+    )
