@@ -14,6 +14,7 @@ force: false          # redo every shard even if the manifest says it is done
 verify: false         # a rerun also checks done shards' output checksums (sizes: always)
 max_error_share: 0.05 # exit non-zero when more than this share of records is bad
 max_record_bytes: 67108864
+memory_budget_gb: null  # refuse settings whose arrays would need more (null: half this machine)
 progress: true
 
 windows:

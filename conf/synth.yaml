@@ -12,6 +12,7 @@ scenarios_per_shard: 8
 layouts: [straight, curved, intersection, merge]   # scenario i uses layouts[i % len]
 force: false
 progress: true
+memory_budget_gb: null     # refuse a world whose rows would need more (null: half this machine)
 
 replan_s: 5.0              # the AV commits to each draw this long; 5 s (the horizon): a decision
                            # window's logged future is its choice; 1.0: receding horizon

@@ -4,7 +4,9 @@ works as a checkout does). Bad data, settings or checkpoints end in one line, no
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
+from typing import NoReturn
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -24,7 +26,7 @@ def train(cfg: DictConfig) -> None:
     try:
         function(cfg.model.get("task"), "model.task")(cfg, output_dir)
     except WomdError as err:
-        raise SystemExit(f"train.py: error: {err}") from None
+        _fail("train.py", err)
 
 
 @hydra.main(config_path=CONF, config_name="evaluate", version_base="1.3")
@@ -35,4 +37,12 @@ def evaluate(cfg: DictConfig) -> None:
     try:
         run(cfg)
     except WomdError as err:
-        raise SystemExit(f"evaluate.py: error: {err}") from None
+        _fail("evaluate.py", err)
+
+
+def _fail(program: str, err: Exception) -> NoReturn:
+    """One line on stderr; the exit status is womd-prep's: 2 for a setting, 1 otherwise."""
+    from womd_tools.errors import ConfigError
+
+    print(f"{program}: error: {err}", file=sys.stderr)
+    sys.exit(2 if isinstance(err, ConfigError) else 1)

@@ -20,10 +20,12 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from cpbp.data.cache import CacheError, cache_dir
+from cpbp.models.cmp import CMPConfig
 from cpbp.parts import make
 from cpbp.planning.rankers import WEIGHTS_FILE
+from cpbp.settings import CostLearning, Optimisation, check_common, settings_of
 from cpbp.training.reactivity import ReactivityMonitor, describe
-from cpbp.training.run import build
+from cpbp.training.run import build, network_settings
 
 
 def ensure_cache(data: DictConfig) -> Path:
@@ -49,6 +51,9 @@ def decisions_file(data: DictConfig) -> Path | None:
 
 
 def train_network(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
+    check_common(cfg)
+    settings_of(Optimisation, cfg.model, "model")
+    settings_of(CMPConfig, network_settings(cfg), "model")
     ensure_cache(cfg.data)
     trainer, module, data = build(cfg, output_dir)
     trainer.fit(module, datamodule=data, ckpt_path=cfg.ckpt_path, weights_only=True)
@@ -75,6 +80,8 @@ def learn_cost(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
             "model=irl needs prediction=cmp|noncond|ctrv|oracle and "
             "ranker=maxent|maxmargin|manual|idm_mobil|nn_classifier|nn_regressor"
         )
+    check_common(cfg)
+    settings_of(CostLearning, cfg.model, "model")
     folder = ensure_cache(cfg.data)
     predictor = make(cfg.prediction)
     ranker = make(cfg.ranker)

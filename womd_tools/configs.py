@@ -14,7 +14,7 @@ import math
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import fields, is_dataclass
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from types import UnionType
 from typing import Any, TypeVar, Union, get_args, get_origin, get_type_hints
@@ -43,12 +43,64 @@ def card_template() -> Path:
     return _resource("data_cards", "card_template") / "template.md"
 
 
+@dataclass(frozen=True, slots=True)
+class Range:
+    """The values a numeric setting may take, declared beside it (:func:`within`), shown by
+    ``VERB --help`` and checked by :func:`typed` before anything is made. The bounds cover
+    what WOMD and the paper need (128 track slots, 20 s scenes), not what one machine holds:
+    the memory a combination of settings needs is a separate check."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False  # the low bound itself is refused (a positive size)
+
+    def holds(self, value: float) -> bool:
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        return self.high is None or value <= self.high
+
+    def __str__(self) -> str:
+        low = "-inf" if self.low is None else _number(self.low)
+        high = "inf" if self.high is None else _number(self.high)
+        return f"{'(' if self.low_open else '['}{low}, {high}{')' if self.high is None else ']'}"
+
+
+def _number(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() else f"{value:g}"
+
+
+def within(
+    low: float | None,
+    high: float | None,
+    *,
+    default: Any = MISSING,
+    low_open: bool = False,
+) -> Any:
+    """A dataclass field whose value must lie in ``[low, high]`` (``(low, high]`` with
+    ``low_open``; ``None``: unbounded on that side); for tuples, every item."""
+    return field(default=default, metadata={"range": Range(low, high, low_open)})
+
+
+def declared_ranges(cls: type, prefix: str = "") -> dict[str, Range]:
+    """Every range ``cls`` and the dataclasses it holds declare, by dotted setting name."""
+    found: dict[str, Range] = {}
+    hints = get_type_hints(cls)
+    for f in fields(cls):
+        if "range" in f.metadata:
+            found[prefix + f.name] = f.metadata["range"]
+        kind = hints[f.name]
+        if is_dataclass(kind) and isinstance(kind, type):
+            found |= declared_ranges(kind, f"{prefix}{f.name}.")
+    return found
+
+
 def typed(cls: type[T], raw: Any, where: str, **given: Any) -> T:
     """The dataclass ``cls`` from a config mapping, every field's type checked strictly:
     booleans are ``true``/``false`` (never ``no`` or ``1``), integers are whole (``1.5`` is
     refused, not truncated), floats finite; nested dataclasses recurse; ``given`` fields are
     converted by the caller. Ranges are the dataclasses' own ``__post_init__`` checks. Every
-    problem is one :class:`ConfigError` naming the setting."""
+    problem is one :class:`ConfigError` naming the setting. Each field's declared
+    :class:`Range` is checked here too; rules between fields are ``__post_init__``'s."""
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: expected a group of settings, got {raw!r}")
     hints = get_type_hints(cls)
@@ -57,14 +109,23 @@ def typed(cls: type[T], raw: Any, where: str, **given: Any) -> T:
     if unknown := sorted(set(raw) - names - set(given)):
         raise ConfigError(f"{prefix}{unknown[0]}: no such setting")
     values: dict[str, Any] = dict(given)
+    ranges = {f.name: f.metadata["range"] for f in fields(cls) if "range" in f.metadata}  # type: ignore[arg-type]
     for name in names - set(given):
         if name in raw:
             values[name] = checked(raw[name], hints[name], f"{prefix}{name}")
+            if name in ranges:
+                _check_range(values[name], ranges[name], f"{prefix}{name}")
     try:
         return cls(**values)
     except (TypeError, ValueError) as err:
         message = str(err)  # the lower layers' own checks may name the setting in full
         raise ConfigError(message if message.startswith(prefix) else prefix + message) from err
+
+
+def _check_range(value: Any, allowed: Range, where: str) -> None:
+    for item in value if isinstance(value, tuple) else (value,):
+        if item is not None and not allowed.holds(item):
+            raise ConfigError(f"{where} must be in {allowed}, got {item!r}")
 
 
 def checked(value: Any, kind: Any, where: str) -> Any:

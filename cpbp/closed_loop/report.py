@@ -18,10 +18,13 @@ the planted cost; log replay has the log as its reference.
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import polars as pl
@@ -38,10 +41,11 @@ from cpbp.planning.predictors import CTRVPredictor, LoggedFuturePredictor
 from cpbp.planning.rankers import load_weights
 from cpbp.planning.run import decision_rows
 from cpbp.planning.scored import bootstrap_interval, score_windows
+from cpbp.settings import check_common, settings_of
 from cpbp.tasks import decisions_file, ensure_cache
 from womd_tools.cache.store import Layout
 from womd_tools.cache.window import WindowSettings
-from womd_tools.configs import conf_dir
+from womd_tools.configs import conf_dir, within
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.scenario.reader import read_scenarios
 from womd_tools.synth.world import WorldConfig
@@ -51,6 +55,8 @@ REFERENCE = "planted driver"
 AGENTS_SAID = {"log": "replayed from the log", "idm": "driven by IDM along their logged paths"}
 LOG = "log"
 WORLDS = ("synthetic", "logs")
+J = TypeVar("J")
+R = TypeVar("R")
 
 
 def _fit_data(r: dict[str, Any], data: DictConfig) -> DictConfig:
@@ -125,6 +131,18 @@ def _synthetic_start(
     return metrics, (runs if drawn else None)
 
 
+def _each(function: Callable[[J], R], jobs: list[J], workers: int) -> Iterator[R]:
+    """``function`` of every start, in order: here for one worker, else in that many
+    spawned processes. Not forked: a child forked from a process whose torch has started
+    its thread pool (the rankers are fitted here) can wait forever inside torch."""
+    if workers == 1:
+        yield from map(function, jobs)
+        return
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
+        yield from pool.map(function, jobs)
+
+
 def _synthetic(
     r: dict[str, Any], settings: WindowSettings, drivers: dict[str, WindowDriver], out: Path
 ) -> list[str]:
@@ -146,15 +164,15 @@ def _synthetic(
     per_driver: dict[str, list[dict[str, float]]] = {}
     scenarios = []  # each start's scenario: the intervals resample scenarios, not starts
     pictures = []
-    with ProcessPoolExecutor(max_workers=r["workers"]) as pool:
-        for job, (metrics, loops) in zip(jobs, pool.map(_synthetic_start, jobs), strict=True):
-            layout, index = job[3], job[4]
-            scenarios.append(f"{layout}/{index}")
-            for name, values in metrics.items():
-                per_driver.setdefault(name, []).append(values)
-            if loops is not None:
-                pictures.append(_picture(out, f"closed_loop_{layout}.gif", loops, REFERENCE))
-            print(f"closed loop: {len(per_driver[REFERENCE])} of {len(jobs)} starts")
+    results = _each(_synthetic_start, jobs, r["workers"])
+    for job, (metrics, loops) in zip(jobs, results, strict=True):
+        layout, index = job[3], job[4]
+        scenarios.append(f"{layout}/{index}")
+        for name, values in metrics.items():
+            per_driver.setdefault(name, []).append(values)
+        if loops is not None:
+            pictures.append(_picture(out, f"closed_loop_{layout}.gif", loops, REFERENCE))
+        print(f"closed loop: {len(per_driver[REFERENCE])} of {len(jobs)} starts")
     seconds = time.perf_counter() - started
     return [
         "# Closed loop in the reactive synthetic world",
@@ -226,13 +244,12 @@ def _logs(
     started = time.perf_counter()
     per_driver: dict[str, list[dict[str, float]]] = {}
     pictures = []
-    with ProcessPoolExecutor(max_workers=r["workers"]) as pool:
-        for metrics, runs in pool.map(_log_start, jobs):
-            for name, values in metrics.items():
-                per_driver.setdefault(name, []).append(values)
-            if runs is not None:
-                pictures.append(_picture(out, "closed_loop_logs.gif", runs, LOG))
-            print(f"closed loop on logs: {len(per_driver[LOG])} of {len(jobs)} starts")
+    for metrics, runs in _each(_log_start, jobs, r["workers"]):
+        for name, values in metrics.items():
+            per_driver.setdefault(name, []).append(values)
+        if runs is not None:
+            pictures.append(_picture(out, "closed_loop_logs.gif", runs, LOG))
+        print(f"closed loop on logs: {len(per_driver[LOG])} of {len(jobs)} starts")
     seconds = time.perf_counter() - started
     scenarios = np.array([s[2] for s in starts])
     others = AGENTS_SAID[r["agents"]]
@@ -263,7 +280,23 @@ def _picture(out: Path, name: str, runs: dict[str, Any], reference: str) -> str:
     return name
 
 
+@dataclass(frozen=True, slots=True)
+class Settings:
+    """``report=closed_loop``'s numeric settings (conf/report/closed_loop.yaml)."""
+
+    fit_windows: int = within(1, 1_000_000, default=400)
+    duration_s: float = within(0, 60, default=8.0, low_open=True)
+    replan_s: float = within(0.1, 20, default=1.0)
+    workers: int = within(1, 1024, default=2)
+    seed: int = within(0, 2**32 - 1, default=5)
+    scenarios: int = within(1, 100_000, default=3)
+    start_steps: tuple[int, ...] = within(0, 599, default=(19,))
+    max_starts: int = within(1, 1_000_000, default=200)
+
+
 def closed_loop_report(cfg: DictConfig) -> Path:
+    check_common(cfg)
+    settings_of(Settings, cfg.report, "report")
     r: dict[str, Any] = OmegaConf.to_container(cfg.report, resolve=True)  # type: ignore[assignment]
     if r["world"] not in WORLDS:
         raise ConfigError(f"report.world={r['world']}: one of {list(WORLDS)}")

@@ -13,6 +13,7 @@ broken down as feature x weight, which sum to the cost that gives the probabilit
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +24,11 @@ from cpbp.data.cache import CacheSplit
 from cpbp.parts import group_option
 from cpbp.planning.planner import Plan, Planner
 from cpbp.planning.rankers import load_weights
+from cpbp.settings import check_common, settings_of
 from cpbp.tasks import ensure_cache
 from womd_tools.behaviour.features import feature_names
 from womd_tools.behaviour.frenet import Lateral
+from womd_tools.configs import within
 from womd_tools.errors import ConfigError
 from womd_tools.explore import AV_COLOUR, html_document, selector
 
@@ -204,8 +207,17 @@ console.log("womd-explore: proposal " + labels[i]);
 PICK_FROM_TABLE = "if (cb_obj.indices.length) { slider.value = cb_obj.indices[0]; }"
 
 
+@dataclass(frozen=True, slots=True)
+class Settings:
+    """``report=explore``'s numeric settings (conf/report/explore.yaml)."""
+
+    window: int = within(0, 2**31 - 1, default=0)
+
+
 def explore_report(cfg: DictConfig) -> Path:
     """``report=explore``: writes ``<out>/plan_explorer.html``; returns its path."""
+    check_common(cfg)
+    settings_of(Settings, cfg.report, "report")
     r, out = cfg.report, Path(cfg.out)
     folder = ensure_cache(cfg.data)
     split = CacheSplit(folder, r.split)

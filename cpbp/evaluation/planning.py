@@ -17,6 +17,7 @@ predictions (IDM + MOBIL) run once, beside the first prediction model.
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -30,8 +31,10 @@ from cpbp.planning.planner import Planner
 from cpbp.planning.rankers import LinearCost
 from cpbp.planning.run import run_planning
 from cpbp.planning.scored import METRICS
+from cpbp.settings import check_common, settings_of
 from cpbp.tasks import decisions_file, ensure_cache
 from womd_tools.behaviour.features import feature_names
+from womd_tools.configs import within
 from womd_tools.errors import ConfigError
 
 matplotlib.use("Agg")
@@ -93,7 +96,17 @@ def _table(results: dict[tuple[str, str], dict[str, float]]) -> list[str]:
     return lines
 
 
+@dataclass(frozen=True, slots=True)
+class Settings:
+    """``report=planning``'s numeric settings (conf/report/planning.yaml)."""
+
+    max_windows: int = within(1, 10_000_000, default=400)
+    pictures: int = within(0, 1000, default=3)
+
+
 def planning_report(cfg: DictConfig) -> Path:
+    check_common(cfg)
+    settings_of(Settings, cfg.report, "report")
     folder = ensure_cache(cfg.data)
     r, out = cfg.report, Path(cfg.out)
     results: dict[tuple[str, str], dict[str, float]] = {}

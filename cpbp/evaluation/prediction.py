@@ -35,7 +35,9 @@ from cpbp.models.checkpoint import load_network
 from cpbp.models.cmp import CMP
 from cpbp.models.objectives import Targets, min_ade_fde, targets
 from cpbp.models.reactivity import follower_response, most_likely, plan_shuffle_gap
+from cpbp.settings import check_common, settings_of
 from cpbp.tasks import ensure_cache
+from womd_tools.configs import within
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -246,7 +248,25 @@ def _chart(summary: list[dict[str, Any]], present: list[tuple[str, str]], path: 
     plt.close(fig)
 
 
+@dataclass(frozen=True, slots=True)
+class Settings:
+    """``report=prediction``'s settings (conf/report/prediction.yaml)."""
+
+    batch_size: int = within(1, 65_536, default=32)
+    split: str = "test"
+    group_by: str = "fusion"
+
+    def __post_init__(self) -> None:
+        if self.split not in ("test", "val") or self.group_by not in ("fusion", "run"):
+            raise ValueError(
+                f"split must be test or val and group_by fusion or run, got {self.split!r}, "
+                f"{self.group_by!r}"
+            )
+
+
 def prediction_report(cfg: DictConfig) -> Path:
+    check_common(cfg)
+    settings_of(Settings, cfg.report, "report")
     ensure_cache(cfg.data)
     r = cfg.report
     data = CacheDataModule(

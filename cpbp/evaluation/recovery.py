@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,8 +25,10 @@ from omegaconf import DictConfig
 from cpbp.parts import group_option
 from cpbp.planning.predictors import CMPPredictor, LoggedFuturePredictor, Predictor
 from cpbp.planning.recovery import StageResult, pipeline_stage, planted_weights_of, world_stage
+from cpbp.settings import check_common, settings_of
 from womd_tools.behaviour.features import cost_features, feature_names
 from womd_tools.cache.store import cache_dir
+from womd_tools.configs import within
 from womd_tools.errors import ConfigError
 from womd_tools.jobs.prepare import prepare
 from womd_tools.jobs.synth_job import compose_synth, run_synth
@@ -129,7 +131,19 @@ def _per_seed(by_seed: dict[int, list[StageResult]], planted: np.ndarray) -> lis
     return lines
 
 
+@dataclass(frozen=True, slots=True)
+class Settings:
+    """``report=recovery``'s numeric settings (conf/report/recovery.yaml)."""
+
+    seeds: tuple[int, ...] = within(0, 2**32 - 1, default=(1, 2, 3))
+    num_scenarios: int = within(1, 10_000_000, default=200)
+    duration_s: float = within(1, 60, default=20.0, low_open=True)
+    max_windows: int = within(1, 10_000_000, default=5000)
+
+
 def recovery_report(cfg: DictConfig) -> dict[int, list[StageResult]]:
+    check_common(cfg)
+    settings_of(Settings, cfg.report, "report")
     r = cfg.report
     if not r.seeds:
         raise ConfigError("report.seeds is empty")

@@ -54,6 +54,7 @@ from cpbp.models.plan_path import (
     ReactionHead,
 )
 from womd_tools.cache.layout import AgentChannel
+from womd_tools.configs import within
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.timing import STEP_S
 
@@ -62,30 +63,30 @@ OUTPUT_SCALE = 5.0  # metres per unit of decoder output
 
 @dataclass(frozen=True)
 class CMPConfig:
-    dim: int = 256
-    modes: int = 3
-    heads: int = 8
-    ff: int = 1024
-    dropout: float = 0.1
-    future_steps: int = 50
+    dim: int = within(1, 4096, default=256)
+    modes: int = within(1, 64, default=3)
+    heads: int = within(1, 64, default=8)
+    ff: int = within(1, 16_384, default=1024)
+    dropout: float = within(0, 0.9, default=0.1)
+    future_steps: int = within(1, 199, default=50)
     fusion: str = "early"  # a fusion's name or its class path (conf/fusion/*.yaml _target_)
-    time_step_s: float = STEP_S
+    time_step_s: float = within(0, 1, default=STEP_S, low_open=True)
     map_tokens: str = "points"  # points | pooled
-    route_stride: int = 5
+    route_stride: int = within(1, 10_000, default=5)
     plan_frame: str = "agent"  # agent: the plan as each agent sees it | av: the paper's
-    plan_stride: int = 5  # plan_frame=agent: a plan token every this many future steps
+    # plan_frame=agent: a plan token every this many future steps
+    plan_stride: int = within(1, 199, default=5)
     plan_offset: bool = True  # the plan adds a zero-started offset to the plan-blind output
 
     def __post_init__(self) -> None:
         fusion_class(self.fusion)  # refuses an unknown fusion when the config is made
-        if self.map_tokens not in ("points", "pooled") or self.route_stride < 1:
-            raise ValueError(
-                f"map_tokens must be points or pooled and route_stride at least 1, got "
-                f"{self.map_tokens!r}, {self.route_stride}"
-            )
+        if self.map_tokens not in ("points", "pooled"):
+            raise ValueError(f"map_tokens must be points or pooled, got {self.map_tokens!r}")
+        if self.dim % self.heads:
+            raise ValueError(f"dim {self.dim} must be a multiple of heads {self.heads}")
         if self.plan_frame not in PLAN_FRAMES:
             raise ValueError(f"plan_frame must be one of {PLAN_FRAMES}, got {self.plan_frame!r}")
-        if self.plan_stride < 1 or self.future_steps % self.plan_stride:
+        if self.future_steps % self.plan_stride:
             raise ValueError(
                 f"plan_stride {self.plan_stride} must divide future_steps {self.future_steps}"
             )

@@ -134,7 +134,8 @@ class Interaction:
         """Agents the AV answers for: not followers (behind, no overlap, at the start)."""
         lon = self.frame[0]
         follows = lon[..., :1] < -(self.length + self.av_length) / 2
-        return ~follows if self.cfg.followers_yield else np.ones_like(follows)
+        kept: np.ndarray = ~follows if self.cfg.followers_yield else np.ones_like(follows)
+        return kept
 
     def expected(self, per_mode: np.ndarray) -> np.ndarray:
         """``(B, M)``: the mode probabilities' expectation of ``(B, M, K)``."""

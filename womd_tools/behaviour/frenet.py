@@ -19,6 +19,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from womd_tools.configs import within
 from womd_tools.geometry import curvature_along, headings_along
 from womd_tools.timing import STEP_S
 
@@ -52,10 +53,10 @@ class Lateral(IntEnum):
 
 @dataclass(frozen=True, slots=True)
 class ProposalConfig:
-    num_speeds: int = 10  # target speeds evenly in [0, v_limit]
-    horizon_s: float = 5.0
-    dt: float = STEP_S
-    min_speed_mps: float = 0.0
+    num_speeds: int = within(2, 50, default=10)  # target speeds evenly in [0, v_limit]
+    horizon_s: float = within(0, 20, default=5.0, low_open=True)
+    dt: float = within(0, 1, default=STEP_S, low_open=True)
+    min_speed_mps: float = within(0, 50, default=0.0)
 
     @property
     def num_steps(self) -> int:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from womd_tools.configs import within
 from womd_tools.scenario.enums import SignalState
 
 RED_OR_AMBER = (
@@ -35,8 +36,9 @@ STOP_LINE_BEYOND_M = 0.5  # its centre, past the stop point, so that its near ed
 
 @dataclass(frozen=True, slots=True)
 class ObservationConfig:
-    num_agents: int = 10  # the windows stage's windows.num_agents
-    max_distance_m: float = 100.0  # the windows stage's windows.max_distance_m
+    num_agents: int = within(1, 127, default=10)  # the windows stage's windows.num_agents
+    # the windows stage's windows.max_distance_m
+    max_distance_m: float = within(0, 1000, default=100.0, low_open=True)
 
 
 def nearest_agents(distance: np.ndarray, eligible: np.ndarray, count: int) -> np.ndarray:

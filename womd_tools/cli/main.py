@@ -25,6 +25,7 @@ class Verb:
     synopsis: str
     about: str
     config: str | None = None  # conf/<config>.yaml, whose settings ``VERB --help`` lists
+    ranges: str | None = None  # module:function, the declared range of each setting
 
 
 # Each verb's module is imported only once the signal handling below is in place (so a
@@ -41,6 +42,7 @@ VERBS = {
         "render input=PATH window=SCENARIO_ID[:INDEX] out=FILE.png [key=value...]",
         "draw one window: map, agents (boxes, history, future), routes, AV reference route.",
         "prep",
+        "womd_tools.jobs.config:setting_ranges",
     ),
     "synth": Verb(
         "synth_cmd",
@@ -48,6 +50,7 @@ VERBS = {
         "write a synthetic world: TFRecord shards of Scenario protos with reactive traffic\n"
         "and an AV driven by a planted cost.",
         "synth",
+        "womd_tools.jobs.synth_job:setting_ranges",
     ),
     "interaction": Verb(
         "interaction_cmd",
@@ -75,6 +78,7 @@ VERBS = {
         "maps: routes, crosswalks, filters; cache: AV-centric .npy arrays; card: data card\n"
         "with histograms); out= may be a bucket prefix (s3://, gs://) for windows and maps.",
         "prep",
+        "womd_tools.jobs.config:setting_ranges",
     ),
 }
 
@@ -117,9 +121,20 @@ def _verb_help(name: str, args: Sequence[str]) -> str:
 
         overrides = expand_job([a for a in args if "=" in a])
         listing = settings_listing(verb.config, overrides)
+        ranges: dict[str, object] = {}
+        if verb.ranges is not None:
+            module, _, name = verb.ranges.partition(":")
+            ranges = getattr(importlib.import_module(module), name)()
         width = max(len(key) for key, _ in listing)
-        text += f"\nsettings (conf/{verb.config}.yaml; ??? = required), as key=value:\n"
-        text += "".join(f"  {key:<{width}}  {value}\n" for key, value in listing)
+        values = min(max(len(value) for _, value in listing), 16)
+        text += (
+            f"\nsettings (conf/{verb.config}.yaml; ??? = required), as key=value, "
+            "with the values each may take:\n"
+        )
+        text += "".join(
+            f"  {key:<{width}}  {value:<{values}}  {ranges.get(key, '')}".rstrip() + "\n"
+            for key, value in listing
+        )
         text += f"\nfrom {conf_dir() / (verb.config + '.yaml')}\n"
     return f"{text}\n{EXIT_STATUS}\n"
 

@@ -8,19 +8,15 @@ hash covers.
 
 from __future__ import annotations
 
-import glob
-import os
 import re
-import sys
 from dataclasses import dataclass, fields
-from pathlib import Path
 from typing import Any
 
-from womd_tools.configs import checked, typed
-from womd_tools.errors import ConfigError, InputError
-from womd_tools.io.fs import file_identity, is_glob_candidate, is_tfrecord_name, list_tfrecords
+from womd_tools.configs import Range, checked, declared_ranges, typed, within
+from womd_tools.errors import ConfigError
 from womd_tools.io.output import Output
 from womd_tools.jobs.executors import Executor, executor_from
+from womd_tools.jobs.memory import WOMD_LONGEST_STEPS, Estimate, prep_estimate
 from womd_tools.maps.context import MapConfig
 from womd_tools.scenario.reader import LAYOUTS
 from womd_tools.windows.extract import WindowConfig
@@ -35,16 +31,14 @@ _CODEC_LEVELS = {"zstd": (1, 22), "gzip": (1, 9), "brotli": (0, 11)}
 @dataclass(frozen=True, slots=True)
 class ParquetSettings:
     compression: str = "zstd"
-    compression_level: int = 3
-    row_group_size: int = 256
+    compression_level: int = 3  # its range is the codec's (below)
+    row_group_size: int = within(1, 1_000_000, default=256)
 
     def __post_init__(self) -> None:
         if self.compression not in PARQUET_CODECS:
             raise ValueError(
                 f"compression must be one of {PARQUET_CODECS}, got {self.compression!r}"
             )
-        if self.row_group_size < 1:
-            raise ValueError(f"row_group_size must be at least 1, got {self.row_group_size}")
         low, high = _CODEC_LEVELS.get(self.compression, (self.compression_level,) * 2)
         if not low <= self.compression_level <= high:
             raise ValueError(
@@ -81,6 +75,7 @@ class PrepSettings:
     dataset: str = "dataset"
     card_dir: str = "data_cards"  # a local folder or a bucket prefix
     tables: Output | None = None  # where the cache reads windows and maps; None: out
+    memory_budget_gb: float | None = None  # None: half this machine's (jobs/memory.py)
 
     @property
     def table_source(self) -> Output:
@@ -90,8 +85,6 @@ class PrepSettings:
     def __post_init__(self) -> None:
         if self.layout not in LAYOUTS:
             raise ConfigError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
-        if not 0.0 <= self.max_error_share <= 1.0:
-            raise ConfigError(f"max_error_share must be in [0, 1], got {self.max_error_share}")
         if bad := [n for n in self.split_fractions if not _SPLIT_NAME.match(n)]:
             raise ConfigError(
                 f"split name {bad[0]!r}: use letters, digits, '_' and '-' (it becomes a folder)"
@@ -107,6 +100,20 @@ class PrepSettings:
             )
         if self.tables is not None and set(self.stages) - {"cache", "card"}:
             raise ConfigError("tables= is for stage=cache and stage=card, which read tables")
+        self.memory_estimate().check(self.memory_budget_gb)
+
+    def memory_estimate(self, num_steps: int = WOMD_LONGEST_STEPS) -> Estimate:
+        """What one worker holds at once for scenarios of ``num_steps``, for the stages
+        that make windows in memory."""
+        with_maps = bool({"maps", "cache"} & set(self.stages))
+        return prep_estimate(
+            self.windows,
+            self.maps if with_maps else None,
+            row_group_size=self.parquet.row_group_size,
+            splits=len(self.split_fractions),
+            workers=self.pool.workers,
+            num_steps=num_steps,
+        )
 
 
 def settings_from(raw: dict[str, Any]) -> PrepSettings:
@@ -139,6 +146,7 @@ def settings_from(raw: dict[str, Any]) -> PrepSettings:
         dataset=_safe_name(str(raw["card"]["dataset"])),
         card_dir=str(raw["card"]["dir"]),
         tables=None if raw.get("tables") is None else Output.of(str(raw["tables"])),
+        memory_budget_gb=scalars.memory_budget_gb,
     )
 
 
@@ -149,12 +157,9 @@ class _JobScalars:
     force: bool
     progress: bool
     verify: bool
-    max_error_share: float
-    max_record_bytes: int
-
-    def __post_init__(self) -> None:
-        if self.max_record_bytes < 1:
-            raise ValueError(f"max_record_bytes must be at least 1, got {self.max_record_bytes}")
+    max_error_share: float = within(0, 1)
+    max_record_bytes: int = within(1, 2**30)  # WOMD's records are a few MB
+    memory_budget_gb: float | None = within(0, 100_000, default=None, low_open=True)
 
 
 _JOB_SCALARS = tuple(f.name for f in fields(_JobScalars))
@@ -166,40 +171,12 @@ def _safe_name(name: str) -> str:
     return name
 
 
-def expand_inputs(specs: tuple[str, ...]) -> list[str]:
-    """Files named by paths, folders (their TFRecord shards) and globs (regular files, not
-    hidden, not sidecars), sorted; the same local file under two names (a symlink, a
-    repeated spec) is read once, with a warning."""
-    files: list[str] = []
-    for spec in specs:
-        path = Path(spec)
-        if "://" in spec:  # a pyarrow.fs URI: gs://, s3://, file://, ...
-            matched = list_tfrecords(spec)
-        elif path.is_dir():
-            matched = sorted(
-                str(p) for p in path.iterdir() if is_tfrecord_name(p.name) and p.is_file()
-            )
-        elif any(c in spec for c in "*?["):
-            globbed = glob.glob(spec)  # noqa: PTH207 (absolute patterns too)
-            matched = sorted(
-                f for f in globbed if Path(f).is_file() and is_glob_candidate(Path(f).name)
-            )
-        else:
-            matched = [spec] if path.exists() else []
-        if not matched:
-            raise InputError(f"input {spec}: no such file, or it matches no TFRecord files")
-        files += matched
-    empty = [f for f in files if file_identity(f)[0] == 0]
-    if empty:
-        raise InputError(f"input {empty[0]} is empty (0 bytes)")
-    unique: dict[str, str] = {}  # the file itself -> the name it is read under
-    for name in sorted(dict.fromkeys(f if "://" in f else str(Path(f)) for f in files)):
-        real = name if "://" in name else os.path.realpath(name)
-        if real in unique:
-            print(
-                f"womd-prep: warning: input {name} is the same file as {unique[real]}; read once",
-                file=sys.stderr,
-            )
-            continue
-        unique[real] = name
-    return sorted(unique.values())
+def setting_ranges() -> dict[str, Range]:
+    """The declared range of every numeric setting of ``conf/prep.yaml``, by dotted key."""
+    return (
+        declared_ranges(_JobScalars)
+        | declared_ranges(WindowConfig, "windows.")
+        | declared_ranges(MapConfig, "maps.")
+        | declared_ranges(ParquetSettings, "parquet.")
+        | declared_ranges(Executor, "executor.")
+    )

@@ -27,6 +27,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+from womd_tools.configs import typed, within
 from womd_tools.errors import ConfigError, MissingDependencyError
 
 EXECUTORS = ("sequential", "process", "ray")
@@ -40,17 +41,13 @@ class Executor:
     (``address`` of a cluster, or a local instance of ``workers`` CPUs; ``retries``)."""
 
     kind: str = "sequential"
-    workers: int = 1
+    workers: int = within(1, 1024, default=1)
     address: str | None = None
-    retries: int = 0
+    retries: int = within(0, 100, default=0)
 
     def __post_init__(self) -> None:
         if self.kind not in EXECUTORS:
             raise ConfigError(f"executor.kind {self.kind!r} is not one of {EXECUTORS}")
-        if self.workers < 1:
-            raise ConfigError(f"executor.workers must be at least 1, got {self.workers}")
-        if self.retries < 0:
-            raise ConfigError(f"executor.retries must be >= 0, got {self.retries}")
 
     def run(self, work: Callable[[T], R], tasks: Sequence[T]) -> Iterator[R]:
         """``work(task)`` for every task; results in the order tasks complete."""
@@ -206,13 +203,4 @@ def _ray(
 
 def executor_from(raw: dict[str, Any]) -> Executor:
     """The ``executor`` group of a composed config (``conf/executor/*.yaml``), validated."""
-    kind, workers, retries = raw.get("kind"), raw.get("workers"), raw.get("retries", 0)
-    address = raw.get("address")
-    for name, value in (("workers", workers), ("retries", retries)):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"executor.{name} must be a whole number, got {value!r}")
-    assert isinstance(workers, int)
-    assert isinstance(retries, int)
-    if not isinstance(kind, str) or not (address is None or isinstance(address, str)):
-        raise ConfigError(f"executor: kind and address are text, got {kind!r}, {address!r}")
-    return Executor(kind=kind, workers=workers, address=address, retries=retries)
+    return typed(Executor, raw, "executor")

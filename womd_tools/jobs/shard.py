@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import pyarrow as pa
 
 from womd_tools import faults
+from womd_tools.errors import ConfigError
 from womd_tools.io.atomic import ParquetStream
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.manifest import (
@@ -22,6 +23,7 @@ from womd_tools.jobs.manifest import (
     stamp,
     write_entry,
 )
+from womd_tools.jobs.memory import WOMD_LONGEST_STEPS
 from womd_tools.jobs.stage import Stage, config_hash, registry
 from womd_tools.scenario.reader import read_scenarios
 from womd_tools.tables.schemas import (
@@ -159,6 +161,13 @@ def _stream_rows(
             continue
         scenario = record.scenario
         assert scenario is not None
+        if scenario.num_steps > WOMD_LONGEST_STEPS:  # the settings were checked for WOMD's
+            try:
+                s.memory_estimate(scenario.num_steps).check(s.memory_budget_gb)
+            except ConfigError as err:
+                raise ConfigError(
+                    f"{task.input.path} record {record.record_index}: {err}"
+                ) from None
         split = split_of(scenario.scenario_id, s.split_fractions)
         windows = windows_from_scenario(scenario, s.windows)
         for name, declared in stages.items():

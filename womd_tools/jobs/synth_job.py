@@ -18,7 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from womd_tools.behaviour.features import planted_weights
-from womd_tools.configs import compose_raw, typed
+from womd_tools.configs import Range, compose_raw, declared_ranges, typed, within
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.io import TFRecordWriter
 from womd_tools.io.atomic import (
@@ -29,6 +29,7 @@ from womd_tools.io.atomic import (
 )
 from womd_tools.jobs.executors import Executor, executor_from
 from womd_tools.jobs.lock import OutputLock
+from womd_tools.jobs.memory import Estimate, world_estimate
 from womd_tools.synth.files import (
     FORMAT_VERSION,
     WORLD_FILE,
@@ -80,8 +81,12 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
     world_raw = {k: raw[k] for k in _WORLD_KEYS} | dict(traffic)
     if isinstance(world_raw["weights"], dict):  # the registry's planted cost, some overridden
         world_raw["weights"] = planted_weights() | world_raw["weights"]
-    world = typed(WorldConfig, world_raw, "", layouts=tuple(str(x) for x in layouts))
-    return SynthSettings(
+    try:
+        world = typed(WorldConfig, world_raw, "", layouts=tuple(str(x) for x in layouts))
+    except ConfigError as err:  # the traffic group's settings by their full names
+        name = str(err).split(" ", 1)[0].rstrip(":")
+        raise ConfigError(f"traffic.{err}" if name in _TRAFFIC_KEYS else str(err)) from None
+    settings = SynthSettings(
         out=Path(str(raw["out"])),
         num_scenarios=top.num_scenarios,
         seed=top.seed,
@@ -91,21 +96,33 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
         progress=top.progress,
         pool=executor_from(raw["executor"]),
     )
+    world_memory(settings).check(top.memory_budget_gb)
+    return settings
+
+
+def world_memory(settings: SynthSettings) -> Estimate:
+    world = settings.world
+    return world_estimate(
+        num_scenarios=settings.num_scenarios,
+        num_steps=world.num_steps,
+        first_decision_step=world.first_decision_step,
+        replan_s=world.replan_s,
+        counterfactuals=world.counterfactuals,
+        num_agents=world.observation.num_agents,
+        horizon_steps=world.proposals.num_steps,
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class _SynthScalars:
     """The settings of ``conf/synth.yaml`` about the job, not the world, checked strictly."""
 
-    num_scenarios: int
-    seed: int
-    scenarios_per_shard: int
-    force: bool
-    progress: bool
-
-    def __post_init__(self) -> None:
-        if self.num_scenarios < 1 or self.scenarios_per_shard < 1:
-            raise ValueError("num_scenarios and scenarios_per_shard must be at least 1")
+    num_scenarios: int = within(1, 10_000_000)
+    seed: int = within(0, 2**32 - 1)  # numpy's seeds are non-negative
+    scenarios_per_shard: int = within(1, 100_000)
+    force: bool = False
+    progress: bool = True
+    memory_budget_gb: float | None = within(0, 100_000, default=None, low_open=True)
 
 
 _SYNTH_SCALARS = tuple(f.name for f in fields(_SynthScalars))
@@ -123,6 +140,16 @@ _WORLD_KEYS = (
 )
 # The traffic group of conf/synth.yaml: WorldConfig's other fields.
 _TRAFFIC_KEYS = frozenset(f.name for f in fields(WorldConfig)) - {*_WORLD_KEYS, "layouts"}
+
+
+def setting_ranges() -> dict[str, Range]:
+    """The declared range of every numeric setting of ``conf/synth.yaml``, by dotted key
+    (the world's traffic settings under ``traffic.``)."""
+    world = {
+        (f"traffic.{key}" if key in _TRAFFIC_KEYS else key): allowed
+        for key, allowed in declared_ranges(WorldConfig).items()
+    }
+    return declared_ranges(_SynthScalars) | world | declared_ranges(Executor, "executor.")
 
 
 @dataclass(frozen=True)

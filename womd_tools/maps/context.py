@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from womd_tools.configs import within
 from womd_tools.maps.crosswalks import crosswalks_ahead, resample_polygon
 from womd_tools.maps.filters import av_filters
 from womd_tools.maps.lane_graph import LaneGraph, lane_graph
@@ -28,36 +29,17 @@ from womd_tools.windows.extract import Windows
 @dataclass(frozen=True, slots=True)
 class MapConfig:
     routes: RouteConfig = field(default_factory=RouteConfig)
-    max_crosswalks: int = 3
-    crosswalk_points: int = 16
-    crosswalk_distance_m: float = 40.0
-    crosswalk_behind_m: float = 5.0
+    max_crosswalks: int = within(1, 32, default=3)  # crosswalk counts are stored as int8
+    crosswalk_points: int = within(3, 256, default=16)  # a polygon
+    crosswalk_distance_m: float = within(0, 1000, default=40.0)
+    crosswalk_behind_m: float = within(0, 1000, default=5.0)
     # a lane change is offered where a neighbour lane lies beside the AV's point on its
     # reference route, or begins within this many metres ahead of it: 0, beside the AV now,
     # as the proposals' lateral offsets (and the synthetic world's) assume
-    lane_change_horizon_m: float = 0.0
-    stop_point_radius_m: float = 2.0
-    irl_min_speed_mps: float = 3.0
-    irl_keep_no_lane_change_share: float = 0.5
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.irl_keep_no_lane_change_share <= 1.0:
-            raise ValueError("maps.irl_keep_no_lane_change_share must be in [0, 1]")
-        if self.max_crosswalks < 1:
-            raise ValueError(f"maps.max_crosswalks must be at least 1, got {self.max_crosswalks}")
-        if self.crosswalk_points < 3:  # a polygon
-            raise ValueError(
-                f"maps.crosswalk_points must be at least 3, got {self.crosswalk_points}"
-            )
-        for name in (
-            "crosswalk_distance_m",
-            "crosswalk_behind_m",
-            "lane_change_horizon_m",
-            "stop_point_radius_m",
-            "irl_min_speed_mps",
-        ):
-            if getattr(self, name) < 0:
-                raise ValueError(f"maps.{name} must be at least 0, got {getattr(self, name)}")
+    lane_change_horizon_m: float = within(0, 1000, default=0.0)
+    stop_point_radius_m: float = within(0, 100, default=2.0)
+    irl_min_speed_mps: float = within(0, 100, default=3.0)
+    irl_keep_no_lane_change_share: float = within(0, 1, default=0.5)
 
 
 # Waypoint channels and their numpy types, in table order.

@@ -20,6 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from womd_tools.configs import within
 from womd_tools.geometry import curvature_along, headings_along, wrap_angle
 from womd_tools.maps.lane_graph import LaneGraph
 from womd_tools.scenario.enums import LaneType, NeighborField, ObjectType
@@ -49,22 +50,20 @@ _CANDIDATES_PER_START = 3
 
 @dataclass(frozen=True, slots=True)
 class RouteConfig:
-    length_m: float = 100.0
-    spacing_m: float = 1.0
-    max_routes: int = 4
-    max_start_lanes: int = 2
-    vehicle_distance_m: float = 3.0
-    cyclist_distance_m: float = 4.0
-    heading_tolerance_rad: float = np.pi / 4
-    max_expansions: int = 256
+    length_m: float = within(0, 1000, default=100.0, low_open=True)
+    # Below 0.1 m a 100 m route is over a thousand points per agent: memory, not detail.
+    spacing_m: float = within(MIN_SPACING_M, 100, default=1.0)
+    max_routes: int = within(1, 32, default=4)  # route counts are stored as int8
+    max_start_lanes: int = within(1, 16, default=2)
+    vehicle_distance_m: float = within(0, 50, default=3.0, low_open=True)
+    cyclist_distance_m: float = within(0, 50, default=4.0, low_open=True)
+    heading_tolerance_rad: float = within(0, np.pi, default=np.pi / 4, low_open=True)
+    max_expansions: int = within(1, 100_000, default=256)
 
     def __post_init__(self) -> None:
-        if not self.length_m > 0:
-            raise ValueError(f"maps.routes.length_m must be positive, got {self.length_m}")
-        # Below 0.1 m a 100 m route is over a thousand points per agent: memory, not detail.
-        if not MIN_SPACING_M <= self.spacing_m <= self.length_m:
+        if self.spacing_m > self.length_m:
             raise ValueError(
-                f"maps.routes.spacing_m must be in [{MIN_SPACING_M}, length_m={self.length_m}], "
+                f"maps.routes.spacing_m must be at most length_m={self.length_m}, "
                 f"got {self.spacing_m}"
             )
         if self.num_points > MAX_ROUTE_POINTS:
@@ -72,12 +71,6 @@ class RouteConfig:
                 f"maps.routes: length_m / spacing_m = {self.num_points} waypoints per route, "
                 f"above {MAX_ROUTE_POINTS}"
             )
-        for name in ("max_routes", "max_start_lanes", "max_expansions"):
-            if (value := getattr(self, name)) < 1:
-                raise ValueError(f"maps.routes.{name} must be at least 1, got {value}")
-        for name in ("vehicle_distance_m", "cyclist_distance_m", "heading_tolerance_rad"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"maps.routes.{name} must be positive, got {getattr(self, name)}")
 
     @property
     def num_points(self) -> int:

@@ -10,6 +10,7 @@ import numpy as np
 from womd_tools.behaviour.features import planted_weights, weights_in_order
 from womd_tools.behaviour.frenet import ProposalConfig
 from womd_tools.behaviour.observation import ObservationConfig
+from womd_tools.configs import within
 from womd_tools.synth.traffic import Rules
 from womd_tools.timing import STEP_S, steps
 
@@ -19,38 +20,47 @@ ROLLOUT_RADIUS_M = 120.0  # agents farther from the AV cannot reach it within th
 
 @dataclass(frozen=True)
 class WorldConfig:
-    duration_s: float = 20.0
+    # WOMD's scenes are 9.1 s and 20 s; a minute leaves room for longer closed-loop runs
+    duration_s: float = within(1, 60, default=20.0, low_open=True)
     layouts: tuple[str, ...] = ("straight", "curved", "intersection", "merge")
-    replan_s: float = 5.0  # the AV commits to a draw this long (5 s: label = decision)
-    safety_check_s: float = 1.0  # and checks it this often, redrawing if it would collide
-    first_decision_step: int = 19  # the windows' first current step (history steps - 1)
+    # the AV commits to a draw this long (5 s: label = decision), at most the proposal horizon
+    replan_s: float = within(STEP_S, 20, default=5.0)
+    # and checks it this often, redrawing if it would collide
+    safety_check_s: float = within(STEP_S, 20, default=1.0)
+    # the windows' first current step (history steps - 1)
+    first_decision_step: int = within(0, 599, default=19)
     weights: dict[str, float] = field(default_factory=planted_weights)
-    temperature: float = 0.5  # the choice noise: 0 picks the cheapest proposal
-    vehicle_spacing_m: float = 35.0  # mean distance between vehicles placed along a lane
-    spawn_rate_per_s: float = 0.12  # arrivals per entry lane
-    pedestrian_rate_per_s: float = 0.08  # per crosswalk
-    cyclists: int = 1
-    view_radius_m: float = 90.0
-    occlusion_share: float = 0.15  # agents that drop out of view once for 0.3-1.5 s
+    # the choice noise: 0 picks the cheapest proposal
+    temperature: float = within(0, 100, default=0.5)
+    # mean distance between vehicles placed along a lane: at least a car and its gap, so that
+    # placing them along a lane ends
+    vehicle_spacing_m: float = within(5, 1000, default=35.0)
+    spawn_rate_per_s: float = within(0, 2, default=0.12)  # arrivals per entry lane
+    pedestrian_rate_per_s: float = within(0, 2, default=0.08)  # per crosswalk
+    cyclists: int = within(0, 16, default=1)
+    view_radius_m: float = within(0, 1000, default=90.0, low_open=True)
+    # agents that drop out of view once for 0.3-1.5 s
+    occlusion_share: float = within(0, 1, default=0.15)
     proposals: ProposalConfig = field(default_factory=ProposalConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     rules: Rules = field(default_factory=Rules)
-    counterfactuals: int = 5  # proposals besides the chosen one whose rollouts are stored
+    # proposals besides the chosen one whose rollouts are stored
+    counterfactuals: int = within(0, 99, default=5)
 
     def __post_init__(self) -> None:
         weights_in_order(self.weights, "synth weights")
-        if self.duration_s <= 1.0:
-            raise ValueError("synth duration_s must be above 1 s")
-        if not STEP_S <= self.replan_s <= self.proposals.horizon_s or self.first_decision_step < 0:
+        if self.proposals.dt != STEP_S:  # the rollouts advance the world's own steps
+            raise ValueError(f"synth proposals.dt must be the world's step, {STEP_S} s")
+        if self.replan_s > self.proposals.horizon_s:
             raise ValueError(
-                f"synth replan_s must lie in [{STEP_S}, {self.proposals.horizon_s}] s (the "
-                f"proposal horizon), first_decision_step at least 0; got {self.replan_s}, "
-                f"{self.first_decision_step}"
+                f"synth replan_s must be at most the proposal horizon "
+                f"({self.proposals.horizon_s} s), got {self.replan_s}"
             )
-        if self.counterfactuals < 0:
-            raise ValueError("synth counterfactuals must be at least 0")
-        if self.safety_check_s < STEP_S:
-            raise ValueError(f"synth safety_check_s must be at least {STEP_S} s")
+        if self.counterfactuals >= self.proposals.num_proposals:
+            raise ValueError(
+                f"synth counterfactuals must be below the {self.proposals.num_proposals} "
+                f"proposals (proposals.num_speeds x 3), got {self.counterfactuals}"
+            )
         if min(self.view_radius_m, self.observation.max_distance_m) > ROLLOUT_RADIUS_M:
             raise ValueError(
                 f"synth: the AV observes agents up to {ROLLOUT_RADIUS_M} m away (the rollout "

@@ -82,6 +82,7 @@ def _place_traffic(
                 break
     for route in rng.permutation(len(road.routes)).tolist():
         s = rng.uniform(0, cfg.vehicle_spacing_m)
+        # ends: each pass moves on by at least half the spacing, which its range keeps >= 5 m
         while s < table.length[route] - 40:
             q = int(table.lane_index(np.array(route), np.array(s)))
             on_connector = road.lanes[int(table.lane_ids[table.lanes[route, q]])].interpolating

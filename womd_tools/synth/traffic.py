@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from womd_tools.configs import within
 from womd_tools.geometry import resample
 from womd_tools.scenario.enums import SignalState
 from womd_tools.synth import kernels
@@ -181,17 +182,24 @@ class State:
 
 @dataclass(frozen=True, slots=True)
 class Rules:
-    gap_s: float = 3.0  # a yielding vehicle waits while priority traffic is this much closer
-    amber_decel: float = 3.0  # stops for amber when it can at this deceleration
-    crosswalk_radius_m: float = 3.5
-    crosswalk_anticipation_s: float = 4.0  # drivers see a pedestrian coming this early
-    yield_decel: float = 4.0  # the hardest braking a driver accepts to yield to one
-    pedestrian_gap_s: float = 3.0  # a pedestrian waits while a vehicle is due this soon
-    pedestrian_max_wait_s: float = 6.0  # then goes when every vehicle coming can stop
-    politeness: float = 0.3
-    change_threshold: float = 0.4  # m/s^2 advantage a lane change must bring
-    safe_decel: float = 3.0
-    cut_in_anticipation_s: float = 1.5  # a vehicle cutting in is followed this early (0: once in)
+    # a yielding vehicle waits while priority traffic is this much closer
+    gap_s: float = within(0, 30, default=3.0)
+    # stops for amber when it can at this deceleration
+    amber_decel: float = within(0, 15, default=3.0, low_open=True)
+    crosswalk_radius_m: float = within(0, 50, default=3.5)
+    # drivers see a pedestrian coming this early
+    crosswalk_anticipation_s: float = within(0, 30, default=4.0)
+    # the hardest braking a driver accepts to yield to one
+    yield_decel: float = within(0, 15, default=4.0, low_open=True)
+    # a pedestrian waits while a vehicle is due this soon
+    pedestrian_gap_s: float = within(0, 30, default=3.0)
+    # then goes when every vehicle coming can stop
+    pedestrian_max_wait_s: float = within(0, 300, default=6.0)
+    politeness: float = within(0, 10, default=0.3)
+    change_threshold: float = within(0, 10, default=0.4)  # m/s^2 a lane change must bring
+    safe_decel: float = within(0, 15, default=3.0, low_open=True)
+    # a vehicle cutting in is followed this early (0: once in)
+    cut_in_anticipation_s: float = within(0, 30, default=1.5)
 
 
 def _occupancy(table: RouteTable, state: State) -> tuple[np.ndarray, ...]:

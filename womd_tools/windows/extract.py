@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from womd_tools.behaviour.observation import nearest_agents
-from womd_tools.configs import typed
+from womd_tools.configs import typed, within
 from womd_tools.errors import ConfigError
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.types import Scenario
@@ -29,24 +29,18 @@ STATE_CHANNELS = ("x", "y", "heading", "vx", "vy")
 
 @dataclass(frozen=True, slots=True)
 class WindowConfig:
-    history_steps: int = 20
-    future_steps: int = 50
-    stride: int = 10
-    num_agents: int = 10
+    # Step counts up to a 20 s WOMD scene's 199; slots up to WOMD's 128 tracks (AV + 127).
+    history_steps: int = within(1, 199, default=20)
+    future_steps: int = within(1, 199, default=50)
+    stride: int = within(1, 199, default=10)
+    num_agents: int = within(1, 127, default=10)
     agent_types: tuple[ObjectType, ...] = (
         ObjectType.VEHICLE,
         ObjectType.PEDESTRIAN,
         ObjectType.CYCLIST,
     )
-    max_distance_m: float = 100.0
+    max_distance_m: float = within(0, 1000, default=100.0, low_open=True)
     drop_implausible: bool = False  # leave agents breaking physical bounds out of the slots
-
-    def __post_init__(self) -> None:
-        for name in ("history_steps", "future_steps", "stride", "num_agents"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"windows.{name} must be at least 1, got {getattr(self, name)}")
-        if not self.max_distance_m > 0:
-            raise ValueError(f"windows.max_distance_m must be positive, got {self.max_distance_m}")
 
     @property
     def num_slots(self) -> int:

@@ -37,10 +37,10 @@ def test_every_verb_has_help_with_its_settings(verb, capsys):
 
 def test_help_lists_defaults_and_what_a_job_sets(capsys):
     assert main(["stage=windows", "--help"]) == 0
-    settings = capsys.readouterr().out.split("as key=value:\n", 1)[1].split("\n\n", 1)[0]
-    rows = dict(line.split(None, 1) for line in settings.splitlines())
-    assert rows["windows.stride"] == "10"
-    assert rows["out"] == "???"
+    settings = capsys.readouterr().out.split("may take:\n", 1)[1].split("\n\n", 1)[0]
+    rows = {line.split()[0]: line.split()[1:] for line in settings.splitlines()}
+    assert rows["windows.stride"] == ["10", "[1,", "199]"]  # the default and the range
+    assert rows["out"] == ["???"]
     assert main(["job=synth_small", "--help"]) == 0
     assert "outputs/synth_small" in capsys.readouterr().out  # the job's out=
     assert main(["synth", "-h"]) == 0

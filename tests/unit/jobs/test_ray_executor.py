@@ -69,7 +69,7 @@ def test_without_retries_the_failure_stops_the_job(shards, tmp_path, monkeypatch
     ("override", "message"),
     [
         ("executor.kind=rya", "executor.kind 'rya' is not one of"),
-        ("executor.workers=0", "executor.workers must be at least 1"),
+        ("executor.workers=0", "executor.workers must be in [1, 1024]"),
     ],
 )
 @pytest.mark.parametrize("command", ["synth", "stage"])

@@ -135,7 +135,7 @@ def test_bad_records_are_quarantined_and_the_rest_processed(tmp_path, scenario_b
     [
         (["input=/no/such/file"], "input /no/such/file: no such file", 1),
         (["windows.strid=3"], "invalid configuration", 2),
-        (["input=/tmp", "windows.stride=0"], "windows.stride must be at least 1", 2),
+        (["input=/tmp", "windows.stride=0"], "windows.stride must be in [1, 199]", 2),
         (["executor=ray"], "invalid configuration", 2),
         ([], "invalid configuration", 2),  # input= is required
     ],

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from womd_tools.errors import ConfigError
 from womd_tools.scenario import scenario_from_bytes
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.windows import WindowConfig, windows_from_scenario
@@ -83,5 +84,5 @@ def test_window_counts_for_91_and_199_steps():
 
 
 def test_bad_settings_are_refused():
-    with pytest.raises(ValueError, match=r"windows\.stride must be at least 1"):
-        WindowConfig(stride=0)
+    with pytest.raises(ConfigError, match=r"windows\.stride must be in \[1, 199\]"):
+        WindowConfig.of({"stride": 0})

@@ -1,0 +1,76 @@
+"""The numeric settings of ``train.py`` and ``evaluate.py`` that this project owns, each
+with its range (:func:`womd_tools.configs.within`), checked before any data is prepared or
+any network is built: a negative size or ``modes=0`` is one line naming the setting (exit
+2), not a torch traceback minutes later.
+
+The network's own settings are :class:`cpbp.models.cmp.CMPConfig`'s; each report declares
+its settings beside its function (``Settings`` of its module); the Lightning trainer's are
+Lightning's, which checks them itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any, TypeVar
+
+from omegaconf import DictConfig, OmegaConf
+
+from womd_tools.configs import typed, within
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True, slots=True)
+class Seed:
+    seed: int = within(0, 2**32 - 1, default=0)  # Lightning's seed_everything: 32 bits
+
+
+@dataclass(frozen=True, slots=True)
+class DataSettings:
+    """``data``: how the cache's windows are batched."""
+
+    batch_size: int = within(1, 65_536, default=32)
+    num_workers: int = within(0, 256, default=0)
+    val_fraction: float = within(0, 0.9, default=0.1)
+
+
+@dataclass(frozen=True, slots=True)
+class Optimisation:
+    """``model=cmp``: the optimiser's settings beside the network's."""
+
+    lr: float = within(0, 10, default=1e-3, low_open=True)
+    lr_step_epochs: int = within(1, 100_000, default=5)
+    lr_gamma: float = within(0, 1, default=0.5, low_open=True)
+    paired_weight: float = within(0, 1000, default=5.0)
+    plan_lr_scale: float = within(0, 1000, default=10.0, low_open=True)
+
+
+@dataclass(frozen=True, slots=True)
+class CostLearning:
+    """``model=irl``."""
+
+    max_windows: int = within(1, 10_000_000, default=2000)
+    test_filter: str = "irl_eligible"
+
+    def __post_init__(self) -> None:
+        if self.test_filter not in ("irl_eligible", "all"):
+            raise ValueError(f"test_filter must be irl_eligible or all, got {self.test_filter!r}")
+
+
+def settings_of(cls: type[T], node: Any, where: str, **given: Any) -> T:
+    """``cls`` from the keys of a config group that are its fields (the group's other keys
+    are other code's), every one type- and range-checked."""
+    raw: dict[str, Any] = (
+        OmegaConf.to_container(node, resolve=True)  # type: ignore[assignment]
+        if isinstance(node, DictConfig)
+        else dict(node or {})
+    )
+    names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    return typed(cls, {k: v for k, v in raw.items() if k in names}, where, **given)
+
+
+def check_common(cfg: DictConfig) -> None:
+    """The settings every program reads: the seed and the data's batching."""
+    settings_of(Seed, cfg, "")
+    if cfg.get("data") is not None:
+        settings_of(DataSettings, cfg.data, "data")
