@@ -23,6 +23,7 @@ def train(cfg: DictConfig) -> None:
     from womd_tools.errors import WomdError
 
     output_dir = Path(HydraConfig.get().runtime.output_dir)
+    _lightning_logs_through_hydra()
     try:
         function(cfg.model.get("task"), "model.task")(cfg, output_dir)
     except WomdError as err:
@@ -34,10 +35,25 @@ def evaluate(cfg: DictConfig) -> None:
     from cpbp.evaluation import run
     from womd_tools.errors import WomdError
 
+    _lightning_logs_through_hydra()
     try:
         run(cfg)
     except WomdError as err:
         _fail("evaluate.py", err)
+
+
+def _lightning_logs_through_hydra() -> None:
+    """The ``lightning`` package gives its logger a console handler of its own, and its
+    loggers propagate to the root's too, where Hydra prints and files every line: each
+    INFO line came twice. Hydra's handlers alone are kept (its format, and train.log)."""
+    import logging
+
+    import lightning  # noqa: F401 (adds the handler this removes)
+
+    own = logging.getLogger("lightning")
+    if logging.getLogger().handlers:
+        for handler in list(own.handlers):
+            own.removeHandler(handler)
 
 
 def _fail(program: str, err: Exception) -> NoReturn:

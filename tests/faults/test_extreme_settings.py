@@ -2,9 +2,10 @@
 folder or array is made, or run within bounded time and memory; never a kernel's OOM kill,
 a hang or a traceback.
 
-The table of issue 33 is the first test, each row through the real process; then every
-declared range of ``prep`` and ``synth`` is probed at and beyond its bounds in-process, and
-a property test runs drawn extremes in subprocesses under an address-space limit.
+The table of issue 33 comes first, each row through the real process; then every declared
+range of ``prep``, ``synth`` and the torch side is probed at and beyond its bounds
+in-process, a property test draws combinations of extremes, and (slow suite) every bound
+runs the real job in a subprocess under an address-space limit.
 """
 
 from __future__ import annotations
@@ -223,19 +224,24 @@ def test_any_extreme_combination_is_a_setting_or_one_config_error(data):
     assert "\n" not in _refusal(make, overrides)
 
 
-# --- drawn extremes through the real process, bounded in time and memory ------------------
+# --- every bound through the real process, bounded in time and memory -------------------
+
+
+BOUNDS = [
+    (verb, f"++{key}={_text(value, key, ranges)}")
+    for verb, ranges, _ in VERBS
+    for key, allowed in sorted(ranges.items())
+    for value in _inside(allowed)
+]
 
 
 @pytest.mark.slow
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(data=st.data())
-def test_extremes_inside_the_ranges_end_in_bounded_time_and_memory(data, shard):
-    """A setting at a bound of its range (the rest default), on a small input: the real job
-    finishes or refuses in one line within a minute, under a 12 GiB address-space limit."""
-    verb, ranges, _ = data.draw(st.sampled_from(VERBS))
-    key = data.draw(st.sampled_from(sorted(ranges)))
-    value = data.draw(st.sampled_from(_inside(ranges[key])))
-    override = f"++{key}={_text(value, key, ranges)}"
+@pytest.mark.parametrize(("verb", "override"), BOUNDS, ids=[f"{v}:{o[2:]}" for v, o in BOUNDS])
+def test_every_bound_ends_in_bounded_time_and_memory(verb, override, shard):
+    """Each setting at each bound of its range (the rest default), on a small input: the
+    real job finishes, refuses in one line (exit 2) or quarantines the records it cannot
+    take (exit 1), within two minutes, under a 12 GiB address-space limit, never with a
+    traceback."""
     with tempfile.TemporaryDirectory() as out:
         if verb == "synth":
             argv = [*PREP, "synth", f"out={out}/w", "num_scenarios=1", "duration_s=9.1"]
@@ -243,7 +249,9 @@ def test_extremes_inside_the_ranges_end_in_bounded_time_and_memory(data, shard):
             argv = [*PREP, "stage=windows", "+stages=[windows,maps,cache]", f"input={shard}"]
             argv.append(f"out={out}/prep")
         result = _run([*argv, override, "progress=false"], timeout=120)
-    if result.returncode != 0:
+    assert result.returncode in (0, 1, 2), result.stderr[-2000:]
+    assert "Traceback" not in result.stderr, result.stderr[-2000:]
+    if result.returncode == 2:
         _one_line_refusal(result)
 
 

@@ -66,6 +66,11 @@ class RouteConfig:
                 f"maps.routes.spacing_m must be at most length_m={self.length_m}, "
                 f"got {self.spacing_m}"
             )
+        if self.num_points < 3:  # a heading and a curvature at every waypoint
+            raise ValueError(
+                f"maps.routes: length_m / spacing_m = {self.num_points} waypoints per route, "
+                "below 3"
+            )
         if self.num_points > MAX_ROUTE_POINTS:
             raise ValueError(
                 f"maps.routes: length_m / spacing_m = {self.num_points} waypoints per route, "

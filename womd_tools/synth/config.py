@@ -28,7 +28,7 @@ class WorldConfig:
     # and checks it this often, redrawing if it would collide
     safety_check_s: float = within(STEP_S, 20, default=1.0)
     # the windows' first current step (history steps - 1)
-    first_decision_step: int = within(0, 599, default=19)
+    first_decision_step: int = within(0, 199, default=19)
     weights: dict[str, float] = field(default_factory=planted_weights)
     # the choice noise: 0 picks the cheapest proposal
     temperature: float = within(0, 100, default=0.5)
@@ -55,6 +55,12 @@ class WorldConfig:
             raise ValueError(
                 f"synth replan_s must be at most the proposal horizon "
                 f"({self.proposals.horizon_s} s), got {self.replan_s}"
+            )
+        if self.first_decision_step > self.proposals.num_steps:
+            # the AV's draw at step 0 (to start moving) lasts one horizon
+            raise ValueError(
+                f"synth first_decision_step must be at most the proposal horizon "
+                f"({self.proposals.num_steps} steps), got {self.first_decision_step}"
             )
         if self.counterfactuals >= self.proposals.num_proposals:
             raise ValueError(

@@ -92,6 +92,8 @@ def test_train_py_prepares_missing_data_inside_hydra(synth_cache, tmp_path):
     assert result.returncode == 0, result.stderr[-2000:]
     assert f"no cache under {out}" in result.stdout
     assert cache_dir(out).is_dir()
+    # Lightning's lines once, in Hydra's format (its own console handler is taken off)
+    assert (result.stdout + result.stderr).count("Seed set to 0") == 1
 
 
 def test_train_py_names_a_missing_checkpoint_in_one_line(synth_cache, tmp_path):
