@@ -181,10 +181,11 @@ def lane_sequences(
     graph: LaneGraph, lane: int, index: int, cfg: RouteConfig, limit: int | None = None
 ) -> list[list[int]]:
     """Lane sequences from ``lane`` (at point ``index``) reaching ``length_m`` or a dead end,
-    breadth first: every continuation at a branch point is followed one lane further before
-    any is followed two, so the distinct roads ahead come out before variants that part
-    only far ahead. At most ``limit`` (default ``max_routes``) sequences and
-    ``max_expansions`` expanded lanes; no lane twice in one sequence."""
+    found breadth first: every continuation at a branch point is followed one lane further
+    before any is followed two, so the distinct roads ahead come out before variants that
+    part only far ahead; then ordered by :func:`cover_branches`. At most ``limit`` (default
+    ``max_routes``) sequences and ``max_expansions`` expanded lanes; no lane twice in one
+    sequence."""
     limit = cfg.max_routes if limit is None else limit
     sequences: list[list[int]] = []
     expansions = 0
@@ -198,7 +199,25 @@ def lane_sequences(
             sequences.append(path)
             continue
         queue.extend(([*path, nxt], covered + graph.length(nxt)) for nxt in exits)
-    return sequences
+    return cover_branches(sequences)
+
+
+def cover_branches(sequences: list[list[int]], depth: int = 1) -> list[list[int]]:
+    """``sequences`` (sharing their first ``depth`` lanes) reordered so that at every fork
+    each exit gets its first sequence before any exit gets a second: round robin over the
+    exits, recursively, breadth-first order kept within an exit. Breadth first alone let
+    an exit that forks again soon fill the budget before a longer exit's one road came out
+    (the AV's driven exit came fifth of four)."""
+    if len(sequences) <= 1:
+        return sequences
+    by_exit: dict[int, list[list[int]]] = {}
+    for sequence in sequences:  # a sequence ending here is an exit of its own (-1 - k)
+        key = sequence[depth] if depth < len(sequence) else -1 - len(by_exit)
+        by_exit.setdefault(key, []).append(sequence)
+    if len(by_exit) == 1:
+        return cover_branches(sequences, depth + 1)
+    branches = [cover_branches(group, depth + 1) for group in by_exit.values()]
+    return [b[k] for k in range(max(map(len, branches))) for b in branches if k < len(b)]
 
 
 def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> RouteBatch:

@@ -14,6 +14,7 @@ from womd_tools.maps.routes import (
     RoutePlan,
     StartKind,
     distinct_plans,
+    lane_sequences,
     match_lanes,
     plan_routes,
     resample,
@@ -86,6 +87,29 @@ def test_the_far_road_is_not_crowded_out_by_branches_of_the_near_one():
     assert (0, 2) in [p.lanes for p in four]
     five, batch = routes(graph, RouteConfig(max_routes=5))
     assert sorted(p.lanes for p in five) == [(0, 1, 3), (0, 1, 4), (0, 1, 5), (0, 1, 6), (0, 2)]
+    _assert_distinct(batch)
+
+
+def test_an_exit_that_forks_again_soon_does_not_crowd_out_the_other_exit():
+    """Lane 0 (20 m) has two exits of 30 m: B fans out into four roads, C runs on as one
+    (D, 80 m). Breadth first, B's four roads all came before C's one: the exit the AV drove
+    was fifth, past max_routes=4 (issue 30, seen on real junctions). Each exit gets a
+    route before any gets a second."""
+    first = straight((0.0, 0.0), 0.0, 20.0)
+    start, heading = end(first)
+    b = arc(start, heading, 30.0, -60.0)
+    c = arc(start, heading, 30.0, 60.0)
+    fans = [arc(*end(b), 80.0, r) for r in (-20.0, -60.0, 60.0, 20.0)]
+    d = straight(*end(c), 80.0)
+    lanes = [first, b, c, *fans, d]
+    exits = [[1, 2], [3, 4, 5, 6], [7], [], [], [], [], []]
+    graph = graph_of_polylines(lanes, exits)
+    breadth_first = [(0, 1, 3), (0, 1, 4), (0, 1, 5), (0, 1, 6), (0, 2, 7)]
+    cfg = RouteConfig(max_routes=4)
+    found = lane_sequences(graph, 0, 0, cfg, limit=12)
+    assert sorted(map(tuple, found)) == sorted(breadth_first)  # the same roads, reordered
+    plans, batch = routes(graph, cfg)
+    assert [p.lanes for p in plans] == [(0, 1, 3), (0, 2, 7), (0, 1, 4), (0, 1, 5)]
     _assert_distinct(batch)
 
 
