@@ -38,7 +38,7 @@ class DataSettings:
 class Optimisation:
     """``model=cmp``: the optimiser's settings beside the network's."""
 
-    lr: float = within(0, 10, default=1e-3, low_open=True)
+    lr: float = within(0, 10, default=1e-3)  # 0: the initialisation, kept (a baseline)
     lr_step_epochs: int = within(1, 100_000, default=5)
     lr_gamma: float = within(0, 1, default=0.5, low_open=True)
     paired_weight: float = within(0, 1000, default=5.0)

@@ -154,8 +154,11 @@ def test_the_closed_loop_uses_only_the_worlds_public_seam():
 
 def test_the_job_settings_are_the_engines_leaf():
     """The settings module imports (anywhere, lazily too) no other module of the engine but
-    its executors: no stage, manifest or runner (the registry reads the settings, not the
-    reverse), so no circle runs through it."""
-    path = Path(womd_tools.__file__).parent / "jobs" / "config.py"
-    engine = {n for n in _imports(path) if n.startswith("womd_tools.jobs")}
-    assert engine == {"womd_tools.jobs.executors"}
+    its executors and its memory estimates, which are leaves too: no stage, manifest or
+    runner (the registry reads the settings, not the reverse), so no circle runs through
+    it."""
+    jobs = Path(womd_tools.__file__).parent / "jobs"
+    engine = {n for n in _imports(jobs / "config.py") if n.startswith("womd_tools.jobs")}
+    assert engine == {"womd_tools.jobs.executors", "womd_tools.jobs.memory"}
+    for leaf in ("executors.py", "memory.py"):
+        assert not {n for n in _imports(jobs / leaf) if n.startswith("womd_tools.jobs")}, leaf

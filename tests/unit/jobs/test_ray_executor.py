@@ -3,6 +3,8 @@ pool, and a task that fails once is retried with nothing lost or doubled."""
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from tests.shards import cache_arrays, table_hashes, write_shards
@@ -84,5 +86,5 @@ def test_every_command_validates_its_executor_once(tmp_path, command, override, 
             return compose_synth([f"out={tmp_path}", override])
         return compose([f"input={tmp_path}", f"out={tmp_path}", override])
 
-    with pytest.raises(ConfigError, match=message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
         make()
