@@ -98,9 +98,9 @@ def typed(cls: type[T], raw: Any, where: str, **given: Any) -> T:
     """The dataclass ``cls`` from a config mapping, every field's type checked strictly:
     booleans are ``true``/``false`` (never ``no`` or ``1``), integers are whole (``1.5`` is
     refused, not truncated), floats finite; nested dataclasses recurse; ``given`` fields are
-    converted by the caller. Ranges are the dataclasses' own ``__post_init__`` checks. Every
-    problem is one :class:`ConfigError` naming the setting. Each field's declared
-    :class:`Range` is checked here too; rules between fields are ``__post_init__``'s."""
+    converted by the caller; each field's declared :class:`Range` (:func:`within`) is
+    checked, and rules between fields are the dataclass's own ``__post_init__``. Every
+    problem is one :class:`ConfigError` naming the setting."""
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: expected a group of settings, got {raw!r}")
     hints = get_type_hints(cls)

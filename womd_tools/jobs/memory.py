@@ -6,8 +6,9 @@ routes x waypoints; a world's agents x steps x proposals). A job whose estimate 
 budget is refused in one line naming the settings that drive it, before any folder or array
 is made: a typo (one extra zero) must not end in the kernel's OOM kill.
 
-The estimates are upper bounds of the dense arrays each worker holds at once, counted from
-their shapes and dtypes, times the copies measured on this machine (bench/README.md):
+The estimates are upper bounds of what each worker holds at once, counted from the arrays'
+shapes and dtypes (prep) and from the rows' measured size (synth); ``bench/estimates.py``
+checks each against the peak it bounds (bench/README.md).
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ from womd_tools.windows.extract import STATE_CHANNELS, WindowConfig
 GIB = 2**30
 MACHINE_SHARE = 0.5  # of the physical memory, the default budget
 WOMD_LONGEST_STEPS = 199  # a 20 s training_20s scene: what a prep job must expect of its input
-# Each scenario's arrays exist about three times at their peak (the dense grids, the values
-# they are filled from, the Arrow table made of them); measured, bench/memory.py.
+# A scenario's windows are counted three times at their peak: the dense grids, the values
+# they are filled from and the Arrow table made of them (an upper bound: bench/estimates.py
+# measured the peak at half the estimate).
 SCENARIO_COPIES = 3
 PROCESS_BASE_BYTES = 600 * 2**20  # numpy, pyarrow, the protos: a worker before any data
 
