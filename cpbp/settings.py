@@ -15,7 +15,7 @@ from typing import Any, TypeVar
 
 from omegaconf import DictConfig, OmegaConf
 
-from womd_tools.configs import typed, within
+from womd_tools.configs import check_ranges, typed, within
 
 T = TypeVar("T")
 
@@ -23,6 +23,9 @@ T = TypeVar("T")
 @dataclass(frozen=True, slots=True)
 class Seed:
     seed: int = within(0, 2**32 - 1, default=0)  # Lightning's seed_everything: 32 bits
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,6 +35,9 @@ class DataSettings:
     batch_size: int = within(1, 65_536, default=32)
     num_workers: int = within(0, 256, default=0)
     val_fraction: float = within(0, 0.9, default=0.1)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,6 +50,9 @@ class Optimisation:
     paired_weight: float = within(0, 1000, default=5.0)
     plan_lr_scale: float = within(0, 1000, default=10.0, low_open=True)
 
+    def __post_init__(self) -> None:
+        check_ranges(self)
+
 
 @dataclass(frozen=True, slots=True)
 class CostLearning:
@@ -53,6 +62,7 @@ class CostLearning:
     test_filter: str = "irl_eligible"
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         if self.test_filter not in ("irl_eligible", "all"):
             raise ValueError(f"test_filter must be irl_eligible or all, got {self.test_filter!r}")
 

@@ -46,7 +46,9 @@ def card_template() -> Path:
 @dataclass(frozen=True, slots=True)
 class Range:
     """The values a numeric setting may take, declared beside it (:func:`within`), shown by
-    ``VERB --help`` and checked by :func:`typed` before anything is made. The bounds cover
+    ``VERB --help`` and checked when the dataclass is made (:func:`check_ranges`, the
+    first line of its ``__post_init__``), so :func:`typed` refuses it before anything else
+    is made. The bounds cover
     what WOMD and the paper need (128 track slots, 20 s scenes), not what one machine holds:
     the memory a combination of settings needs is a separate check."""
 
@@ -77,8 +79,20 @@ def within(
     low_open: bool = False,
 ) -> Any:
     """A dataclass field whose value must lie in ``[low, high]`` (``(low, high]`` with
-    ``low_open``; ``None``: unbounded on that side); for tuples, every item."""
+    ``low_open``; ``None``: unbounded on that side); for tuples, every item. The dataclass's
+    ``__post_init__`` calls :func:`check_ranges` first."""
     return field(default=default, metadata={"range": Range(low, high, low_open)})
+
+
+def check_ranges(settings: Any) -> None:
+    """A ``ValueError`` naming the first field of the dataclass ``settings`` outside its
+    declared range (:func:`typed` prefixes the group's name)."""
+    for f in fields(settings):
+        allowed = f.metadata.get("range")
+        value = getattr(settings, f.name)
+        for item in value if isinstance(value, tuple) else (value,):
+            if allowed is not None and item is not None and not allowed.holds(item):
+                raise ValueError(f"{f.name} must be in {allowed}, got {item!r}")
 
 
 def declared_ranges(cls: type, prefix: str = "") -> dict[str, Range]:
@@ -98,9 +112,9 @@ def typed(cls: type[T], raw: Any, where: str, **given: Any) -> T:
     """The dataclass ``cls`` from a config mapping, every field's type checked strictly:
     booleans are ``true``/``false`` (never ``no`` or ``1``), integers are whole (``1.5`` is
     refused, not truncated), floats finite; nested dataclasses recurse; ``given`` fields are
-    converted by the caller; each field's declared :class:`Range` (:func:`within`) is
-    checked, and rules between fields are the dataclass's own ``__post_init__``. Every
-    problem is one :class:`ConfigError` naming the setting."""
+    converted by the caller; the declared ranges (:func:`within`) and the rules between
+    fields are the dataclass's own ``__post_init__``. Every problem is one
+    :class:`ConfigError` naming the setting."""
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: expected a group of settings, got {raw!r}")
     hints = get_type_hints(cls)
@@ -109,23 +123,14 @@ def typed(cls: type[T], raw: Any, where: str, **given: Any) -> T:
     if unknown := sorted(set(raw) - names - set(given)):
         raise ConfigError(f"{prefix}{unknown[0]}: no such setting")
     values: dict[str, Any] = dict(given)
-    ranges = {f.name: f.metadata["range"] for f in fields(cls) if "range" in f.metadata}  # type: ignore[arg-type]
     for name in names - set(given):
         if name in raw:
             values[name] = checked(raw[name], hints[name], f"{prefix}{name}")
-            if name in ranges:
-                _check_range(values[name], ranges[name], f"{prefix}{name}")
     try:
         return cls(**values)
     except (TypeError, ValueError) as err:
         message = str(err)  # the lower layers' own checks may name the setting in full
         raise ConfigError(message if message.startswith(prefix) else prefix + message) from err
-
-
-def _check_range(value: Any, allowed: Range, where: str) -> None:
-    for item in value if isinstance(value, tuple) else (value,):
-        if item is not None and not allowed.holds(item):
-            raise ConfigError(f"{where} must be in {allowed}, got {item!r}")
 
 
 def checked(value: Any, kind: Any, where: str) -> Any:

@@ -45,7 +45,7 @@ from cpbp.settings import check_common, settings_of
 from cpbp.tasks import decisions_file, ensure_cache
 from womd_tools.cache.store import Layout
 from womd_tools.cache.window import WindowSettings
-from womd_tools.configs import conf_dir, within
+from womd_tools.configs import check_ranges, conf_dir, within
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.scenario.reader import read_scenarios
 from womd_tools.synth.world import WorldConfig
@@ -292,6 +292,9 @@ class Settings:
     scenarios: int = within(1, 100_000, default=3)
     start_steps: tuple[int, ...] = within(0, 599, default=(19,))
     max_starts: int = within(1, 1_000_000, default=200)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 def closed_loop_report(cfg: DictConfig) -> Path:

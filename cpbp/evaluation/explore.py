@@ -28,7 +28,7 @@ from cpbp.settings import check_common, settings_of
 from cpbp.tasks import ensure_cache
 from womd_tools.behaviour.features import feature_names
 from womd_tools.behaviour.frenet import Lateral
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.errors import ConfigError
 from womd_tools.explore import AV_COLOUR, html_document, selector
 
@@ -212,6 +212,9 @@ class Settings:
     """``report=explore``'s numeric settings (conf/report/explore.yaml)."""
 
     window: int = within(0, 2**31 - 1, default=0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 def explore_report(cfg: DictConfig) -> Path:

@@ -34,7 +34,7 @@ from cpbp.planning.scored import METRICS
 from cpbp.settings import check_common, settings_of
 from cpbp.tasks import decisions_file, ensure_cache
 from womd_tools.behaviour.features import feature_names
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.errors import ConfigError
 
 matplotlib.use("Agg")
@@ -102,6 +102,9 @@ class Settings:
 
     max_windows: int = within(1, 10_000_000, default=400)
     pictures: int = within(0, 1000, default=3)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 def planning_report(cfg: DictConfig) -> Path:

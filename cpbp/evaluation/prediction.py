@@ -37,7 +37,7 @@ from cpbp.models.objectives import Targets, min_ade_fde, targets
 from cpbp.models.reactivity import follower_response, most_likely, plan_shuffle_gap
 from cpbp.settings import check_common, settings_of
 from cpbp.tasks import ensure_cache
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -257,6 +257,7 @@ class Settings:
     group_by: str = "fusion"
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         if self.split not in ("test", "val") or self.group_by not in ("fusion", "run"):
             raise ValueError(
                 f"split must be test or val and group_by fusion or run, got {self.split!r}, "

@@ -28,7 +28,7 @@ from cpbp.planning.recovery import StageResult, pipeline_stage, planted_weights_
 from cpbp.settings import check_common, settings_of
 from womd_tools.behaviour.features import cost_features, feature_names
 from womd_tools.cache.store import cache_dir
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.errors import ConfigError
 from womd_tools.jobs.prepare import prepare
 from womd_tools.jobs.synth_job import compose_synth, run_synth
@@ -139,6 +139,9 @@ class Settings:
     num_scenarios: int = within(1, 10_000_000, default=200)
     duration_s: float = within(1, 60, default=20.0, low_open=True)
     max_windows: int = within(1, 10_000_000, default=5000)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 def recovery_report(cfg: DictConfig) -> dict[int, list[StageResult]]:

@@ -54,7 +54,7 @@ from cpbp.models.plan_path import (
     ReactionHead,
 )
 from womd_tools.cache.layout import AgentChannel
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.timing import STEP_S
 
@@ -79,6 +79,7 @@ class CMPConfig:
     plan_offset: bool = True  # the plan adds a zero-started offset to the plan-blind output
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         fusion_class(self.fusion)  # refuses an unknown fusion when the config is made
         if self.map_tokens not in ("points", "pooled"):
             raise ValueError(f"map_tokens must be points or pooled, got {self.map_tokens!r}")

@@ -292,3 +292,5 @@ def test_every_torch_side_range_is_enforced_at_its_bounds():
                     ConfigError, match=f"{where + '.' if where else ''}{key} must be in"
                 ):
                     typed(cls, {key: raw}, where)
+                with pytest.raises(ValueError, match=f"^{key} must be in"):
+                    cls(**{key: tuple(raw) if isinstance(raw, list) else raw})  # in Python

@@ -19,7 +19,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.geometry import curvature_along, headings_along
 from womd_tools.timing import STEP_S
 
@@ -57,6 +57,9 @@ class ProposalConfig:
     horizon_s: float = within(0, 20, default=5.0, low_open=True)
     dt: float = within(0, 1, default=STEP_S, low_open=True)
     min_speed_mps: float = within(0, 50, default=0.0)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
     @property
     def num_steps(self) -> int:

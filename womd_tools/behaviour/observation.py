@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.scenario.enums import SignalState
 
 RED_OR_AMBER = (
@@ -39,6 +39,9 @@ class ObservationConfig:
     num_agents: int = within(1, 127, default=10)  # the windows stage's windows.num_agents
     # the windows stage's windows.max_distance_m
     max_distance_m: float = within(0, 1000, default=100.0, low_open=True)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 def nearest_agents(distance: np.ndarray, eligible: np.ndarray, count: int) -> np.ndarray:

@@ -12,7 +12,7 @@ import re
 from dataclasses import dataclass, fields
 from typing import Any
 
-from womd_tools.configs import Range, checked, declared_ranges, typed, within
+from womd_tools.configs import Range, check_ranges, checked, declared_ranges, typed, within
 from womd_tools.errors import ConfigError
 from womd_tools.io.output import Output
 from womd_tools.jobs.executors import Executor, executor_from
@@ -35,6 +35,7 @@ class ParquetSettings:
     row_group_size: int = within(1, 1_000_000, default=256)
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         if self.compression not in PARQUET_CODECS:
             raise ValueError(
                 f"compression must be one of {PARQUET_CODECS}, got {self.compression!r}"
@@ -160,6 +161,9 @@ class _JobScalars:
     max_error_share: float = within(0, 1)
     max_record_bytes: int = within(1, 2**30)  # WOMD's records are a few MB
     memory_budget_gb: float | None = within(0, 100_000, default=None, low_open=True)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 _JOB_SCALARS = tuple(f.name for f in fields(_JobScalars))

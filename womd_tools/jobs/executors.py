@@ -27,7 +27,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from womd_tools.configs import typed, within
+from womd_tools.configs import check_ranges, typed, within
 from womd_tools.errors import ConfigError, MissingDependencyError
 
 EXECUTORS = ("sequential", "process", "ray")
@@ -46,6 +46,7 @@ class Executor:
     retries: int = within(0, 100, default=0)
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         if self.kind not in EXECUTORS:
             raise ConfigError(f"executor.kind {self.kind!r} is not one of {EXECUTORS}")
 

@@ -18,7 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from womd_tools.behaviour.features import planted_weights
-from womd_tools.configs import Range, compose_raw, declared_ranges, typed, within
+from womd_tools.configs import Range, check_ranges, compose_raw, declared_ranges, typed, within
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.io import TFRecordWriter
 from womd_tools.io.atomic import (
@@ -123,6 +123,9 @@ class _SynthScalars:
     force: bool = False
     progress: bool = True
     memory_budget_gb: float | None = within(0, 100_000, default=None, low_open=True)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 _SYNTH_SCALARS = tuple(f.name for f in fields(_SynthScalars))

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.maps.crosswalks import crosswalks_ahead, resample_polygon
 from womd_tools.maps.filters import av_filters
 from womd_tools.maps.lane_graph import LaneGraph, lane_graph
@@ -40,6 +40,9 @@ class MapConfig:
     stop_point_radius_m: float = within(0, 100, default=2.0)
     irl_min_speed_mps: float = within(0, 100, default=3.0)
     irl_keep_no_lane_change_share: float = within(0, 1, default=0.5)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 # Waypoint channels and their numpy types, in table order.

@@ -20,7 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.geometry import curvature_along, headings_along, wrap_angle
 from womd_tools.maps.lane_graph import LaneGraph
 from womd_tools.scenario.enums import LaneType, NeighborField, ObjectType
@@ -61,20 +61,13 @@ class RouteConfig:
     max_expansions: int = within(1, 100_000, default=256)
 
     def __post_init__(self) -> None:
-        if self.spacing_m > self.length_m:
-            raise ValueError(
-                f"maps.routes.spacing_m must be at most length_m={self.length_m}, "
-                f"got {self.spacing_m}"
-            )
-        if self.num_points < 3:  # a heading and a curvature at every waypoint
+        check_ranges(self)
+        # at least 3 for a heading and a curvature at every waypoint (a spacing_m above
+        # length_m gives fewer)
+        if not 3 <= self.num_points <= MAX_ROUTE_POINTS:
             raise ValueError(
                 f"maps.routes: length_m / spacing_m = {self.num_points} waypoints per route, "
-                "below 3"
-            )
-        if self.num_points > MAX_ROUTE_POINTS:
-            raise ValueError(
-                f"maps.routes: length_m / spacing_m = {self.num_points} waypoints per route, "
-                f"above {MAX_ROUTE_POINTS}"
+                f"outside [3, {MAX_ROUTE_POINTS}]"
             )
 
     @property

@@ -10,7 +10,7 @@ import numpy as np
 from womd_tools.behaviour.features import planted_weights, weights_in_order
 from womd_tools.behaviour.frenet import ProposalConfig
 from womd_tools.behaviour.observation import ObservationConfig
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.synth.traffic import Rules
 from womd_tools.timing import STEP_S, steps
 
@@ -48,6 +48,7 @@ class WorldConfig:
     counterfactuals: int = within(0, 99, default=5)
 
     def __post_init__(self) -> None:
+        check_ranges(self)
         weights_in_order(self.weights, "synth weights")
         if self.proposals.dt != STEP_S:  # the rollouts advance the world's own steps
             raise ValueError(f"synth proposals.dt must be the world's step, {STEP_S} s")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from womd_tools.configs import within
+from womd_tools.configs import check_ranges, within
 from womd_tools.geometry import resample
 from womd_tools.scenario.enums import SignalState
 from womd_tools.synth import kernels
@@ -200,6 +200,9 @@ class Rules:
     safe_decel: float = within(0, 15, default=3.0, low_open=True)
     # a vehicle cutting in is followed this early (0: once in)
     cut_in_anticipation_s: float = within(0, 30, default=1.5)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 def _occupancy(table: RouteTable, state: State) -> tuple[np.ndarray, ...]:

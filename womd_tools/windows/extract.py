@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from womd_tools.behaviour.observation import nearest_agents
-from womd_tools.configs import typed, within
+from womd_tools.configs import check_ranges, typed, within
 from womd_tools.errors import ConfigError
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.types import Scenario
@@ -41,6 +41,9 @@ class WindowConfig:
     )
     max_distance_m: float = within(0, 1000, default=100.0, low_open=True)
     drop_implausible: bool = False  # leave agents breaking physical bounds out of the slots
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
     @property
     def num_slots(self) -> int:

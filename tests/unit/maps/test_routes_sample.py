@@ -126,7 +126,8 @@ def test_lane_search_ends_on_a_cyclic_graph(graph):
 
     everything = list(range(graph.num_lanes))
     cyclic = replace(graph, exits=[everything for _ in everything])
-    cfg = RouteConfig(length_m=5000.0, max_routes=4, max_expansions=50)
+    # the longest route its range allows: far beyond what 50 expansions reach here
+    cfg = RouteConfig(length_m=1000.0, max_routes=4, max_expansions=50)
     sequences = lane_sequences(cyclic, 0, 0, cfg)
     assert 1 <= len(sequences) <= cfg.max_routes
     assert all(len(s) == len(set(s)) for s in sequences)

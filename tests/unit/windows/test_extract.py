@@ -84,5 +84,7 @@ def test_window_counts_for_91_and_199_steps():
 
 
 def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match=r"^stride must be in \[1, 199\], got 0$"):
+        WindowConfig(stride=0)
     with pytest.raises(ConfigError, match=r"windows\.stride must be in \[1, 199\]"):
         WindowConfig.of({"stride": 0})
