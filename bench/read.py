@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from womd_tools.io import TFRecordReader, TFRecordWriter
-from womd_tools.scenario import scenario_from_proto
+from womd_tools.scenario import scenario_from_bytes
 from womd_tools.scenario.protos import scenario_pb2
 
 SAMPLES = Path(
@@ -84,9 +84,8 @@ def main() -> None:
             return sum(1 for r in TFRecordReader(shard) if Scenario.FromString(r.data))
 
         def decode() -> int:
-            return sum(
-                1 for r in TFRecordReader(shard) if scenario_from_proto(Scenario.FromString(r.data))
-            )
+            # The jobs' path: the states and points are read from the record's own bytes.
+            return sum(1 for r in TFRecordReader(shard) if scenario_from_bytes(r.data))
 
         def naive() -> int:
             for r in TFRecordReader(shard):

@@ -9,7 +9,6 @@ from womd_tools.jobs.compose import compose, job_synth_overrides
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.runner import run_job
 from womd_tools.jobs.summary import StageSummary
-from womd_tools.jobs.synth_job import compose_synth, run_synth
 from womd_tools.synth.files import check_settings_agree
 
 
@@ -21,6 +20,10 @@ def prepare(overrides: Sequence[str]) -> tuple[PrepSettings, list[StageSummary]]
     synth = job_synth_overrides(overrides)
     settings = compose(overrides)
     if synth is not None:
+        # Imported here: the simulation (and its compiled kernels) costs a job that makes no
+        # world a third of a second to import.
+        from womd_tools.jobs.synth_job import compose_synth, run_synth
+
         progress = [o for o in overrides if o.startswith("progress=")]
         made = compose_synth([*synth, *progress])
         w = settings.windows

@@ -2,12 +2,14 @@
 
 Nothing downstream of these factories touches a raw proto. The scalar fields and the small
 repeated ones go through the upb protobuf API; the big repeated sub-messages (track states,
-polyline points) go through :mod:`womd_tools.scenario.wire`, which reads their bytes with
-numpy and falls back to the API for any element whose layout it does not recognise.
+polyline points) are read by :mod:`womd_tools.scenario.wire` from the record's own bytes
+(one walk finds where each track and map feature lies; nothing is re-serialised), with numpy,
+falling back to the API for any element whose layout it does not recognise.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -41,6 +43,7 @@ _STATE_CHANNELS = (
     ("velocity_y", 10, "<f4"),
     ("valid", 11, "u1"),
 )
+_SCENARIO_TRACKS, _SCENARIO_MAP_FEATURES = 2, 8  # field numbers in Scenario
 _TRACK_STATES_FIELD = 3
 _STATE_LAYOUTS = (
     wire.Layout(_TRACK_STATES_FIELD, _STATE_CHANNELS),
@@ -65,22 +68,40 @@ def scenario_from_bytes(data: bytes, source: Source | None = None) -> Scenario:
         message = message_type.FromString(data)
     except Exception as err:  # protobuf raises its own DecodeError type
         raise source.error(DecodeError, f"not a Scenario proto: {err}") from err
-    return scenario_from_proto(message, source)
+    return _scenario(message, data, source)
 
 
 def scenario_from_proto(message: Any, source: Source | None = None) -> Scenario:
-    """Decodes a parsed Scenario message and validates the result."""
-    source = source or Source()
+    """Decodes a parsed Scenario message and validates the result.
+
+    The message is serialised once, so that its big repeated parts are read from wire bytes
+    as a record's are.
+    """
+    return _scenario(message, message.SerializeToString(), source or Source())
+
+
+def _scenario(message: Any, data: bytes, source: Source) -> Scenario:
+    """``message`` parsed from ``data``: scalars through the API, states and points from
+    the bytes."""
     if not message.scenario_id and not message.tracks:
         raise source.error(ValidationError, "not a Scenario: no scenario_id and no tracks")
     timestamps = np.asarray(message.timestamps_seconds, dtype=np.float64)
+    spans = wire.value_spans(data, _SCENARIO_TRACKS, _SCENARIO_MAP_FEATURES)
+    tracks = tracks_from_wire(
+        message.tracks,
+        data,
+        spans[_SCENARIO_TRACKS],
+        timestamps.shape[0],
+        source,
+        message.scenario_id,
+    )
     scenario = Scenario(
         scenario_id=message.scenario_id,
         timestamps_s=timestamps,
         current_index=int(message.current_time_index),
         sdc_index=int(message.sdc_track_index),
-        tracks=tracks_from_proto(message.tracks, timestamps.shape[0], source, message.scenario_id),
-        map=map_from_proto(message.map_features),
+        tracks=tracks,
+        map=map_from_wire(message.map_features, data, spans[_SCENARIO_MAP_FEATURES]),
         signals=signals_from_proto(message.dynamic_map_states, timestamps.shape[0]),
         tracks_to_predict=np.asarray(
             [p.track_index for p in message.tracks_to_predict], dtype=np.int64
@@ -95,13 +116,30 @@ def scenario_from_proto(message: Any, source: Source | None = None) -> Scenario:
     return scenario
 
 
-def tracks_from_proto(tracks: Any, num_steps: int, source: Source, scenario_id: str = "") -> Tracks:
-    """All tracks' states as ``(A, T)`` arrays, read from wire bytes where the layout allows."""
+def _element_spans(spans: list[tuple[int, int]], count: int) -> list[tuple[int, int]]:
+    """Spans of a repeated field's elements; none (all read through the API) if they do not
+    pair one to one with the parsed elements, which bytes the message was parsed from
+    always do."""
+    return spans if len(spans) == count else [(-1, -1)] * count
+
+
+def tracks_from_wire(
+    tracks: Any,
+    buf: bytes,
+    spans: list[tuple[int, int]],
+    num_steps: int,
+    source: Source,
+    scenario_id: str = "",
+) -> Tracks:
+    """All tracks' states as ``(A, T)`` arrays, read from ``buf`` where the layout allows.
+
+    ``spans[i]`` is where track ``i``'s own bytes lie in ``buf``.
+    """
     num_tracks = len(tracks)
-    buffers: list[bytes] = []
     firsts = np.full(num_tracks, -1, dtype=np.int64)
-    base = 0
-    for i, track in enumerate(tracks):
+    for i, (track, (start, end)) in enumerate(
+        zip(tracks, _element_spans(spans, num_tracks), strict=True)
+    ):
         if len(track.states) != num_steps:
             raise source.error(
                 ValidationError,
@@ -109,18 +147,13 @@ def tracks_from_proto(tracks: Any, num_steps: int, source: Source, scenario_id: 
                 f"{len(track.states)} states "
                 f"but the scenario has {num_steps} timestamps",
             )
-        buf = track.SerializeToString()
-        first = wire.find_field(buf, _TRACK_STATES_FIELD)
-        if first >= 0:
-            firsts[i] = first + base
-        buffers.append(buf)
-        base += len(buf)
+        if start >= 0:
+            firsts[i] = wire.find_field(buf, _TRACK_STATES_FIELD, start, end)
 
     columns = {
         name: np.zeros(num_tracks * num_steps, dtype=np.float64 if fmt == "<f8" else np.float32)
         for name, _, fmt in _STATE_CHANNELS
     }
-    buf = b"".join(buffers)
     starts = wire.chain_starts(buf, firsts, num_steps).reshape(-1)
     which = wire.gather(buf, starts, _STATE_LAYOUTS, columns)
     exact = wire.exact_prefix(which, np.arange(0, num_tracks * num_steps + 1, max(num_steps, 1)))
@@ -142,29 +175,23 @@ def tracks_from_proto(tracks: Any, num_steps: int, source: Source, scenario_id: 
     )
 
 
-def points_from_protos(messages: list[Any], field_number: int, attribute: str) -> Ragged:
-    """The ``MapPoint`` lists in field ``field_number`` of each message, as ``(P, 3)``."""
+def points_from_wire(
+    buf: bytes, firsts: np.ndarray, messages: list[Any], field_number: int, attribute: str
+) -> Ragged:
+    """The ``MapPoint`` lists ``attribute`` (field ``field_number``) of each message, as
+    ``(P, 3)``; ``firsts[i]`` is where message ``i``'s first point lies in ``buf`` (-1: read
+    its points through the API)."""
     layout = wire.Layout(field_number, _POINT_MEMBERS)
     counts = np.asarray([len(getattr(m, attribute)) for m in messages], dtype=np.int64)
     offsets = np.zeros(len(messages) + 1, dtype=np.int64)
     np.cumsum(counts, out=offsets[1:])
-    buffers: list[bytes] = []
-    firsts = np.full(len(messages), -1, dtype=np.int64)
-    base = 0
-    for i, message in enumerate(messages):
-        buf = message.SerializeToString()
-        first = wire.find_field(buf, field_number) if counts[i] else -1
-        if first >= 0:
-            firsts[i] = first + base
-        buffers.append(buf)
-        base += len(buf)
     # Points are consecutive; while each is exactly the 29-byte layout, point j of a list
     # starts at first + 29 j. exact_prefix() accepts a point only if all before it matched.
     owner = np.repeat(np.arange(len(messages)), counts)
     within = np.arange(offsets[-1]) - offsets[owner]
     starts = np.where(firsts[owner] >= 0, firsts[owner] + layout.element_size * within, -1)
     columns = {name: np.zeros(int(offsets[-1]), dtype=np.float64) for name in ("x", "y", "z")}
-    which = wire.gather(b"".join(buffers), starts, (layout,), columns)
+    which = wire.gather(buf, starts, (layout,), columns)
     values = np.stack([columns["x"], columns["y"], columns["z"]], axis=1)
     for flat in np.flatnonzero(~wire.exact_prefix(which, offsets)).tolist():
         point = getattr(messages[owner[flat]], attribute)[int(within[flat])]
@@ -202,47 +229,75 @@ def _boundaries(items: Any) -> list[tuple[int, ...]]:
     ]
 
 
-def _polylines(ids: list[int], messages: list[Any], field_number: int, attr: str) -> Polylines:
-    types = [getattr(m, "type", 0) for m in messages]
-    return Polylines(
-        ids=np.asarray(ids, dtype=np.int64),
-        types=np.asarray(types, dtype=np.int8),
-        points=points_from_protos(messages, field_number, attr),
-    )
-
-
-# Field numbers of the point list inside each map feature message (map.proto).
-_LANE_POLYLINE, _LINE_POLYLINE, _POLYGON = 8, 2, 1
+# Where each map feature kind's message lies inside ``MapFeature``, and its point list inside
+# that message (map.proto); stop signs have a single position instead.
+_KIND_FIELDS = {
+    "lane": (3, 8),
+    "road_line": (4, 2),
+    "road_edge": (5, 2),
+    "stop_sign": (7, 0),
+    "crosswalk": (8, 1),
+    "speed_bump": (9, 1),
+    "driveway": (10, 1),
+}
 _POLYGON_KINDS = ("crosswalk", "speed_bump", "driveway")
 
 
-def map_from_proto(features: Any) -> MapFeatures:
-    """Groups map features by kind; a kind this code does not know is counted and skipped."""
-    by_kind: dict[str, tuple[list[int], list[Any]]] = {
-        kind: ([], []) for kind in ("lane", "road_line", "road_edge", "stop_sign", *_POLYGON_KINDS)
-    }
+@dataclass
+class _Kind:
+    """The features of one kind: their ids, messages and first points' places in the bytes."""
+
+    ids: list[int] = field(default_factory=list)
+    messages: list[Any] = field(default_factory=list)
+    spans: list[tuple[int, int]] = field(default_factory=list)  # each feature's own bytes
+
+    def points(self, buf: bytes, kind: str, attribute: str) -> Ragged:
+        kind_field, points_field = _KIND_FIELDS[kind]
+        firsts = np.full(len(self.messages), -1, dtype=np.int64)
+        for i, (start, end) in enumerate(self.spans):
+            if start >= 0:
+                inner_start, inner_end = wire.find_value(buf, kind_field, start, end)
+                if inner_start >= 0:
+                    firsts[i] = wire.find_field(buf, points_field, inner_start, inner_end)
+        return points_from_wire(buf, firsts, self.messages, points_field, attribute)
+
+    def polylines(self, buf: bytes, kind: str, attribute: str) -> Polylines:
+        return Polylines(
+            ids=np.asarray(self.ids, dtype=np.int64),
+            types=np.asarray([getattr(m, "type", 0) for m in self.messages], dtype=np.int8),
+            points=self.points(buf, kind, attribute),
+        )
+
+
+def map_from_wire(features: Any, buf: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
+    """Groups map features by kind; a kind this code does not know is counted and skipped.
+
+    ``spans[i]`` is where feature ``i``'s own bytes lie in ``buf``.
+    """
+    by_kind = {kind: _Kind() for kind in _KIND_FIELDS}
     num_unknown = 0
-    for feature in features:
+    for feature, span in zip(features, _element_spans(spans, len(features)), strict=True):
         kind = feature.WhichOneof("feature_data")
         if kind not in by_kind:
             num_unknown += 1
             continue
-        ids, messages = by_kind[kind]
-        ids.append(feature.id)
-        messages.append(getattr(feature, kind))
+        group = by_kind[kind]
+        group.ids.append(feature.id)
+        group.messages.append(getattr(feature, kind))
+        group.spans.append(span)
 
-    lane_ids, lanes = by_kind["lane"]
-    sign_ids, signs = by_kind["stop_sign"]
-    polygons = {kind: _polylines(*by_kind[kind], _POLYGON, "polygon") for kind in _POLYGON_KINDS}
+    lane_group, sign_group = by_kind["lane"], by_kind["stop_sign"]
+    lanes, signs = lane_group.messages, sign_group.messages
+    polygons = {kind: by_kind[kind].polylines(buf, kind, "polygon") for kind in _POLYGON_KINDS}
     return MapFeatures(
         lanes=Lanes(
-            ids=np.asarray(lane_ids, dtype=np.int64),
+            ids=np.asarray(lane_group.ids, dtype=np.int64),
             types=np.asarray([m.type for m in lanes], dtype=np.int8),
             speed_limit_mps=np.asarray(
                 [m.speed_limit_mph * MPH_TO_MPS for m in lanes], dtype=np.float32
             ),
             interpolating=np.asarray([m.interpolating for m in lanes], dtype=bool),
-            polylines=points_from_protos(lanes, _LANE_POLYLINE, "polyline"),
+            polylines=lane_group.points(buf, "lane", "polyline"),
             entry_lanes=_flat([m.entry_lanes for m in lanes]),
             exit_lanes=_flat([m.exit_lanes for m in lanes]),
             left_neighbors=_flat([_neighbors(m.left_neighbors) for m in lanes], 5),
@@ -250,10 +305,10 @@ def map_from_proto(features: Any) -> MapFeatures:
             left_boundaries=_flat([_boundaries(m.left_boundaries) for m in lanes], 4),
             right_boundaries=_flat([_boundaries(m.right_boundaries) for m in lanes], 4),
         ),
-        road_lines=_polylines(*by_kind["road_line"], _LINE_POLYLINE, "polyline"),
-        road_edges=_polylines(*by_kind["road_edge"], _LINE_POLYLINE, "polyline"),
+        road_lines=by_kind["road_line"].polylines(buf, "road_line", "polyline"),
+        road_edges=by_kind["road_edge"].polylines(buf, "road_edge", "polyline"),
         stop_signs=StopSigns(
-            ids=np.asarray(sign_ids, dtype=np.int64),
+            ids=np.asarray(sign_group.ids, dtype=np.int64),
             positions=np.asarray(
                 [(m.position.x, m.position.y, m.position.z) for m in signs], dtype=np.float64
             ).reshape(-1, 3),

@@ -13,7 +13,7 @@ through the protobuf API, so correctness never depends on the fast path.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,12 +74,13 @@ class Layout:
         return positions
 
 
-def read_varint(buf: bytes, pos: int) -> tuple[int, int]:
-    """Returns ``(value, next_pos)``; raises ``ValueError`` on a varint past the end."""
+def read_varint(buf: bytes, pos: int, end: int | None = None) -> tuple[int, int]:
+    """Returns ``(value, next_pos)``; raises ``ValueError`` on a varint past ``end``."""
+    end = len(buf) if end is None else end
     result = 0
     shift = 0
     while True:
-        if pos >= len(buf) or shift > 63:
+        if pos >= end or shift > 63:
             raise ValueError("malformed varint")
         byte = buf[pos]
         pos += 1
@@ -89,36 +90,75 @@ def read_varint(buf: bytes, pos: int) -> tuple[int, int]:
         shift += 7
 
 
-def find_field(buf: bytes, field_number: int) -> int:
-    """Byte position of the first occurrence of ``field_number``'s tag, or -1.
-
-    Walks the top-level fields of one serialized message, so it never mistakes payload bytes
-    for a tag.
-    """
-    pos = 0
-    end = len(buf)
+def _fields(buf: bytes, start: int, end: int) -> Iterator[tuple[int, int, int, int]]:
+    """``(field_number, tag_start, value_start, value_end)`` of each top-level field of the
+    message in ``buf[start:end]``, in wire order (a varint's value span is its bytes)."""
+    pos = start
     while pos < end:
-        start = pos
+        tag_start = pos
         key = buf[pos]
         if key < 0x80:  # one-byte keys: every field number below 16
             pos += 1
         else:
-            key, pos = read_varint(buf, pos)
-        if key >> 3 == field_number:
-            return start
+            key, pos = read_varint(buf, pos, end)
         wire = key & 7
+        value_start = pos
         if wire == _WIRE_VARINT:
-            _, pos = read_varint(buf, pos)
+            if buf[pos] < 0x80:
+                pos += 1
+            else:
+                _, pos = read_varint(buf, pos, end)
         elif wire == _WIRE_FIXED64:
             pos += 8
         elif wire == _WIRE_FIXED32:
             pos += 4
         elif wire == _WIRE_LEN:
-            size, pos = read_varint(buf, pos)
+            size = buf[pos]
+            if size < 0x80:
+                pos += 1
+            else:
+                size, pos = read_varint(buf, pos, end)
+            value_start = pos
             pos += size
         else:
             raise ValueError(f"unsupported wire type {wire}")
+        if pos > end:
+            raise ValueError("a field runs past the end of its message")
+        yield key >> 3, tag_start, value_start, pos
+
+
+def find_field(buf: bytes, field_number: int, start: int = 0, end: int | None = None) -> int:
+    """Byte position of the first tag of ``field_number`` in the message ``buf[start:end]``,
+    or -1.
+
+    Walks the top-level fields of that one message, so it never mistakes payload bytes for
+    a tag.
+    """
+    for number, tag_start, _, _ in _fields(buf, start, len(buf) if end is None else end):
+        if number == field_number:
+            return tag_start
     return -1
+
+
+def find_value(buf: bytes, field_number: int, start: int, end: int) -> tuple[int, int]:
+    """The value span of the first ``field_number`` in the message ``buf[start:end]``, or
+    ``(-1, -1)``: for a sub-message, where its own fields lie in ``buf``."""
+    for number, _, value_start, value_end in _fields(buf, start, end):
+        if number == field_number:
+            return value_start, value_end
+    return -1, -1
+
+
+def value_spans(buf: bytes, *field_numbers: int) -> dict[int, list[tuple[int, int]]]:
+    """The value spans of every occurrence of each of ``field_numbers`` in the message
+    ``buf``, in wire order, from one walk: for a repeated sub-message, element ``i``'s bytes
+    are ``buf[a:b]`` of span ``i``. This is how a record's parts are read without
+    re-serialising them."""
+    spans: dict[int, list[tuple[int, int]]] = {number: [] for number in field_numbers}
+    for number, _, a, b in _fields(buf, 0, len(buf)):
+        if number in spans:
+            spans[number].append((a, b))
+    return spans
 
 
 def chain_starts(buf: bytes, firsts: np.ndarray, count: int) -> np.ndarray:
@@ -172,11 +212,16 @@ def gather(
         ok = np.all(rows[:, positions] == expected, axis=1)
         for position in layout.varint_positions():
             ok &= rows[:, position] < 0x80  # one-byte varints only
-        matched = candidates[ok]
-        which[matched] = k
-        records = rows[ok].view(layout.dtype()).reshape(-1)
+        if not ok.all():  # the usual case copies nothing more
+            candidates, rows = candidates[ok], rows[ok]
+        which[candidates] = k
+        records = rows.view(layout.dtype()).reshape(-1)
+        every = candidates.size == starts.shape[0]  # then candidates is arange(n)
         for name, _, _ in layout.members:
-            columns[name][matched] = records[name]
+            if every:
+                columns[name][:] = records[name]
+            else:
+                columns[name][candidates] = records[name]
     return which
 
 

@@ -11,11 +11,35 @@ from womd_tools.behaviour.features import planted_weights, weights_in_order
 from womd_tools.behaviour.frenet import ProposalConfig
 from womd_tools.behaviour.observation import ObservationConfig
 from womd_tools.configs import check_ranges, within
-from womd_tools.synth.traffic import Rules
 from womd_tools.timing import STEP_S, steps
 
 ROUTE_SPACING_M = 1.0  # the maps stage's maps.spacing_m
 ROLLOUT_RADIUS_M = 120.0  # agents farther from the AV cannot reach it within the horizon
+
+
+@dataclass(frozen=True, slots=True)
+class Rules:
+    # a yielding vehicle waits while priority traffic is this much closer
+    gap_s: float = within(0, 30, default=3.0)
+    # stops for amber when it can at this deceleration
+    amber_decel: float = within(0, 15, default=3.0, low_open=True)
+    crosswalk_radius_m: float = within(0, 50, default=3.5)
+    # drivers see a pedestrian coming this early
+    crosswalk_anticipation_s: float = within(0, 30, default=4.0)
+    # the hardest braking a driver accepts to yield to one
+    yield_decel: float = within(0, 15, default=4.0, low_open=True)
+    # a pedestrian waits while a vehicle is due this soon
+    pedestrian_gap_s: float = within(0, 30, default=3.0)
+    # then goes when every vehicle coming can stop
+    pedestrian_max_wait_s: float = within(0, 300, default=6.0)
+    politeness: float = within(0, 10, default=0.3)
+    change_threshold: float = within(0, 10, default=0.4)  # m/s^2 a lane change must bring
+    safe_decel: float = within(0, 15, default=3.0, low_open=True)
+    # a vehicle cutting in is followed this early (0: once in)
+    cut_in_anticipation_s: float = within(0, 30, default=1.5)
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
 
 
 @dataclass(frozen=True)

@@ -22,8 +22,9 @@ import numpy as np
 
 from womd_tools.scenario.enums import SignalState
 from womd_tools.synth import kernels
+from womd_tools.synth.config import Rules
 from womd_tools.synth.roads import Road
-from womd_tools.synth.traffic import Drivers, RouteTable, Rules, State
+from womd_tools.synth.traffic import Drivers, RouteTable, State
 
 SIZE_M = 0.6  # length and width of a pedestrian's box
 

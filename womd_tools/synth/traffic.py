@@ -20,10 +20,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from womd_tools.configs import check_ranges, within
 from womd_tools.geometry import resample
 from womd_tools.scenario.enums import SignalState
 from womd_tools.synth import kernels
+from womd_tools.synth.config import Rules
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road
 
 LANE_CHANGE_S = 4.0  # at LANE_CHANGE_SPEED or faster; longer when slower
@@ -178,31 +178,6 @@ class State:
 
     def tile(self, m: int) -> State:
         return State(*(np.repeat(getattr(self, f), m, axis=0) for f in self.__dataclass_fields__))
-
-
-@dataclass(frozen=True, slots=True)
-class Rules:
-    # a yielding vehicle waits while priority traffic is this much closer
-    gap_s: float = within(0, 30, default=3.0)
-    # stops for amber when it can at this deceleration
-    amber_decel: float = within(0, 15, default=3.0, low_open=True)
-    crosswalk_radius_m: float = within(0, 50, default=3.5)
-    # drivers see a pedestrian coming this early
-    crosswalk_anticipation_s: float = within(0, 30, default=4.0)
-    # the hardest braking a driver accepts to yield to one
-    yield_decel: float = within(0, 15, default=4.0, low_open=True)
-    # a pedestrian waits while a vehicle is due this soon
-    pedestrian_gap_s: float = within(0, 30, default=3.0)
-    # then goes when every vehicle coming can stop
-    pedestrian_max_wait_s: float = within(0, 300, default=6.0)
-    politeness: float = within(0, 10, default=0.3)
-    change_threshold: float = within(0, 10, default=0.4)  # m/s^2 a lane change must bring
-    safe_decel: float = within(0, 15, default=3.0, low_open=True)
-    # a vehicle cutting in is followed this early (0: once in)
-    cut_in_anticipation_s: float = within(0, 30, default=1.5)
-
-    def __post_init__(self) -> None:
-        check_ranges(self)
 
 
 def _occupancy(table: RouteTable, state: State) -> tuple[np.ndarray, ...]:

@@ -8,9 +8,10 @@ import pytest
 
 from womd_tools.cli.main import main
 from womd_tools.synth import pedestrians
+from womd_tools.synth.config import Rules
 from womd_tools.synth.interaction import Reactions, explained_share, report
 from womd_tools.synth.scene import _road
-from womd_tools.synth.traffic import Drivers, Rules, State
+from womd_tools.synth.traffic import Drivers, State
 
 
 def _one_vehicle(table, lane_position: int, s: float, v: np.ndarray) -> tuple[State, Drivers]:
