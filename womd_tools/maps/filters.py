@@ -78,7 +78,7 @@ def reference_route(
         return -1, ReferenceReason.NO_OWN_LANE_ROUTE
     if driven_xy.shape[0] == 0 or future_xy.shape[0] == 0:
         return -1, ReferenceReason.NO_LOGGED_FUTURE
-    costs = [_mean_distance(driven_xy, batch, [rows[j]]) for j in own]
+    costs = _mean_distances(driven_xy, batch, [rows[j] for j in own])
     best = own[int(np.argmin(costs))]
     # Fitting is judged against all the AV's routes, neighbours too: a lane change leaves
     # the own lane for a neighbour's, and its window keeps the own lane as reference.
@@ -90,8 +90,22 @@ def reference_route(
 def _mean_distance(xy: np.ndarray, batch: RouteBatch, rows: list[int]) -> float:
     """Mean distance of positions ``(n, 2)`` to the nearest valid waypoint of the routes."""
     pts = np.concatenate([batch.xy[row][batch.valid[row]] for row in rows])
-    d = np.hypot(xy[:, None, 0] - pts[None, :, 0], xy[:, None, 1] - pts[None, :, 1])
-    return float(d.min(axis=1).mean())
+    return float(_distances(xy, pts).min(axis=1).mean())
+
+
+def _mean_distances(xy: np.ndarray, batch: RouteBatch, rows: list[int]) -> np.ndarray:
+    """:func:`_mean_distance` to each route of ``rows`` on its own, from one distance
+    matrix (each route has its first waypoint at least)."""
+    per_route = [batch.xy[row][batch.valid[row]] for row in rows]
+    starts = np.cumsum([0] + [len(pts) for pts in per_route[:-1]])
+    nearest = np.minimum.reduceat(_distances(xy, np.concatenate(per_route)), starts, axis=1)
+    # each route's column made contiguous, so that its mean sums as a route on its own would
+    return np.asarray([np.ascontiguousarray(column).mean() for column in nearest.T])
+
+
+def _distances(xy: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    d: np.ndarray = np.hypot(xy[:, None, 0] - pts[None, :, 0], xy[:, None, 1] - pts[None, :, 1])
+    return d
 
 
 # lines a lane change does not cross (WOMD's road-line types); a boundary of unknown type,

@@ -48,36 +48,49 @@ class LaneGraph:
 
 
 def _per_point(
-    table: Ragged,
-    offsets: np.ndarray,
-    size: int,
-    column: int,
-    start: int,
-    end: int,
-    fill: np.ndarray,
+    table: Ragged, offsets: np.ndarray, size: int, start: int, end: int, fill: np.ndarray
 ) -> np.ndarray:
-    """Paints ``rows[column]`` over the point ranges ``[rows[start], rows[end]]`` of each lane."""
-    out = np.zeros(size, dtype=fill.dtype)
+    """Paints ``fill[k]`` over the point range ``[rows[k, start], rows[k, end]]`` of row
+    ``k``'s lane, all rows at once; where ranges overlap, the later row's value holds."""
     owner = np.repeat(np.arange(len(table)), table.lengths)
     rows = table.values
     lengths = np.diff(offsets)[owner]
     first = np.clip(rows[:, start], 0, np.maximum(lengths - 1, 0))
     last = np.clip(rows[:, end], 0, np.maximum(lengths - 1, 0))
-    for k in range(rows.shape[0]):  # a handful of rows per lane
-        base = offsets[owner[k]]
-        out[base + first[k] : base + last[k] + 1] = fill[k]
+    counts = np.maximum(last - first + 1, 0)
+    begin = offsets[owner] + first
+    points = np.repeat(begin - (np.cumsum(counts) - counts), counts) + np.arange(counts.sum())
+    painter = np.full(size, -1, np.int64)
+    np.maximum.at(painter, points, np.repeat(np.arange(rows.shape[0]), counts))
+    out = np.zeros(size, dtype=fill.dtype)
+    painted = painter >= 0
+    out[painted] = fill[painter[painted]]
     return out
+
+
+def _positions(ids: np.ndarray, index_of: dict[int, int]) -> np.ndarray:
+    """Lane positions of lane ids, -1 for an id the map does not have (a dangling link)."""
+    return np.fromiter((index_of.get(i, -1) for i in ids.tolist()), np.int64, ids.shape[0])
+
+
+def _kept_per_lane(table: Ragged, known: np.ndarray) -> np.ndarray:
+    """Where each lane's known entries start among all known entries, ``(F + 1,)``."""
+    kept: np.ndarray = np.concatenate([[0], np.cumsum(known)])[table.offsets]
+    return kept
 
 
 def _neighbours(table: Ragged, index_of: dict[int, int]) -> list[np.ndarray]:
     rows = table.values.copy()
-    known = np.isin(rows[:, NeighborField.FEATURE_ID], np.fromiter(index_of, np.int64))
-    rows[known, NeighborField.FEATURE_ID] = [
-        index_of[int(i)] for i in rows[known, NeighborField.FEATURE_ID]
-    ]
-    return [
-        rows[a:b][known[a:b]] for a, b in zip(table.offsets[:-1], table.offsets[1:], strict=True)
-    ]
+    rows[:, NeighborField.FEATURE_ID] = _positions(rows[:, NeighborField.FEATURE_ID], index_of)
+    known = rows[:, NeighborField.FEATURE_ID] >= 0
+    return np.split(rows[known], _kept_per_lane(table, known)[1:-1])
+
+
+def _exits(table: Ragged, index_of: dict[int, int]) -> list[list[int]]:
+    positions = _positions(table.values, index_of)
+    known = positions >= 0
+    per_lane = np.split(positions[known], _kept_per_lane(table, known)[1:-1])
+    return [lane.tolist() for lane in per_lane]
 
 
 def graph_of_polylines(
@@ -129,7 +142,6 @@ def lane_graph(scenario: Scenario) -> LaneGraph:
             getattr(lanes, f"{side}_boundaries"),
             offsets,
             size,
-            BoundaryField.TYPE,
             BoundaryField.LANE_START,
             BoundaryField.LANE_END,
             getattr(lanes, f"{side}_boundaries").values[:, BoundaryField.TYPE].astype(np.int8),
@@ -141,7 +153,6 @@ def lane_graph(scenario: Scenario) -> LaneGraph:
             table,
             offsets,
             size,
-            NeighborField.FEATURE_ID,
             NeighborField.SELF_START,
             NeighborField.SELF_END,
             np.ones(table.values.shape[0], dtype=bool),
@@ -163,10 +174,7 @@ def lane_graph(scenario: Scenario) -> LaneGraph:
         right_boundary=boundary["right"],
         has_left=beside["left"],
         has_right=beside["right"],
-        exits=[
-            [index_of[int(e)] for e in lanes.exit_lanes[k] if int(e) in index_of]
-            for k in range(len(lanes.ids))
-        ],
+        exits=_exits(lanes.exit_lanes, index_of),
         left=_neighbours(lanes.left_neighbors, index_of),
         right=_neighbours(lanes.right_neighbors, index_of),
         stop_sign=stop_sign,

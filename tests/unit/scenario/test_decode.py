@@ -4,10 +4,12 @@ import numpy as np
 import pytest
 
 from womd_tools.errors import DecodeError, ValidationError
-from womd_tools.scenario import Source, scenario_from_bytes, scenario_from_proto
+from womd_tools.scenario import Source, scenario_from_bytes, scenario_from_proto, wire
 from womd_tools.scenario.enums import MPH_TO_MPS, ObjectType, SignalState
 from womd_tools.scenario.protos import scenario_pb2
 from womd_tools.scenario.validate import dangling_lane_links
+from womd_tools.synth.proto import scenario_message
+from womd_tools.synth.world import WorldConfig, simulate
 
 
 @pytest.fixture(scope="module")
@@ -93,9 +95,14 @@ def test_golden_values_on_real_sample(scenario):
     assert scenario.map.stop_signs.lanes[stop_sign].tolist() == [213, 212, 211, 210]
 
 
-def test_fast_path_equals_protobuf_api(scenario, proto):
-    reference = naive_states(proto)
-    t = scenario.tracks
+def api_points(messages, attribute: str) -> list[np.ndarray]:
+    return [np.array([[p.x, p.y, p.z] for p in getattr(m, attribute)]) for m in messages]
+
+
+def assert_decoded_as_the_api_reads(decoded, message) -> None:
+    """Every state and map point decoded from wire bytes equals the protobuf API's value."""
+    reference = naive_states(message)
+    t = decoded.tracks
     ours = {
         "center_x": t.x,
         "center_y": t.y,
@@ -110,14 +117,38 @@ def test_fast_path_equals_protobuf_api(scenario, proto):
     }
     for name, values in ours.items():
         np.testing.assert_array_equal(values, reference[name].astype(values.dtype), err_msg=name)
-    lanes = [f.lane for f in proto.map_features if f.HasField("lane")]
-    for k, lane in enumerate(lanes):
-        expected = np.array([[p.x, p.y, p.z] for p in lane.polyline])
-        np.testing.assert_array_equal(scenario.map.lanes.polylines[k], expected)
-    crosswalks = [f.crosswalk for f in proto.map_features if f.HasField("crosswalk")]
-    for k, crosswalk in enumerate(crosswalks):
-        expected = np.array([[p.x, p.y, p.z] for p in crosswalk.polygon])
-        np.testing.assert_array_equal(scenario.map.crosswalks.points[k], expected)
+    kinds = {
+        "lane": (decoded.map.lanes.polylines, "polyline"),
+        "road_line": (decoded.map.road_lines.points, "polyline"),
+        "road_edge": (decoded.map.road_edges.points, "polyline"),
+        "crosswalk": (decoded.map.crosswalks.points, "polygon"),
+        "speed_bump": (decoded.map.speed_bumps.points, "polygon"),
+        "driveway": (decoded.map.driveways.points, "polygon"),
+    }
+    for kind, (ragged, attribute) in kinds.items():
+        messages = [getattr(f, kind) for f in message.map_features if f.HasField(kind)]
+        expected = api_points(messages, attribute)
+        assert len(ragged) == len(expected), kind
+        for k, points in enumerate(expected):
+            np.testing.assert_array_equal(ragged[k].reshape(-1, 3), points.reshape(-1, 3))
+
+
+def test_fast_path_equals_protobuf_api(scenario, proto):
+    assert_decoded_as_the_api_reads(scenario, proto)
+
+
+def test_fast_path_equals_protobuf_api_on_a_synthetic_world():
+    """A record of the synthetic world (its own byte layouts: states all valid, straight
+    lanes) decodes from its bytes as the API reads it, through both entry points."""
+    recording = simulate(0, "decode", "intersection", 5, WorldConfig(duration_s=9.1))
+    message = scenario_message(recording, np.random.default_rng(0))
+    data = message.SerializeToString()
+    for decoded in (scenario_from_bytes(data), scenario_from_proto(message)):
+        assert_decoded_as_the_api_reads(decoded, message)
+    assert scenario_from_bytes(data).map.lanes.polylines.values.shape[0] > 100
+    # the fast path had every element's place: one span per track and per map feature
+    spans = wire.value_spans(data, 2, 8)
+    assert (len(spans[2]), len(spans[8])) == (len(message.tracks), len(message.map_features))
 
 
 def test_unusual_layouts_fall_back_to_the_protobuf_api(proto):
