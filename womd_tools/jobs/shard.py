@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import pyarrow as pa
 
@@ -79,9 +80,16 @@ def run_shard(task: ShardTask) -> ShardResult:
             declared.schema(s), config_hash=config_hash(s, name), source=task.input.path
         )
     streams: dict[tuple[str, str], ParquetStream] = {}
+    # follow-on stages whose every input table this pass makes get the rows as they come
+    sinks = {
+        name: declared.row_sink(s, task.shard, schemas)
+        for name in task.follow_on
+        if (declared := stages_by_name[name]).row_sink is not None
+        and set(declared.upstream) <= set(stages)
+    }
     attempt = out.attempt_tag()
     try:
-        bad, records = _stream_rows(task, stages, schemas, streams, attempt)
+        bad, records = _stream_rows(task, stages, schemas, streams, sinks, attempt)
         # one file per input, whatever the attempt: what a shard's bad records are
         # depends on its input alone, and a rewrite replaces the file whole
         quarantine = f"{QUARANTINE_TABLE}/{task.shard}.parquet"
@@ -120,13 +128,17 @@ def run_shard(task: ShardTask) -> ShardResult:
             write_entry(out, entry, task.lease)
             entries.append(entry)
             faults.checkpoint("after_manifest")
+    except BaseException:
+        for sink in sinks.values():
+            sink.abort()
+        raise
     finally:
         for stream in streams.values():
             stream.abort()
     for name in task.follow_on:
         follow_on = stages_by_name[name].follow_on
         assert follow_on is not None
-        if (made := follow_on(s, task.shard, task.lease)) is not None:
+        if (made := follow_on(s, task.shard, task.lease, sinks.get(name))) is not None:
             entries.append(made)
     return ShardResult(tuple(entries))
 
@@ -136,10 +148,12 @@ def _stream_rows(
     stages: dict[str, Stage],
     schemas: dict[str, pa.Schema],
     streams: dict[tuple[str, str], ParquetStream],
+    sinks: dict[str, Any],
     attempt: str,
 ) -> tuple[list[dict[str, object]], int]:
-    """Reads the shard, appending each scenario's rows to its (stage, split) stream;
-    returns the bad records (for the quarantine table) and how many records there were."""
+    """Reads the shard, appending each scenario's rows to its (stage, split) stream and
+    handing them to the ``sinks``; returns the bad records (for the quarantine table) and
+    how many records there were."""
     s = task.settings
     bad: list[dict[str, object]] = []
     records = 0
@@ -170,6 +184,7 @@ def _stream_rows(
                 ) from None
         split = split_of(scenario.scenario_id, s.split_fractions)
         windows = windows_from_scenario(scenario, s.windows)
+        rows = {}
         for name, declared in stages.items():
             assert declared.rows is not None
             key = (name, split)
@@ -179,7 +194,8 @@ def _stream_rows(
                     schemas[name],
                     **s.parquet.writer_options(),
                 )
-            streams[key].append(
-                declared.rows(scenario, windows, s, task.input.path, record.record_index)
-            )
+            rows[name] = declared.rows(scenario, windows, s, task.input.path, record.record_index)
+            streams[key].append(rows[name])
+        for sink in sinks.values():
+            sink.add(split, rows)
     return bad, records

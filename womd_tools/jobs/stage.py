@@ -9,7 +9,9 @@ Two kinds of stage:
 - *folder stages* (``run`` set) read earlier stages' outputs and report a summary. One
   that works shard by shard may also set ``follow_on``: the scenario pass then runs it for
   each shard it has just made, in the same worker (no waiting for the slowest shard of
-  the pass), and ``run`` does only what is left.
+  the pass), and ``run`` does only what is left. With ``row_sink`` too, a pass that makes
+  all its upstream tables hands it every scenario's rows as they are made, and its
+  follow-on works from those instead of reading the tables back.
 
 Each stage is one module of :mod:`womd_tools.jobs.stages` that defines ``STAGE``; the
 registry finds them and orders them by their upstream stages. :func:`config_hash` covers
@@ -43,7 +45,11 @@ if TYPE_CHECKING:
     RowsFn = Callable[[Scenario, Windows, PrepSettings, str, int], pa.Table]
     # (settings, input files, lease, the entries the scenario pass made already by shard)
     RunFn = Callable[[PrepSettings, list[str], str | None, Mapping[str, ShardEntry]], StageSummary]
-    FollowOnFn = Callable[[PrepSettings, str, str | None], ShardEntry | None]  # shard, lease
+    # shard, lease, what its row sink gathered in the pass (or None)
+    FollowOnFn = Callable[[PrepSettings, str, str | None, Any], ShardEntry | None]
+    # shard, the pass's table schemas by stage: an object with add(split, rows by stage)
+    # and abort()
+    RowSinkFn = Callable[[PrepSettings, str, Mapping[str, pa.Schema]], Any]
 
 
 @dataclass(frozen=True)
@@ -56,6 +62,7 @@ class Stage:
     rows: RowsFn | None = None  # (scenario, windows, settings, source path, record index)
     run: RunFn | None = None
     follow_on: FollowOnFn | None = None  # settings, shard, lease: its entry, None if up to date
+    row_sink: RowSinkFn | None = None  # gathers the pass's rows for ``follow_on``
 
     def __post_init__(self) -> None:
         if (self.rows is None) == (self.run is None) or (self.rows is None) != (

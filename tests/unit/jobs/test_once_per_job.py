@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from tests.shards import cache_arrays, write_shards
+from womd_tools.cache.write import BATCH_WINDOWS
 from womd_tools.cli.main import main
 from womd_tools.jobs.executors import Executor, one_start_per_job
 
@@ -66,3 +67,22 @@ def test_the_cache_is_the_same_built_in_the_pass_or_on_its_own(shards, tmp_path,
     *_, cache = [line for line in capsys.readouterr().out.splitlines() if line.startswith("cache:")]
     assert "(3 run, 0 up to date)" in cache  # the last job: the cache stage alone
     assert cache_arrays(tmp_path / "pass") == cache_arrays(tmp_path / "alone")
+
+
+def test_a_cache_of_many_batches_built_in_the_pass_equals_the_tables(
+    scenario_bytes, tmp_path, capsys
+):
+    """Past one batch of windows per split, the pass builds its arrays batch by batch from
+    the rows in memory as they come (across records), and the tables give the same."""
+    write_shards(tmp_path / "in", scenario_bytes, 1, 20)  # 60 windows over the splits
+    shards = tmp_path / "in"
+    assert _job(shards, tmp_path / "pass") == 0
+    tables = ["stage=windows", "+stages=[windows,maps]", f"input={shards}", "progress=false"]
+    assert main([*tables, f"out={tmp_path / 'alone'}"]) == 0
+    assert (
+        main(["stage=cache", f"input={shards}", f"out={tmp_path / 'alone'}", "progress=false"]) == 0
+    )
+    built = cache_arrays(tmp_path / "pass")
+    assert built == cache_arrays(tmp_path / "alone")
+    rows = [shape[0] for name, (shape, _, _) in built.items() if name.endswith("av_pose.npy")]
+    assert max(rows) > 2 * BATCH_WINDOWS, rows

@@ -1,5 +1,6 @@
-"""The cache stage: per shard, its windows and maps Parquet rows to AV-centric ``.npy``
-(:mod:`womd_tools.cache.write` writes them).
+"""The cache stage: per shard, its windows and maps rows to AV-centric ``.npy``
+(:mod:`womd_tools.cache.write` writes them): in the scenario pass from the rows in memory
+when the pass makes both tables (:class:`CacheRows`), else from the Parquet tables.
 
 Output: ``<out>/cache/<config_hash>/split=<split>/<shard>/<array>.npy`` plus ``index.parquet``
 and ``<out>/cache/<config_hash>/layout.json``. A shard folder is written under a hidden
@@ -18,7 +19,9 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from womd_tools.cache.write import write_arrays, write_cache_layout
+import pyarrow as pa
+
+from womd_tools.cache.write import SplitArrays, write_arrays, write_cache_layout
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import remove_path, temporary_name
 from womd_tools.io.output import local_folder
@@ -68,29 +71,82 @@ def _upstream_digest(entries: list[ShardEntry]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def run_cache_shard(task: CacheTask) -> ShardEntry:
+class CacheRows:
+    """A shard's cache arrays built in the scenario pass, from the windows and maps rows in
+    memory as each scenario makes them (the tables are not read back), into hidden folders
+    that :func:`run_cache_shard` completes and renames into place."""
+
+    def __init__(self, settings: PrepSettings, shard: str, windows_schema: pa.Schema) -> None:
+        self.settings, self.shard = settings, shard
+        self.index_schema = pa.schema(
+            [windows_schema.field("scenario_id"), windows_schema.field("window_index")],
+            metadata=windows_schema.metadata,
+        )
+        self.splits: dict[str, tuple[Path, SplitArrays]] = {}  # split: (hidden folder, arrays)
+
+    def add(self, split: str, rows: Mapping[str, pa.Table]) -> None:
+        if split not in self.splits:
+            final = cache_root(self.settings) / f"{SPLIT_COLUMN}={split}" / self.shard
+            tmp = temporary_name(final)
+            tmp.mkdir(parents=True)
+            self.splits[split] = tmp, SplitArrays(tmp, self.settings.windows, self.settings.maps)
+        self.splits[split][1].add(rows["windows"], rows["maps"])
+
+    def finish(self, split: str, final: Path) -> int:
+        """The split's folder completed and renamed to ``final``; its windows."""
+        tmp, arrays = self.splits.pop(split)
+        try:
+            windows, _ = arrays.close(self.index_schema)
+            shutil.rmtree(final, ignore_errors=True)
+            tmp.rename(final)
+        finally:
+            remove_path(tmp)
+        return windows
+
+    def abort(self) -> None:
+        for tmp, arrays in self.splits.values():
+            arrays.abort()
+            remove_path(tmp)
+        self.splits.clear()
+
+
+def _from_tables(task: CacheTask, split: str, final: Path) -> int:
+    s = task.settings
+    windows_file, maps_file = (_split_file(entry, split) for entry in task.tables)
+    assert windows_file is not None
+    assert maps_file is not None
+    tmp = temporary_name(final)
+    try:
+        tmp.mkdir(parents=True)
+        rows = write_arrays(tmp, s.table_source, windows_file, maps_file, s.windows, s.maps)
+        shutil.rmtree(final, ignore_errors=True)
+        tmp.rename(final)
+    finally:
+        remove_path(tmp)
+    return rows
+
+
+def run_cache_shard(task: CacheTask, built: CacheRows | None = None) -> ShardEntry:
+    """The shard's cache from the arrays the scenario pass ``built``, or from its tables."""
     started = time.perf_counter()
     s = task.settings
     forget_entry(s.out, "cache", task.shard)
     root = cache_root(s)
     outputs: dict[str, int] = {}
-    windows_entry, maps_entry = task.tables
-    for split in s.split_fractions:
-        final = root / f"{SPLIT_COLUMN}={split}" / task.shard
-        windows_file = _split_file(windows_entry, split)
-        maps_file = _split_file(maps_entry, split)
-        if windows_file is None or maps_file is None:
-            shutil.rmtree(final, ignore_errors=True)
-            continue
-        tmp = temporary_name(final)
-        try:
-            tmp.mkdir(parents=True)
-            rows = write_arrays(tmp, s.table_source, windows_file, maps_file, s.windows, s.maps)
-            shutil.rmtree(final, ignore_errors=True)
-            tmp.rename(final)
-        finally:
-            remove_path(tmp)
-        outputs[final.relative_to(root.parents[1]).as_posix()] = rows  # <out>/cache/<hash>/...
+    try:
+        for split in s.split_fractions:
+            final = root / f"{SPLIT_COLUMN}={split}" / task.shard
+            if any(_split_file(entry, split) is None for entry in task.tables):
+                shutil.rmtree(final, ignore_errors=True)
+                continue
+            if built is not None and split in built.splits:
+                rows = built.finish(split, final)
+            else:
+                rows = _from_tables(task, split, final)
+            outputs[final.relative_to(root.parents[1]).as_posix()] = rows  # <out>/cache/<hash>/
+    finally:
+        if built is not None:
+            built.abort()  # what is left: splits the tables do not have
     entry = ShardEntry(
         stage="cache",
         shard=task.shard,
@@ -164,14 +220,25 @@ def cache_tasks(
     return tasks, skipped
 
 
-def cache_after_pass(settings: PrepSettings, shard: str, lease: str | None) -> ShardEntry | None:
-    """The shard's cache, right after the scenario pass made its tables (same worker).
-    Their files need no damage check: this task has just written and stamped them, or the
-    job's plan checked them before it left them as they were."""
+def cache_rows(settings: PrepSettings, shard: str, schemas: Mapping[str, pa.Schema]) -> CacheRows:
+    return CacheRows(settings, shard, schemas["windows"])
+
+
+def cache_after_pass(
+    settings: PrepSettings, shard: str, lease: str | None, built: CacheRows | None
+) -> ShardEntry | None:
+    """The shard's cache, right after the scenario pass made its tables (same worker), from
+    the arrays it ``built`` when it made both tables. Their files need no damage check: this
+    task has just written and stamped them, or the job's plan checked them before it left
+    them as they were."""
     parts = [read_entry(settings.table_source, stage, shard) for stage in ("windows", "maps")]
     previous = read_entry(settings.out, "cache", shard)
     task = _task(settings, shard, parts, previous, lease, check_upstream=False)
-    return None if task is None else run_cache_shard(task)
+    if task is None:
+        if built is not None:
+            built.abort()
+        return None
+    return run_cache_shard(task, built)
 
 
 def cache_results(settings: PrepSettings, tasks: list[CacheTask]) -> list[ShardEntry]:
@@ -208,4 +275,5 @@ STAGE = Stage(
     hash_extra={"cache_layout": "2"},  # 2: routes packed
     run=run_cache,
     follow_on=cache_after_pass,
+    row_sink=cache_rows,
 )
