@@ -107,7 +107,11 @@ def main() -> None:
     print(f"{inputs}: {windows} windows; windows per CPU second, {args.pairs} alternating runs")
     for code, values in rates.items():
         listed = ", ".join(f"{v:.1f}" for v in values)
-        print(f"{code}: {listed} (mean {sum(values) / len(values):.1f})")
+        print(f"{code}: {listed} (mean {sum(values) / len(values):.1f}, best {max(values):.1f})")
+    if len(args.code) > 1:  # the best run is the one least disturbed by the machine's others
+        best = {code: max(values) for code, values in rates.items()}
+        ratios = ", ".join(f"{c.name} {best[c] / best[args.code[0]]:.2f}x" for c in args.code[1:])
+        print(f"best against {args.code[0].name}'s best: {ratios}")
     first, *others = args.code
     for code in others:
         a, b = digests[first], digests[code]

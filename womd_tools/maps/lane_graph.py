@@ -7,7 +7,9 @@ heading, arc length, boundary types and whether a neighbour lane lies beside it.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -73,24 +75,23 @@ def _positions(ids: np.ndarray, index_of: dict[int, int]) -> np.ndarray:
     return np.fromiter((index_of.get(i, -1) for i in ids.tolist()), np.int64, ids.shape[0])
 
 
-def _kept_per_lane(table: Ragged, known: np.ndarray) -> np.ndarray:
-    """Where each lane's known entries start among all known entries, ``(F + 1,)``."""
-    kept: np.ndarray = np.concatenate([[0], np.cumsum(known)])[table.offsets]
-    return kept
+def _per_lane(table: Ragged, known: np.ndarray, kept: Any) -> list[Any]:
+    """``kept`` (the entries of ``table`` that are ``known``) cut into one slice per lane."""
+    bounds = np.concatenate([[0], np.cumsum(known)])[table.offsets].tolist()
+    return [kept[a:b] for a, b in itertools.pairwise(bounds)]
 
 
 def _neighbours(table: Ragged, index_of: dict[int, int]) -> list[np.ndarray]:
     rows = table.values.copy()
     rows[:, NeighborField.FEATURE_ID] = _positions(rows[:, NeighborField.FEATURE_ID], index_of)
     known = rows[:, NeighborField.FEATURE_ID] >= 0
-    return np.split(rows[known], _kept_per_lane(table, known)[1:-1])
+    return _per_lane(table, known, rows[known])
 
 
 def _exits(table: Ragged, index_of: dict[int, int]) -> list[list[int]]:
     positions = _positions(table.values, index_of)
     known = positions >= 0
-    per_lane = np.split(positions[known], _kept_per_lane(table, known)[1:-1])
-    return [lane.tolist() for lane in per_lane]
+    return _per_lane(table, known, positions[known].tolist())
 
 
 def graph_of_polylines(

@@ -116,45 +116,62 @@ def match_lanes(
     graph: LaneGraph, xy: np.ndarray, heading: np.ndarray, types: np.ndarray, cfg: RouteConfig
 ) -> list[tuple[list[tuple[int, int]], NoRouteReason]]:
     """Per agent (``xy`` ``(n, 2)``, ``heading``/``types`` ``(n,)``): start lanes
-    ``(lane, point index)`` nearest first, or why there are none."""
+    ``(lane, point index)`` nearest first, or why there are none.
+
+    All agents at once, over (agent, lane point) pairs: only points within an agent's
+    tolerance in x can be near it, one slice of the x-ordered points each (a hair wider, so
+    that rounding cannot drop one)."""
+    types = np.asarray(types)
+    results: list[tuple[list[tuple[int, int]], NoRouteReason]] = [
+        ([], NoRouteReason.PEDESTRIAN) for _ in range(types.shape[0])
+    ]
+    agents = np.flatnonzero(types != ObjectType.PEDESTRIAN)
+    if agents.size == 0:
+        return results
+    cyclist = types[agents] == ObjectType.CYCLIST
+    tolerance = np.where(cyclist, cfg.cyclist_distance_m, cfg.vehicle_distance_m)
+    x, y = xy[agents, 0], xy[agents, 1]
     xs = graph.points[graph.by_x, 0]
-    usable_lanes = {
-        agent_type: np.isin(graph.types, np.asarray(lane_types, dtype=np.int8))
-        for agent_type, lane_types in _USABLE.items()
-    }
-    results: list[tuple[list[tuple[int, int]], NoRouteReason]] = []
-    for k, agent_type in enumerate(types.tolist()):
-        if agent_type == ObjectType.PEDESTRIAN:
-            results.append(([], NoRouteReason.PEDESTRIAN))
-            continue
-        tolerance = (
-            cfg.cyclist_distance_m if agent_type == ObjectType.CYCLIST else cfg.vehicle_distance_m
-        )
-        # Only points within the tolerance in x can be near: one slice of the x-ordered
-        # points (a hair wider, so that rounding cannot drop one), in point order again.
-        reach = tolerance + 1e-6
-        lo, hi = np.searchsorted(xs, [xy[k, 0] - reach, xy[k, 0] + reach], side="left")
-        points = np.sort(graph.by_x[lo:hi])
-        distance = np.hypot(graph.points[points, 0] - xy[k, 0], graph.points[points, 1] - xy[k, 1])
-        lanes = usable_lanes.get(agent_type, usable_lanes[ObjectType.VEHICLE])
-        near = lanes[graph.owner[points]] & (distance <= tolerance)
-        if not near.any():
-            results.append(([], NoRouteReason.NO_LANE_NEAR))
-            continue
-        turn = np.abs(wrap_angle(graph.heading[points] - heading[k]))
-        chosen = near & (turn <= cfg.heading_tolerance_rad)
-        if not chosen.any():
-            results.append(([], NoRouteReason.NO_LANE_ALIGNED))
-            continue
-        order = points[chosen][np.argsort(distance[chosen], kind="stable")]
-        starts: list[tuple[int, int]] = []
-        for point in order.tolist():
-            lane = int(graph.owner[point])
-            if all(lane != taken for taken, _ in starts):
-                starts.append((lane, point - int(graph.offsets[lane])))
-            if len(starts) == cfg.max_start_lanes:
-                break
-        results.append((starts, NoRouteReason.HAS_ROUTES))
+    lo = np.searchsorted(xs, x - (tolerance + 1e-6), side="left")
+    hi = np.searchsorted(xs, x + (tolerance + 1e-6), side="left")
+    counts = np.maximum(hi - lo, 0)
+    agent = np.repeat(np.arange(agents.size), counts)
+    points = graph.by_x[
+        np.repeat(lo - (np.cumsum(counts) - counts), counts) + np.arange(agent.size)
+    ]
+    by_agent = np.lexsort((points, agent))  # each agent's points in point order
+    agent, points = agent[by_agent], points[by_agent]
+    distance = np.hypot(graph.points[points, 0] - x[agent], graph.points[points, 1] - y[agent])
+    usable = np.stack(  # per lane, for a vehicle (row 0) and a cyclist (row 1)
+        [np.isin(graph.types, np.asarray(_USABLE[t], dtype=np.int8)) for t in _USABLE]
+    )
+    near = usable[cyclist[agent].astype(np.int64), graph.owner[points]]
+    near &= distance <= tolerance[agent]
+    turn = np.abs(wrap_angle(graph.heading[points] - heading[agents][agent]))
+    chosen = near & (turn <= cfg.heading_tolerance_rad)
+    # nearest first, ties in point order; then each lane once, at most max_start_lanes
+    picked = np.flatnonzero(chosen)
+    picked = picked[np.lexsort((distance[picked], agent[picked]))]
+    lane = graph.owner[points[picked]].astype(np.int64)
+    _, first = np.unique(agent[picked] * graph.num_lanes + lane, return_index=True)
+    first.sort()
+    picked, lane = picked[first], lane[first]
+    group_start = np.searchsorted(agent[picked], agent[picked], side="left")
+    keep = (np.arange(picked.size) - group_start) < cfg.max_start_lanes
+    picked, lane = picked[keep], lane[keep]
+    starts: list[list[tuple[int, int]]] = [[] for _ in range(agents.size)]
+    within = points[picked] - graph.offsets[lane]
+    for k, start_lane, index in zip(
+        agent[picked].tolist(), lane.tolist(), within.tolist(), strict=True
+    ):
+        starts[k].append((start_lane, index))
+    any_near = np.bincount(agent, weights=near, minlength=agents.size) > 0
+    for k, index in enumerate(agents.tolist()):
+        if starts[k]:
+            results[index] = (starts[k], NoRouteReason.HAS_ROUTES)
+        else:
+            reason = NoRouteReason.NO_LANE_ALIGNED if any_near[k] else NoRouteReason.NO_LANE_NEAR
+            results[index] = ([], reason)
     return results
 
 
