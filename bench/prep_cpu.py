@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -107,12 +108,14 @@ def main() -> None:
     print(f"{inputs}: {windows} windows; windows per CPU second, {args.pairs} alternating runs")
     for code, values in rates.items():
         listed = ", ".join(f"{v:.1f}" for v in values)
-        print(f"{code}: {listed} (mean {sum(values) / len(values):.1f}, best {max(values):.1f})")
-    if len(args.code) > 1:  # the best run is the one least disturbed by the machine's others
-        best = {code: max(values) for code, values in rates.items()}
-        ratios = ", ".join(f"{c.name} {best[c] / best[args.code[0]]:.2f}x" for c in args.code[1:])
-        print(f"best against {args.code[0].name}'s best: {ratios}")
+        print(f"{code}: {listed} (mean {sum(values) / len(values):.1f})")
+    # Runs side by side share the machine's mood: the ratio within each pair, and their median.
     first, *others = args.code
+    for code in others:
+        ratios = sorted(b / a for a, b in zip(rates[first], rates[code], strict=True))
+        listed = ", ".join(f"{r:.2f}" for r in ratios)
+        median = statistics.median(ratios)
+        print(f"{code.name} / {first.name} within each pair: {listed} (median {median:.2f}x)")
     for code in others:
         a, b = digests[first], digests[code]
         differ = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))

@@ -219,24 +219,24 @@ def _agent_plans(
         )
         heading = windows.history["heading"][k, slots, -1].astype(np.float64)
         matches = match_lanes(graph, xy, heading, windows.types[k, slots], cfg.routes)
-        for slot, agent_xy, agent_heading, (starts, reason) in zip(
-            slots.tolist(), xy, heading.tolist(), matches, strict=True
+        ahead = crosswalks_ahead(
+            crosswalks,
+            xy,
+            heading,
+            max_count=c,
+            distance_m=cfg.crosswalk_distance_m,
+            behind_m=cfg.crosswalk_behind_m,
+        )
+        for slot, (starts, reason), agent_crosswalks in zip(
+            slots.tolist(), matches, ahead, strict=True
         ):
             out["no_route_reason"][k, slot] = reason
             agent_candidates = candidate_plans(graph, starts, cfg.routes)
             first = len(candidates)
             candidates += agent_candidates
             offered.append((k, slot, list(range(first, len(candidates)))))
-            ahead = crosswalks_ahead(
-                crosswalks,
-                agent_xy,
-                agent_heading,
-                max_count=c,
-                distance_m=cfg.crosswalk_distance_m,
-                behind_m=cfg.crosswalk_behind_m,
-            )
-            out["crosswalk_count"][k, slot] = len(ahead)
-            for j, index in enumerate(ahead):
+            out["crosswalk_count"][k, slot] = len(agent_crosswalks)
+            for j, index in enumerate(agent_crosswalks):
                 out["crosswalk_id"][k, slot, j] = crosswalks.ids[index]
                 out["crosswalk_xy"][k, slot, j] = polygons[index]
     # Every candidate of the scenario resampled at once; each agent keeps its distinct ones.

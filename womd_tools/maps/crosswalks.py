@@ -20,22 +20,27 @@ def resample_polygon(points: np.ndarray, num_points: int) -> np.ndarray:
 def crosswalks_ahead(
     crosswalks: Polylines,
     xy: np.ndarray,
-    heading: float,
+    heading: np.ndarray,
     *,
     max_count: int,
     distance_m: float,
     behind_m: float,
-) -> list[int]:
-    """Crosswalks with a vertex within ``distance_m`` of the agent and no more than
-    ``behind_m`` behind it (along its heading), nearest first (at most ``max_count``)."""
-    if len(crosswalks.ids) == 0:
-        return []
-    pts = crosswalks.points.values[:, :2] - xy
-    owner = np.repeat(np.arange(len(crosswalks.ids)), crosswalks.points.lengths)
-    distance = np.hypot(pts[:, 0], pts[:, 1])
-    along = pts[:, 0] * np.cos(heading) + pts[:, 1] * np.sin(heading)
+) -> list[list[int]]:
+    """Per agent (``xy`` ``(n, 2)``, ``heading`` ``(n,)``): the crosswalks with a vertex
+    within ``distance_m`` of it and no more than ``behind_m`` behind it (along its
+    heading), nearest first (at most ``max_count``)."""
+    n, lengths = xy.shape[0], crosswalks.points.lengths
+    if len(crosswalks.ids) == 0 or n == 0:
+        return [[] for _ in range(n)]
+    pts = crosswalks.points.values[None, :, :2] - xy[:, None, :]  # (n, points, 2)
+    distance = np.hypot(pts[..., 0], pts[..., 1])
+    along = pts[..., 0] * np.cos(heading)[:, None] + pts[..., 1] * np.sin(heading)[:, None]
     ok = (distance <= distance_m) & (along >= -behind_m)
-    nearest = np.full(len(crosswalks.ids), np.inf)
-    np.minimum.at(nearest, owner[ok], distance[ok])
-    order = np.argsort(nearest, kind="stable")
-    return [int(i) for i in order if np.isfinite(nearest[i])][:max_count]
+    nearest = np.full((n, len(crosswalks.ids)), np.inf)
+    held = lengths > 0  # a polygon without points is never near
+    if held.any():
+        starts = crosswalks.points.offsets[:-1][held]
+        nearest[:, held] = np.minimum.reduceat(np.where(ok, distance, np.inf), starts, axis=1)
+    order = np.argsort(nearest, axis=1, kind="stable")  # the unreachable (inf) last
+    counts = np.minimum(np.isfinite(nearest).sum(axis=1), max_count).tolist()
+    return [order[k, :count].tolist() for k, count in enumerate(counts)]

@@ -163,10 +163,10 @@ def test_crosswalks_ahead_match_brute_force(scenario, windows, context):
             assert context.crosswalk_id[k, slot, :count].tolist() == expected_ids
             assert (context.crosswalk_id[k, slot, count:] == -1).all()
             found_any |= count > 0
-            got = crosswalks_ahead(
+            (got,) = crosswalks_ahead(
                 crosswalks,
-                xy,
-                heading,
+                xy[None],
+                np.array([heading]),
                 max_count=CFG.max_crosswalks,
                 distance_m=CFG.crosswalk_distance_m,
                 behind_m=CFG.crosswalk_behind_m,
