@@ -9,7 +9,9 @@ falling back to the API for any element whose layout it does not recognise.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -199,34 +201,34 @@ def points_from_wire(
     return Ragged(values=values, offsets=offsets)
 
 
-def _flat(lists: list[Any], width: int = 0) -> Ragged:
-    """Ragged int64 lists from repeated fields (``width`` 0) or lists of row tuples."""
-    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    offsets = np.zeros(len(lists) + 1, dtype=np.int64)
+def _flat(containers: list[Any], fields: tuple[str, ...] = ()) -> Ragged:
+    """Ragged int64 lists from repeated fields: of integers (no ``fields``), or of
+    sub-messages, one row of their integer ``fields`` each."""
+    counts = np.fromiter(map(len, containers), dtype=np.int64, count=len(containers))
+    offsets = np.zeros(len(containers) + 1, dtype=np.int64)
     np.cumsum(counts, out=offsets[1:])
-    values = [v for x in lists for v in x]
-    shape = (-1, width) if width else (-1,)
-    return Ragged(values=np.asarray(values, dtype=np.int64).reshape(shape), offsets=offsets)
+    items = itertools.chain.from_iterable(containers)
+    if not fields:
+        values = np.fromiter(items, dtype=np.int64, count=int(offsets[-1]))
+        return Ragged(values=values, offsets=offsets)
+    row = attrgetter(*fields)
+    rows = np.asarray([row(item) for item in items], dtype=np.int64)
+    return Ragged(values=rows.reshape(-1, len(fields)), offsets=offsets)
 
 
-def _neighbors(items: Any) -> list[tuple[int, ...]]:
-    return [
-        (
-            n.feature_id,
-            n.self_start_index,
-            n.self_end_index,
-            n.neighbor_start_index,
-            n.neighbor_end_index,
-        )
-        for n in items
-    ]
-
-
-def _boundaries(items: Any) -> list[tuple[int, ...]]:
-    return [
-        (b.lane_start_index, b.lane_end_index, b.boundary_feature_id, b.boundary_type)
-        for b in items
-    ]
+_NEIGHBOR_FIELDS = (  # in NeighborField order
+    "feature_id",
+    "self_start_index",
+    "self_end_index",
+    "neighbor_start_index",
+    "neighbor_end_index",
+)
+_BOUNDARY_FIELDS = (  # in BoundaryField order
+    "lane_start_index",
+    "lane_end_index",
+    "boundary_feature_id",
+    "boundary_type",
+)
 
 
 # Where each map feature kind's message lies inside ``MapFeature``, and its point list inside
@@ -300,10 +302,10 @@ def map_from_wire(features: Any, buf: bytes, spans: list[tuple[int, int]]) -> Ma
             polylines=lane_group.points(buf, "lane", "polyline"),
             entry_lanes=_flat([m.entry_lanes for m in lanes]),
             exit_lanes=_flat([m.exit_lanes for m in lanes]),
-            left_neighbors=_flat([_neighbors(m.left_neighbors) for m in lanes], 5),
-            right_neighbors=_flat([_neighbors(m.right_neighbors) for m in lanes], 5),
-            left_boundaries=_flat([_boundaries(m.left_boundaries) for m in lanes], 4),
-            right_boundaries=_flat([_boundaries(m.right_boundaries) for m in lanes], 4),
+            left_neighbors=_flat([m.left_neighbors for m in lanes], _NEIGHBOR_FIELDS),
+            right_neighbors=_flat([m.right_neighbors for m in lanes], _NEIGHBOR_FIELDS),
+            left_boundaries=_flat([m.left_boundaries for m in lanes], _BOUNDARY_FIELDS),
+            right_boundaries=_flat([m.right_boundaries for m in lanes], _BOUNDARY_FIELDS),
         ),
         road_lines=by_kind["road_line"].polylines(buf, "road_line", "polyline"),
         road_edges=by_kind["road_edge"].polylines(buf, "road_edge", "polyline"),
