@@ -120,7 +120,7 @@ def match_lanes(
 
     All agents at once, over (agent, lane point) pairs: only points within an agent's
     tolerance in x can be near it, one slice of the x-ordered points each (a hair wider, so
-    that rounding cannot drop one)."""
+    that rounding cannot drop one), and of those only the ones within it in y."""
     types = np.asarray(types)
     results: list[tuple[list[tuple[int, int]], NoRouteReason]] = [
         ([], NoRouteReason.PEDESTRIAN) for _ in range(types.shape[0])
@@ -139,9 +139,11 @@ def match_lanes(
     points = graph.by_x[
         np.repeat(lo - (np.cumsum(counts) - counts), counts) + np.arange(agent.size)
     ]
-    by_agent = np.lexsort((points, agent))  # each agent's points in point order
-    agent, points = agent[by_agent], points[by_agent]
-    distance = np.hypot(graph.points[points, 0] - x[agent], graph.points[points, 1] - y[agent])
+    # the same for y: no farther in y than in distance (hypot(dx, dy) >= |dy|)
+    dy = graph.points[points, 1] - y[agent]
+    inside = np.abs(dy) <= tolerance[agent] + 1e-6
+    agent, points, dy = agent[inside], points[inside], dy[inside]
+    distance = np.hypot(graph.points[points, 0] - x[agent], dy)
     usable = np.stack(  # per lane, for a vehicle (row 0) and a cyclist (row 1)
         [np.isin(graph.types, np.asarray(_USABLE[t], dtype=np.int8)) for t in _USABLE]
     )
@@ -151,7 +153,7 @@ def match_lanes(
     chosen = near & (turn <= cfg.heading_tolerance_rad)
     # nearest first, ties in point order; then each lane once, at most max_start_lanes
     picked = np.flatnonzero(chosen)
-    picked = picked[np.lexsort((distance[picked], agent[picked]))]
+    picked = picked[np.lexsort((points[picked], distance[picked], agent[picked]))]
     lane = graph.owner[points[picked]].astype(np.int64)
     _, first = np.unique(agent[picked] * graph.num_lanes + lane, return_index=True)
     first.sort()
