@@ -17,7 +17,10 @@ def column(table: pa.Table, name: str) -> np.ndarray:
     sizes = []
     while pa.types.is_fixed_size_list(array.type):
         sizes.append(array.type.list_size)
-        array = array.flatten()
+        whole = array.offset == 0 and len(array.values) == len(array) * array.type.list_size
+        # an unsliced list array's values are its flattening (flatten() would also load
+        # pyarrow.compute, a twentieth of a second, the first time)
+        array = array.values if whole and array.null_count == 0 else array.flatten()
     values = array.to_numpy(zero_copy_only=False)
     shaped: np.ndarray = values.reshape(table.num_rows, *sizes)
     return shaped

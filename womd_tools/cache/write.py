@@ -72,7 +72,7 @@ class SplitArrays:
             self.files[name].append(array)
             faults.checkpoint("cache_array")
 
-    def close(self, index_schema: pa.Schema | None = None) -> tuple[int, int]:
+    def close(self, index_schema: pa.Schema) -> tuple[int, int]:
         """Completes the files and writes ``index.parquet`` (in ``index_schema``, that of the
         windows table's file); returns the windows and routes written."""
         self._build()
@@ -81,12 +81,14 @@ class SplitArrays:
         if not self.files:  # a split with no windows: empty files of the layout's shapes
             for spec in self.specs.values():
                 np.save(self.folder / f"{spec.name}.npy", np.zeros((0, *spec.shape), spec.dtype))
-        index = pa.concat_tables(self.index) if self.index else None
-        if index is None or index_schema is not None:
-            schema = index_schema or pa.schema(
-                [("scenario_id", pa.string()), ("window_index", pa.int32())]
-            )
-            index = index.cast(schema) if index is not None else schema.empty_table()
+        if not self.index:
+            index = index_schema.empty_table()
+        else:
+            index = pa.concat_tables(self.index)
+            if index.schema.equals(index_schema):  # the rows' own types: set the metadata
+                index = index.replace_schema_metadata(index_schema.metadata)
+            else:
+                index = index.cast(index_schema)
         pq.write_table(index, self.folder / INDEX_FILE)
         return self.windows, self.routes
 
