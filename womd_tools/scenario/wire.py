@@ -103,11 +103,10 @@ def _fields(buf: bytes, start: int, end: int) -> Iterator[tuple[int, int, int, i
             key, pos = read_varint(buf, pos, end)
         wire = key & 7
         value_start = pos
-        if wire == _WIRE_VARINT:
-            if buf[pos] < 0x80:
+        if wire == _WIRE_VARINT:  # skipped, not read: its last byte is below 0x80
+            while pos < end and buf[pos] >= 0x80:
                 pos += 1
-            else:
-                _, pos = read_varint(buf, pos, end)
+            pos += 1
         elif wire == _WIRE_FIXED64:
             pos += 8
         elif wire == _WIRE_FIXED32:
@@ -116,6 +115,9 @@ def _fields(buf: bytes, start: int, end: int) -> Iterator[tuple[int, int, int, i
             size = buf[pos]
             if size < 0x80:
                 pos += 1
+            elif pos + 1 < end and buf[pos + 1] < 0x80:  # two bytes: up to 16 KiB
+                size = (size & 0x7F) | (buf[pos + 1] << 7)
+                pos += 2
             else:
                 size, pos = read_varint(buf, pos, end)
             value_start = pos
