@@ -129,6 +129,9 @@ def write_card(settings: CardInputs) -> str:
     windows, maps = _card_tables(settings)
     funnel = _funnel(maps, settings)
     fields = _fields(settings, windows, funnel) | _agent_tables(settings)
+    fields["routes_same_road"] = int(
+        maps.select(pl.col("routes_same_road").arr.explode().cast(pl.Int64).sum()).item()
+    )
     text = card_template().read_text().format(**fields)
     with tempfile.TemporaryDirectory(prefix="womd-card-") as scratch:
         folder = target.local or Path(scratch)
@@ -166,6 +169,7 @@ def _card_tables(out: CardInputs) -> tuple[pl.DataFrame, pl.DataFrame]:
             "can_change_left",
             "can_change_right",
             "route_count",
+            "routes_same_road",
             "no_route_reason",
         )
         .collect()

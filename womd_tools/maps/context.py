@@ -68,6 +68,7 @@ class MapContext:
     """``W`` windows, ``S`` slots, ``R`` routes, ``P`` waypoints, ``C`` crosswalks, ``Q``."""
 
     route_count: np.ndarray  # (W, S) int8
+    routes_same_road: np.ndarray  # (W, S) int8: candidates dropped as the road of a kept one
     no_route_reason: np.ndarray  # (W, S) int8 NoRouteReason
     route_start_kind: np.ndarray  # (W, S, R) int8 StartKind, -1 padding
     waypoints: dict[str, np.ndarray]  # channel -> (W, S, R, P)
@@ -196,6 +197,7 @@ def _agent_plans(
     r, c, q = cfg.routes.max_routes, cfg.max_crosswalks, cfg.crosswalk_points
     out: dict[str, np.ndarray] = {
         "route_count": np.zeros((w, s), np.int8),
+        "routes_same_road": np.zeros((w, s), np.int8),
         "no_route_reason": np.full((w, s), NoRouteReason.PADDING, np.int8),
         "route_start_kind": np.full((w, s, r), -1, np.int8),
         "crosswalk_count": np.zeros((w, s), np.int8),
@@ -243,8 +245,9 @@ def _agent_plans(
     every = resample(graph, candidates, cfg.routes)
     kept_rows: list[int] = []
     for k, slot, rows in offered:
-        kept = distinct_rows(every, rows, r)
+        kept, same_road = distinct_rows(every, rows, r)
         out["route_count"][k, slot] = len(kept)
+        out["routes_same_road"][k, slot] = min(same_road, 127)
         for j, row in enumerate(kept):
             out["route_start_kind"][k, slot, j] = candidates[row].start_kind
             found.plans.append(candidates[row])

@@ -6,10 +6,10 @@ start routes, and so do their left and right neighbours at the matched point (wh
 change is possible). From each start, a breadth-first walk over exit lanes collects lane
 sequences until they reach ``length_m`` beyond the start point or end, so every road that
 leaves a junction is tried before variants that part far ahead; no lane appears twice in one
-route and the walk expands at most ``max_expansions`` lanes, so it always ends. Routes whose
-waypoints coincide with an earlier route's (within ``DUPLICATE_TOLERANCE_M``) are dropped;
-own lanes rank first, then neighbours. Pedestrians get no routes (their map context is
-crosswalks).
+route and the walk expands at most ``max_expansions`` lanes, so it always ends. A route whose
+waypoints coincide with another's (within ``DUPLICATE_TOLERANCE_M``), or lie on a longer
+one's road, is dropped and counted; own lanes rank first, then neighbours. Pedestrians get
+no routes (their map context is crosswalks).
 """
 
 from __future__ import annotations
@@ -21,7 +21,12 @@ from enum import IntEnum
 import numpy as np
 
 from womd_tools.configs import check_ranges, within
-from womd_tools.geometry import curvature_along, headings_along, wrap_angle
+from womd_tools.geometry import (
+    curvature_along,
+    distance_to_segments,
+    headings_along,
+    wrap_angle,
+)
 from womd_tools.maps.lane_graph import LaneGraph
 from womd_tools.scenario.enums import LaneType, NeighborField, ObjectType
 
@@ -327,17 +332,31 @@ def candidate_plans(
     return candidates
 
 
-def distinct_rows(batch: RouteBatch, rows: list[int], max_routes: int) -> list[int]:
-    """The first ``max_routes`` of ``rows`` (resampled candidates in rank order) whose
-    waypoints are not all within ``DUPLICATE_TOLERANCE_M`` of an earlier kept one's: a
-    branch that parts beyond the route's reach, overlapping lanes of a junction."""
+def distinct_rows(batch: RouteBatch, rows: list[int], max_routes: int) -> tuple[list[int], int]:
+    """The first ``max_routes`` of ``rows`` (resampled candidates in rank order) that are
+    distinct roads, and how many were dropped as the same road as a kept one.
+
+    A candidate whose waypoints all lie within ``DUPLICATE_TOLERANCE_M`` of a kept route
+    (its waypoints in step, or anywhere on its polyline: the same road started a few metres
+    later on the next lane) is dropped; one that a kept route lies on in turn, and is longer,
+    takes that route's place. These are a branch that parts beyond the route's reach,
+    overlapping lanes of a junction, a second start lane that is the first one's exit."""
     kept: list[int] = []
+    dropped = 0
     for row in rows:
         if len(kept) == max_routes:
             break
-        if not any(_same_road(batch, row, k) for k in kept):
-            kept.append(row)
-    return kept
+        if any(_same_road(batch, row, k) or _lies_on(batch, row, k) for k in kept):
+            dropped += 1
+            continue
+        shorter = [j for j, k in enumerate(kept) if _lies_on(batch, k, row)]
+        if shorter:  # the longer road keeps the first one's rank; the others go
+            kept[shorter[0]] = row
+            kept = [k for j, k in enumerate(kept) if j not in shorter[1:]]
+            dropped += len(shorter)
+            continue
+        kept.append(row)
+    return kept, dropped
 
 
 def plan_routes(
@@ -352,8 +371,21 @@ def distinct_plans(
     graph: LaneGraph, candidates: list[RoutePlan], cfg: RouteConfig
 ) -> list[RoutePlan]:
     batch = resample(graph, candidates, cfg)
-    kept = distinct_rows(batch, list(range(len(candidates))), cfg.max_routes)
+    kept, _ = distinct_rows(batch, list(range(len(candidates))), cfg.max_routes)
     return [candidates[j] for j in kept]
+
+
+def _lies_on(batch: RouteBatch, a: int, b: int) -> bool:
+    """Whether route ``a`` is no longer than route ``b`` and every valid waypoint of it lies
+    within ``DUPLICATE_TOLERANCE_M`` of ``b``'s polyline (its ends checked first)."""
+    inner, outer = batch.xy[a][batch.valid[a]], batch.xy[b][batch.valid[b]]
+    if len(inner) > len(outer) or len(outer) < 2:
+        return False
+    start, end = outer[:-1], outer[1:]
+    ends = inner[[0, -1]]
+    if distance_to_segments(ends, start, end).max() > DUPLICATE_TOLERANCE_M:
+        return False
+    return bool(distance_to_segments(inner, start, end).max() <= DUPLICATE_TOLERANCE_M)
 
 
 def _same_road(batch: RouteBatch, a: int, b: int) -> bool:

@@ -13,7 +13,7 @@ import pyarrow as pa
 from womd_tools.maps.context import WAYPOINT_CHANNELS, MapConfig
 from womd_tools.windows.extract import STATE_CHANNELS, WindowConfig
 
-SCHEMA_VERSION = "2"  # 2: av_reference_reason, plausibility flags
+SCHEMA_VERSION = "3"  # 2: av_reference_reason, plausibility flags; 3: routes_same_road
 SPLIT_COLUMN = "split"  # hive partition key: <out>/<table>/split=<name>/...
 
 
@@ -98,6 +98,8 @@ def maps_schema(windows: WindowConfig, maps: MapConfig) -> pa.Schema:
         pa.field("lane_change_possible", pa.bool_(), nullable=False),
         pa.field("irl_eligible", pa.bool_(), nullable=False),
         pa.field("route_count", nested(pa.int8(), s), nullable=False),
+        # candidates dropped as the same road as a kept route (a longer one, or in step)
+        pa.field("routes_same_road", nested(pa.int8(), s), nullable=False),
         pa.field("no_route_reason", nested(pa.int8(), s), nullable=False),
         pa.field("route_start_kind", nested(pa.int8(), s, r), nullable=False),
     ]

@@ -104,6 +104,7 @@ def maps_table(
         "lane_change_possible": pa.array(context.lane_change_possible),
         "irl_eligible": pa.array(context.irl_eligible),
         "route_count": _fixed(context.route_count, pa.int8()),
+        "routes_same_road": _fixed(context.routes_same_road, pa.int8()),
         "no_route_reason": _fixed(context.no_route_reason, pa.int8()),
         "route_start_kind": _fixed(context.route_start_kind, pa.int8()),
         "crosswalk_count": _fixed(context.crosswalk_count, pa.int8()),

@@ -14,6 +14,7 @@ from womd_tools.maps.routes import (
     RoutePlan,
     StartKind,
     distinct_plans,
+    distinct_rows,
     lane_sequences,
     match_lanes,
     plan_routes,
@@ -219,3 +220,31 @@ def test_route_curvature_is_bounded_by_the_road_on_the_real_sample(context, kind
     curvature = np.abs(context.waypoints["curvature"][valid])
     assert curvature.size > 1000
     assert curvature.max() < 1 / 3, curvature.max()
+
+
+@pytest.mark.parametrize("order", ["longer first", "shorter first"])
+def test_a_route_on_a_longer_routes_road_is_dropped_and_counted(order):
+    """The agent is 2.5 m before the end of lane 0, so its exit lane 1 is a start lane too;
+    the route from lane 1 is lane 0's route started 2.5 m later (the map ends after lane 1).
+    Whichever comes first, the longer one is kept, and the other counts as the same road."""
+    a = straight((0.0, 0.0), 0.0, 20.0)
+    b = straight(end(a)[0], end(a)[1], 30.0)
+    graph = graph_of_polylines([a, b], [[1], []])
+    near_end = len(a) - 1 - int(2.5 / SPACING)
+    longer = RoutePlan((0, 1), near_end, StartKind.OWN_LANE)
+    shorter = RoutePlan((1,), 0, StartKind.OWN_LANE)
+    plans = [longer, shorter] if order == "longer first" else [shorter, longer]
+    cfg = RouteConfig()
+    batch = resample(graph, plans, cfg)
+    assert int(batch.valid[plans.index(shorter)].sum()) < int(
+        batch.valid[plans.index(longer)].sum()
+    )
+    kept, same_road = distinct_rows(batch, [0, 1], cfg.max_routes)
+    assert [plans[k] for k in kept] == [longer]
+    assert same_road == 1
+    # a neighbour lane 3.5 m to the side is another road
+    c = straight((0.0, 3.5), 0.0, 50.0)
+    beside = graph_of_polylines([a, b, c], [[1], [], []])
+    both = [longer, RoutePlan((2,), 0, StartKind.LEFT_NEIGHBOUR)]
+    kept, same_road = distinct_rows(resample(beside, both, cfg), [0, 1], cfg.max_routes)
+    assert (len(kept), same_road) == (2, 0)
