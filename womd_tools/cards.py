@@ -25,7 +25,7 @@ from womd_tools.configs import card_template
 from womd_tools.errors import InputError
 from womd_tools.io.output import Output
 from womd_tools.maps.context import MapConfig
-from womd_tools.maps.filters import REFERENCE_TOLERANCE_M, ReferenceReason
+from womd_tools.maps.filters import ReferenceReason
 from womd_tools.maps.routes import NoRouteReason
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth.files import WORLD_FILE
@@ -185,7 +185,7 @@ def _funnel(maps: pl.DataFrame, settings: CardInputs) -> list[tuple[str, int]]:
     fast = referenced.filter(pl.col("av_mean_speed_mps") >= m.irl_min_speed_mps)
     return [
         ("windows in", maps.height),
-        (f"AV reference route within {REFERENCE_TOLERANCE_M} m of its future", referenced.height),
+        ("AV reference route, its future within the routes' lanes", referenced.height),
         (f"AV mean speed ≥ {m.irl_min_speed_mps} m/s", fast.height),
         ("lane change possible or sampled (irl_eligible)", int(maps["irl_eligible"].sum())),
     ]
@@ -375,7 +375,7 @@ def _fields(
         "crosswalk_distance_m": m.crosswalk_distance_m,
         "lane_change_horizon_m": m.lane_change_horizon_m,
         "irl_min_speed_mps": m.irl_min_speed_mps,
-        "reference_tolerance_m": REFERENCE_TOLERANCE_M,
+        "lane_half_width_m": m.lane_half_width_m,
         "keep_share_pct": 100 * m.irl_keep_no_lane_change_share,
         "funnel_table": funnel_table,
         "cache_layout": cache_layout_markdown(arrays),

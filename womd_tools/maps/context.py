@@ -37,6 +37,10 @@ class MapConfig:
     # reference route, or begins within this many metres ahead of it: 0, beside the AV now,
     # as the proposals' lateral offsets (and the synthetic world's) assume
     lane_change_horizon_m: float = within(0, 1000, default=0.0)
+    # the AV's logged future must stay within the lanes of its routes to give a reference
+    # route: half the lane width from the lane's boundary lines, this where none are recorded
+    # (half a 3.7 m, 12 ft lane)
+    lane_half_width_m: float = within(0.5, 5, default=1.85)
     stop_point_radius_m: float = within(0, 100, default=2.0)
     irl_min_speed_mps: float = within(0, 100, default=3.0)
     irl_keep_no_lane_change_share: float = within(0, 1, default=0.5)
@@ -163,6 +167,7 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
         spacing_m=cfg.routes.spacing_m,
         route_length_m=cfg.routes.length_m,
         lane_change_horizon_m=cfg.lane_change_horizon_m,
+        lane_half_width_m=cfg.lane_half_width_m,
         min_speed_mps=cfg.irl_min_speed_mps,
         keep_share=cfg.irl_keep_no_lane_change_share,
     )

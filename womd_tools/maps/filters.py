@@ -4,11 +4,12 @@ whether the window is IRL-eligible.
 The AV reference route is the one, among the AV's own-lane routes, that its logged track
 follows most closely (mean distance to the route of its positions over the route's reach,
 the whole track where the scenario holds more than the window's 5 s: a navigation route
-knows the destination): the route a route planner would hand over. It must fit: when the
-window's logged 5 s future lies farther than ``REFERENCE_TOLERANCE_M`` (mean) from the AV's
-routes (own and neighbour lanes: a lane change moves onto a neighbour's), there is none
-(``av_reference_reason`` says why). Only that choice uses the
-logged future; speeds and lateral offsets of the future never reach planning inputs.
+knows the destination): the route a route planner would hand over. It must fit: the
+window's logged 5 s future must stay within the lanes of the AV's routes (own and neighbour
+lanes: a lane change moves onto a neighbour's), each position no farther sideways from the
+nearest route than half that lane's width there (:func:`followed`); otherwise there is none
+(``av_reference_reason`` says why). Only that choice uses the logged future; speeds and
+lateral offsets of the future never reach planning inputs.
 
 The AV can change lanes to a side when a neighbour lane lies there beside its point on its
 reference route (the route's first waypoint), or begins within ``lane_change_horizon_m``
@@ -28,21 +29,21 @@ from enum import IntEnum
 
 import numpy as np
 
-from womd_tools.maps.lane_graph import LaneGraph
+from womd_tools.maps.lane_graph import LaneGraph, half_widths
 from womd_tools.maps.routes import RouteBatch, RoutePlan, StartKind
 from womd_tools.scenario.enums import RoadLineType
 from womd_tools.windows.extract import Windows
 
-# The window's logged 5 s future must lie this close (mean) to the reference route: a lane
-# is 3.5-4 m wide, so within 1 m the human drove along it, not beside it or elsewhere.
-REFERENCE_TOLERANCE_M = 1.0
+# A position counts as within a lane this far beyond its half width: a centre on the line
+# between two lanes (half way through a lane change) is in both, stored positions rounded.
+LANE_LINE_M = 0.05
 
 
 class ReferenceReason(IntEnum):
     FOUND = 0
     NO_OWN_LANE_ROUTE = 1  # the AV has no routes of its own lane (no lane near, aligned)
     NO_LOGGED_FUTURE = 2  # the AV is not valid after the window's current step
-    NOT_FOLLOWED = 3  # the logged future lies farther than the tolerance from every route
+    NOT_FOLLOWED = 3  # the logged future leaves the lanes of the AV's routes
 
 
 def keep_share_hash(scenario_id: str, window_index: int) -> float:
@@ -64,15 +65,17 @@ def _driven(xy: np.ndarray, valid: np.ndarray, step: int, length_m: float) -> np
 
 
 def reference_route(
+    graph: LaneGraph,
     batch: RouteBatch,
     rows: list[int],
     kinds: list[StartKind],
     driven_xy: np.ndarray,
     future_xy: np.ndarray,
+    lane_half_width_m: float,
 ) -> tuple[int, ReferenceReason]:
     """Index into ``rows`` of the own-lane route closest to the logged track over the
-    route's reach (``driven_xy``), or -1, and why; the route must fit the window's logged
-    future (``future_xy``) within ``REFERENCE_TOLERANCE_M``."""
+    route's reach (``driven_xy``), or -1, and why; the window's logged future
+    (``future_xy``) must stay within the lanes of the routes (:func:`followed`)."""
     own = [j for j, kind in enumerate(kinds) if kind == StartKind.OWN_LANE]
     if not own:
         return -1, ReferenceReason.NO_OWN_LANE_ROUTE
@@ -82,20 +85,62 @@ def reference_route(
     best = own[int(np.argmin(costs))]
     # Fitting is judged against all the AV's routes, neighbours too: a lane change leaves
     # the own lane for a neighbour's, and its window keeps the own lane as reference.
-    if _mean_distance(future_xy, batch, rows) > REFERENCE_TOLERANCE_M:
+    if not followed(graph, future_xy, batch, rows, lane_half_width_m):
         return -1, ReferenceReason.NOT_FOLLOWED
     return best, ReferenceReason.FOUND
 
 
-def _mean_distance(xy: np.ndarray, batch: RouteBatch, rows: list[int]) -> float:
-    """Mean distance of positions ``(n, 2)`` to the nearest valid waypoint of the routes."""
-    pts = np.concatenate([batch.xy[row][batch.valid[row]] for row in rows])
-    return float(_distances(xy, pts).min(axis=1).mean())
+def followed(
+    graph: LaneGraph,
+    xy: np.ndarray,
+    batch: RouteBatch,
+    rows: list[int],
+    lane_half_width_m: float,
+) -> bool:
+    """Whether every position ``(n, 2)`` lies within the lane of its nearest route: no
+    farther sideways than half the lane's width at the route's nearest waypoint (from the
+    lane's boundary lines; ``lane_half_width_m`` where none are recorded), plus
+    :data:`LANE_LINE_M`. Sideways is measured to the route's polyline with its first and last
+    segments extended, so that a position past the end of the mapped road is judged by its
+    offset, not by how far it has driven beyond."""
+    offset, nearest = _lateral_offsets(xy, batch, rows)
+    half = half_widths(graph, nearest)
+    half = np.where(np.isfinite(half), half, lane_half_width_m)
+    return bool(np.all(offset <= half + LANE_LINE_M))
+
+
+def _lateral_offsets(
+    xy: np.ndarray, batch: RouteBatch, rows: list[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per position: the distance to the nearest of the routes' polylines (ends extended),
+    and the lane point of that route's waypoint nearest to it."""
+    starts, ends, opens, closes, points = [], [], [], [], []
+    for row in rows:
+        line, at = batch.xy[row][batch.valid[row]], batch.point[row][batch.valid[row]]
+        if len(line) == 1:  # a route of one waypoint: a point, not extended
+            line, at = np.vstack([line, line]), np.r_[at, at]
+        starts.append(line[:-1])
+        ends.append(line[1:])
+        opens.append(np.arange(len(line) - 1) == 0)
+        closes.append(np.arange(len(line) - 1) == len(line) - 2)
+        points.append(np.stack([at[:-1], at[1:]], axis=1))
+    a, b = np.concatenate(starts), np.concatenate(ends)
+    first, last, segment_points = np.concatenate(opens), np.concatenate(closes), np.vstack(points)
+    step = b - a
+    u = ((xy[:, None] - a[None]) * step[None]).sum(-1) / np.maximum((step**2).sum(-1), 1e-12)
+    u = np.where(first[None], u, np.maximum(u, 0.0))  # the first segment extends backwards,
+    u = np.where(last[None], u, np.minimum(u, 1.0))  # the last forwards
+    gap = xy[:, None] - (a[None] + u[..., None] * step[None])
+    distance = np.hypot(gap[..., 0], gap[..., 1])
+    nearest = distance.argmin(axis=1)
+    along = u[np.arange(len(xy)), nearest]
+    lane_point = segment_points[nearest, (along > 0.5).astype(np.int64)]
+    return distance[np.arange(len(xy)), nearest], lane_point
 
 
 def _mean_distances(xy: np.ndarray, batch: RouteBatch, rows: list[int]) -> np.ndarray:
-    """:func:`_mean_distance` to each route of ``rows`` on its own, from one distance
-    matrix (each route has its first waypoint at least)."""
+    """Per route of ``rows``: the mean distance of positions ``(n, 2)`` to its nearest valid
+    waypoint, from one distance matrix (each route has its first waypoint at least)."""
     per_route = [batch.xy[row][batch.valid[row]] for row in rows]
     starts = np.cumsum([0] + [len(pts) for pts in per_route[:-1]])
     nearest = np.minimum.reduceat(_distances(xy, np.concatenate(per_route)), starts, axis=1)
@@ -109,7 +154,7 @@ def _distances(xy: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 
 # lines a lane change does not cross (WOMD's road-line types); a boundary of unknown type,
-# or none recorded (most WOMD lanes), does not forbid it
+# or none recorded (26 % of the real sample scene's lane points), does not forbid it
 UNCROSSABLE = (
     RoadLineType.SOLID_SINGLE_WHITE,
     RoadLineType.SOLID_DOUBLE_WHITE,
@@ -138,6 +183,7 @@ def av_filters(
     spacing_m: float,
     route_length_m: float,
     lane_change_horizon_m: float,
+    lane_half_width_m: float,
     min_speed_mps: float,
     keep_share: float,
 ) -> dict[str, np.ndarray]:
@@ -162,7 +208,9 @@ def av_filters(
         window_future = track_valid[step + 1 : step + 1 + future_steps]
         future_xy = track_xy[step + 1 : step + 1 + future_steps][window_future]
         kinds = [plans[i].start_kind for i in rows]
-        ref, reason = reference_route(batch, rows, kinds, driven_xy, future_xy)
+        ref, reason = reference_route(
+            graph, batch, rows, kinds, driven_xy, future_xy, lane_half_width_m
+        )
         out["av_reference_route"][k] = ref
         out["av_reference_reason"][k] = reason
         if ref >= 0:

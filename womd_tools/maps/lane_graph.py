@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from womd_tools.geometry import along_lanes
+from womd_tools.geometry import along_lanes, distance_to_segments
 from womd_tools.maps.inferred_links import with_inferred_links
 from womd_tools.scenario.enums import BoundaryField, LaneType, NeighborField
 from womd_tools.scenario.types import Ragged, Scenario
@@ -34,6 +34,9 @@ class LaneGraph:
     right_boundary: np.ndarray  # (P,) int8
     has_left: np.ndarray  # (P,) bool, a left neighbour lane lies beside the point
     has_right: np.ndarray  # (P,) bool
+    left_line: np.ndarray  # (P,) int64 feature id of the left boundary's line, -1 none
+    right_line: np.ndarray  # (P,) int64
+    lines: dict[int, np.ndarray]  # road line and road edge feature id -> (n, 2) points
     exits: list[list[int]]  # exit lane positions per lane (dangling ids dropped)
     left: list[np.ndarray]  # per lane, NeighborField rows, FEATURE_ID as a position
     right: list[np.ndarray]
@@ -50,10 +53,17 @@ class LaneGraph:
 
 
 def _per_point(
-    table: Ragged, offsets: np.ndarray, size: int, start: int, end: int, fill: np.ndarray
+    table: Ragged,
+    offsets: np.ndarray,
+    size: int,
+    start: int,
+    end: int,
+    fill: np.ndarray,
+    empty: int = 0,
 ) -> np.ndarray:
     """Paints ``fill[k]`` over the point range ``[rows[k, start], rows[k, end]]`` of row
-    ``k``'s lane, all rows at once; where ranges overlap, the later row's value holds."""
+    ``k``'s lane, all rows at once, ``empty`` elsewhere; where ranges overlap, the later
+    row's value holds."""
     owner = np.repeat(np.arange(len(table)), table.lengths)
     rows = table.values
     lengths = np.diff(offsets)[owner]
@@ -64,7 +74,7 @@ def _per_point(
     points = np.repeat(begin - (np.cumsum(counts) - counts), counts) + np.arange(counts.sum())
     painter = np.full(size, -1, np.int64)
     np.maximum.at(painter, points, np.repeat(np.arange(rows.shape[0]), counts))
-    out = np.zeros(size, dtype=fill.dtype)
+    out = np.full(size, empty, dtype=fill.dtype)
     painted = painter >= 0
     out[painted] = fill[painter[painted]]
     return out
@@ -94,6 +104,23 @@ def _exits(table: Ragged, index_of: dict[int, int]) -> list[list[int]]:
     return _per_lane(table, known, positions[known].tolist())
 
 
+def half_widths(graph: LaneGraph, points: np.ndarray) -> np.ndarray:
+    """Half the lane's width at each of the lane ``points`` (flat indices): the mean of the
+    point's distances to its left and right boundary lines, the one side's where only one is
+    recorded, NaN where neither is (on the real sample scene, 26 % of lane points)."""
+    gaps = np.full((len(points), 2), np.nan)
+    for column, ids in enumerate((graph.left_line[points], graph.right_line[points])):
+        for feature in np.unique(ids[ids >= 0]).tolist():
+            line = graph.lines.get(feature)
+            if line is None or len(line) < 2:
+                continue
+            at = np.flatnonzero(ids == feature)
+            gaps[at, column] = distance_to_segments(graph.points[points[at]], line[:-1], line[1:])
+    known = np.isfinite(gaps).sum(axis=1)
+    half: np.ndarray = np.where(known > 0, np.nansum(gaps, axis=1) / np.maximum(known, 1), np.nan)
+    return half
+
+
 def graph_of_polylines(
     polylines: list[np.ndarray], exits: list[list[int]], ids: list[int] | None = None
 ) -> LaneGraph:
@@ -120,6 +147,9 @@ def graph_of_polylines(
         right_boundary=np.zeros(size, np.int8),
         has_left=np.zeros(size, bool),
         has_right=np.zeros(size, bool),
+        left_line=np.full(size, -1, np.int64),
+        right_line=np.full(size, -1, np.int64),
+        lines={},
         exits=[list(e) for e in exits],
         left=[no_rows] * n,
         right=[no_rows] * n,
@@ -138,17 +168,14 @@ def lane_graph(scenario: Scenario) -> LaneGraph:
     points = lanes.polylines.values[:, :2]
     size = points.shape[0]
     offsets, owner, arc, heading = along_lanes(points, lanes.polylines.lengths)
-    boundary = {
-        side: _per_point(
-            getattr(lanes, f"{side}_boundaries"),
-            offsets,
-            size,
-            BoundaryField.LANE_START,
-            BoundaryField.LANE_END,
-            getattr(lanes, f"{side}_boundaries").values[:, BoundaryField.TYPE].astype(np.int8),
-        )
-        for side in ("left", "right")
-    }
+    boundary, line = {}, {}
+    for side in ("left", "right"):
+        table = getattr(lanes, f"{side}_boundaries")
+        bounds = (offsets, size, BoundaryField.LANE_START, BoundaryField.LANE_END)
+        fill = table.values[:, BoundaryField.TYPE].astype(np.int8)
+        boundary[side] = _per_point(table, *bounds, fill)
+        line[side] = _per_point(table, *bounds, table.values[:, BoundaryField.FEATURE_ID], -1)
+    drawn = (scenario.map.road_lines, scenario.map.road_edges)
     beside = {
         side: _per_point(
             table,
@@ -175,6 +202,11 @@ def lane_graph(scenario: Scenario) -> LaneGraph:
         right_boundary=boundary["right"],
         has_left=beside["left"],
         has_right=beside["right"],
+        left_line=line["left"],
+        right_line=line["right"],
+        lines={
+            int(i): kind.points[k][:, :2] for kind in drawn for k, i in enumerate(kind.ids.tolist())
+        },
         exits=_exits(lanes.exit_lanes, index_of),
         left=_neighbours(lanes.left_neighbors, index_of),
         right=_neighbours(lanes.right_neighbors, index_of),

@@ -128,10 +128,12 @@ def test_card_is_complete_and_agrees_with_the_tables(sample_out):
     eligible = int(maps.get_column("irl_eligible").sum())
     assert f"| windows in | {windows.height} | 0 |" in card
     dropped = windows.height - referenced.height
-    assert f"of its future | {referenced.height} | {dropped} |" in card
+    assert f"within the routes' lanes | {referenced.height} | {dropped} |" in card
     assert f"| AV mean speed ≥ 3.0 m/s | {fast} | {referenced.height - fast} |" in card
     assert f"(irl_eligible) | {eligible} | {fast - eligible} |" in card
     assert "| pedestrian | pedestrian |" in card  # why agents have no routes, per type
+    same_road = int(maps.select(pl.col("routes_same_road").list.explode().sum()).item())
+    assert f"({same_road} candidates dropped in\nthese windows)" in card
     # Schema tables come from the pyarrow schemas: every column of the table is listed.
     for column in set(maps.columns) - {"split"}:  # the hive partition key
         assert f"| `{column}` |" in card
