@@ -11,6 +11,14 @@ neighbours), so that one route search serves both layouts.
   with fewer than ``NEIGHBOUR_MIN_PAIRS`` such point pairs (lanes that meet at a junction)
   are not neighbours; the rows (``NeighborField``) span the points of ``i`` and of ``j``
   where that holds.
+- **Lanes that split or merge**: WOMD also lists as neighbours two lanes that share their
+  points for a few metres where one leaves the other (a turn pocket opening beside a
+  through lane). Lane ``j`` is such a neighbour of ``i`` where at least
+  ``SHARED_MIN_PAIRS`` of their points coincide (within ``SHARED_M``, running the same
+  way), on the side to which ``j`` parts from ``i`` (its points ``PARTING_M`` away from
+  ``i``, nearest the shared stretch); the row spans the shared points. On the real sample
+  these were every listed neighbour the first rule missed (136 of 382, measured in
+  ``tests/unit/maps/test_inferred_links.py``).
 
 They are inferences, not the map's own links: ``lane_graph`` uses them only for a scenario
 whose lanes have no links at all, and ``womd-prep`` documents them as inferred. Measured
@@ -31,6 +39,9 @@ NEIGHBOUR_OFFSET_M = (2.0, 5.5)  # a lane is 3-4 m wide
 NEIGHBOUR_ALONG_M = 1.0
 NEIGHBOUR_TURN_RAD = np.pi / 9
 NEIGHBOUR_MIN_PAIRS = 10  # point pairs beside each other: a few metres of shared road
+SHARED_M = 0.2  # points of two lanes this close are shared (WOMD's lie within 0.1 m)
+SHARED_MIN_PAIRS = 3  # 1 m of shared points: more than the one a junction shares
+PARTING_M = (0.3, NEIGHBOUR_OFFSET_M[1])  # where a lane that shared points has left
 _CELL_M = NEIGHBOUR_OFFSET_M[1] + NEIGHBOUR_ALONG_M
 
 
@@ -93,26 +104,101 @@ def infer_neighbours(points: np.ndarray, offsets: np.ndarray) -> tuple[Ragged, R
     )
     a, b, side = a[beside], b[beside], side[beside]
     lanes = len(offsets) - 1
+    shared = _shared(points, heading, owner, lanes)
     result = []
-    for pick in (side > 0, side < 0):  # left, right
-        pair = owner[a[pick]] * lanes + owner[b[pick]]
-        order = np.argsort(pair, kind="stable")
-        pair = pair[order]
-        mine, theirs = index[a[pick]][order], index[b[pick]][order]
-        keys, starts, counts = np.unique(pair, return_index=True, return_counts=True)
-        table = np.zeros((len(keys), len(NeighborField)), np.int64)
-        if len(keys):
-            table[:, NeighborField.FEATURE_ID] = keys % lanes
-            table[:, NeighborField.SELF_START] = np.minimum.reduceat(mine, starts)
-            table[:, NeighborField.SELF_END] = np.maximum.reduceat(mine, starts)
-            table[:, NeighborField.NEIGHBOR_START] = np.minimum.reduceat(theirs, starts)
-            table[:, NeighborField.NEIGHBOR_END] = np.maximum.reduceat(theirs, starts)
-        # Lanes that cross or touch at a junction are beside each other for a point or two.
-        long_enough = counts >= NEIGHBOUR_MIN_PAIRS
-        table, keys = table[long_enough], keys[long_enough]
-        per_lane = np.bincount(keys // lanes, minlength=lanes)
-        result.append(Ragged(values=table, offsets=np.concatenate([[0], np.cumsum(per_lane)])))
+    for pick, sign in ((side > 0, 1), (side < 0, -1)):  # left, right
+        beside_rows = _rows(owner, index, a[pick], b[pick], lanes, NEIGHBOUR_MIN_PAIRS)
+        parting = shared[2] == sign
+        shared_rows = _rows(owner, index, shared[0][parting], shared[1][parting], lanes, 0)
+        result.append(_merged(beside_rows, shared_rows, lanes))
     return result[0], result[1]
+
+
+def _rows(
+    owner: np.ndarray, index: np.ndarray, a: np.ndarray, b: np.ndarray, lanes: int, least: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbour rows (``NeighborField``) of the lane pairs with at least ``least`` of the
+    point pairs ``(a, b)``, spanning those points, and their keys ``i * lanes + j``."""
+    pair = owner[a] * lanes + owner[b]
+    order = np.argsort(pair, kind="stable")
+    pair = pair[order]
+    mine, theirs = index[a][order], index[b][order]
+    keys, starts, counts = np.unique(pair, return_index=True, return_counts=True)
+    table = np.zeros((len(keys), len(NeighborField)), np.int64)
+    if len(keys):
+        table[:, NeighborField.FEATURE_ID] = keys % lanes
+        table[:, NeighborField.SELF_START] = np.minimum.reduceat(mine, starts)
+        table[:, NeighborField.SELF_END] = np.maximum.reduceat(mine, starts)
+        table[:, NeighborField.NEIGHBOR_START] = np.minimum.reduceat(theirs, starts)
+        table[:, NeighborField.NEIGHBOR_END] = np.maximum.reduceat(theirs, starts)
+    enough = counts >= least
+    return table[enough], keys[enough]
+
+
+def _merged(
+    first: tuple[np.ndarray, np.ndarray], second: tuple[np.ndarray, np.ndarray], lanes: int
+) -> Ragged:
+    """One row per lane pair of both rules' rows (a pair both find spans both ranges), as
+    per-lane lists."""
+    table = np.concatenate([first[0], second[0]])
+    keys = np.concatenate([first[1], second[1]])
+    unique, inverse = np.unique(keys, return_inverse=True)
+    rows = np.zeros((len(unique), len(NeighborField)), np.int64)
+    rows[:, NeighborField.FEATURE_ID] = unique % lanes
+    for column, reduce, start in (
+        (NeighborField.SELF_START, np.minimum, np.iinfo(np.int64).max),
+        (NeighborField.SELF_END, np.maximum, -1),
+        (NeighborField.NEIGHBOR_START, np.minimum, np.iinfo(np.int64).max),
+        (NeighborField.NEIGHBOR_END, np.maximum, -1),
+    ):
+        rows[:, column] = start
+        reduce.at(rows[:, column], inverse, table[:, column])
+    per_lane = np.bincount(unique // lanes, minlength=lanes)
+    return Ragged(values=rows, offsets=np.concatenate([[0], np.cumsum(per_lane)]))
+
+
+def _shared(
+    points: np.ndarray, heading: np.ndarray, owner: np.ndarray, lanes: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Point pairs ``(a, b)`` of lanes that share points where they split or merge, and per
+    pair the side (+1 left, -1 right) to which ``b``'s lane parts from ``a``'s."""
+    a, b = _pairs_within(points, SHARED_M)
+    same_way = np.abs(wrap_angle(heading[a] - heading[b])) <= NEIGHBOUR_TURN_RAD
+    keep = (owner[a] != owner[b]) & same_way
+    a, b = a[keep], b[keep]
+    pair = owner[a] * lanes + owner[b]
+    keys, inverse, counts = np.unique(pair, return_inverse=True, return_counts=True)
+    sides = np.zeros(len(keys), np.int64)
+    for k in np.flatnonzero(counts >= SHARED_MIN_PAIRS).tolist():
+        sides[k] = _parting_side(points, heading, owner, a[inverse == k], b[inverse == k])
+    side = sides[inverse]
+    enough = (counts[inverse] >= SHARED_MIN_PAIRS) & (side != 0)
+    return a[enough], b[enough], side[enough]
+
+
+def _parting_side(
+    points: np.ndarray, heading: np.ndarray, owner: np.ndarray, a: np.ndarray, b: np.ndarray
+) -> int:
+    """+1 when lane ``owner[b]`` parts to the left of lane ``owner[a]`` (the points of
+    ``b``'s lane nearest the shared ones among those ``PARTING_M`` from ``a``'s lane), -1
+    right, 0 when it never parts within reach."""
+    mine = np.flatnonzero(owner == owner[a[0]])
+    theirs = np.flatnonzero(owner == owner[b[0]])
+    gap = points[theirs][:, None] - points[mine][None]  # (their points, my points, 2)
+    distance = np.hypot(gap[..., 0], gap[..., 1])
+    nearest = distance.argmin(axis=1)
+    away = distance[np.arange(len(theirs)), nearest]
+    parted = (away >= PARTING_M[0]) & (away <= PARTING_M[1])
+    if not parted.any():
+        return 0
+    shared = np.isin(theirs, b)
+    # their parted point closest (along their lane) to the shared stretch
+    position = np.arange(len(theirs))
+    edge = position[shared]
+    closest = position[parted][np.abs(position[parted][:, None] - edge[None]).min(axis=1).argmin()]
+    at = mine[nearest[closest]]
+    dx, dy = points[theirs[closest]] - points[at]
+    return 1 if np.cos(heading[at]) * dy - np.sin(heading[at]) * dx > 0 else -1
 
 
 def with_inferred_links(lanes: Lanes) -> Lanes:
