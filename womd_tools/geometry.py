@@ -149,15 +149,54 @@ def point_at_arc(path: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarra
 def distance_to_segments(points: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
     """``(n,)`` the distance from each of ``points`` ``(n, 2)`` to the nearest of the
     segments ``start[k] -> end[k]`` (``(K, 2)`` each; inf when there are none)."""
-    if not len(start):
-        return np.full(len(points), np.inf)
-    step = end - start
-    length2 = np.maximum((step**2).sum(-1), 1e-12)
-    rel = points[:, None] - start[None]
-    u = np.clip((rel * step[None]).sum(-1) / length2, 0.0, 1.0)
-    gap = rel - u[..., None] * step[None]
-    distance: np.ndarray = np.sqrt((gap**2).sum(-1)).min(axis=1)
+    distance, _, _ = nearest_on_segments(points, start, end)
     return distance
+
+
+def nearest_on_segments(
+    points: np.ndarray,
+    start: np.ndarray,
+    end: np.ndarray,
+    open_start: np.ndarray | None = None,
+    open_end: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per point of ``points`` ``(n, 2)``: the distance to the nearest of the segments
+    ``start[k] -> end[k]`` (``(K, 2)``), that segment's index and where on it (``u``, 0 at
+    its start, 1 at its end). A segment marked in ``open_start`` / ``open_end`` (``(K,)``
+    bool) extends beyond that end as a ray.
+
+    Exact, without measuring every pair: a closed segment is no nearer to a point than its
+    nearer endpoint less half its length, so one that cannot beat the nearest endpoint of
+    all is skipped. Ties go to the lower segment index.
+    """
+    n, count = len(points), len(start)
+    if count == 0:
+        return np.full(n, np.inf), np.full(n, -1, np.int64), np.zeros(n)
+    open_start = np.zeros(count, bool) if open_start is None else open_start
+    open_end = np.zeros(count, bool) if open_end is None else open_end
+    # the bounds only prune (with a hair to spare), so they need not round as hypot does
+    nearer = np.sqrt(np.minimum(_squared(points, start), _squared(points, end)))
+    half = np.sqrt(((end - start) ** 2).sum(-1)) / 2
+    bound = nearer.min(axis=1)[:, None] + 1e-9
+    may = (nearer - half[None] <= bound) | (open_start | open_end)[None]
+    p, k = np.nonzero(may)  # point by point, segments in order
+    step = end[k] - start[k]
+    rel = points[p] - start[k]
+    u = (rel * step).sum(-1) / np.maximum((step**2).sum(-1), 1e-12)
+    u = np.clip(u, np.where(open_start[k], -np.inf, 0.0), np.where(open_end[k], np.inf, 1.0))
+    gap = rel - u[:, None] * step
+    distance = np.sqrt((gap**2).sum(-1))
+    order = np.lexsort((distance, p))  # per point nearest first, ties in segment order
+    best = order[np.searchsorted(p[order], np.arange(n))]
+    return distance[best], k[best], u[best]
+
+
+def _squared(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """``(n, m)`` squared distances between ``points`` ``(n, 2)`` and ``targets`` ``(m, 2)``."""
+    dx = points[:, None, 0] - targets[None, :, 0]
+    dy = points[:, None, 1] - targets[None, :, 1]
+    squared: np.ndarray = dx * dx + dy * dy
+    return squared
 
 
 def box_corners(center: np.ndarray, heading: np.ndarray, size: np.ndarray) -> np.ndarray:

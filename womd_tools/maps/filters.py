@@ -29,6 +29,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from womd_tools.geometry import nearest_on_segments
 from womd_tools.maps.lane_graph import LaneGraph, half_widths
 from womd_tools.maps.routes import RouteBatch, RoutePlan, StartKind
 from womd_tools.scenario.enums import RoadLineType
@@ -124,18 +125,15 @@ def _lateral_offsets(
         opens.append(np.arange(len(line) - 1) == 0)
         closes.append(np.arange(len(line) - 1) == len(line) - 2)
         points.append(np.stack([at[:-1], at[1:]], axis=1))
-    a, b = np.concatenate(starts), np.concatenate(ends)
-    first, last, segment_points = np.concatenate(opens), np.concatenate(closes), np.vstack(points)
-    step = b - a
-    u = ((xy[:, None] - a[None]) * step[None]).sum(-1) / np.maximum((step**2).sum(-1), 1e-12)
-    u = np.where(first[None], u, np.maximum(u, 0.0))  # the first segment extends backwards,
-    u = np.where(last[None], u, np.minimum(u, 1.0))  # the last forwards
-    gap = xy[:, None] - (a[None] + u[..., None] * step[None])
-    distance = np.hypot(gap[..., 0], gap[..., 1])
-    nearest = distance.argmin(axis=1)
-    along = u[np.arange(len(xy)), nearest]
-    lane_point = segment_points[nearest, (along > 0.5).astype(np.int64)]
-    return distance[np.arange(len(xy)), nearest], lane_point
+    distance, segment, along = nearest_on_segments(
+        xy,
+        np.concatenate(starts),
+        np.concatenate(ends),
+        open_start=np.concatenate(opens),  # the first segment extends backwards,
+        open_end=np.concatenate(closes),  # the last forwards
+    )
+    lane_point = np.vstack(points)[segment, (along > 0.5).astype(np.int64)]
+    return distance, lane_point
 
 
 def _mean_distances(xy: np.ndarray, batch: RouteBatch, rows: list[int]) -> np.ndarray:

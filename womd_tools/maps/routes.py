@@ -343,13 +343,20 @@ def distinct_rows(batch: RouteBatch, rows: list[int], max_routes: int) -> tuple[
     overlapping lanes of a junction, a second start lane that is the first one's exit."""
     kept: list[int] = []
     dropped = 0
+    lines: dict[int, np.ndarray] = {}  # each candidate's valid waypoints, taken out once
+
+    def line(row: int) -> np.ndarray:
+        if row not in lines:
+            lines[row] = batch.xy[row][batch.valid[row]]
+        return lines[row]
+
     for row in rows:
         if len(kept) == max_routes:
             break
-        if any(_same_road(batch, row, k) or _lies_on(batch, row, k) for k in kept):
+        if any(_same_road(batch, row, k) or _lies_on(line(row), line(k)) for k in kept):
             dropped += 1
             continue
-        shorter = [j for j, k in enumerate(kept) if _lies_on(batch, k, row)]
+        shorter = [j for j, k in enumerate(kept) if _lies_on(line(k), line(row))]
         if shorter:  # the longer road keeps the first one's rank; the others go
             kept[shorter[0]] = row
             kept = [k for j, k in enumerate(kept) if j not in shorter[1:]]
@@ -375,17 +382,33 @@ def distinct_plans(
     return [candidates[j] for j in kept]
 
 
-def _lies_on(batch: RouteBatch, a: int, b: int) -> bool:
-    """Whether route ``a`` is no longer than route ``b`` and every valid waypoint of it lies
-    within ``DUPLICATE_TOLERANCE_M`` of ``b``'s polyline (its ends checked first)."""
-    inner, outer = batch.xy[a][batch.valid[a]], batch.xy[b][batch.valid[b]]
+def _lies_on(inner: np.ndarray, outer: np.ndarray) -> bool:
+    """Whether the route of valid waypoints ``inner`` is no longer than that of ``outer``
+    and every waypoint of it lies within ``DUPLICATE_TOLERANCE_M`` of ``outer``'s polyline.
+
+    Decided from the distances to ``outer``'s waypoints where they settle it (its two ends
+    first): a point that close to a waypoint is that close to the polyline, and one farther
+    from every waypoint than that plus half the longest step between them is not."""
     if len(inner) > len(outer) or len(outer) < 2:
         return False
-    start, end = outer[:-1], outer[1:]
-    ends = inner[[0, -1]]
-    if distance_to_segments(ends, start, end).max() > DUPLICATE_TOLERANCE_M:
+    steps = np.sqrt((np.diff(outer, axis=0) ** 2).sum(-1))
+    # the waypoint distances settle only what is clear by more than rounding
+    slack = DUPLICATE_TOLERANCE_M + float(steps.max()) / 2 + 1e-9
+
+    def to_waypoints(points: np.ndarray) -> np.ndarray:
+        dx = points[:, None, 0] - outer[None, :, 0]
+        dy = points[:, None, 1] - outer[None, :, 1]
+        nearest: np.ndarray = np.sqrt((dx * dx + dy * dy).min(axis=1))
+        return nearest
+
+    if to_waypoints(inner[[0, -1]]).max() > slack:
         return False
-    return bool(distance_to_segments(inner, start, end).max() <= DUPLICATE_TOLERANCE_M)
+    nearest = to_waypoints(inner)
+    if nearest.max() > slack:
+        return False
+    unsettled = inner[nearest > DUPLICATE_TOLERANCE_M - 1e-9]
+    distance = distance_to_segments(unsettled, outer[:-1], outer[1:])
+    return bool((distance <= DUPLICATE_TOLERANCE_M).all())
 
 
 def _same_road(batch: RouteBatch, a: int, b: int) -> bool:
