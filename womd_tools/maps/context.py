@@ -250,7 +250,7 @@ def _agent_plans(
     every = resample(graph, candidates, cfg.routes)
     kept_rows: list[int] = []
     for k, slot, rows in offered:
-        kept, same_road = distinct_rows(every, rows, r)
+        kept, same_road = distinct_rows(every, rows, r, cfg.routes.spacing_m)
         out["route_count"][k, slot] = len(kept)
         out["routes_same_road"][k, slot] = min(same_road, 127)
         for j, row in enumerate(kept):

@@ -332,7 +332,9 @@ def candidate_plans(
     return candidates
 
 
-def distinct_rows(batch: RouteBatch, rows: list[int], max_routes: int) -> tuple[list[int], int]:
+def distinct_rows(
+    batch: RouteBatch, rows: list[int], max_routes: int, spacing_m: float
+) -> tuple[list[int], int]:
     """The first ``max_routes`` of ``rows`` (resampled candidates in rank order) that are
     distinct roads, and how many were dropped as the same road as a kept one.
 
@@ -353,10 +355,12 @@ def distinct_rows(batch: RouteBatch, rows: list[int], max_routes: int) -> tuple[
     for row in rows:
         if len(kept) == max_routes:
             break
-        if any(_same_road(batch, row, k) or _lies_on(line(row), line(k)) for k in kept):
+        if any(
+            _same_road(line(row), line(k)) or _lies_on(line(row), line(k), spacing_m) for k in kept
+        ):
             dropped += 1
             continue
-        shorter = [j for j, k in enumerate(kept) if _lies_on(line(k), line(row))]
+        shorter = [j for j, k in enumerate(kept) if _lies_on(line(k), line(row), spacing_m)]
         if shorter:  # the longer road keeps the first one's rank; the others go
             kept[shorter[0]] = row
             kept = [k for j, k in enumerate(kept) if j not in shorter[1:]]
@@ -378,22 +382,22 @@ def distinct_plans(
     graph: LaneGraph, candidates: list[RoutePlan], cfg: RouteConfig
 ) -> list[RoutePlan]:
     batch = resample(graph, candidates, cfg)
-    kept, _ = distinct_rows(batch, list(range(len(candidates))), cfg.max_routes)
+    kept, _ = distinct_rows(batch, list(range(len(candidates))), cfg.max_routes, cfg.spacing_m)
     return [candidates[j] for j in kept]
 
 
-def _lies_on(inner: np.ndarray, outer: np.ndarray) -> bool:
+def _lies_on(inner: np.ndarray, outer: np.ndarray, spacing_m: float) -> bool:
     """Whether the route of valid waypoints ``inner`` is no longer than that of ``outer``
     and every waypoint of it lies within ``DUPLICATE_TOLERANCE_M`` of ``outer``'s polyline.
 
     Decided from the distances to ``outer``'s waypoints where they settle it (its two ends
     first): a point that close to a waypoint is that close to the polyline, and one farther
-    from every waypoint than that plus half the longest step between them is not."""
+    from every waypoint than that plus half the step between them (``spacing_m`` along the
+    route, so no more in a straight line) is not."""
     if len(inner) > len(outer) or len(outer) < 2:
         return False
-    steps = np.sqrt((np.diff(outer, axis=0) ** 2).sum(-1))
     # the waypoint distances settle only what is clear by more than rounding
-    slack = DUPLICATE_TOLERANCE_M + float(steps.max()) / 2 + 1e-9
+    slack = DUPLICATE_TOLERANCE_M + spacing_m / 2 + 1e-9
 
     def to_waypoints(points: np.ndarray) -> np.ndarray:
         dx = points[:, None, 0] - outer[None, :, 0]
@@ -411,10 +415,12 @@ def _lies_on(inner: np.ndarray, outer: np.ndarray) -> bool:
     return bool((distance <= DUPLICATE_TOLERANCE_M).all())
 
 
-def _same_road(batch: RouteBatch, a: int, b: int) -> bool:
-    valid_a, valid_b = batch.valid[a], batch.valid[b]
-    if abs(int(valid_a.sum()) - int(valid_b.sum())) > 1:  # one ends well before the other
+def _same_road(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two routes' valid waypoints (which come first) are the same road in step:
+    they end within a waypoint of each other and every common waypoint lies within
+    ``DUPLICATE_TOLERANCE_M``."""
+    if abs(len(a) - len(b)) > 1:  # one ends well before the other
         return False
-    both = valid_a & valid_b
-    gap = np.hypot(*(batch.xy[a][both] - batch.xy[b][both]).T)
-    return bool(both.any() and gap.max() <= DUPLICATE_TOLERANCE_M)
+    both = min(len(a), len(b))
+    gap = np.hypot(*(a[:both] - b[:both]).T)
+    return bool(both > 0 and gap.max() <= DUPLICATE_TOLERANCE_M)

@@ -239,12 +239,14 @@ def test_a_route_on_a_longer_routes_road_is_dropped_and_counted(order):
     assert int(batch.valid[plans.index(shorter)].sum()) < int(
         batch.valid[plans.index(longer)].sum()
     )
-    kept, same_road = distinct_rows(batch, [0, 1], cfg.max_routes)
+    kept, same_road = distinct_rows(batch, [0, 1], cfg.max_routes, cfg.spacing_m)
     assert [plans[k] for k in kept] == [longer]
     assert same_road == 1
     # a neighbour lane 3.5 m to the side is another road
     c = straight((0.0, 3.5), 0.0, 50.0)
     beside = graph_of_polylines([a, b, c], [[1], [], []])
     both = [longer, RoutePlan((2,), 0, StartKind.LEFT_NEIGHBOUR)]
-    kept, same_road = distinct_rows(resample(beside, both, cfg), [0, 1], cfg.max_routes)
+    kept, same_road = distinct_rows(
+        resample(beside, both, cfg), [0, 1], cfg.max_routes, cfg.spacing_m
+    )
     assert (len(kept), same_road) == (2, 0)
