@@ -108,17 +108,19 @@ def half_widths(graph: LaneGraph, points: np.ndarray) -> np.ndarray:
     """Half the lane's width at each of the lane ``points`` (flat indices): the mean of the
     point's distances to its left and right boundary lines, the one side's where only one is
     recorded, NaN where neither is (on the real sample scene, 26 % of lane points)."""
-    gaps = np.full((len(points), 2), np.nan)
-    for column, ids in enumerate((graph.left_line[points], graph.right_line[points])):
+    unique, back = np.unique(points, return_inverse=True)  # positions share lane points
+    gaps = np.full((len(unique), 2), np.nan)
+    for column, ids in enumerate((graph.left_line[unique], graph.right_line[unique])):
         for feature in np.unique(ids[ids >= 0]).tolist():
             line = graph.lines.get(feature)
             if line is None or len(line) < 2:
                 continue
             at = np.flatnonzero(ids == feature)
-            gaps[at, column] = distance_to_segments(graph.points[points[at]], line[:-1], line[1:])
+            gaps[at, column] = distance_to_segments(graph.points[unique[at]], line[:-1], line[1:])
     known = np.isfinite(gaps).sum(axis=1)
-    half: np.ndarray = np.where(known > 0, np.nansum(gaps, axis=1) / np.maximum(known, 1), np.nan)
-    return half
+    half = np.where(known > 0, np.nansum(gaps, axis=1) / np.maximum(known, 1), np.nan)
+    widths: np.ndarray = half[back.reshape(-1)]
+    return widths
 
 
 def graph_of_polylines(
