@@ -38,6 +38,8 @@ from womd_tools.windows.extract import Windows
 # A position counts as within a lane this far beyond its half width: a centre on the line
 # between two lanes (half way through a lane change) is in both, stored positions rounded.
 LANE_LINE_M = 0.05
+# Half a lane is never less: a narrower measure is a boundary recorded across the lane.
+NARROWEST_HALF_WIDTH_M = 0.5
 
 
 class ReferenceReason(IntEnum):
@@ -100,14 +102,16 @@ def followed(
 ) -> bool:
     """Whether every position ``(n, 2)`` lies within the lane of its nearest route: no
     farther sideways than half the lane's width at the route's nearest waypoint (from the
-    lane's boundary lines; ``lane_half_width_m`` where none are recorded), plus
-    :data:`LANE_LINE_M`. Sideways is measured to the route's polyline with its first and last
-    segments extended, so that a position past the end of the mapped road is judged by its
-    offset, not by how far it has driven beyond."""
+    lane's boundary lines, at least :data:`NARROWEST_HALF_WIDTH_M`; ``lane_half_width_m``
+    where none are recorded), plus :data:`LANE_LINE_M`. Sideways is measured to the route's
+    polyline with its first and last segments extended, so that a position past the end of
+    the mapped road is judged by its offset, not by how far it has driven beyond."""
     offset, nearest = _lateral_offsets(xy, batch, rows)
-    half = half_widths(graph, nearest)
+    # Only positions off by more than any lane's half width need their lane's measured.
+    far = offset > NARROWEST_HALF_WIDTH_M + LANE_LINE_M
+    half = np.maximum(half_widths(graph, nearest[far]), NARROWEST_HALF_WIDTH_M)
     half = np.where(np.isfinite(half), half, lane_half_width_m)
-    return bool(np.all(offset <= half + LANE_LINE_M))
+    return bool(np.all(offset[far] <= half + LANE_LINE_M))
 
 
 def _lateral_offsets(
