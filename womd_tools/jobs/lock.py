@@ -54,8 +54,10 @@ def check_output_folder(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = temporary_name(out / "write-probe")
-        probe.write_bytes(b"")
-        probe.unlink()
+        try:
+            probe.write_bytes(b"")
+        finally:  # a signal here (Ctrl-C as a job starts) must not leave the probe behind
+            probe.unlink(missing_ok=True)
     except OSError as err:
         raise InputError(f"out={out}: cannot write there ({err.strerror or err})") from err
 
