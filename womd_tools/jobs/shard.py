@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import pyarrow as pa
 
@@ -25,7 +24,7 @@ from womd_tools.jobs.manifest import (
     write_entry,
 )
 from womd_tools.jobs.memory import WOMD_LONGEST_STEPS
-from womd_tools.jobs.stage import Stage, config_hash, registry
+from womd_tools.jobs.stage import RowSink, Stage, config_hash, registry
 from womd_tools.scenario.reader import read_scenarios
 from womd_tools.tables.schemas import (
     QUARANTINE_SCHEMA,
@@ -148,7 +147,7 @@ def _stream_rows(
     stages: dict[str, Stage],
     schemas: dict[str, pa.Schema],
     streams: dict[tuple[str, str], ParquetStream],
-    sinks: dict[str, Any],
+    sinks: dict[str, RowSink],
     attempt: str,
 ) -> tuple[list[dict[str, object]], int]:
     """Reads the shard, appending each scenario's rows to its (stage, split) stream and

@@ -28,11 +28,21 @@ import pkgutil
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from functools import cache
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 from womd_tools.errors import ConfigError
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.tables.schemas import SCHEMA_VERSION
+
+
+class RowSink(Protocol):
+    """What a stage's ``row_sink`` makes for one shard: it gathers the scenario pass's rows
+    for the stage's follow-on, which completes it, or is dropped with :meth:`abort`."""
+
+    def add(self, split: str, rows: Mapping[str, pa.Table]) -> None: ...
+
+    def abort(self) -> None: ...
+
 
 if TYPE_CHECKING:
     import pyarrow as pa
@@ -46,10 +56,9 @@ if TYPE_CHECKING:
     # (settings, input files, lease, the entries the scenario pass made already by shard)
     RunFn = Callable[[PrepSettings, list[str], str | None, Mapping[str, ShardEntry]], StageSummary]
     # shard, lease, what its row sink gathered in the pass (or None)
-    FollowOnFn = Callable[[PrepSettings, str, str | None, Any], ShardEntry | None]
-    # shard, the pass's table schemas by stage: an object with add(split, rows by stage)
-    # and abort()
-    RowSinkFn = Callable[[PrepSettings, str, Mapping[str, pa.Schema]], Any]
+    FollowOnFn = Callable[[PrepSettings, str, str | None, RowSink | None], ShardEntry | None]
+    # shard, the pass's table schemas by stage
+    RowSinkFn = Callable[[PrepSettings, str, Mapping[str, pa.Schema]], RowSink]
 
 
 @dataclass(frozen=True)

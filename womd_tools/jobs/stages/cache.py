@@ -38,7 +38,7 @@ from womd_tools.jobs.manifest import (
     stamp,
     write_entry,
 )
-from womd_tools.jobs.stage import Stage, config_hash
+from womd_tools.jobs.stage import RowSink, Stage, config_hash
 from womd_tools.jobs.summary import StageSummary
 from womd_tools.tables.schemas import SPLIT_COLUMN
 
@@ -225,7 +225,7 @@ def cache_rows(settings: PrepSettings, shard: str, schemas: Mapping[str, pa.Sche
 
 
 def cache_after_pass(
-    settings: PrepSettings, shard: str, lease: str | None, built: CacheRows | None
+    settings: PrepSettings, shard: str, lease: str | None, built: RowSink | None
 ) -> ShardEntry | None:
     """The shard's cache, right after the scenario pass made its tables (same worker), from
     the arrays it ``built`` when it made both tables. Their files need no damage check: this
@@ -238,6 +238,7 @@ def cache_after_pass(
         if built is not None:
             built.abort()
         return None
+    assert built is None or isinstance(built, CacheRows)  # the sink cache_rows made
     return run_cache_shard(task, built)
 
 
