@@ -175,7 +175,7 @@ def nearest_on_segments(
     open_start = np.zeros(count, bool) if open_start is None else open_start
     open_end = np.zeros(count, bool) if open_end is None else open_end
     # the bounds only prune (with a hair to spare), so they need not round as hypot does
-    nearer = np.sqrt(np.minimum(_squared(points, start), _squared(points, end)))
+    nearer = np.sqrt(np.minimum(squared_distances(points, start), squared_distances(points, end)))
     half = np.sqrt(((end - start) ** 2).sum(-1)) / 2
     bound = nearer.min(axis=1)[:, None] + 1e-9
     may = (nearer - half[None] <= bound) | (open_start | open_end)[None]
@@ -191,7 +191,7 @@ def nearest_on_segments(
     return distance[best], k[best], u[best]
 
 
-def _squared(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
+def squared_distances(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """``(n, m)`` squared distances between ``points`` ``(n, 2)`` and ``targets`` ``(m, 2)``."""
     dx = points[:, None, 0] - targets[None, :, 0]
     dy = points[:, None, 1] - targets[None, :, 1]

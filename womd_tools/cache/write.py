@@ -29,6 +29,12 @@ from womd_tools.windows.extract import WindowConfig
 BATCH_WINDOWS = 16  # windows per batch: building takes ~2 MB of arrays per window
 
 
+def index_schema(windows_schema: pa.Schema) -> pa.Schema:
+    """``index.parquet``'s schema: the windows table's key columns, with its metadata."""
+    fields = [windows_schema.field("scenario_id"), windows_schema.field("window_index")]
+    return pa.schema(fields, metadata=windows_schema.metadata)
+
+
 class SplitArrays:
     """One shard split's cache arrays and index, written into ``folder`` as windows arrive
     (from the scenario pass's rows in memory, or batch by batch from the tables).
@@ -172,11 +178,7 @@ def _arrays_into(
                 maps_whole = maps_whole if maps_whole is not None else maps_parquet.read()
                 maps = maps_whole
             arrays.add(windows, maps)
-        schema = windows_parquet.schema_arrow
-        index_schema = pa.schema(
-            [schema.field("scenario_id"), schema.field("window_index")], metadata=schema.metadata
-        )
-        written = arrays.close(index_schema)
+        written = arrays.close(index_schema(windows_parquet.schema_arrow))
     except BaseException:
         arrays.abort()
         raise

@@ -25,6 +25,7 @@ from womd_tools.geometry import (
     curvature_along,
     distance_to_segments,
     headings_along,
+    squared_distances,
     wrap_angle,
 )
 from womd_tools.maps.lane_graph import LaneGraph
@@ -400,9 +401,7 @@ def _lies_on(inner: np.ndarray, outer: np.ndarray, spacing_m: float) -> bool:
     slack = DUPLICATE_TOLERANCE_M + spacing_m / 2 + 1e-9
 
     def to_waypoints(points: np.ndarray) -> np.ndarray:
-        dx = points[:, None, 0] - outer[None, :, 0]
-        dy = points[:, None, 1] - outer[None, :, 1]
-        nearest: np.ndarray = np.sqrt((dx * dx + dy * dy).min(axis=1))
+        nearest: np.ndarray = np.sqrt(squared_distances(points, outer).min(axis=1))
         return nearest
 
     if to_waypoints(inner[[0, -1]]).max() > slack:

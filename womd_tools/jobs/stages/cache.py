@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from womd_tools.cache.write import SplitArrays, write_arrays, write_cache_layout
+from womd_tools.cache.write import SplitArrays, index_schema, write_arrays, write_cache_layout
 from womd_tools.errors import InputError
 from womd_tools.io.atomic import remove_path, temporary_name
 from womd_tools.io.output import local_folder
@@ -78,10 +78,7 @@ class CacheRows:
 
     def __init__(self, settings: PrepSettings, shard: str, windows_schema: pa.Schema) -> None:
         self.settings, self.shard = settings, shard
-        self.index_schema = pa.schema(
-            [windows_schema.field("scenario_id"), windows_schema.field("window_index")],
-            metadata=windows_schema.metadata,
-        )
+        self.index_schema = index_schema(windows_schema)
         self.splits: dict[str, tuple[Path, SplitArrays]] = {}  # split: (hidden folder, arrays)
 
     def add(self, split: str, rows: Mapping[str, pa.Table]) -> None:
