@@ -30,7 +30,8 @@ from womd_tools.timing import steps
 # 2: the AV decides at the windows' current steps from what the cache holds (observation
 # model), commits for replan_s (5 s), rear collisions are the follower's.
 # 3: decisions carry reaction statistics; counterfactuals.parquet.
-FORMAT_VERSION = 4  # 4: lanes the world lets nobody leave are parted by solid lines
+FORMAT_VERSION = 5  # 4: lanes the world lets nobody leave are parted by solid lines; 5: the
+# step compiled (its powers round as libm's, not numpy's: the same rules, other bytes)
 WORLD_FILE = "world.json"
 DECISIONS_FILE = "av_decisions.parquet"
 COUNTERFACTUALS_FILE = "counterfactuals.parquet"

@@ -1,21 +1,32 @@
-"""The traffic and pedestrian step's hot loops, compiled: the searches over pairs of agents
-(the nearest agent right in front, the leaders along a route, priority traffic at
-conflicts), lane occupancy, crosswalk checks and poses along routes. In numpy each is a
-dozen ``(M, A, A)`` temporaries or small calls per step; compiled, one pass.
+"""The synthetic world's step, compiled: the traffic (:mod:`womd_tools.synth.traffic` says
+its rules), the pedestrians (:mod:`womd_tools.synth.pedestrians`) and the loop over steps
+that the real world and every rollout under the AV's proposals run. In numpy each step was
+some 150 small calls and a dozen ``(M, A, A)`` temporaries; compiled, it is a few passes
+over the agents.
 
-Each kernel computes exactly the float operations of the numpy expressions it replaces (the
-same products and sums in the same order, no fused multiply-add, no fast-math; the
-trigonometry stays numpy's), and keeps the first of equal minima as ``argmin`` does, so the
-world's bytes do not change (``tests/unit/synth/test_kernels.py`` checks each against its
-numpy expression). Compiled on first use and cached beside the module (``numba``'s
-``cache=True``; a read-only install caches in the user's cache folder)."""
+Everything that runs inside the compiled loop lives in this one module on purpose: numba's
+cache is invalidated by the defining file only, so a compiled loop calling a kernel of
+another file would go on running that kernel's old code after an edit. No fast-math and no
+fused multiply-add, so that a world is the same on every run of one machine. Compiled on
+first use and cached beside the module (``numba``'s ``cache=True``; a read-only install
+caches in the user's cache folder). ``tests/unit/synth/test_kernels.py`` checks the pairwise
+searches against numpy expressions written out as references."""
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
+
+from womd_tools.scenario.enums import SignalState
+from womd_tools.synth.roads import LANE_WIDTH, SPACING
+
+LANE_CHANGE_S = 4.0  # at LANE_CHANGE_SPEED or faster; longer when slower
+LANE_CHANGE_SPEED = 5.0
+LOOKAHEAD_M = 150.0  # the farthest leader an agent follows
+STOP, CAUTION = int(SignalState.STOP), int(SignalState.CAUTION)
 
 
 @njit(cache=True)
@@ -62,7 +73,6 @@ def nearby_in_front(
 @njit(cache=True)
 def leaders(
     s: np.ndarray,  # (M, R) the rows' arcs along their routes
-    length_rows: np.ndarray,  # (R,)
     rows: np.ndarray,  # (R,) the rows' agent indices (an agent never leads itself)
     route: np.ndarray,  # (M, R) the route each row looks along
     offset: np.ndarray,  # (routes, lanes) a lane's start along a route, NaN off it
@@ -84,22 +94,15 @@ def leaders(
     best = np.full((m, r_count), np.inf)
     index = np.zeros((m, r_count), np.int64)
     pos = np.empty((m, r_count, a if keep_positions else 0))
+    scratch = np.empty(a)
     for k in range(m):
         for i in range(r_count):
-            r = route[k, i]
-            for j in range(a):
-                p = offset[r, primary[k, j]] + s_primary[k, j]
-                if secondary[k, j] >= 0:
-                    q = offset[r, secondary[k, j]] + s_secondary[k, j]
-                    if math.isnan(p) or (not math.isnan(q) and q < p):
-                        p = q
-                if keep_positions:
-                    pos[k, i, j] = p
-                if j == rows[i] or not active[k, j] or not p > s[k, i]:
-                    continue
-                gap = p - s[k, i] - (length_rows[i] + length[j]) / 2
-                if gap < lookahead_m and gap < best[k, i]:
-                    best[k, i], index[k, i] = gap, j
+            best[k, i], index[k, i] = _leader_along(
+                k, rows[i], route[k, i], s[k, i], offset, primary, s_primary, secondary,
+                s_secondary, length, active, lookahead_m, scratch,
+            )  # fmt: skip
+            if keep_positions:
+                pos[k, i] = scratch
     return best, index, pos
 
 
@@ -203,11 +206,7 @@ def occupancy(
     for k in range(m):
         for i in range(a):
             r = route[k, i]
-            count = 0
-            for q in range(lane_start.shape[1]):
-                if lane_start[r, q] <= s[k, i]:
-                    count += 1
-            q = max(count - 1, 0)
+            q = lane_index(lane_start, r, s[k, i])
             lane = lanes[r, q]
             s_in = s[k, i] - lane_start[r, q]
             shift = np.int64(np.rint(d[k, i] / lane_width))
@@ -291,15 +290,458 @@ def along_routes(
     """The points and path headings at arcs ``s`` along ``route``, interpolated linearly
     between the two points around each (held at the ends)."""
     n = s.shape[0]
-    last = xy.shape[1] - 1.001
     base = np.empty((n, 2))
     h = np.empty(n)
     for k in range(n):
-        r = route[k]
-        u = min(max(s[k] / spacing, 0.0), last)
-        i = math.floor(u)
-        t = u - i
-        base[k, 0] = xy[r, i, 0] * (1 - t) + xy[r, i + 1, 0] * t
-        base[k, 1] = xy[r, i, 1] * (1 - t) + xy[r, i + 1, 1] * t
-        h[k] = heading[r, i] * (1 - t) + heading[r, i + 1] * t
+        base[k, 0], base[k, 1], h[k] = _point_along(xy, heading, route[k], s[k], spacing)
     return base, h
+
+
+@njit(cache=True)
+def _point_along(
+    xy: np.ndarray, heading: np.ndarray, r: int, s: float, spacing: float
+) -> tuple[float, float, float]:
+    """The point and path heading at arc ``s`` along route ``r``."""
+    u = min(max(s / spacing, 0.0), xy.shape[1] - 1.001)
+    i = math.floor(u)
+    t = u - i
+    return (
+        xy[r, i, 0] * (1 - t) + xy[r, i + 1, 0] * t,
+        xy[r, i, 1] * (1 - t) + xy[r, i + 1, 1] * t,
+        heading[r, i] * (1 - t) + heading[r, i + 1] * t,
+    )
+
+
+@njit(cache=True)
+def poses(
+    xy: np.ndarray,  # (R, P, 2) every route's points, ``spacing`` apart
+    heading: np.ndarray,  # (R, P)
+    route: np.ndarray,  # (M, A)
+    s: np.ndarray,  # (M, A)
+    d: np.ndarray,  # (M, A) lateral offsets, left positive
+    d_rate: np.ndarray,  # (M, A)
+    v: np.ndarray,  # (M, A)
+    spacing: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Global positions ``(M, A, 2)``, path headings and body headings ``(M, A)`` (the path's
+    turned by the lateral motion) at (route, s, d)."""
+    m, a = s.shape
+    out = np.empty((m, a, 2))
+    path = np.empty((m, a))
+    body = np.empty((m, a))
+    for k in range(m):
+        for i in range(a):
+            x, y, h = _point_along(xy, heading, route[k, i], s[k, i], spacing)
+            out[k, i, 0] = x - d[k, i] * math.sin(h)
+            out[k, i, 1] = y + d[k, i] * math.cos(h)
+            path[k, i] = h
+            body[k, i] = h + math.atan2(d_rate[k, i], max(v[k, i], 0.1))
+    return out, path, body
+
+
+@njit(cache=True)
+def idm(
+    v: float,
+    gap: float,
+    v_lead: float,
+    speed_factor: float,
+    headway_s: float,
+    min_gap_m: float,
+    max_accel: float,
+    comfort_decel: float,
+    limit: float,
+) -> float:
+    """The intelligent driver model's acceleration behind a leader ``gap`` ahead (inf: none)."""
+    v0 = max(speed_factor * limit, 0.5)
+    b = math.sqrt(max_accel * comfort_decel)
+    star = min_gap_m + max(v * headway_s + v * (v - v_lead) / (2 * b), 0.0)
+    free = 1 - (v / v0) ** 4
+    return max_accel * (free - (star / max(gap, 0.1)) ** 2)
+
+
+@njit(cache=True)
+def _leader_along(
+    k: int,
+    row: int,
+    route: int,
+    s: float,
+    offset: np.ndarray,
+    primary: np.ndarray,
+    s_primary: np.ndarray,
+    secondary: np.ndarray,
+    s_secondary: np.ndarray,
+    length: np.ndarray,
+    active: np.ndarray,
+    lookahead_m: float,
+    positions: np.ndarray,  # (A,) filled with every agent's arc along ``route`` (NaN: off it)
+) -> tuple[float, int]:
+    """In world ``k``, the gap from agent ``row`` at arc ``s`` along ``route`` to the nearest
+    agent ahead along it (inf if none) and that agent (0 if none)."""
+    best, index = np.inf, 0
+    for j in range(length.shape[0]):
+        p = offset[route, primary[k, j]] + s_primary[k, j]
+        if secondary[k, j] >= 0:
+            q = offset[route, secondary[k, j]] + s_secondary[k, j]
+            if math.isnan(p) or (not math.isnan(q) and q < p):
+                p = q
+        positions[j] = p
+        if j == row or not active[k, j] or not p > s:
+            continue
+        gap = p - s - (length[row] + length[j]) / 2
+        if gap < lookahead_m and gap < best:
+            best, index = gap, j
+    return best, index
+
+
+@njit(cache=True)
+def _rule_gap(
+    k: int,
+    i: int,
+    r: int,
+    v: float,
+    front: float,
+    table: Any,
+    rules: Any,
+    signal: np.ndarray,
+    blocked: np.ndarray,
+    crossings: Any,
+    stop_at: np.ndarray,
+) -> float:
+    """The gap from agent ``i`` of world ``k`` to the nearest stopped obstacle the rules put
+    before it (inf if none): a red stop line, an amber one it can stop for at
+    ``amber_decel``, a crosswalk a pedestrian is on or about to be that it can stop for at
+    ``yield_decel``, and the waiting point of a conflict where priority traffic is due."""
+    gap = np.inf
+    for x in range(table.signal_lane.shape[0]):
+        lane = table.signal_lane[x]
+        at = table.offset[r, lane] + table.lane_length[lane]
+        braking = (at - front) > v * v / (2 * rules.amber_decel)
+        if (signal[x] == STOP or (signal[x] == CAUTION and braking)) and at > front:
+            gap = min(gap, at - front)
+    for e in range(crossings.lane.shape[0]):
+        at = table.offset[r, crossings.lane[e]] + crossings.arc[e] - rules.crosswalk_radius_m
+        # Too close to stop in comfort: go on (the pedestrian is not on the lane yet).
+        can_stop = (at - front) > v * v / (2 * rules.yield_decel)
+        if blocked[k, e] and can_stop and at > front:
+            gap = min(gap, at - front)
+    for c in range(stop_at.shape[2]):
+        at = stop_at[k, i, c] + front
+        if math.isfinite(stop_at[k, i, c]) and at > front:
+            gap = min(gap, at - front)
+    return gap
+
+
+@njit(cache=True)
+def _follow(
+    k: int, i: int, gap: float, v_lead: float, limit: float, drivers: Any, v: np.ndarray
+) -> float:
+    """IDM for agent ``i`` of world ``k`` behind a leader ``gap`` ahead at ``v_lead``."""
+    return idm(
+        v[k, i], gap, v_lead, drivers.speed_factor[i], drivers.headway_s[i],
+        drivers.min_gap_m[i], drivers.max_accel[i], drivers.comfort_decel[i], limit,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def _lane_change(
+    k: int,
+    i: int,
+    q: int,
+    accel: float,
+    table: Any,
+    drivers: Any,
+    route: np.ndarray,
+    v: np.ndarray,
+    active: np.ndarray,
+    occ: tuple[Any, ...],
+    rules: Any,
+    along: np.ndarray,
+) -> tuple[int, int, float]:
+    """MOBIL for agent ``i`` of world ``k`` in lane ``q`` of its route: the side (0 left, 1
+    right; -1 stay), route and arc of the best change. A change must bring
+    ``change_threshold`` more acceleration than staying, counting the politeness-weighted
+    loss of the new follower, who need not brake harder than ``safe_decel``."""
+    primary, s_primary, secondary, s_secondary = occ
+    length = drivers.length
+    lane = primary[k, i]
+    limit = table.speed_limit[lane]
+    best_gain, best_side, best_route, best_s = rules.change_threshold, -1, -1, 0.0
+    for side in range(2):
+        target = table.change[route[k, i], q, side]
+        beside = table.left[lane] if side == 0 else table.right[lane]
+        if target < 0 or beside < 0:
+            continue
+        s_new = table.offset[target, beside] + s_primary[k, i]
+        if not math.isfinite(s_new):
+            continue
+        gap, j = _leader_along(
+            k, i, target, s_new, table.offset, primary, s_primary, secondary, s_secondary,
+            length, active, LOOKAHEAD_M, along,
+        )  # fmt: skip
+        gain = _follow(k, i, gap, v[k, j], limit, drivers, v) - accel
+        # The new follower: the nearest agent behind on the target route.
+        back_gap, f = np.inf, 0
+        for b in range(length.shape[0]):
+            if b == i or not active[k, b] or not along[b] < s_new:
+                continue
+            back = s_new - along[b] - (length[i] + length[b]) / 2
+            if back < back_gap:
+                back_gap, f = back, b
+        follower = _follow(k, f, back_gap, v[k, i], limit, drivers, v)
+        safe = follower > -rules.safe_decel and back_gap > 2.0 and gap > 2.0
+        gain = gain + rules.politeness * min(follower, 0.0)
+        if safe and gain > best_gain:
+            best_gain, best_side, best_route, best_s = gain, side, target, s_new
+    return best_side, best_route, best_s
+
+
+@njit(cache=True)
+def traffic_step(
+    table: Any,  # traffic.RouteTable
+    drivers: Any,  # traffic.Drivers, (A,) each
+    state: tuple[Any, ...],  # traffic.State's fields, (M, A) each
+    rules: Any,  # traffic.RuleValues
+    signal: np.ndarray,  # (S,) the signal lanes' states now
+    blocked: np.ndarray,  # (M, E) a pedestrian is on the crossing or about to be
+    crossings: Any,  # pedestrians.Crossings
+    conflicts: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],  # yielding lane, arc,
+    # priority lane, arc, (C,) each
+    script: tuple[Any, ...],  # (s, d, v, d') (M,) each: the scripted agent 0 at the step's end
+    decide: np.ndarray,  # (A,) agents that may decide a lane change now
+    dt: float,
+) -> tuple[Any, ...]:
+    """One step of every world in the batch, by the rules of :mod:`~womd_tools.synth.traffic`:
+    each agent follows (IDM) the nearest of its leader along its lanes, whoever is right in
+    front on any lane, and the stopped obstacles the rules put before it; then lane changes
+    are decided (MOBIL) on the state before any of them, and the motion is integrated.
+    Returns the new state's fields in ``State`` order."""
+    active, route, s, v, d, d_rate, change_start, change_age, _ = state
+    length = drivers.length
+    m, a = s.shape
+    occ = occupancy(
+        route, s, d, table.lanes, table.lane_start, table.left, table.right, table.lane_length,
+        LANE_WIDTH,
+    )  # fmt: skip
+    lead_gap, lead, _ = leaders(
+        s, np.arange(a), route, table.offset, *occ, length, active, LOOKAHEAD_M, False
+    )
+    # Whoever is right in front, whatever lane it is on: a vehicle that turned off into a
+    # sibling connector, one merging or crossing, one cutting in. Lanes alone miss these.
+    at, path, _ = poses(table.xy, table.heading, route, s, d, d_rate, v, SPACING)
+    near_gap, near = nearby_in_front(
+        at, np.cos(path), np.sin(path), d_rate, active, length, drivers.width,
+        rules.cut_in_anticipation_s, LANE_WIDTH,
+    )  # fmt: skip
+    front = s + length / 2
+    stop_at, anybody = conflict_stops(
+        route, s, v, active, front, length, drivers.max_accel, table.offset, *conflicts,
+        rules.gap_s, LOOKAHEAD_M,
+    )  # fmt: skip
+    if not anybody:
+        stop_at = np.empty((m, a, 0))
+
+    accel = np.empty((m, a))
+    for k in range(m):
+        for i in range(a):
+            gap, v_lead = lead_gap[k, i], v[k, lead[k, i]]
+            if near_gap[k, i] < gap:
+                j = near[k, i]
+                gap = near_gap[k, i]
+                v_lead = max(v[k, j] * math.cos(path[k, j] - path[k, i]), 0.0)
+            rule_gap = _rule_gap(
+                k, i, route[k, i], v[k, i], front[k, i], table, rules, signal, blocked,
+                crossings, stop_at,
+            )  # fmt: skip
+            if rule_gap < gap:
+                gap, v_lead = rule_gap, 0.0
+            own = _follow(k, i, gap, v_lead, table.speed_limit[occ[0][k, i]], drivers, v)
+            accel[k, i] = min(max(own, -9.0), drivers.max_accel[i])
+
+    new_route, new_s, new_d = route.copy(), s.copy(), d.copy()
+    new_start, new_age = change_start.copy(), change_age.copy()
+    along = np.empty(a)
+    for k in range(m):
+        for i in range(a):
+            may = decide[i] and drivers.can_change[i] and active[k, i] and v[k, i] > 3.0
+            if not may or math.isfinite(change_age[k, i]):
+                continue
+            side, target, s_new = _lane_change(
+                k, i, lane_index(table.lane_start, route[k, i], s[k, i]), accel[k, i], table,
+                drivers, route, v, active, occ, rules, along,
+            )  # fmt: skip
+            if side >= 0:
+                # The vehicle keeps its place: after moving left it sits one lane width
+                # right of the new lane's centre (d = -W), and glides to it.
+                start_d = (-LANE_WIDTH if side == 0 else LANE_WIDTH) + d[k, i]
+                new_route[k, i], new_s[k, i], new_d[k, i] = target, s_new, start_d
+                new_start[k, i], new_age[k, i] = start_d, 0.0
+
+    out_active = np.empty((m, a), np.bool_)
+    out_s, out_v, out_d = np.empty((m, a)), np.empty((m, a)), np.empty((m, a))
+    out_rate, out_accel = np.empty((m, a)), np.empty((m, a))
+    for k in range(m):
+        for i in range(a):
+            v1 = max(v[k, i] + accel[k, i] * dt, 0.0)
+            s1 = new_s[k, i] + (v[k, i] + v1) / 2 * dt
+            # A lane change progresses with distance, not time: no sideways motion when
+            # stopped.
+            age = new_age[k, i] + dt * min(max(v[k, i] / LANE_CHANGE_SPEED, 0.0), 1.0)
+            progress = min(max(age / LANE_CHANGE_S, 0.0), 1.0)
+            smooth = progress * progress * progress * (10 + progress * (6 * progress - 15))
+            d1 = new_start[k, i] * (1 - smooth) if math.isfinite(age) else 0.0
+            rate = (d1 - new_d[k, i]) / dt
+            new_age[k, i] = np.inf if progress >= 1 else age
+            out_active[k, i] = active[k, i] and s1 < table.length[new_route[k, i]] - 1.0
+            if i == 0:  # the scripted agent, where its plan puts it
+                s1, d1, v1, rate = script[0][k], script[1][k], script[2][k], script[3][k]
+                out_active[k, i] = active[k, i]
+            out_accel[k, i] = (v1 - v[k, i]) / dt
+            out_s[k, i], out_v[k, i], out_d[k, i], out_rate[k, i] = s1, v1, d1, rate
+    return (
+        out_active, new_route, out_s, out_v, out_d, out_rate, new_start, new_age, out_accel
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def lane_index(lane_start: np.ndarray, r: int, s: float) -> int:
+    """Index ``q`` into route ``r``'s lanes of the lane at arc ``s``."""
+    count = 0
+    for q in range(lane_start.shape[1]):
+        if lane_start[r, q] <= s:
+            count += 1
+    return max(count - 1, 0)
+
+
+@njit(cache=True)
+def walker_step(
+    walkers: Any,  # pedestrians.Walkers, (P,) each
+    walking: tuple[Any, ...],  # pedestrians.WalkerState's fields, (M, P) each
+    traffic: tuple[Any, ...],  # traffic.State's fields before the step
+    length: np.ndarray,  # (A,) the vehicles' lengths
+    offset: np.ndarray,  # (routes, lanes) a lane's start along a route, NaN off it
+    crossings: Any,  # pedestrians.Crossings
+    rules: Any,  # traffic.RuleValues
+    time_s: float,
+    dt: float,
+) -> tuple[Any, ...]:
+    """One step of every pedestrian (:mod:`~womd_tools.synth.pedestrians`): who starts and
+    how far everyone walks. Returns the new ``WalkerState`` fields."""
+    progress, started_at, finished_at = walking
+    m, p = progress.shape
+    e_count = crossings.lane.shape[0]
+    gap_missing = np.zeros((m, e_count), np.bool_)
+    hard = np.zeros((m, e_count), np.bool_)
+    if e_count and p:
+        gap_missing, hard = crossing_threats(
+            traffic[2], traffic[3], traffic[1], traffic[0], length, offset, crossings.lane,
+            crossings.arc, rules.pedestrian_gap_s, rules.yield_decel,
+        )  # fmt: skip
+    new_progress, new_started, new_finished = progress.copy(), started_at.copy(), finished_at.copy()
+    for i in range(p):
+        ready = time_s >= walkers.wants_at[i] and time_s >= walkers.arrives_at[i]
+        # After waiting long enough a pedestrian goes whenever every vehicle can stop.
+        waited = (
+            time_s - max(walkers.wants_at[i], walkers.arrives_at[i]) > rules.pedestrian_max_wait_s
+        )
+        dx = walkers.end[i, 0] - walkers.start[i, 0]
+        dy = walkers.end[i, 1] - walkers.start[i, 1]
+        step = walkers.speed[i] * dt / max(math.sqrt(dx * dx + dy * dy), 1e-6)
+        for k in range(m):
+            threat = False
+            for e in range(e_count):
+                if crossings.walkway[e] == walkers.walkway[i]:
+                    threat |= hard[k, e] if waited else gap_missing[k, e]
+            if not math.isfinite(started_at[k, i]) and ready and not threat:
+                new_started[k, i] = time_s
+            if math.isfinite(new_started[k, i]) and not math.isfinite(finished_at[k, i]):
+                new_progress[k, i] = min(progress[k, i] + step, 1.0)
+                if new_progress[k, i] >= 1.0:
+                    new_finished[k, i] = time_s + dt
+    return new_progress, new_started, new_finished
+
+
+@njit(cache=True)
+def blocked_crossings(
+    walkers: Any, walking: tuple[Any, ...], crossings: Any, rules: Any
+) -> np.ndarray:
+    """``(M, E)``: a pedestrian who has started is within ``crosswalk_radius_m`` of the
+    crossing now or will be within ``crosswalk_anticipation_s``."""
+    progress, started_at, finished_at = walking
+    if not walkers.speed.shape[0] or not crossings.lane.shape[0]:
+        return np.zeros((progress.shape[0], crossings.lane.shape[0]), np.bool_)
+    lengths = np.empty(walkers.speed.shape[0])
+    for i in range(lengths.shape[0]):
+        dx = walkers.end[i, 0] - walkers.start[i, 0]
+        dy = walkers.end[i, 1] - walkers.start[i, 1]
+        lengths[i] = math.sqrt(dx * dx + dy * dy)
+    return crossings_blocked(
+        progress, started_at, finished_at, walkers.start, walkers.end, walkers.speed, lengths,
+        walkers.walkway, crossings.point, crossings.walkway, rules.crosswalk_radius_m,
+        rules.crosswalk_anticipation_s,
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def run_steps(
+    table: Any,  # traffic.RouteTable
+    drivers: Any,  # traffic.Drivers of the agents rolled
+    decide_phase: np.ndarray,  # (A,) an agent may decide a lane change when (t + it) % 10 == 0
+    state: tuple[Any, ...],  # traffic.State's fields, (M, A) each
+    walkers: Any,  # pedestrians.Walkers
+    walking: tuple[Any, ...],  # pedestrians.WalkerState's fields, (M, P) each
+    rules: Any,  # traffic.RuleValues
+    crossings: Any,  # pedestrians.Crossings
+    conflicts: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    signals: np.ndarray,  # (T, S) every signal lane's state at every step of the scenario
+    t0: int,
+    script: tuple[Any, ...],  # (s, d, v, d') (M, K) each: the scripted agent 0 after each step
+    dt: float,
+) -> tuple[Any, ...]:
+    """``K`` steps of the traffic and the pedestrians (who react to the vehicles as they
+    were at the step's start) from step ``t0``. Returns the state and the walkers' state at
+    the end, and, after each step, the vehicles' ``(M, A, K, 2)`` positions, ``(M, A, K)``
+    body headings and activity, the pedestrians' ``(M, P, K, 2)`` positions and whether each
+    is in the scene."""
+    m, a = state[2].shape
+    k_count = script[0].shape[1]
+    p = walkers.speed.shape[0]
+    xy = np.empty((m, a, k_count, 2))
+    heading = np.empty((m, a, k_count))
+    valid = np.empty((m, a, k_count), np.bool_)
+    ped_xy = np.empty((m, p, k_count, 2))
+    ped_shown = np.empty((m, p, k_count), np.bool_)
+    decide = np.empty(a, np.bool_)
+    for step in range(k_count):
+        t = t0 + step
+        for i in range(a):
+            decide[i] = (t + decide_phase[i]) % 10 == 0
+        blocked = blocked_crossings(walkers, walking, crossings, rules)
+        now = (script[0][:, step], script[1][:, step], script[2][:, step], script[3][:, step])
+        moved = traffic_step(
+            table, drivers, state, rules, signals[t], blocked, crossings, conflicts, now,
+            decide, dt,
+        )  # fmt: skip
+        walking = walker_step(
+            walkers, walking, state, drivers.length, table.offset, crossings, rules, t * dt, dt
+        )
+        state = moved
+        at, _, body = poses(
+            table.xy, table.heading, state[1], state[2], state[4], state[5], state[3], SPACING
+        )
+        xy[:, :, step] = at
+        heading[:, :, step] = body
+        valid[:, :, step] = state[0]
+        shown_at = (t + 1) * dt
+        for k in range(m):
+            for i in range(p):
+                u = walking[0][k, i]
+                ped_xy[k, i, step, 0] = walkers.start[i, 0] + u * (
+                    walkers.end[i, 0] - walkers.start[i, 0]
+                )
+                ped_xy[k, i, step, 1] = walkers.start[i, 1] + u * (
+                    walkers.end[i, 1] - walkers.start[i, 1]
+                )
+                ped_shown[k, i, step] = shown_at >= walkers.arrives_at[i] and (
+                    shown_at <= walking[2][k, i] + walkers.linger_s[i]
+                )
+    return state, walking, xy, heading, valid, ped_xy, ped_shown

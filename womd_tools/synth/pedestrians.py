@@ -16,7 +16,7 @@ The state carries a leading batch axis ``M`` like the traffic's.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -24,13 +24,12 @@ from womd_tools.scenario.enums import SignalState
 from womd_tools.synth import kernels
 from womd_tools.synth.config import Rules
 from womd_tools.synth.roads import Road
-from womd_tools.synth.traffic import Drivers, RouteTable, State
+from womd_tools.synth.traffic import Drivers, RouteTable, RuleValues, State
 
 SIZE_M = 0.6  # length and width of a pedestrian's box
 
 
-@dataclass(frozen=True)
-class Walkers:
+class Walkers(NamedTuple):
     """Per pedestrian constants ``(P,)``."""
 
     start: np.ndarray  # (P, 2) the kerb it starts from (its own offset from the line included)
@@ -40,9 +39,6 @@ class Walkers:
     arrives_at: np.ndarray  # time it shows up at the kerb
     linger_s: np.ndarray  # it stays this long on the far side
     walkway: np.ndarray  # index into the road's walkways
-
-    def __len__(self) -> int:
-        return len(self.speed)
 
     @property
     def length(self) -> np.ndarray:
@@ -55,8 +51,7 @@ class Walkers:
         return out
 
 
-@dataclass(frozen=True)
-class WalkerState:
+class WalkerState(NamedTuple):
     """``(M, P)``: progress along the crossing (0 to 1), when it started and finished."""
 
     progress: np.ndarray
@@ -64,9 +59,7 @@ class WalkerState:
     finished_at: np.ndarray  # inf until across
 
     def tile(self, m: int) -> WalkerState:
-        return WalkerState(
-            *(np.repeat(getattr(self, f), m, axis=0) for f in self.__dataclass_fields__)
-        )
+        return WalkerState(*(np.repeat(field, m, axis=0) for field in self))
 
 
 def draw_walkers(
@@ -116,7 +109,7 @@ def draw_walkers(
 
 
 def initial_state(walkers: Walkers) -> WalkerState:
-    n = len(walkers)
+    n = len(walkers.speed)
     return WalkerState(np.zeros((1, n)), np.full((1, n), np.inf), np.full((1, n), np.inf))
 
 
@@ -141,8 +134,7 @@ def velocity(walkers: Walkers, state: WalkerState) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
-class Crossings:
+class Crossings(NamedTuple):
     """Where lanes cross walkways, in the route table's lane positions ``(E,)``."""
 
     lane: np.ndarray
@@ -166,23 +158,7 @@ class Crossings:
 def blocked(walkers: Walkers, state: WalkerState, crossings: Crossings, rules: Rules) -> np.ndarray:
     """``(M, E)``: a pedestrian who has started is within ``crosswalk_radius_m`` of the
     crossing now or will be within ``crosswalk_anticipation_s``."""
-    m = state.progress.shape[0]
-    if not len(walkers) or not len(crossings.lane):
-        return np.zeros((m, len(crossings.lane)), bool)
-    return kernels.crossings_blocked(
-        state.progress,
-        state.started_at,
-        state.finished_at,
-        walkers.start,
-        walkers.end,
-        walkers.speed,
-        walkers.length,
-        walkers.walkway,
-        crossings.point,
-        crossings.walkway,
-        rules.crosswalk_radius_m,
-        rules.crosswalk_anticipation_s,
-    )
+    return kernels.blocked_crossings(walkers, tuple(state), crossings, RuleValues.of(rules))
 
 
 def step(
@@ -196,39 +172,18 @@ def step(
     time_s: float,
     dt: float,
 ) -> WalkerState:
-    """One step: who starts (the module docstring's gap rule) and how far everyone walks."""
-    if not len(walkers):
-        return state
-    m = state.progress.shape[0]
-    threat = np.zeros((m, len(walkers)), bool)
-    if len(crossings.lane):
-        by_crossing, hard = kernels.crossing_threats(
-            traffic.s,
-            traffic.v,
-            traffic.route,
-            traffic.active,
+    """One step: who starts (the module docstring's gap rule) and how far everyone walks
+    (compiled: ``kernels.walker_step``, which the world's loop runs)."""
+    return WalkerState(
+        *kernels.walker_step(
+            walkers,
+            tuple(state),
+            tuple(traffic),
             drivers.length,
             table.offset,
-            crossings.lane,
-            crossings.arc,
-            rules.pedestrian_gap_s,
-            rules.yield_decel,
+            crossings,
+            RuleValues.of(rules),
+            time_s,
+            dt,
         )
-        waited = (
-            time_s - np.maximum(walkers.wants_at, walkers.arrives_at) > rules.pedestrian_max_wait_s
-        )
-        member = walkers.walkway[:, None] == crossings.walkway[None, :]  # (P, E)
-        threat_gap = (by_crossing[:, None, :] & member[None]).any(-1)
-        threat_hard = (hard[:, None, :] & member[None]).any(-1)
-        threat = np.where(waited[None], threat_hard, threat_gap)
-    ready = (time_s >= walkers.wants_at) & (time_s >= walkers.arrives_at)
-    starts = ~np.isfinite(state.started_at) & ready[None] & ~threat
-    started_at = np.where(starts, time_s, state.started_at)
-    walking = np.isfinite(started_at) & ~np.isfinite(state.finished_at)
-    progress = np.where(
-        walking,
-        np.minimum(state.progress + walkers.speed * dt / np.maximum(walkers.length, 1e-6), 1.0),
-        state.progress,
     )
-    finished_at = np.where(walking & (progress >= 1.0), time_s + dt, state.finished_at)
-    return WalkerState(progress, started_at, finished_at)

@@ -177,8 +177,8 @@ class Recorder:
         self.x = np.zeros((n, n_steps))
         self.y, self.heading, self.vx, self.vy = (np.zeros((n, n_steps)) for _ in range(4))
         self.valid = np.zeros((n, n_steps), bool)
-        self.peds = np.zeros((len(scene.walkers), n_steps, 2))
-        self.shown = np.zeros((len(scene.walkers), n_steps), bool)
+        self.peds = np.zeros((len(scene.walkers.speed), n_steps, 2))
+        self.shown = np.zeros((len(scene.walkers.speed), n_steps), bool)
         self.decisions: list[dict[str, object]] = []
         self.counterfactuals: list[tuple[int, dict[str, np.ndarray]]] = []
 

@@ -12,11 +12,11 @@ from functools import cache
 import numpy as np
 
 from womd_tools.scenario.enums import ObjectType
-from womd_tools.synth import pedestrians
+from womd_tools.synth import kernels, pedestrians
 from womd_tools.synth.config import ROLLOUT_RADIUS_M, WorldConfig
 from womd_tools.synth.pedestrians import Crossings, WalkerState
-from womd_tools.synth.roads import LANE_WIDTH, Road, build_road
-from womd_tools.synth.traffic import Drivers, RouteTable, State, step, take_drivers
+from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
+from womd_tools.synth.traffic import Drivers, RouteTable, RuleValues, State, take_drivers
 from womd_tools.timing import STEP_S
 
 
@@ -135,7 +135,9 @@ def _occlusions(rng: np.random.Generator, count: int, cfg: WorldConfig) -> np.nd
     return hidden
 
 
-def _conflicts(road: Road, table: RouteTable) -> tuple[np.ndarray, ...]:
+def _conflicts(
+    road: Road, table: RouteTable
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Conflicts (yielding lane, arc, priority lane, arc) in the route table's lane
     positions, as the traffic step takes them."""
     pos = {int(lane_id): i for i, lane_id in enumerate(table.lane_ids)}
@@ -181,7 +183,7 @@ class Scene:
         self.signals_over_time = road.signal_states(
             np.arange(self.total_steps) * STEP_S, self.signal_start
         )
-        self.signal_per_lane = (
+        self.signal_per_lane = np.ascontiguousarray(  # (T, S), as the compiled loop takes it
             self.signals_over_time[:, table.signal_phase]
             if table.signal_lane.size
             else np.zeros((self.total_steps, 0), np.int8)
@@ -207,44 +209,41 @@ class Scene:
         )
         self.walking = pedestrians.initial_state(self.walkers)  # the real world's pedestrians
         self.crossings = Crossings.of(road, table)
+        self.rule_values = RuleValues.of(cfg.rules)
         self.conflicts = _conflicts(road, table)
         self.decide_phase = rng.integers(0, 10, capacity)
-        self.hidden = _occlusions(rng, capacity + len(self.walkers), cfg)
+        self.hidden = _occlusions(rng, capacity + len(self.walkers.speed), cfg)
 
-    def advance(
+    def run(
         self,
         state: State,
         walking: WalkerState,
         t: int,
-        scripted: tuple[np.ndarray, ...] | None,
+        script: tuple[np.ndarray, ...],
         agents: np.ndarray | None = None,
-    ) -> tuple[State, WalkerState]:
-        """One step of ``state`` (of all vehicles, or of the subset ``agents``) and of the
-        pedestrians, who react to those vehicles."""
+    ) -> tuple[State, WalkerState, Rollouts]:
+        """``K`` steps from step ``t`` of ``state`` (of all vehicles, or of the subset
+        ``agents``, in that order) and of the pedestrians, who react to those vehicles, with
+        the AV following ``script`` (``s, d, v, d'``, each ``(M, K)``)."""
         drivers = self.drivers if agents is None else take_drivers(self.drivers, agents)
         phase = self.decide_phase if agents is None else self.decide_phase[agents]
-        rules, crossings = self.cfg.rules, self.crossings
-        moved = step(
-            self.table,
-            rules,
-            drivers,
-            state,
-            signal=self.signal_per_lane[t],
-            blocked_crossings=pedestrians.blocked(self.walkers, walking, crossings, rules),
-            crossings=(crossings.lane, crossings.arc),
-            conflicts=self.conflicts,
-            scripted=scripted,
-            decide_changes=(t + phase) % 10 == 0,
-            dt=STEP_S,
-        )
-        walked = pedestrians.step(
-            self.walkers, walking, state, drivers, self.table, crossings, rules, t * STEP_S, STEP_S
-        )
-        return moved, walked
+        final, walked, *tracks = kernels.run_steps(
+            self.table, drivers, phase, tuple(np.ascontiguousarray(f) for f in state),
+            self.walkers, tuple(walking), self.rule_values, self.crossings, self.conflicts,
+            self.signal_per_lane, t, tuple(np.ascontiguousarray(p, float) for p in script),
+            STEP_S,
+        )  # fmt: skip
+        rolled = Rollouts(np.arange(state.s.shape[1]) if agents is None else agents, *tracks)
+        return State(*final), WalkerState(*walked), rolled
 
     def pose(self, state: State) -> tuple[np.ndarray, np.ndarray]:
-        xy, path_heading = self.table.pose(state.route, state.s, state.d)
-        heading = path_heading + np.arctan2(state.d_rate, np.maximum(state.v, 0.1))
+        """Positions and body headings (the path's turned by the lateral motion)."""
+        route, arc, d, d_rate, v = (
+            np.ascontiguousarray(f) for f in (state.route, state.s, state.d, state.d_rate, state.v)
+        )
+        xy, _, heading = kernels.poses(
+            self.table.xy, self.table.heading, route, arc, d, d_rate, v, SPACING
+        )
         return xy, heading
 
     def spawn(self, t: int) -> None:
@@ -298,34 +297,17 @@ class Scene:
         """The traffic and the pedestrians under each of ``M`` AV scripts at once (``s, d,
         v, d'``, each ``(M, K)``) over the script's ``K`` steps."""
         st = self.state
-        m, steps = script[0].shape
+        m = script[0].shape[0]
         # Only the agents that can matter within the horizon are rolled out.
         xy_now, _ = self.pose(st)
         near = st.active[0] & (np.linalg.norm(xy_now[0] - xy_now[0, 0], axis=-1) < ROLLOUT_RADIUS_M)
         near[0] = True
         agents = np.flatnonzero(near)
-        rollout, walking = st.take(agents).tile(m), self.walking.tile(m)
-        xy_t, heading_t, valid_t, ped_t, shown_t = [], [], [], [], []
-        for k in range(steps):
-            scripted = tuple(part[:, k] for part in script)
-            rollout, walking = self.advance(rollout, walking, t + k, scripted, agents)
-            xy, heading = self.pose(rollout)
-            xy_t.append(xy)
-            heading_t.append(heading)
-            valid_t.append(rollout.active.copy())
-            ped_t.append(pedestrians.positions(self.walkers, walking))
-            shown_t.append(pedestrians.shown(self.walkers, walking, (t + k + 1) * STEP_S))
-        return Rollouts(
-            agents,
-            np.stack(xy_t, axis=2),
-            np.stack(heading_t, axis=2),
-            np.stack(valid_t, axis=2),
-            np.stack(ped_t, axis=2),
-            np.stack(shown_t, axis=2),
-        )
+        return self.run(st.take(agents).tile(m), self.walking.tile(m), t, script, agents)[2]
 
     def tick(self, t: int, av_target: tuple[np.ndarray, ...]) -> None:
         """The real world one step on, the AV at ``av_target`` (its plan's ``s, d, v, d'``
         now), then the arrivals."""
-        self.state, self.walking = self.advance(self.state, self.walking, t, av_target)
+        script = tuple(np.asarray(p, float).reshape(1, 1) for p in av_target)
+        self.state, self.walking, _ = self.run(self.state, self.walking, t, script)
         self.spawn(t)

@@ -79,8 +79,8 @@ def test_leaders_equal_numpy(seed):
     for rows in (np.arange(a), np.array([3, 7, 11])):
         routes = rng.integers(0, routes_count, (m, len(rows)))
         s = rng.uniform(0, 200, (m, len(rows))).round(0)
-        args = (s, length[rows], rows, routes, offset)
-        want = _leaders_reference(*args, occ, length, active, 150.0)
+        args = (s, rows, routes, offset)
+        want = _leaders_reference(s, length[rows], rows, routes, offset, occ, length, active, 150.0)
         got = kernels.leaders(*args, *occ, length, active, 150.0, True)
         assert np.array_equal(got[0], want[0])
         assert np.array_equal(got[1], want[1])
