@@ -4,6 +4,7 @@ Run on demand::
 
     .venv/bin/python bench/synth.py [--per-layout 3] [--total 200]
     .venv/bin/python bench/synth.py --breakdown
+    .venv/bin/python bench/synth.py --compare /path/to/other/checkout [--rounds 2]
 
 In one run: the simulation alone per layout (one core), then ``womd-prep synth`` end to end
 (simulation + protos + TFRecords) for ``--total`` scenarios on a process pool of two.
@@ -11,11 +12,15 @@ In one run: the simulation alone per layout (one core), then ``womd-prep synth``
 traffic: at decisions (all proposals at once) and at safety checks (its committed plan).
 Each run first says what the compiled traffic kernels (``womd_tools/synth/kernels.py``) cost
 a fresh process: a short scenario with an empty compile cache, then with the cache.
+``--compare`` instead measures the CPU seconds of one 20 s scenario per layout (seed 7,
+scenario *i* of layout *i*) in fresh processes of this checkout and of another (``git
+worktree add DIR COMMIT``), alternately for ``--rounds`` rounds, and prints the ratios.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -87,12 +92,59 @@ def first_use() -> None:
     print(f"first use in a fresh process: {cold:.1f} s compiling the kernels, {warm:.1f} s cached")
 
 
+_PER_LAYOUT = (
+    "import json, time\n"
+    "from womd_tools.synth.roads import LAYOUTS\n"
+    "from womd_tools.synth.world import WorldConfig, simulate\n"
+    "simulate(0, 'warm', 'merge', 1, WorldConfig(duration_s=3.0))  # imports, compiled code\n"
+    "out = {}\n"
+    "for i, layout in enumerate(LAYOUTS):\n"
+    "    start = time.process_time()\n"
+    "    simulate(i, 'bench', layout, 7, WorldConfig(duration_s=20.0))\n"
+    "    out[layout] = time.process_time() - start\n"
+    "print(json.dumps(out))\n"
+)
+
+
+def compare(other: Path, rounds: int) -> None:
+    """CPU seconds per 20 s scenario and layout, here and in ``other``, alternately."""
+    here = Path(__file__).resolve().parents[1]
+    times: dict[Path, list[dict[str, float]]] = {other: [], here: []}
+    for _ in range(rounds):
+        for tree in times:
+            env = os.environ | {"PYTHONPATH": str(tree)}
+            run = [sys.executable, "-c", _PER_LAYOUT]
+            done = subprocess.run(
+                run, env=env, cwd=tree, capture_output=True, text=True, check=True
+            )
+            times[tree].append(json.loads(done.stdout.splitlines()[-1]))
+    print(f"CPU s per 20 s scenario, {rounds} rounds alternating; before: {other}")
+    print("| layout | before | after | ratio |")
+    print("|---|---:|---:|---:|")
+    mean = dict.fromkeys(times, 0.0)
+    for layout in LAYOUTS:
+        cells = []
+        for tree in times:
+            runs = [t[layout] for t in times[tree]]
+            mean[tree] += sum(runs) / len(runs) / len(LAYOUTS)
+            cells.append(", ".join(f"{t:.2f}" for t in runs))
+        ratio = sum(t[layout] for t in times[other]) / sum(t[layout] for t in times[here])
+        print(f"| {layout} | {cells[0]} | {cells[1]} | {ratio:.2f}x |")
+    print(f"| mean | {mean[other]:.2f} | {mean[here]:.2f} | {mean[other] / mean[here]:.2f}x |")
+    print(f"scenarios of 20 s per CPU second, after: {1 / mean[here]:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--per-layout", type=int, default=3)
     parser.add_argument("--total", type=int, default=200)
     parser.add_argument("--breakdown", action="store_true")
+    parser.add_argument("--compare", type=Path, help="another checkout to measure against")
+    parser.add_argument("--rounds", type=int, default=2)
     args = parser.parse_args()
+    if args.compare:
+        compare(args.compare.resolve(), args.rounds)
+        return
     cfg = WorldConfig(duration_s=20.0)
     first_use()
     if args.breakdown:
