@@ -68,8 +68,7 @@ def main() -> None:
         )
         records = pickle.loads(path.read_bytes())
     cfg, scenes = WorldConfig(duration_s=9.0), {}
-    worst: dict[str, float]
-    discrete, worst = 0, {}
+    discrete, worst = 0, dict[str, float]()
     for r in records:
         index, layout = r["scene"]
         if r["scene"] not in scenes:  # the scene as drawn; its later draws do not matter here
