@@ -500,6 +500,8 @@ def traffic_step(
     table: Any,  # traffic.RouteTable
     drivers: Any,  # traffic.Drivers, (A,) each
     state: tuple[Any, ...],  # traffic.State's fields, (M, A) each
+    at: np.ndarray,  # (M, A, 2) and (M, A): the agents' positions and path headings now
+    path: np.ndarray,
     rules: Any,  # traffic.RuleValues
     signal: np.ndarray,  # (S,) the signal lanes' states now
     blocked: np.ndarray,  # (M, E) a pedestrian is on the crossing or about to be
@@ -527,7 +529,6 @@ def traffic_step(
     )
     # Whoever is right in front, whatever lane it is on: a vehicle that turned off into a
     # sibling connector, one merging or crossing, one cutting in. Lanes alone miss these.
-    at, path, _ = poses(table.xy, table.heading, route, s, d, d_rate, v, SPACING)
     near_gap, near = nearby_in_front(
         at, np.cos(path), np.sin(path), d_rate, active, length, drivers.width,
         rules.cut_in_anticipation_s, LANE_WIDTH,
@@ -711,6 +712,9 @@ def run_steps(
     ped_xy = np.empty((m, p, k_count, 2))
     ped_shown = np.empty((m, p, k_count), np.bool_)
     decide = np.empty(a, np.bool_)
+    at, path, _ = poses(
+        table.xy, table.heading, state[1], state[2], state[4], state[5], state[3], SPACING
+    )
     for step in range(k_count):
         t = t0 + step
         for i in range(a):
@@ -718,14 +722,14 @@ def run_steps(
         blocked = blocked_crossings(walkers, walking, crossings, rules)
         now = (script[0][:, step], script[1][:, step], script[2][:, step], script[3][:, step])
         moved = traffic_step(
-            table, drivers, state, rules, signals[t], blocked, crossings, conflicts, now,
-            decide, dt,
+            table, drivers, state, at, path, rules, signals[t], blocked, crossings, conflicts,
+            now, decide, dt,
         )  # fmt: skip
         walking = walker_step(
             walkers, walking, state, drivers.length, table.offset, crossings, rules, t * dt, dt
         )
         state = moved
-        at, _, body = poses(
+        at, path, body = poses(
             table.xy, table.heading, state[1], state[2], state[4], state[5], state[3], SPACING
         )
         xy[:, :, step] = at

@@ -37,8 +37,9 @@ def test_the_planted_cost_with_the_world_rollouts_reproduces_the_planted_driver(
     """The planner (its proposals from the cache window the prep pipeline makes of the
     world, the world's rollouts under each, the planted weights at the world's choice
     temperature) against the planted driver's distribution at every state it visits.
-    Measured (seed 5, scenario 0 of each layout, 3 s): KL 0.000 / 0.000 / 0.031 / 0.000,
-    ADE 0.01-0.72 m; CTRV predictions instead give KL 6.4 and 1.9 on straight and merge."""
+    Measured (seed 5, scenario 0 of each layout, 3 s; world formats 4 and 5 alike): KL
+    0.000 on all four, ADE 0.01-0.72 m; CTRV predictions instead give KL 6.45 and 1.90 on
+    straight and merge."""
     weights = WORLD.weight_vector / WORLD.temperature
     for layout, reference in planted.items():
         loop = _runs(PlannerDriver(weights, Oracle()), layout)
