@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import pickle
 import subprocess
 import sys
 import tempfile
@@ -24,29 +23,40 @@ from pathlib import Path
 import numpy as np
 
 _RECORD = """
-import pickle, sys
+import sys
 import numpy as np
 from womd_tools.synth import scene as scene_mod
 from womd_tools.synth.roads import LAYOUTS
 from womd_tools.synth.world import WorldConfig, simulate
 
-def fields(x):
-    return tuple(getattr(x, f).copy() for f in x.__dataclass_fields__)
+arrays, advance, current = {}, scene_mod.Scene.advance, {"kept": 0}
 
-records, advance, current = [], scene_mod.Scene.advance, {}
+def keep(prefix, parts):
+    for i, part in enumerate(parts):
+        arrays[f"{prefix}{i}"] = np.array(part)
+
+def fields(x):
+    return [getattr(x, f) for f in x.__dataclass_fields__]
+
 def recorded(self, state, walking, t, scripted, agents=None):
     out = advance(self, state, walking, t, scripted, agents)
-    if np.random.default_rng(len(records) + t).random() < 0.3:  # a share of every kind
-        records.append(dict(scene=current["scene"], t=t, state=fields(state),
-            walking=fields(walking), script=tuple(np.array(p) for p in scripted),
-            agents=None if agents is None else agents.copy(), moved=fields(out[0]),
-            walked=fields(out[1])))
+    n = current["kept"]
+    if np.random.default_rng(n + t).random() < 0.3:  # a share of every kind of step
+        current["kept"] += 1
+        keep(f"{n}/scene", [current["index"], t, -1 if agents is None else 0])
+        keep(f"{n}/agents", [agents if agents is not None else []])
+        keep(f"{n}/state", fields(state))
+        keep(f"{n}/walking", fields(walking))
+        keep(f"{n}/script", scripted)
+        keep(f"{n}/moved", fields(out[0]))
+        keep(f"{n}/walked", fields(out[1]))
     return out
+
 scene_mod.Scene.advance = recorded
 for i, layout in enumerate(LAYOUTS):
-    current["scene"] = (i, layout)
+    current["index"] = i
     simulate(i, "step", layout, 7, WorldConfig(duration_s=9.0))
-pickle.dump(records, open(sys.argv[1], "wb"))
+np.savez(sys.argv[1], **arrays)
 """
 
 
@@ -56,30 +66,44 @@ def main() -> None:
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from womd_tools.synth.pedestrians import WalkerState
+    from womd_tools.synth.roads import LAYOUTS
     from womd_tools.synth.scene import Scene
     from womd_tools.synth.traffic import State
     from womd_tools.synth.world import WorldConfig
 
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "steps.pkl"
+        path = Path(tmp) / "steps.npz"
         env = os.environ | {"PYTHONPATH": str(args.other.resolve())}
         subprocess.run(
             [sys.executable, "-c", _RECORD, str(path)], env=env, cwd=args.other, check=True
         )
-        records = pickle.loads(path.read_bytes())
+        with np.load(path) as saved:
+            arrays = {key: saved[key] for key in saved.files}
+
+    def parts(n: int, name: str, count: int) -> list[np.ndarray]:
+        return [arrays[f"{n}/{name}{i}"] for i in range(count)]
+
     cfg, scenes = WorldConfig(duration_s=9.0), {}
     discrete, worst = 0, dict[str, float]()
-    for r in records:
-        index, layout = r["scene"]
-        if r["scene"] not in scenes:  # the scene as drawn; its later draws do not matter here
-            scenes[r["scene"]] = Scene(np.random.default_rng([7, index]), layout, cfg)
-        m = r["state"][0].shape[0]
-        script = tuple(np.asarray(p, float).reshape(m, 1) for p in r["script"])
-        state, walking, _ = scenes[r["scene"]].run(
-            State(*r["state"]), WalkerState(*r["walking"]), r["t"], script, r["agents"]
+    records = sorted({int(key.split("/")[0]) for key in arrays})
+    batches = set()
+    for n in records:
+        index, t, subset = (int(x) for x in parts(n, "scene", 3))
+        if index not in scenes:  # the scene as drawn; its later draws do not matter here
+            scenes[index] = Scene(np.random.default_rng([7, index]), LAYOUTS[index], cfg)
+        state = State(*parts(n, "state", len(State._fields)))
+        m = state.s.shape[0]
+        batches.add(m)
+        script = tuple(p.astype(float).reshape(m, 1) for p in parts(n, "script", 4))
+        agents = None if subset < 0 else arrays[f"{n}/agents0"]
+        walking = WalkerState(*parts(n, "walking", len(WalkerState._fields)))
+        new_state, new_walking, _ = scenes[index].run(state, walking, t, script, agents)
+        before = (
+            *parts(n, "moved", len(State._fields)),
+            *parts(n, "walked", len(WalkerState._fields)),
         )
-        names, before = State._fields + WalkerState._fields, (*r["moved"], *r["walked"])
-        for name, new, old in zip(names, (*state, *walking), before, strict=True):
+        names = State._fields + WalkerState._fields
+        for name, new, old in zip(names, (*new_state, *new_walking), before, strict=True):
             if new.dtype.kind in "bi":
                 discrete += int((new != old).sum())
                 continue
@@ -87,8 +111,7 @@ def main() -> None:
             discrete += int((np.isfinite(new) != finite).sum())
             gap = np.abs(new[finite] - old[finite]).max(initial=0.0)
             worst[name] = max(worst.get(name, 0.0), float(gap))
-    kinds = sorted({r["state"][0].shape[0] for r in records})
-    print(f"{len(records)} steps compared (batches of {kinds} worlds)")
+    print(f"{len(records)} steps compared (batches of {sorted(batches)} worlds)")
     print(f"discrete fields that differ: {discrete}")
     print("largest float difference: " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
 
