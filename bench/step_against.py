@@ -77,7 +77,7 @@ def main() -> None:
         subprocess.run(
             [sys.executable, "-c", _RECORD, str(path)], env=env, cwd=args.other, check=True
         )
-        with np.load(path) as saved:
+        with np.load(path, allow_pickle=False) as saved:
             arrays = {key: saved[key] for key in saved.files}
 
     def parts(n: int, name: str, count: int) -> list[np.ndarray]:

@@ -1,6 +1,7 @@
-"""The two researcher programs, ``train.py`` / ``cpbp-train`` and ``evaluate.py`` /
-``cpbp-evaluate``: Hydra apps over ``conf/`` (found from the package, so an installed wheel
-works as a checkout does). Bad data, settings or checkpoints end in one line, no traceback."""
+"""The researcher programs, ``train.py`` / ``cpbp-train``, ``evaluate.py`` /
+``cpbp-evaluate`` and ``study.py`` / ``cpbp-study``: Hydra apps over ``conf/`` (found from
+the package, so an installed wheel works as a checkout does). Bad data, settings or
+checkpoints end in one line, no traceback."""
 
 from __future__ import annotations
 
@@ -40,6 +41,17 @@ def evaluate(cfg: DictConfig) -> None:
         run(cfg)
     except WomdError as err:
         _fail("evaluate.py", err)
+
+
+@hydra.main(config_path=CONF, config_name="study", version_base="1.3")
+def study(cfg: DictConfig) -> None:
+    from cpbp.study import Study
+    from womd_tools.errors import WomdError
+
+    try:
+        Study.of(cfg.study).run()
+    except WomdError as err:
+        _fail("study.py", err)
 
 
 def _lightning_logs_through_hydra() -> None:

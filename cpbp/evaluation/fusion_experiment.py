@@ -1,10 +1,10 @@
 """The fusion experiment's report: ``python -m cpbp.evaluation.fusion_experiment OUT``.
 
-Reads what ``experiments/fusion.sh`` left in ``OUT`` (the world's interaction table, the
-prediction report's per-checkpoint figures for the seeded runs and for the variants, each
-seed's planning figures, the wall times) and writes ``OUT/report.md``: the tables, and each
-of issue 26's targets as met or missed with the numbers. Intervals over seeds are 95 %
-t-intervals (``mean ± half-width``).
+Reads what ``python study.py study=fusion`` (its last step) left in ``OUT``, its
+``study.root``: the world's interaction table, the prediction report's per-checkpoint
+figures for the seeded runs and for the variants, each seed's planning figures, the wall
+times. Writes ``OUT/report.md``: the tables, and each of issue 26's targets as met or
+missed with the numbers. Intervals over seeds are 95 % t-intervals (``mean ± half-width``).
 """
 
 from __future__ import annotations

@@ -1,0 +1,109 @@
+"""The study runner: each step once, in order, a rerun resuming after the step that failed,
+parallel steps at the same time, seeds expanded; through the real ``study.py`` process."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from cpbp.study import StepFailed, Study
+from womd_tools.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def _python(code: str) -> list[str]:
+    return ["-c", code]
+
+
+def _tiny_study(root: Path) -> dict:
+    """Three steps: one that counts its runs, one that fails until ``ok`` exists, and one
+    per seed after them."""
+    count = _python(f"open({str(root / 'count')!r}, 'a').write('x')")
+    flaky = _python(f"import os, sys; sys.exit(0 if os.path.exists({str(root / 'ok')!r}) else 3)")
+    write = _python("import sys; open(sys.argv[1], 'w').write(sys.argv[2])")
+    return {
+        "root": str(root),
+        "seeds": [4, 7],
+        "steps": [
+            {"name": "count", "run": "python", "args": count},
+            {"name": "flaky", "run": "python", "args": flaky},
+            {
+                "name": "after {seed}",
+                "run": "python",
+                "args": [*write, f"{root}/after-{{seed}}", "{seeds:s%}"],
+            },
+        ],
+    }
+
+
+def test_a_study_runs_each_step_once_and_resumes_after_the_step_that_failed(tmp_path):
+    study = Study.of(OmegaConf.create(_tiny_study(tmp_path)))
+    lines: list[str] = []
+    with pytest.raises(StepFailed, match=r"flaky failed with exit status 3: see .*flaky\.log"):
+        study.run(lines.append)
+    assert (tmp_path / "count").read_text() == "x"
+    assert not (tmp_path / "after-4").exists()
+    (tmp_path / "ok").touch()
+    study.run(lines.append)
+    assert (tmp_path / "count").read_text() == "x"  # done before: not run again
+    assert "study: count: done before, skipped" in lines
+    assert (tmp_path / "after-4").read_text() == "s4,s7"
+    assert (tmp_path / "after-7").read_text() == "s4,s7"
+    times = (tmp_path / "times.tsv").read_text().splitlines()
+    assert [t.split("\t")[0] for t in times] == ["count", "flaky", "after 4", "after 7"]
+
+
+def test_parallel_steps_run_at_the_same_time(tmp_path):
+    # Each waits for the other's file: both finish only if they run side by side.
+    wait = (
+        "import os, sys, time; open(sys.argv[1], 'w').close(); end = time.time() + 60\n"
+        "while not os.path.exists(sys.argv[2]):\n"
+        "    time.sleep(0.05)\n"
+        "    if time.time() > end: sys.exit(4)\n"
+    )
+    a, b = str(tmp_path / "a"), str(tmp_path / "b")
+    steps = [
+        {"name": "a", "run": "python", "parallel": True, "args": ["-c", wait, a, b]},
+        {"name": "b", "run": "python", "parallel": True, "args": ["-c", wait, b, a]},
+    ]
+    Study.of(OmegaConf.create({"root": str(tmp_path), "parallel": 2, "steps": steps})).run()
+    assert (tmp_path / ".study" / "a.done").is_file()
+    assert (tmp_path / ".study" / "b.done").is_file()
+
+
+@pytest.mark.parametrize(
+    ("steps", "message"),
+    [
+        ([{"name": "x", "run": "bash"}], "needs a name and run: one of"),
+        ([{"run": "python"}], "needs a name"),
+        ([{"name": "x", "run": "python"}, {"name": "x", "run": "python"}], "names repeat"),
+    ],
+)
+def test_a_study_with_bad_steps_is_refused(tmp_path, steps, message):
+    with pytest.raises(ConfigError, match=message):
+        Study.of(OmegaConf.create({"root": str(tmp_path), "steps": steps}))
+
+
+def test_study_py_runs_a_study_from_a_config_folder_and_fails_in_one_line(tmp_path):
+    conf = tmp_path / "conf" / "study"
+    conf.mkdir(parents=True)
+    out = tmp_path / "out"
+    (conf / "tiny.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(_tiny_study(out))))
+    command = [sys.executable, "study.py", "study=tiny", f"--config-dir={tmp_path / 'conf'}"]
+    failed = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert failed.returncode == 1
+    assert (
+        failed.stderr.strip()
+        .splitlines()[-1]
+        .startswith("study.py: error: flaky failed with exit status 3: see ")
+    ), failed.stderr
+    (out / "ok").touch()
+    done = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "study: count: done before, skipped" in done.stdout
+    assert (out / "after-7").read_text() == "s4,s7"
