@@ -116,7 +116,7 @@ def planning_report(cfg: DictConfig) -> Path:
     timings: dict[str, float] = {}
     learned: dict[str, np.ndarray] = {}
     planners: dict[str, Planner] = {}
-    counts = ""
+    counts, sizes = "", {}
     test_rows = np.zeros(0, np.int64)  # the scored test windows: the same for every predictor
     model_free_done = False
     for kind in r.predictions:
@@ -135,6 +135,7 @@ def planning_report(cfg: DictConfig) -> Path:
             folder, predictor, rankers, r.max_windows, r.test_filter, decisions_file(cfg.data)
         )
         counts = f"{len(run.train)} IRL windows, {len(run.test)} test windows."
+        sizes = {"irl_windows": len(run.train), "test_windows": len(run.test)}
         test_rows = run.test.rows
         timings.update(run.timings_ms)
         for name, ranker in rankers.items():
@@ -163,6 +164,7 @@ def planning_report(cfg: DictConfig) -> Path:
     report.write_text("\n".join(lines))
     figures = {f"{kind}/{ranker}": m for (kind, ranker), m in results.items()}
     (out / "planning.json").write_text(json.dumps(figures, indent=1))
+    (out / "counts.json").write_text(json.dumps(sizes))
     _bars(
         out / "by_prediction.png",
         "max-ent cost, by prediction model (Fig. 8)",

@@ -4,7 +4,8 @@
 preferred, ``-inf`` for proposals that do not exist) and one YAML file.
 
 Costs (linear in the paper's seven features, P ∝ exp(-w.f)): :class:`MaxEntCost` (the
-paper's IRL), :class:`MaxMarginCost`, :class:`ManualCost` (weights set by hand). Baselines
+paper's IRL), :class:`MaxMarginCost`, :class:`ManualCost` (weights set by hand),
+:class:`PlantedCost` (the synthetic world's own). Baselines
 (``cpbp/planning/baselines.py``): :class:`IdmMobil`, :class:`NNClassifier`,
 :class:`NNRegressor`.
 """
@@ -28,7 +29,12 @@ from cpbp.planning.baselines import (
 )
 from cpbp.planning.irl import fit_weights
 from cpbp.planning.scored import ScoredWindows
-from womd_tools.behaviour.features import feature_names, manual_weights, weights_in_order
+from womd_tools.behaviour.features import (
+    feature_names,
+    manual_weights,
+    planted_weights,
+    weights_in_order,
+)
 from womd_tools.errors import InputError
 
 
@@ -149,13 +155,25 @@ class ManualCost(LinearCost):
     (:mod:`womd_tools.behaviour.features`, with the reasoning), ``weights`` overriding some."""
 
     name = "manual"
+    defaults = staticmethod(manual_weights)
 
     def __init__(self, weights: Mapping[str, float] | None = None) -> None:
         super().__init__()
         given = dict(weights or {})
         if unknown := sorted(set(given) - set(feature_names())):
-            raise ValueError(f"manual weights: unknown {unknown}; known: {list(feature_names())}")
-        self.weights = weights_in_order(manual_weights() | given, "manual weights")
+            raise ValueError(
+                f"{self.name} weights: unknown {unknown}; known: {list(feature_names())}"
+            )
+        self.weights = weights_in_order(self.defaults() | given, f"{self.name} weights")
+
+
+class PlantedCost(ManualCost):
+    """The synthetic world's planted cost (each feature's ``planted_weight``; a world made
+    with other ``weights`` passes them): on that world's proposals, the ceiling a learned
+    cost can reach, its draws being noisy."""
+
+    name = "planted"
+    defaults = staticmethod(planted_weights)
 
 
 class IdmMobil:

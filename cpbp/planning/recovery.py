@@ -27,7 +27,7 @@ import polars as pl
 
 from cpbp.data.cache import CacheSplit
 from cpbp.planning.predictors import Predictor
-from cpbp.planning.rankers import ManualCost, MaxEntCost
+from cpbp.planning.rankers import MaxEntCost, PlantedCost
 from cpbp.planning.run import run_planning
 from cpbp.planning.scored import ScoredWindows, bootstrap_interval, per_window_metrics
 from womd_tools.behaviour.features import feature_names, weights_in_order
@@ -151,7 +151,7 @@ def pipeline_stage(
     )
     test = run.test
     learned_scores = ranker.scores(test)
-    planted_ranker = ManualCost(dict(zip(feature_names(), planted.tolist(), strict=True)))
+    planted_ranker = PlantedCost(dict(zip(feature_names(), planted.tolist(), strict=True)))
     hits = (
         per_window_metrics(learned_scores, test)["top3_accuracy"],
         per_window_metrics(planted_ranker.scores(test), test)["top3_accuracy"],

@@ -8,7 +8,7 @@ import pytest
 
 from cpbp.evaluation.recovery import _per_seed
 from cpbp.planning.irl import MaxEntIRL
-from cpbp.planning.rankers import ManualCost
+from cpbp.planning.rankers import ManualCost, PlantedCost
 from cpbp.planning.recovery import StageResult
 from womd_tools.behaviour.features import (
     CostFeature,
@@ -91,5 +91,10 @@ def test_a_feature_is_registered_once():
 def test_weights_name_every_feature_and_nothing_else():
     with pytest.raises(ValueError, match="unknown"):
         ManualCost({"speed_bonus": 1.0})
+    with pytest.raises(ValueError, match="planted weights: unknown"):
+        PlantedCost({"speed_bonus": 1.0})
+    # The planted cost is the world's: its default weights are the world's default weights.
+    assert PlantedCost().named_weights() == WorldConfig().weights
+    assert PlantedCost({"safety": 5.0}).named_weights()["safety"] == 5.0
     with pytest.raises(ValueError, match="missing"):
         WorldConfig(weights={"safety": 1.0})
