@@ -7,7 +7,7 @@ each runs one of this project's programs (``womd-prep``, ``train.py``, ``evaluat
 ``ROOT/logs/NAME.log``. A step that finishes leaves ``ROOT/.study/NAME.done`` and its wall
 time in ``ROOT/times.tsv``; a rerun skips it, so an interrupted study resumes where it
 stopped (a step cut off midway runs again). Consecutive steps marked ``parallel`` run
-``study.parallel`` at a time.
+``study.parallel`` at a time; the steps named in ``study.skip`` are left out this time.
 
 In a step's arguments, ``{seed}`` is one of ``study.seeds`` (the step runs once per seed
 when its name holds ``{seed}``), ``{first_seed}`` the first, and ``{seeds:TEXT}`` the
@@ -61,6 +61,7 @@ class Study:
     seeds: tuple[int, ...]
     steps: tuple[Step, ...]
     parallel: int = 1
+    skip: frozenset[str] = frozenset()  # steps not run this time (nor marked done)
     env: dict[str, str] = field(default_factory=dict)
 
     @classmethod
@@ -96,7 +97,10 @@ class Study:
         parallel = int(cfg.get("parallel", 1))
         if parallel < 1:
             raise ConfigError(f"study.parallel must be at least 1, got {parallel}")
-        return cls(Path(str(cfg.root)), seeds, tuple(steps), parallel)
+        skip = frozenset(str(n) for n in cfg.get("skip") or [])
+        if unknown := sorted(skip - set(names)):
+            raise ConfigError(f"study.skip: no such steps {unknown}; the steps: {names}")
+        return cls(Path(str(cfg.root)), seeds, tuple(steps), parallel, skip)
 
     def done(self, step: Step) -> Path:
         return self.root / ".study" / f"{_file_name(step.name)}.done"
@@ -110,9 +114,11 @@ class Study:
         (self.root / ".study").mkdir(parents=True, exist_ok=True)
         (self.root / "logs").mkdir(exist_ok=True)
         for group in _groups(self.steps):
-            todo = [s for s in group if not self.done(s).is_file()]
+            todo = [s for s in group if not self.done(s).is_file() and s.name not in self.skip]
             for s in group:
-                if s not in todo:
+                if s.name in self.skip:
+                    echo(f"study: {s.name}: skipped (study.skip)")
+                elif s not in todo:
                     echo(f"study: {s.name}: done before, skipped")
             workers = self.parallel if len(todo) > 1 else 1
             with ThreadPoolExecutor(max_workers=workers) as pool:

@@ -2,12 +2,13 @@
 
 Reads what ``python study.py study=power`` left in ``ROOT`` (its ``study.root``): each
 seed's planning figures (``planning/seedS/planning.json`` and ``counts.json``), the
-recovery report (``eval/recovery/recovery.json``) and the wall times. Writes
-``ROOT/report.md`` and ``ROOT/top3.png``: every prediction and ranker's top-3 accuracy and
-minFDE over seeds (Table 2; by prediction with max-ent, Fig. 8; by ranker, Fig. 9), the
-planted cost as the ceiling, the NN classifier against max-ent IRL per seed, and the
-recovery stages against their targets. Intervals over seeds are 95 % t-intervals
-(``mean ± half-width``); each seed's own are scenario-bootstrap intervals.
+recovery report (``eval/recovery/recovery.json``), the closed-loop report and the wall
+times. Writes ``ROOT/report.md`` and ``ROOT/top3.png``: every prediction and ranker's top-3
+accuracy and minFDE over seeds (Table 2; by prediction with max-ent, Fig. 8; by ranker,
+Fig. 9), the planted cost as the ceiling, the NN classifier against max-ent IRL per seed,
+the recovery stages against their targets, and the closed-loop table. Intervals over seeds
+are 95 % t-intervals (``mean ± half-width``); each seed's own are scenario-bootstrap
+intervals.
 """
 
 from __future__ import annotations
@@ -123,6 +124,14 @@ def recovery_lines(path: Path) -> list[str]:
     return lines
 
 
+def _closed_loop(path: Path) -> list[str]:
+    """The closed-loop report's tables, as it wrote them."""
+    if not path.is_file():
+        return []
+    body = path.read_text().strip().splitlines()
+    return ["## Closed loop", "", *[line for line in body if not line.startswith("# ")], ""]
+
+
 def _chart(path: Path, seeds: dict[int, dict[str, Any]]) -> None:
     """Top-3 accuracy per row, mean over seeds with its interval."""
     names = list(next(iter(seeds.values()))["rows"])
@@ -179,6 +188,7 @@ def write_report(root: Path) -> Path:
         "",
         *recovery_lines(root / "eval" / "recovery" / "recovery.json"),
         "",
+        *_closed_loop(root / "closed_loop" / "closed_loop.md"),
         "## Runs",
         "",
         "| step | wall time (s) |",

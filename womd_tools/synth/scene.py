@@ -35,8 +35,7 @@ def _drivers(rng: np.random.Generator, kinds: list[ObjectType]) -> Drivers:
     width = np.where(
         cyclist, rng.uniform(0.6, 0.8, n), np.where(length > 7, 2.5, rng.uniform(1.8, 2.1, n))
     )
-    scripted = np.zeros(n, bool)
-    scripted[0] = True
+    the_av = np.arange(n) == 0
     return Drivers(
         length=length,
         width=width,
@@ -45,8 +44,7 @@ def _drivers(rng: np.random.Generator, kinds: list[ObjectType]) -> Drivers:
         min_gap_m=rng.uniform(2.0, 3.0, n),
         max_accel=np.where(cyclist, 1.0, rng.uniform(1.2, 2.0, n)),
         comfort_decel=rng.uniform(1.8, 2.5, n),
-        can_change=~cyclist & ~scripted,
-        scripted=scripted,
+        can_change=~cyclist & ~the_av,
     )
 
 

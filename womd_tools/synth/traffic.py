@@ -157,8 +157,8 @@ class Drivers(NamedTuple):
     min_gap_m: np.ndarray
     max_accel: np.ndarray
     comfort_decel: np.ndarray
-    can_change: np.ndarray  # bool: cyclists and the AV do not change lanes by IDM/MOBIL
-    scripted: np.ndarray  # bool: the AV, moved by its plan instead of IDM
+    # bool: cyclists do not change lanes by MOBIL, nor the AV (slot 0, moved by its plan)
+    can_change: np.ndarray
 
 
 class State(NamedTuple):

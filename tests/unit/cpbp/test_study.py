@@ -107,3 +107,17 @@ def test_study_py_runs_a_study_from_a_config_folder_and_fails_in_one_line(tmp_pa
     assert done.returncode == 0, done.stderr
     assert "study: count: done before, skipped" in done.stdout
     assert (out / "after-7").read_text() == "s4,s7"
+
+
+def test_skipped_steps_are_left_out_and_run_later(tmp_path):
+    cfg = _tiny_study(tmp_path) | {"skip": ["flaky", "after 7"]}
+    (tmp_path / "ok").touch()
+    lines: list[str] = []
+    Study.of(OmegaConf.create(cfg)).run(lines.append)
+    assert "study: flaky: skipped (study.skip)" in lines
+    assert (tmp_path / "after-4").is_file()
+    assert not (tmp_path / "after-7").exists()
+    Study.of(OmegaConf.create(_tiny_study(tmp_path))).run(lines.append)
+    assert (tmp_path / "after-7").is_file()
+    with pytest.raises(ConfigError, match="no such steps"):
+        Study.of(OmegaConf.create(_tiny_study(tmp_path) | {"skip": ["nothing"]}))
