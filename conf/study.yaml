@@ -1,9 +1,13 @@
 # A study (cpbp/study.py): the steps of an experiment under one root, each run once.
 #   python study.py study=fusion
 #   python study.py study=fusion study.root=outputs/fusion_b study.seeds=[1,2]
+#   python study.py study=power "study.skip=[closed loop]"   # leave steps out this time
 defaults:
-  - study: fusion
   - _self_
+  - study: fusion
+
+study:
+  skip: []          # names of steps not run this time (a later run without them runs them)
 
 hydra:
   run:
