@@ -24,7 +24,7 @@ import sys
 import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +62,6 @@ class Study:
     steps: tuple[Step, ...]
     parallel: int = 1
     skip: frozenset[str] = frozenset()  # steps not run this time (nor marked done)
-    env: dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def of(cls, cfg: Any) -> Study:
@@ -129,7 +128,7 @@ class Study:
     def _run_one(self, step: Step, echo: Any) -> str | None:
         """Runs ``step``; None when it succeeded, else the line that says where it failed."""
         command = [sys.executable, *_PROGRAMS[step.program], *step.args]
-        env = os.environ | self.env
+        env = dict(os.environ)
         if step.threads:
             env |= {"OMP_NUM_THREADS": str(step.threads), "MKL_NUM_THREADS": str(step.threads)}
         log = self.log(step)
