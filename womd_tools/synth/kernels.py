@@ -29,6 +29,68 @@ LOOKAHEAD_M = 150.0  # the farthest leader an agent follows
 STOP, CAUTION = int(SignalState.STOP), int(SignalState.CAUTION)
 
 
+# Per-agent helpers, shared by the kernels below.
+
+
+@njit(cache=True)
+def lane_index(lane_start: np.ndarray, r: int, s: float) -> int:
+    """Index ``q`` into route ``r``'s lanes of the lane at arc ``s``."""
+    count = 0
+    for q in range(lane_start.shape[1]):
+        if lane_start[r, q] <= s:
+            count += 1
+    return max(count - 1, 0)
+
+
+@njit(cache=True)
+def _point_along(
+    xy: np.ndarray, heading: np.ndarray, r: int, s: float, spacing: float
+) -> tuple[float, float, float]:
+    """The point and path heading at arc ``s`` along route ``r``."""
+    u = min(max(s / spacing, 0.0), xy.shape[1] - 1.001)
+    i = math.floor(u)
+    t = u - i
+    return (
+        xy[r, i, 0] * (1 - t) + xy[r, i + 1, 0] * t,
+        xy[r, i, 1] * (1 - t) + xy[r, i + 1, 1] * t,
+        heading[r, i] * (1 - t) + heading[r, i + 1] * t,
+    )
+
+
+@njit(cache=True)
+def _leader_along(
+    k: int,
+    row: int,
+    route: int,
+    s: float,
+    offset: np.ndarray,
+    primary: np.ndarray,
+    s_primary: np.ndarray,
+    secondary: np.ndarray,
+    s_secondary: np.ndarray,
+    length: np.ndarray,
+    active: np.ndarray,
+    lookahead_m: float,
+    positions: np.ndarray,  # (A,) filled with every agent's arc along ``route`` (NaN: off it)
+) -> tuple[float, int]:
+    """In world ``k``, the gap from agent ``row`` at arc ``s`` along ``route`` to the nearest
+    agent ahead along it (inf if none) and that agent (0 if none)."""
+    best, index = np.inf, 0
+    for j in range(length.shape[0]):
+        p = offset[route, primary[k, j]] + s_primary[k, j]
+        if secondary[k, j] >= 0:
+            q = offset[route, secondary[k, j]] + s_secondary[k, j]
+            if math.isnan(p) or (not math.isnan(q) and q < p):
+                p = q
+        positions[j] = p
+        if j == row or not active[k, j] or not p > s:
+            continue
+        gap = p - s - (length[row] + length[j]) / 2
+        if gap < lookahead_m and gap < best:
+            best, index = gap, j
+    return best, index
+
+
 @njit(cache=True)
 def nearby_in_front(
     xy: np.ndarray,  # (M, A, 2) positions
@@ -298,21 +360,6 @@ def along_routes(
 
 
 @njit(cache=True)
-def _point_along(
-    xy: np.ndarray, heading: np.ndarray, r: int, s: float, spacing: float
-) -> tuple[float, float, float]:
-    """The point and path heading at arc ``s`` along route ``r``."""
-    u = min(max(s / spacing, 0.0), xy.shape[1] - 1.001)
-    i = math.floor(u)
-    t = u - i
-    return (
-        xy[r, i, 0] * (1 - t) + xy[r, i + 1, 0] * t,
-        xy[r, i, 1] * (1 - t) + xy[r, i + 1, 1] * t,
-        heading[r, i] * (1 - t) + heading[r, i + 1] * t,
-    )
-
-
-@njit(cache=True)
 def poses(
     xy: np.ndarray,  # (R, P, 2) every route's points, ``spacing`` apart
     heading: np.ndarray,  # (R, P)
@@ -357,40 +404,6 @@ def idm(
     star = min_gap_m + max(v * headway_s + v * (v - v_lead) / (2 * b), 0.0)
     free = 1 - (v / v0) ** 4
     return max_accel * (free - (star / max(gap, 0.1)) ** 2)
-
-
-@njit(cache=True)
-def _leader_along(
-    k: int,
-    row: int,
-    route: int,
-    s: float,
-    offset: np.ndarray,
-    primary: np.ndarray,
-    s_primary: np.ndarray,
-    secondary: np.ndarray,
-    s_secondary: np.ndarray,
-    length: np.ndarray,
-    active: np.ndarray,
-    lookahead_m: float,
-    positions: np.ndarray,  # (A,) filled with every agent's arc along ``route`` (NaN: off it)
-) -> tuple[float, int]:
-    """In world ``k``, the gap from agent ``row`` at arc ``s`` along ``route`` to the nearest
-    agent ahead along it (inf if none) and that agent (0 if none)."""
-    best, index = np.inf, 0
-    for j in range(length.shape[0]):
-        p = offset[route, primary[k, j]] + s_primary[k, j]
-        if secondary[k, j] >= 0:
-            q = offset[route, secondary[k, j]] + s_secondary[k, j]
-            if math.isnan(p) or (not math.isnan(q) and q < p):
-                p = q
-        positions[j] = p
-        if j == row or not active[k, j] or not p > s:
-            continue
-        gap = p - s - (length[row] + length[j]) / 2
-        if gap < lookahead_m and gap < best:
-            best, index = gap, j
-    return best, index
 
 
 @njit(cache=True)
@@ -601,16 +614,6 @@ def traffic_step(
     return (
         out_active, new_route, out_s, out_v, out_d, out_rate, new_start, new_age, out_accel
     )  # fmt: skip
-
-
-@njit(cache=True)
-def lane_index(lane_start: np.ndarray, r: int, s: float) -> int:
-    """Index ``q`` into route ``r``'s lanes of the lane at arc ``s``."""
-    count = 0
-    for q in range(lane_start.shape[1]):
-        if lane_start[r, q] <= s:
-            count += 1
-    return max(count - 1, 0)
 
 
 @njit(cache=True)
