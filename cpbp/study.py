@@ -6,8 +6,10 @@ each runs one of this project's programs (``womd-prep``, ``train.py``, ``evaluat
 ``python -m`` module) with its arguments, in a fresh process, its output in
 ``ROOT/logs/NAME.log``. A step that finishes leaves ``ROOT/.study/NAME.done`` and its wall
 time in ``ROOT/times.tsv``; a rerun skips it, so an interrupted study resumes where it
-stopped (a step cut off midway runs again). Consecutive steps marked ``parallel`` run
-``study.parallel`` at a time; the steps named in ``study.skip`` are left out this time.
+stopped (a step cut off midway runs again). Once a step runs, every step after it runs
+again too: it may read what that step made (a report after a step that ran late).
+Consecutive steps marked ``parallel`` run ``study.parallel`` at a time; the steps named in
+``study.skip`` are left out this time.
 
 In a step's arguments, ``{seed}`` is one of ``study.seeds`` (the step runs once per seed
 when its name holds ``{seed}``), ``{first_seed}`` the first, and ``{seeds:TEXT}`` the
@@ -112,13 +114,17 @@ class Study:
         (the parallel steps beside it are let finish)."""
         (self.root / ".study").mkdir(parents=True, exist_ok=True)
         (self.root / "logs").mkdir(exist_ok=True)
+        ran = False  # once a step runs, the steps after it may read what it made: they run too
         for group in _groups(self.steps):
-            todo = [s for s in group if not self.done(s).is_file() and s.name not in self.skip]
+            todo = [
+                s for s in group if s.name not in self.skip and (ran or not self.done(s).is_file())
+            ]
             for s in group:
                 if s.name in self.skip:
                     echo(f"study: {s.name}: skipped (study.skip)")
                 elif s not in todo:
                     echo(f"study: {s.name}: done before, skipped")
+            ran |= bool(todo)
             workers = self.parallel if len(todo) > 1 else 1
             with ThreadPoolExecutor(max_workers=workers) as pool:
                 failures = [f for f in pool.map(lambda s: self._run_one(s, echo), todo) if f]

@@ -117,7 +117,11 @@ def test_skipped_steps_are_left_out_and_run_later(tmp_path):
     assert "study: flaky: skipped (study.skip)" in lines
     assert (tmp_path / "after-4").is_file()
     assert not (tmp_path / "after-7").exists()
+    (tmp_path / "after-4").write_text("old")
     Study.of(OmegaConf.create(_tiny_study(tmp_path))).run(lines.append)
     assert (tmp_path / "after-7").is_file()
+    # flaky ran this time, so the steps after it ran again: after-4 is made anew
+    assert (tmp_path / "after-4").read_text() == "s4,s7"
+    assert (tmp_path / "count").read_text() == "x"  # before flaky: done, not run again
     with pytest.raises(ConfigError, match="no such steps"):
         Study.of(OmegaConf.create(_tiny_study(tmp_path) | {"skip": ["nothing"]}))
