@@ -342,24 +342,6 @@ def conflict_stops(
 
 
 @njit(cache=True)
-def along_routes(
-    xy: np.ndarray,  # (R, P, 2) every route's points, ``spacing`` apart
-    heading: np.ndarray,  # (R, P)
-    route: np.ndarray,  # (N,)
-    s: np.ndarray,  # (N,) arcs along them
-    spacing: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The points and path headings at arcs ``s`` along ``route``, interpolated linearly
-    between the two points around each (held at the ends)."""
-    n = s.shape[0]
-    base = np.empty((n, 2))
-    h = np.empty(n)
-    for k in range(n):
-        base[k, 0], base[k, 1], h[k] = _point_along(xy, heading, route[k], s[k], spacing)
-    return base, h
-
-
-@njit(cache=True)
 def poses(
     xy: np.ndarray,  # (R, P, 2) every route's points, ``spacing`` apart
     heading: np.ndarray,  # (R, P)
@@ -619,6 +601,7 @@ def traffic_step(
 @njit(cache=True)
 def walker_step(
     walkers: Any,  # pedestrians.Walkers, (P,) each
+    walk_length: np.ndarray,  # (P,) the length of each one's crossing (walker_lengths)
     walking: tuple[Any, ...],  # pedestrians.WalkerState's fields, (M, P) each
     traffic: tuple[Any, ...],  # traffic.State's fields before the step
     length: np.ndarray,  # (A,) the vehicles' lengths
@@ -647,9 +630,7 @@ def walker_step(
         waited = (
             time_s - max(walkers.wants_at[i], walkers.arrives_at[i]) > rules.pedestrian_max_wait_s
         )
-        dx = walkers.end[i, 0] - walkers.start[i, 0]
-        dy = walkers.end[i, 1] - walkers.start[i, 1]
-        step = walkers.speed[i] * dt / max(math.sqrt(dx * dx + dy * dy), 1e-6)
+        step = walkers.speed[i] * dt / max(walk_length[i], 1e-6)
         for k in range(m):
             threat = False
             for e in range(e_count):
@@ -665,21 +646,27 @@ def walker_step(
 
 
 @njit(cache=True)
+def walker_lengths(walkers: Any) -> np.ndarray:
+    """``(P,)``: the length of each pedestrian's crossing."""
+    out = np.empty(walkers.speed.shape[0])
+    for i in range(out.shape[0]):
+        dx = walkers.end[i, 0] - walkers.start[i, 0]
+        dy = walkers.end[i, 1] - walkers.start[i, 1]
+        out[i] = math.sqrt(dx * dx + dy * dy)
+    return out
+
+
+@njit(cache=True)
 def blocked_crossings(
-    walkers: Any, walking: tuple[Any, ...], crossings: Any, rules: Any
+    walkers: Any, walk_length: np.ndarray, walking: tuple[Any, ...], crossings: Any, rules: Any
 ) -> np.ndarray:
     """``(M, E)``: a pedestrian who has started is within ``crosswalk_radius_m`` of the
     crossing now or will be within ``crosswalk_anticipation_s``."""
     progress, started_at, finished_at = walking
     if not walkers.speed.shape[0] or not crossings.lane.shape[0]:
         return np.zeros((progress.shape[0], crossings.lane.shape[0]), np.bool_)
-    lengths = np.empty(walkers.speed.shape[0])
-    for i in range(lengths.shape[0]):
-        dx = walkers.end[i, 0] - walkers.start[i, 0]
-        dy = walkers.end[i, 1] - walkers.start[i, 1]
-        lengths[i] = math.sqrt(dx * dx + dy * dy)
     return crossings_blocked(
-        progress, started_at, finished_at, walkers.start, walkers.end, walkers.speed, lengths,
+        progress, started_at, finished_at, walkers.start, walkers.end, walkers.speed, walk_length,
         walkers.walkway, crossings.point, crossings.walkway, rules.crosswalk_radius_m,
         rules.crosswalk_anticipation_s,
     )  # fmt: skip
@@ -715,6 +702,7 @@ def run_steps(
     ped_xy = np.empty((m, p, k_count, 2))
     ped_shown = np.empty((m, p, k_count), np.bool_)
     decide = np.empty(a, np.bool_)
+    walk_length = walker_lengths(walkers)
     at, path, _ = poses(
         table.xy, table.heading, state[1], state[2], state[4], state[5], state[3], SPACING
     )
@@ -722,15 +710,16 @@ def run_steps(
         t = t0 + step
         for i in range(a):
             decide[i] = (t + decide_phase[i]) % 10 == 0
-        blocked = blocked_crossings(walkers, walking, crossings, rules)
+        blocked = blocked_crossings(walkers, walk_length, walking, crossings, rules)
         now = (script[0][:, step], script[1][:, step], script[2][:, step], script[3][:, step])
         moved = traffic_step(
             table, drivers, state, at, path, rules, signals[t], blocked, crossings, conflicts,
             now, decide, dt,
         )  # fmt: skip
         walking = walker_step(
-            walkers, walking, state, drivers.length, table.offset, crossings, rules, t * dt, dt
-        )
+            walkers, walk_length, walking, state, drivers.length, table.offset, crossings,
+            rules, t * dt, dt,
+        )  # fmt: skip
         state = moved
         at, path, body = poses(
             table.xy, table.heading, state[1], state[2], state[4], state[5], state[3], SPACING

@@ -42,7 +42,8 @@ class Walkers(NamedTuple):
 
     @property
     def length(self) -> np.ndarray:
-        out: np.ndarray = np.linalg.norm(self.end - self.start, axis=-1)
+        """``(P,)``: each crossing's length, as the compiled step has it."""
+        out: np.ndarray = kernels.walker_lengths(self)
         return out
 
     @property
@@ -158,7 +159,9 @@ class Crossings(NamedTuple):
 def blocked(walkers: Walkers, state: WalkerState, crossings: Crossings, rules: Rules) -> np.ndarray:
     """``(M, E)``: a pedestrian who has started is within ``crosswalk_radius_m`` of the
     crossing now or will be within ``crosswalk_anticipation_s``."""
-    return kernels.blocked_crossings(walkers, tuple(state), crossings, RuleValues.of(rules))
+    return kernels.blocked_crossings(
+        walkers, walkers.length, tuple(state), crossings, RuleValues.of(rules)
+    )
 
 
 def step(
@@ -177,6 +180,7 @@ def step(
     return WalkerState(
         *kernels.walker_step(
             walkers,
+            walkers.length,
             tuple(state),
             tuple(traffic),
             drivers.length,

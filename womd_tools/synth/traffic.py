@@ -137,14 +137,19 @@ class RouteTable(NamedTuple):
     def pose(
         self, route: np.ndarray, s: np.ndarray, d: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Global x, y and path heading at (route, s, d)."""
-        route, s = np.broadcast_arrays(route, s)
-        flat_base, flat_h = kernels.along_routes(
-            self.xy, self.heading, route.ravel(), s.ravel().astype(np.float64), SPACING
-        )
-        base, h = flat_base.reshape(*s.shape, 2), flat_h.reshape(s.shape)
-        normal = np.stack([-np.sin(h), np.cos(h)], axis=-1)
-        return base + d[..., None] * normal, h
+        """Global x, y and path heading at (route, s, d), any shape (the compiled step's
+        ``kernels.poses``)."""
+        route, s, d = np.broadcast_arrays(route, s, d)
+
+        def row(x: np.ndarray, dtype: type) -> np.ndarray:
+            return np.ascontiguousarray(x, dtype).reshape(1, -1)
+
+        still = np.zeros((1, s.size))
+        xy, h, _ = kernels.poses(
+            self.xy, self.heading, row(route, np.int64), row(s, float), row(d, float), still,
+            still, SPACING,
+        )  # fmt: skip
+        return xy.reshape(*s.shape, 2), h.reshape(s.shape)
 
 
 class Drivers(NamedTuple):

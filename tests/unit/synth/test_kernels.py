@@ -255,16 +255,22 @@ def test_conflict_stops_equal_numpy(seed):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_along_routes_equals_numpy(seed):
+def test_poses_equal_numpy(seed):
     rng = np.random.default_rng(seed)
     xy = np.cumsum(rng.uniform(0, 0.5, (3, 40, 2)), axis=1)
     heading = rng.uniform(-np.pi, np.pi, (3, 40))
-    route, s = rng.integers(0, 3, 50), rng.uniform(-5, 30, 50)  # beyond both ends too
+    route, s = rng.integers(0, 3, (2, 25)), rng.uniform(-5, 30, (2, 25))  # beyond both ends
+    d, d_rate, v = rng.normal(0, 2, (2, 25)), rng.normal(0, 1, (2, 25)), rng.uniform(-1, 9, (2, 25))
     u = np.clip(s / 0.5, 0, xy.shape[1] - 1.001)
     i = np.floor(u).astype(np.int64)
     t = u - i
     base = xy[route, i] * (1 - t)[..., None] + xy[route, i + 1] * t[..., None]
     h = heading[route, i] * (1 - t) + heading[route, i + 1] * t
-    got = kernels.along_routes(xy, heading, route, s, 0.5)
-    assert np.array_equal(got[0], base)
+    at = base + d[..., None] * np.stack([-np.sin(h), np.cos(h)], axis=-1)
+    got = kernels.poses(xy, heading, route, s, d, d_rate, v, 0.5)
+    assert np.array_equal(got[0], at)
     assert np.array_equal(got[1], h)
+    # the body turned by the lateral motion (numpy's arctan2 may differ in the last bit)
+    np.testing.assert_allclose(
+        got[2], h + np.arctan2(d_rate, np.maximum(v, 0.1)), rtol=0, atol=1e-12
+    )
