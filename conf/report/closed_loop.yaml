@@ -1,12 +1,15 @@
 # The closed-loop table: drivers from the same starts, in the reactive synthetic world or on
 # the logged scenes of a prepared folder (cpbp/closed_loop/report.py):
-#   python evaluate.py report=closed_loop report.weights=WEIGHTS_JSON [report.checkpoint=CKPT]
+#   python evaluate.py report=closed_loop report.weights=WEIGHTS_JSON [report.networks.cmp=CKPT]
 #   python evaluate.py report=closed_loop report.world=logs data=sample report.fit_data=synth_small report.weights=...
 # Every driver builds its windows with the settings of data's cache (its layout.json).
 _target_: cpbp.closed_loop.report.closed_loop_report   # the report: a function of the composed config
 world: synthetic         # synthetic | logs (the windows of data's prepared folder)
 weights: ???             # weights.json of `train.py model=irl`: the learned cost
-checkpoint: null         # a plan-conditioned CMP checkpoint: adds "cmp + learned cost"
+networks:                # CMP checkpoints, each adds the planner with its predictions
+  cmp: null              # plan-conditioned (fusion=early, ...): "cmp + learned cost"
+  noncond: null          # fusion=none: "noncond + learned cost"
+drivers: null            # the drivers to run, by name (null: every one); the reference always runs
 # every ranker (conf/ranker/NAME.yaml) drives too, with the oracle, fitted on the IRL
 # windows of fit_data's cache (a conf/data option; null: data) as report=planning fits them
 rankers: [maxent, maxmargin, manual, idm_mobil, nn_classifier, nn_regressor]

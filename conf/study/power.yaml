@@ -133,6 +133,7 @@ steps:
       - "report.networks.cmp=${study.root}/recovery/seed_{first_seed}/cmp/checkpoints/best.ckpt"
       - "report.networks.noncond=${study.root}/train/none-seed{first_seed}/checkpoints/best.ckpt"
       - "report.drivers=[cmp + learned cost,noncond + learned cost]"
+      - report.rankers=[]    # none of them drives here: none is fitted
       - report.animate=[]
       - "out=${study.root}/closed_loop_cmp"
   - name: report

@@ -8,12 +8,14 @@ Every window driver builds its windows with the settings of ``data``'s cache (it
 ``layout.json``): the cache the learned cost and the networks were trained on.
 
 Drivers, in both worlds: the planner with the learned cost (``report.weights``) and the
-oracle (the world's rollouts, or the logged futures), CTRV, or a CMP checkpoint
-(``report.checkpoint``) as predictions; every ranker of
+oracle (the world's rollouts, or the logged futures), CTRV, or the CMP checkpoints of
+``report.networks`` (a conditional and a non-conditional one) as predictions; every ranker of
 ``report.rankers`` with the oracle, fitted on the IRL windows of ``report.fit_data``'s
 cache with the logged futures (as ``report=planning`` fits them); and a driver that always
 brakes. The synthetic world adds its planted driver (the reference) and the planner with
-the planted cost; log replay has the log as its reference.
+the planted cost; log replay has the log as its reference. ``report.drivers`` runs only the
+drivers it names (the reference always runs): rows added to a table made before, from the
+same starts.
 """
 
 from __future__ import annotations
@@ -55,6 +57,7 @@ REFERENCE = "planted driver"
 AGENTS_SAID = {"log": "replayed from the log", "idm": "driven by IDM along their logged paths"}
 LOG = "log"
 WORLDS = ("synthetic", "logs")
+D = TypeVar("D")
 J = TypeVar("J")
 R = TypeVar("R")
 
@@ -105,10 +108,22 @@ def window_drivers(r: dict[str, Any], data: DictConfig) -> dict[str, WindowDrive
         "oracle + learned cost": PlannerDriver(learned, Oracle(), "oracle + learned cost"),
         "ctrv + learned cost": PlannerDriver(learned, CTRVPredictor(), "ctrv + learned cost"),
     }
-    if r.get("checkpoint"):
-        cmp = group_option("prediction", "cmp", checkpoint=r["checkpoint"])
-        out["cmp + learned cost"] = PlannerDriver(learned, cmp, "cmp + learned cost")
+    for kind, checkpoint in (r.get("networks") or {}).items():  # cmp, noncond
+        if checkpoint:
+            name = f"{kind} + learned cost"
+            predictor = group_option("prediction", kind, checkpoint=checkpoint)
+            out[name] = PlannerDriver(learned, predictor, name)
     return out | fitted_rankers(r, data) | {"always brake": AlwaysBrake()}
+
+
+def chosen(drivers: dict[str, D], names: list[str] | None, reference: str) -> dict[str, D]:
+    """The drivers ``report.drivers`` names, the reference first (every one for null)."""
+    if names is None:
+        return drivers
+    if unknown := sorted(set(names) - set(drivers)):
+        known = list(drivers)
+        raise ConfigError(f"report.drivers: no such drivers {unknown}; the drivers: {known}")
+    return {n: d for n, d in drivers.items() if n == reference or n in names}
 
 
 # --- the synthetic world ---------------------------------------------------------------
@@ -154,6 +169,7 @@ def _synthetic(
         ),
         **drivers,
     }
+    every = chosen(every, r.get("drivers"), REFERENCE)
     jobs = [
         (r, settings, every, layout, index, start)
         for layout in r["layouts"]
@@ -240,6 +256,7 @@ def _logs(
     out: Path,
 ) -> list[str]:
     starts = log_starts(Path(data.root), r["split"], r["max_starts"])
+    drivers = chosen(drivers, r.get("drivers"), LOG)
     jobs = [(r, settings, drivers, start, k == 0) for k, start in enumerate(starts)]
     started = time.perf_counter()
     per_driver: dict[str, list[dict[str, float]]] = {}

@@ -1,12 +1,14 @@
 """The evaluation at power's report: ``python -m cpbp.evaluation.power ROOT``.
 
 Reads what ``python study.py study=power`` left in ``ROOT`` (its ``study.root``): each
-seed's planning figures (``planning/seedS/planning.json`` and ``counts.json``), the
-recovery report (``eval/recovery/recovery.json``), the closed-loop report and the wall
-times. Writes ``ROOT/report.md`` and ``ROOT/top3.png``: every prediction and ranker's top-3
-accuracy and minFDE over seeds (Table 2; by prediction with max-ent, Fig. 8; by ranker,
-Fig. 9), the planted cost as the ceiling, the NN classifier against max-ent IRL per seed,
-the recovery stages against their targets, and the closed-loop table. Intervals over seeds
+seed's planning figures (``planning/seedS`` and, with the CMP networks,
+``planning_cmp/seedS``: ``planning.json`` and ``counts.json``), the recovery report
+(``eval/recovery/recovery.json``), the closed-loop reports (``closed_loop``,
+``closed_loop_cmp``) and the wall times. Writes ``ROOT/report.md`` and ``ROOT/top3.png``:
+every prediction and ranker's top-3 accuracy and minFDE over seeds (Table 2; by prediction
+with max-ent, Fig. 8; by ranker, Fig. 9), the planted cost as the ceiling, conditional
+prediction against the others and the NN classifier against max-ent IRL per seed, the
+recovery stages against their targets, and the closed-loop tables. Intervals over seeds
 are 95 % t-intervals (``mean ± half-width``); each seed's own are scenario-bootstrap
 intervals.
 """
@@ -29,14 +31,22 @@ RECOVERY_TARGETS = {"a": 0.98, "b": 0.95, "c": 0.9}  # issue 13's cosine targets
 
 
 def _seeds(root: Path) -> dict[int, dict[str, Any]]:
-    """Per seed its planning rows and window counts."""
-    out = {}
-    for folder in sorted((root / "planning").glob("seed*")):
-        if (folder / "planning.json").is_file():
-            out[int(folder.name[4:])] = {
-                "rows": json.loads((folder / "planning.json").read_text()),
-                "counts": json.loads((folder / "counts.json").read_text()),
-            }
+    """Per seed its planning rows and window counts: the rows of every planning report of
+    the seed (``planning/seedS``: no network; ``planning_cmp/seedS``: the CMP networks'),
+    which scored the same test windows."""
+    out: dict[int, dict[str, Any]] = {}
+    for folder in sorted(root.glob("planning*/seed*")):
+        if not (folder / "planning.json").is_file():
+            continue
+        seed = out.setdefault(int(folder.name[4:]), {"rows": {}, "counts": None})
+        counts = json.loads((folder / "counts.json").read_text())
+        if seed["counts"] not in (None, counts):
+            raise SystemExit(
+                f"{folder}: scored {counts}, where the seed's other planning report scored "
+                f"{seed['counts']}: not the same windows"
+            )
+        seed["counts"] = counts
+        seed["rows"] |= json.loads((folder / "planning.json").read_text())
     return out
 
 
@@ -69,29 +79,39 @@ def planning_tables(seeds: dict[int, dict[str, Any]]) -> list[str]:
     return lines
 
 
-def nn_against_irl(seeds: dict[int, dict[str, Any]], prediction: str) -> list[str]:
-    """The NN classifier's top-3 accuracy against max-ent's and the planted ceiling."""
+def gap_lines(seeds: dict[int, dict[str, Any]], first: str, second: str) -> list[str]:
+    """Row ``first``'s top-3 accuracy minus row ``second``'s, per seed and over seeds, with
+    a verdict: real when the t-interval over seeds excludes zero."""
     rows = [seeds[s]["rows"] for s in sorted(seeds)]
-    keys = [f"{prediction}/{n}" for n in ("NN classifier", "maxent", "planted")]
-    if not all(k in rows[0] for k in keys):
+    if not all(first in r and second in r for r in rows):
         return []
-    nn, irl, planted = ([r[k]["top3_accuracy"] for r in rows] for k in keys)
-    gap = [a - b for a, b in zip(nn, irl, strict=True)]
+    gap = [r[first]["top3_accuracy"] - r[second]["top3_accuracy"] for r in rows]
     apart = [
-        r[keys[0]]["top3_accuracy_low"] > r[keys[1]]["top3_accuracy_high"]
-        or r[keys[1]]["top3_accuracy_low"] > r[keys[0]]["top3_accuracy_high"]
+        r[first]["top3_accuracy_low"] > r[second]["top3_accuracy_high"]
+        or r[second]["top3_accuracy_low"] > r[first]["top3_accuracy_high"]
         for r in rows
     ]
     mean, half = mean_interval(gap)
     real = abs(mean) > half and len(gap) > 1
     return [
-        f"- NN classifier minus max-ent IRL, top-3 accuracy with {prediction} predictions: "
-        f"{100 * mean:+.1f} ± {100 * half:.1f} points over {len(gap)} seeds (by seed "
+        f"- {first} minus {second}, top-3 accuracy: {100 * mean:+.1f} ± {100 * half:.1f} "
+        f"points over {len(gap)} seeds (by seed "
         + ", ".join(f"{100 * g:+.1f}" for g in gap)
         + f"); the seeds' own intervals are apart on {sum(apart)} of {len(apart)}. "
-        f"The gap is **{'real' if real else 'not told apart from zero'}** at this size.",
-        f"- The planted cost, what the world's AV drew from: {_cell(planted)} %; max-ent "
-        f"{_cell(irl)} %, the NN classifier {_cell(nn)} %.",
+        f"The gap is **{'real' if real else 'not told apart from zero'}** at this size."
+    ]
+
+
+def nn_against_irl(seeds: dict[int, dict[str, Any]], prediction: str) -> list[str]:
+    """The NN classifier's top-3 accuracy against max-ent's and the planted ceiling."""
+    keys = [f"{prediction}/{n}" for n in ("NN classifier", "maxent", "planted")]
+    if not all(k in seeds[s]["rows"] for s in seeds for k in keys):
+        return []
+    nn, irl, planted = ([seeds[s]["rows"][k]["top3_accuracy"] for s in sorted(seeds)] for k in keys)
+    return [
+        *gap_lines(seeds, keys[0], keys[1]),
+        f"- The planted cost, what the world's AV drew from, with {prediction} predictions: "
+        f"{_cell(planted)} %; max-ent {_cell(irl)} %, the NN classifier {_cell(nn)} %.",
     ]
 
 
@@ -124,12 +144,12 @@ def recovery_lines(path: Path) -> list[str]:
     return lines
 
 
-def _closed_loop(path: Path) -> list[str]:
-    """The closed-loop report's tables, as it wrote them."""
+def _closed_loop(path: Path, title: str) -> list[str]:
+    """A closed-loop report's tables, as it wrote them."""
     if not path.is_file():
         return []
     body = path.read_text().strip().splitlines()
-    return ["## Closed loop", "", *[line for line in body if not line.startswith("# ")], ""]
+    return [f"## {title}", "", *[line for line in body if not line.startswith("# ")], ""]
 
 
 def _chart(path: Path, seeds: dict[int, dict[str, Any]]) -> None:
@@ -179,16 +199,25 @@ def write_report(root: Path) -> Path:
         "",
         "![top-3 accuracy](top3.png)",
         "",
+        "## Conditional prediction against the others, with max-ent IRL (Fig. 8)",
+        "",
+        *gap_lines(seeds, "cmp/maxent", "noncond/maxent"),
+        *gap_lines(seeds, "cmp/maxent", "ctrv/maxent"),
+        *gap_lines(seeds, "oracle/maxent", "cmp/maxent"),
+        "",
         "## The NN classifier against max-ent IRL",
         "",
-        *nn_against_irl(seeds, "oracle"),
-        *nn_against_irl(seeds, "ctrv"),
+        *[line for p in ("oracle", "ctrv", "cmp") for line in nn_against_irl(seeds, p)],
         "",
         "## Recovery of the planted cost",
         "",
         *recovery_lines(root / "eval" / "recovery" / "recovery.json"),
         "",
-        *_closed_loop(root / "closed_loop" / "closed_loop.md"),
+        *_closed_loop(root / "closed_loop" / "closed_loop.md", "Closed loop"),
+        *_closed_loop(
+            root / "closed_loop_cmp" / "closed_loop.md",
+            "Closed loop: the CMP rows (the same starts, the same reference)",
+        ),
         "## Runs",
         "",
         "| step | wall time (s) |",

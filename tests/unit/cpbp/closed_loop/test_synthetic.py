@@ -143,3 +143,68 @@ def test_the_report_writes_its_table_and_animation(tmp_path, synth_cache):
 
     with Image.open(tmp_path / "page" / "closed_loop_straight.gif") as gif:
         assert gif.n_frames >= 5
+
+
+def test_drivers_names_the_rows_that_run_and_refuses_others():
+    from cpbp.closed_loop.report import REFERENCE, chosen
+    from womd_tools.errors import ConfigError
+
+    every = {REFERENCE: 0, "oracle + learned cost": 1, "cmp + learned cost": 2}
+    assert chosen(every, None, REFERENCE) == every
+    assert list(chosen(every, ["cmp + learned cost"], REFERENCE)) == [
+        REFERENCE,
+        "cmp + learned cost",
+    ]
+    with pytest.raises(ConfigError, match=r"no such drivers \['cmp'\]"):
+        chosen(every, ["cmp"], REFERENCE)
+
+
+@pytest.mark.slow
+def test_the_networks_drive_as_rows_of_their_own(tmp_path, synth_cache):
+    """Both CMP checkpoints of ``report.networks`` (trained for a few real steps) drive,
+    and ``report.drivers`` leaves every other row out but the reference."""
+    import json
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from cpbp.closed_loop.report import REFERENCE, closed_loop_report
+    from cpbp.tasks import train_network
+    from womd_tools.configs import conf_dir
+
+    checkpoints = {}
+    for kind, fusion in (("cmp", "early"), ("noncond", "none")):
+        with initialize_config_dir(str(conf_dir()), version_base="1.3"):
+            cfg = compose(
+                "train",
+                overrides=[
+                    "experiment=smoke",
+                    f"fusion={fusion}",
+                    f"data.root={synth_cache}",
+                    "data.prepare=null",
+                    "logger.tensorboard=false",
+                    "test=false",
+                ],
+            )
+        train_network(cfg, tmp_path / fusion)
+        checkpoints[kind] = str(Path(tmp_path / fusion / "checkpoints" / "last.ckpt"))
+    weights = tmp_path / "weights.json"
+    weights.write_text(json.dumps(WORLD.weights))
+    report = OmegaConf.load(conf_dir() / "report" / "closed_loop.yaml")
+    rows = ["cmp + learned cost", "noncond + learned cost"]
+    report.update(
+        {"weights": str(weights), "layouts": ["straight"], "scenarios": 1, "duration_s": 2.0,
+         "workers": 1, "animate": [], "seed": SEED, "rankers": [], "networks": checkpoints,
+         "drivers": rows}
+    )  # fmt: skip
+    data = OmegaConf.load(conf_dir() / "data" / "synth_small.yaml")
+    data.root = str(synth_cache)
+    data.prepare = "job=the-cache-is-made-by-the-fixture"
+    cfg = OmegaConf.create({"report": report, "out": str(tmp_path / "page"), "data": data})
+    table = [
+        line.split(" | ")[0][2:]
+        for line in closed_loop_report(cfg).read_text().splitlines()
+        if line.startswith("| ") and not line.startswith("| driver")
+    ]
+    assert table == [REFERENCE, *rows]

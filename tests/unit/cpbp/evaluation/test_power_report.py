@@ -71,3 +71,37 @@ def test_a_gap_that_changes_sign_is_not_told_apart_and_recovery_rows_say_their_t
 def test_no_planning_figures_is_refused(tmp_path):
     with pytest.raises(SystemExit, match="run study=power first"):
         write_report(tmp_path)
+
+
+def _networks(root, cmp: list[float], noncond: list[float], test_windows: int = 0) -> None:
+    """The CMP networks' planning report per seed, on the seed's windows (or others)."""
+    for seed, (a, b) in enumerate(zip(cmp, noncond, strict=True), start=1):
+        folder = root / "planning_cmp" / f"seed{seed}"
+        folder.mkdir(parents=True)
+        rows = {"cmp/maxent": _row(a), "noncond/maxent": _row(b)}
+        (folder / "planning.json").write_text(json.dumps(rows))
+        windows = test_windows or 1000 + seed
+        (folder / "counts.json").write_text(
+            json.dumps({"irl_windows": 1000, "test_windows": windows})
+        )
+
+
+def test_the_networks_rows_join_their_seeds_rows_and_their_gap_is_judged(tmp_path):
+    _study(tmp_path, nn=[0.45, 0.46, 0.44], irl=[0.40, 0.41, 0.39])
+    _networks(tmp_path, cmp=[0.38, 0.39, 0.37], noncond=[0.38, 0.37, 0.39])
+    text = write_report(tmp_path).read_text()
+    assert "| cmp/maxent | 38.0 ± 2.5 |" in text
+    assert "| oracle/planted | 57.0 ± 0.0 |" in text  # the first report's rows stay
+    gap = next(line for line in text.splitlines() if "cmp/maxent minus noncond/maxent" in line)
+    assert "+0.0 ± 5.0 points over 3 seeds (by seed +0.0, +2.0, -2.0)" in gap
+    assert "not told apart from zero" in gap
+    oracle = next(line for line in text.splitlines() if "oracle/maxent minus cmp/maxent" in line)
+    assert "+2.0 ± 0.0" in oracle
+    assert "**real**" in oracle
+
+
+def test_a_networks_report_on_other_windows_is_refused(tmp_path):
+    _study(tmp_path, nn=[0.45, 0.46, 0.44], irl=[0.40, 0.41, 0.39])
+    _networks(tmp_path, cmp=[0.38, 0.39, 0.37], noncond=[0.38, 0.37, 0.39], test_windows=7)
+    with pytest.raises(SystemExit, match="not the same windows"):
+        write_report(tmp_path)
