@@ -14,7 +14,7 @@ num_scenarios: 1000
 max_windows: 100000      # every decision window is fitted and scored
 closed_loop_scenarios: 50   # per layout: 200 closed-loop starts
 parallel: 2              # trainings at a time, one thread each: a 2-core machine
-cmp_epochs: 1            # ~6 500 training windows a seed: about 400 steps an epoch
+cmp_epochs: 2            # ~6 500 training windows a seed: about 410 steps an epoch
 pool: ["executor=process"]
 # the test split as large as the fit's: seven weights need far fewer than 1 000 windows
 prep: ["executor=process", "split.fractions.train=0.5", "split.fractions.test=0.5"]
