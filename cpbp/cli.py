@@ -45,11 +45,14 @@ def evaluate(cfg: DictConfig) -> None:
 
 @hydra.main(config_path=CONF, config_name="study", version_base="1.3")
 def study(cfg: DictConfig) -> None:
-    from cpbp.study import Study
+    from cpbp.study import Study, StudyStopped
     from womd_tools.errors import WomdError
 
     try:
         Study.of(cfg.study).run()
+    except StudyStopped as err:
+        print(f"study.py: {err}", file=sys.stderr)
+        sys.exit(err.exit_status)
     except WomdError as err:
         _fail("study.py", err)
 

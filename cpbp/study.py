@@ -15,14 +15,22 @@ In a step's arguments, ``{seed}`` is one of ``study.seeds`` (the step runs once 
 when its name holds ``{seed}``), ``{first_seed}`` the first, and ``{seeds:TEXT}`` the
 comma-joined TEXT for every seed, ``%`` standing for the seed (a list of checkpoints). Lists
 among the arguments (an interpolated shared list, ``${study.training}``) are spliced in.
+
+A SIGINT or SIGTERM to the study (Ctrl-C, a scheduler's stop) is passed on to the steps
+running then, each in a process group of its own, so that none is left running; the study
+waits for them, starts no more and ends with 130 or 143. Those steps are not marked done
+and run again next time.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -45,6 +53,55 @@ _SEEDS = re.compile(r"\{seeds:([^}]*)\}")
 
 class StepFailed(WomdError):
     """A step's program ended with an error; its log says why."""
+
+
+class StudyStopped(WomdError):
+    """The study received a SIGINT or SIGTERM; the steps running then were stopped too."""
+
+    def __init__(self, signum: int, stopped: list[str]) -> None:
+        self.exit_status = 128 + signum
+        name = signal.Signals(signum).name
+        running = ", ".join(stopped) if stopped else "none"
+        super().__init__(
+            f"stopped by {name}; the steps running then ({running}) were stopped too and "
+            "run again next time"
+        )
+
+
+class _Children:
+    """The steps' processes running now; a signal to the study is passed on to them."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.running: dict[subprocess.Popen[bytes], str] = {}
+        self.received: int | None = None
+        self.stopped: list[str] = []
+
+    def start(self, name: str, command: list[str], **kwargs: Any) -> subprocess.Popen[bytes] | None:
+        """The step's process, in a process group of its own (a terminal's Ctrl-C reaches
+        the study alone, which passes it on once); None once a signal has come."""
+        with self.lock:
+            if self.received is not None:
+                return None
+            child = subprocess.Popen(command, start_new_session=True, **kwargs)
+            self.running[child] = name
+            return child
+
+    def finish(self, child: subprocess.Popen[bytes]) -> int:
+        code = child.wait()
+        with self.lock:
+            del self.running[child]
+        return code
+
+    def forward(self, signum: int, _frame: Any = None) -> None:
+        with self.lock:
+            if self.received is None:
+                self.received = signum
+            for child, name in self.running.items():
+                if name not in self.stopped:
+                    self.stopped.append(name)
+                with contextlib.suppress(ProcessLookupError):  # it has just ended
+                    os.killpg(child.pid, signum)
 
 
 @dataclass(frozen=True)
@@ -114,6 +171,17 @@ class Study:
         (the parallel steps beside it are let finish)."""
         (self.root / ".study").mkdir(parents=True, exist_ok=True)
         (self.root / "logs").mkdir(exist_ok=True)
+        children = _Children()
+        before = {n: signal.signal(n, children.forward) for n in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            self._run_groups(children, echo)
+        finally:
+            for signum, handler in before.items():
+                signal.signal(signum, handler)
+        if children.received is not None:
+            raise StudyStopped(children.received, children.stopped)
+
+    def _run_groups(self, children: _Children, echo: Any) -> None:
         ran = False  # once a step runs, the steps after it may read what it made: they run too
         for group in _groups(self.steps):
             todo = [
@@ -127,12 +195,17 @@ class Study:
             ran |= bool(todo)
             workers = self.parallel if len(todo) > 1 else 1
             with ThreadPoolExecutor(max_workers=workers) as pool:
-                failures = [f for f in pool.map(lambda s: self._run_one(s, echo), todo) if f]
-            if failures:
+                ends = list(pool.map(lambda s: self._run_one(s, children, echo), todo))
+            if children.received is not None:
+                return
+            if failures := [f for f in ends if f]:
                 raise StepFailed("; ".join(failures))
 
-    def _run_one(self, step: Step, echo: Any) -> str | None:
-        """Runs ``step``; None when it succeeded, else the line that says where it failed."""
+    def _run_one(self, step: Step, children: _Children, echo: Any) -> str | None:
+        """Runs ``step``; None when it succeeded (or never started: the study was
+        stopped), else the line that says where it failed."""
+        if children.received is not None:
+            return None
         command = [sys.executable, *_PROGRAMS[step.program], *step.args]
         env = dict(os.environ)
         if step.threads:
@@ -145,11 +218,14 @@ class Study:
             err.flush()
             out = Path(step.stdout).open("w") if step.stdout else err  # noqa: SIM115
             try:
-                code = subprocess.run(command, stdout=out, stderr=err, env=env).returncode
+                child = children.start(step.name, command, stdout=out, stderr=err, env=env)
+                code = None if child is None else children.finish(child)
             finally:
                 if out is not err:
                     out.close()
         seconds = round(time.monotonic() - start)
+        if code is None or children.received is not None:
+            return None  # stopped: not done, it runs again next time
         if code != 0:
             return f"{step.name} failed with exit status {code}: see {log}"
         with (self.root / "times.tsv").open("a") as times:

@@ -3,8 +3,11 @@ parallel steps at the same time, seeds expanded; through the real ``study.py`` p
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -125,3 +128,42 @@ def test_skipped_steps_are_left_out_and_run_later(tmp_path):
     assert (tmp_path / "count").read_text() == "x"  # before flaky: done, not run again
     with pytest.raises(ConfigError, match="no such steps"):
         Study.of(OmegaConf.create(_tiny_study(tmp_path) | {"skip": ["nothing"]}))
+
+
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_to_the_study_stops_its_running_steps_and_they_run_again(tmp_path, signum, status):
+    """The real ``study.py`` process: two parallel steps that would run a minute, the
+    signal sent to the study alone (as a scheduler sends it); both steps end with it, the
+    study exits with the signal's status in one line, and nothing is marked done."""
+    conf = tmp_path / "conf" / "study"
+    conf.mkdir(parents=True)
+    out = tmp_path / "out"
+    wait = _python(
+        "import os, sys, time; open(sys.argv[1], 'w').write(str(os.getpid())); time.sleep(60)"
+    )
+    steps = [
+        {"name": f"long {k}", "run": "python", "parallel": True, "args": [*wait, f"{out}/pid{k}"]}
+        for k in (1, 2)
+    ]
+    steps.append({"name": "after", "run": "python", "args": _python("pass")})
+    (conf / "tiny.yaml").write_text(
+        OmegaConf.to_yaml(OmegaConf.create({"root": str(out), "parallel": 2, "steps": steps}))
+    )
+    command = [sys.executable, "study.py", "study=tiny", f"--config-dir={tmp_path / 'conf'}"]
+    study = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    pids = [out / "pid1", out / "pid2"]
+    deadline = time.monotonic() + 60
+    while not all(p.is_file() and p.read_text() for p in pids):
+        assert time.monotonic() < deadline, "the steps did not start"
+        time.sleep(0.1)
+    study.send_signal(signum)
+    _, err = study.communicate(timeout=30)
+    assert study.returncode == status
+    last = err.decode().strip().splitlines()[-1]
+    assert last.startswith(f"study.py: stopped by {signal.Signals(signum).name}; "), last
+    assert "long 1" in last
+    assert "long 2" in last
+    for p in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(int(p.read_text()), 0)
+    assert not list((out / ".study").glob("*.done"))
