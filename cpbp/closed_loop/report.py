@@ -292,7 +292,9 @@ def _logs(
 def _picture(out: Path, name: str, runs: dict[str, Any], reference: str) -> str:
     from cpbp.closed_loop.animation import animate
 
-    other = "oracle + learned cost"
+    # the planner with the learned cost and the oracle, or the first row report.drivers kept
+    others = [n for n in runs if n != reference]
+    other = "oracle + learned cost" if "oracle + learned cost" in runs else others[0]
     animate(runs[reference], runs[other], out / name, (f"{reference} (reference)", other))
     return name
 

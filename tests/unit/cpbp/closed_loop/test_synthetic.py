@@ -162,7 +162,8 @@ def test_drivers_names_the_rows_that_run_and_refuses_others():
 @pytest.mark.slow
 def test_the_networks_drive_as_rows_of_their_own(tmp_path, synth_cache):
     """Both CMP checkpoints of ``report.networks`` (trained for a few real steps) drive,
-    and ``report.drivers`` leaves every other row out but the reference."""
+    ``report.drivers`` leaves every other row out but the reference, and the GIF is drawn
+    with the first row kept."""
     import json
     from pathlib import Path
 
@@ -195,8 +196,8 @@ def test_the_networks_drive_as_rows_of_their_own(tmp_path, synth_cache):
     rows = ["cmp + learned cost", "noncond + learned cost"]
     report.update(
         {"weights": str(weights), "layouts": ["straight"], "scenarios": 1, "duration_s": 2.0,
-         "workers": 1, "animate": [], "seed": SEED, "rankers": [], "networks": checkpoints,
-         "drivers": rows}
+         "workers": 1, "animate": ["straight"], "seed": SEED, "rankers": [],
+         "networks": checkpoints, "drivers": rows}
     )  # fmt: skip
     data = OmegaConf.load(conf_dir() / "data" / "synth_small.yaml")
     data.root = str(synth_cache)
@@ -208,3 +209,5 @@ def test_the_networks_drive_as_rows_of_their_own(tmp_path, synth_cache):
         if line.startswith("| ") and not line.startswith("| driver")
     ]
     assert table == [REFERENCE, *rows]
+    # drawn beside the first row kept, where the oracle planner is not among them
+    assert (tmp_path / "page" / "closed_loop_straight.gif").stat().st_size > 0
