@@ -17,6 +17,7 @@ predictions (IDM + MOBIL) run once, beside the first prediction model.
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -131,8 +132,16 @@ def planning_report(cfg: DictConfig) -> Path:
             ranker = group_option("ranker", name)
             if ranker.uses_predictions or not model_free_done:
                 rankers[name] = ranker
+        # progress: scoring thousands of windows under a network takes minutes on a CPU
+        print(f"planning: {kind}: scoring and ranking ({', '.join(rankers)})", flush=True)
+        started = time.perf_counter()
         run = run_planning(
             folder, predictor, rankers, r.max_windows, r.test_filter, decisions_file(cfg.data)
+        )
+        print(
+            f"planning: {kind}: {len(run.train)} IRL and {len(run.test)} test windows in "
+            f"{time.perf_counter() - started:.0f} s",
+            flush=True,
         )
         counts = f"{len(run.train)} IRL windows, {len(run.test)} test windows."
         sizes = {"irl_windows": len(run.train), "test_windows": len(run.test)}
