@@ -8,8 +8,9 @@ each runs one of this project's programs (``womd-prep``, ``train.py``, ``evaluat
 time in ``ROOT/times.tsv``; a rerun skips it, so an interrupted study resumes where it
 stopped (a step cut off midway runs again). Once a step runs, every step after it runs
 again too: it may read what that step made (a report after a step that ran late).
-Consecutive steps marked ``parallel`` run ``study.parallel`` at a time; the steps named in
-``study.skip`` are left out this time.
+Consecutive steps with the same ``parallel`` mark (``true``, or a name that keeps one run of
+them apart from the next: ``parallel: scoring`` after ``parallel: true``) run
+``study.parallel`` at a time; the steps named in ``study.skip`` are left out this time.
 
 In a step's arguments, ``{seed}`` is one of ``study.seeds`` (the step runs once per seed
 when its name holds ``{seed}``), ``{first_seed}`` the first, and ``{seeds:TEXT}`` the
@@ -109,7 +110,7 @@ class Step:
     name: str  # unique within the study; its log and done marker are named after it
     program: str  # a key of _PROGRAMS
     args: tuple[str, ...]
-    parallel: bool = False  # may run beside the steps next to it that are parallel too
+    parallel: str = ""  # may run beside the steps next to it with the same mark ("": alone)
     threads: int | None = None  # OMP/MKL threads of its process (None: the library's choice)
     stdout: str | None = None  # a file for its standard output (else its log)
 
@@ -142,7 +143,7 @@ class Study:
                         name=expand(name),
                         program=program,
                         args=tuple(expand(a) for a in _flat(node.get("args") or [])),
-                        parallel=bool(node.get("parallel", False)),
+                        parallel=_parallel_mark(node.get("parallel", False)),
                         threads=node.get("threads"),
                         stdout=expand(node.stdout) if node.get("stdout") else None,
                     )
@@ -257,14 +258,21 @@ def _expander(seed: int, seeds: Sequence[int]) -> Any:
 
 
 def _groups(steps: Sequence[Step]) -> list[list[Step]]:
-    """The steps in order, runs of consecutive parallel steps together."""
+    """The steps in order, runs of consecutive steps with the same parallel mark together."""
     groups: list[list[Step]] = []
     for s in steps:
-        if s.parallel and groups and groups[-1][0].parallel:
+        if s.parallel and groups and groups[-1][0].parallel == s.parallel:
             groups[-1].append(s)
         else:
             groups.append([s])
     return groups
+
+
+def _parallel_mark(value: Any) -> str:
+    """A step's ``parallel``: false (alone), true, or the name of its run of steps."""
+    if value is None or value is False:
+        return ""
+    return "true" if value is True else str(value)
 
 
 def _file_name(name: str) -> str:

@@ -95,8 +95,12 @@ steps:
       - "data.root=${study.root}/recovery/seed_{seed}"
       - "${study.training}"
       - "hydra.run.dir=${study.root}/train/none-seed{seed}"
+  # planning under the networks and stage c side by side, once the networks are trained:
+  # each scores thousands of windows through a network on one core
   - name: "planning cmp seed {seed}"
     run: evaluate
+    parallel: scoring
+    threads: 1
     args:
       - report=planning
       - "data.root=${study.root}/recovery/seed_{seed}"
@@ -111,6 +115,8 @@ steps:
   # stages a and b again (the same fits), and c with each seed's early network
   - name: recovery c
     run: evaluate
+    parallel: scoring
+    threads: 1
     args:
       - report=recovery
       - "report.seeds=${study.seeds}"

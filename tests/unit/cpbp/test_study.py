@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from cpbp.study import StepFailed, Study
+from cpbp.study import StepFailed, Study, _groups
 from womd_tools.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -77,6 +77,28 @@ def test_parallel_steps_run_at_the_same_time(tmp_path):
     Study.of(OmegaConf.create({"root": str(tmp_path), "parallel": 2, "steps": steps})).run()
     assert (tmp_path / ".study" / "a.done").is_file()
     assert (tmp_path / ".study" / "b.done").is_file()
+
+
+def test_a_named_parallel_run_waits_for_the_run_before_it(tmp_path):
+    """``parallel: true`` then ``parallel: scoring``: two runs, the second started only
+    once the first has finished (each scoring step finds both files of the first)."""
+    make = "import sys, time; time.sleep(0.3); open(sys.argv[1], 'w').close()"
+    need = "import os, sys; sys.exit(0 if all(map(os.path.exists, sys.argv[1:])) else 5)"
+    made = [str(tmp_path / "x"), str(tmp_path / "y")]
+    steps = [
+        {"name": f"make {k}", "run": "python", "parallel": True, "args": ["-c", make, path]}
+        for k, path in enumerate(made)
+    ] + [
+        {"name": f"score {k}", "run": "python", "parallel": "scoring", "args": ["-c", need, *made]}
+        for k in range(2)
+    ]
+    study = Study.of(OmegaConf.create({"root": str(tmp_path), "parallel": 4, "steps": steps}))
+    assert [[s.name for s in g] for g in _groups(study.steps)] == [
+        ["make 0", "make 1"],
+        ["score 0", "score 1"],
+    ]
+    study.run()
+    assert (tmp_path / ".study" / "score_1.done").is_file()
 
 
 @pytest.mark.parametrize(
