@@ -4,9 +4,10 @@
 # the planted cost as the ceiling, over logged futures (oracle) and CTRV predictions; the
 # closed loop from seed 1; then per seed a conditional (early) and a non-conditional (none)
 # CMP network, planning with their predictions, recovery stage c and the closed loop's CMP
-# rows. The network steps come last, so a study run before they existed resumes at them. A 20 s scenario gives about 2.6 IRL-eligible decision
-# windows, so 1 000 a seed give about 1 150 test decision windows (a top-3 interval of about
-# +-3 points) and as many to fit seven weights on.
+# rows. The network steps come last, so a study run before they existed resumes at them.
+# A 20 s scenario gives about 2.6 IRL-eligible decision windows, so 1 000 a seed give about
+# 1 150 test decision windows (a top-3 interval of about +-3 points) and as many to fit
+# seven weights on.
 #   python study.py study=power [study.num_scenarios=...] [study.seeds=[1,2,3]]
 root: outputs/power
 seeds: [1, 2, 3]
@@ -20,7 +21,8 @@ pool: ["executor=process"]
 prep: ["executor=process", "split.fractions.train=0.5", "split.fractions.test=0.5"]
 data: ["data.prepare=null"]
 rankers: "[planted,maxent,maxmargin,manual,idm_mobil,nn_classifier,nn_regressor]"
-# the fusion study's network and schedule (conf/study/fusion.yaml), counterfactual pairs on
+# the fusion study's network (conf/study/fusion.yaml) with counterfactual pairs, cmp_epochs
+# epochs
 training:
   - ${study.data}
   - data.counterfactual_training=true
