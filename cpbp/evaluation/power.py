@@ -28,6 +28,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 RECOVERY_TARGETS = {"a": 0.98, "b": 0.95, "c": 0.9}  # issue 13's cosine targets
+PREDICTIONS = ("oracle", "cmp", "noncond", "ctrv")  # the planning rows' predictions
 
 
 def _seeds(root: Path) -> dict[int, dict[str, Any]]:
@@ -205,9 +206,18 @@ def write_report(root: Path) -> Path:
         *gap_lines(seeds, "cmp/maxent", "ctrv/maxent"),
         *gap_lines(seeds, "oracle/maxent", "cmp/maxent"),
         "",
+        "## Max-ent IRL against the other costs, with each prediction (Fig. 9)",
+        "",
+        *[
+            line
+            for p in PREDICTIONS
+            for other in ("maxmargin", "manual")
+            for line in gap_lines(seeds, f"{p}/maxent", f"{p}/{other}")
+        ],
+        "",
         "## The NN classifier against max-ent IRL",
         "",
-        *[line for p in ("oracle", "ctrv", "cmp") for line in nn_against_irl(seeds, p)],
+        *[line for p in PREDICTIONS for line in nn_against_irl(seeds, p)],
         "",
         "## Recovery of the planted cost",
         "",
