@@ -165,31 +165,17 @@ def test_the_networks_drive_as_rows_of_their_own(tmp_path, synth_cache):
     ``report.drivers`` leaves every other row out but the reference, and the GIF is drawn
     with the first row kept."""
     import json
-    from pathlib import Path
 
-    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
     from cpbp.closed_loop.report import REFERENCE, closed_loop_report
-    from cpbp.tasks import train_network
+    from tests.networks import smoke_checkpoint
     from womd_tools.configs import conf_dir
 
-    checkpoints = {}
-    for kind, fusion in (("cmp", "early"), ("noncond", "none")):
-        with initialize_config_dir(str(conf_dir()), version_base="1.3"):
-            cfg = compose(
-                "train",
-                overrides=[
-                    "experiment=smoke",
-                    f"fusion={fusion}",
-                    f"data.root={synth_cache}",
-                    "data.prepare=null",
-                    "logger.tensorboard=false",
-                    "test=false",
-                ],
-            )
-        train_network(cfg, tmp_path / fusion)
-        checkpoints[kind] = str(Path(tmp_path / fusion / "checkpoints" / "last.ckpt"))
+    checkpoints = {
+        kind: smoke_checkpoint(synth_cache, tmp_path / fusion, fusion)
+        for kind, fusion in (("cmp", "early"), ("noncond", "none"))
+    }
     weights = tmp_path / "weights.json"
     weights.write_text(json.dumps(WORLD.weights))
     report = OmegaConf.load(conf_dir() / "report" / "closed_loop.yaml")

@@ -10,7 +10,7 @@ from PIL import Image
 
 from cpbp.evaluation.fusion_experiment import prediction_targets, response_table
 from cpbp.evaluation.prediction import prediction_report, run_label
-from cpbp.tasks import train_network
+from tests.networks import smoke_checkpoint
 
 CONF = Path(__file__).resolve().parents[4] / "conf"
 
@@ -25,18 +25,7 @@ def test_runs_are_grouped_by_their_folder_and_the_scene_is_drawn(synth_cache, tm
     for run in ("none-seed1", "early-av-seed1"):
         fusion = run.split("-")[0]
         extra = ["model.plan_frame=av"] if run.startswith("early-av") else []
-        cfg = _compose(
-            "train",
-            "experiment=smoke",
-            f"fusion={fusion}",
-            f"data.root={synth_cache}",
-            "data.prepare=null",
-            "logger.tensorboard=false",
-            "test=false",
-            *extra,
-        )
-        train_network(cfg, tmp_path / run)
-        checkpoints.append(str(tmp_path / run / "checkpoints" / "last.ckpt"))
+        checkpoints.append(smoke_checkpoint(synth_cache, tmp_path / run, fusion, *extra))
     out = tmp_path / "eval"
     cfg = _compose(
         "evaluate",
