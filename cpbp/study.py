@@ -13,9 +13,10 @@ them apart from the next: ``parallel: scoring`` after ``parallel: true``) run
 ``study.parallel`` at a time; the steps named in ``study.skip`` are left out this time.
 
 In a step's arguments, ``{seed}`` is one of ``study.seeds`` (the step runs once per seed
-when its name holds ``{seed}``), ``{first_seed}`` the first, and ``{seeds:TEXT}`` the
-comma-joined TEXT for every seed, ``%`` standing for the seed (a list of checkpoints). Lists
-among the arguments (an interpolated shared list, ``${study.training}``) are spliced in.
+when its name holds ``{seed}``; in a step run once, the first), ``{first_seed}`` the first,
+and ``{seeds:TEXT}`` the comma-joined TEXT for every seed, ``%`` standing for the seed (a
+list of checkpoints). Lists among the arguments (an interpolated shared list,
+``${study.training}``) are spliced in.
 
 A SIGINT or SIGTERM to the study (Ctrl-C, a scheduler's stop) is passed on to the steps
 running then, each in a process group of its own, so that none is left running; the study

@@ -29,7 +29,8 @@ training:
   - [model.dim=64, model.heads=4, model.ff=256, model.lr=1e-3]
   - "trainer.max_epochs=${study.cmp_epochs}"
   - [logger.tensorboard=false, test=false]
-# where each seed's networks are: the early one where recovery stage c looks for it
+# where each seed's networks are (the early one where recovery stage c looks for it); in a
+# step that is not per seed, {seed} is the first seed
 early: "${study.root}/recovery/seed_{seed}/cmp/checkpoints/best.ckpt"
 none: "${study.root}/train/none-seed{seed}/checkpoints/best.ckpt"
 steps:
@@ -138,8 +139,8 @@ steps:
       - "data.root=${study.root}/recovery/seed_{first_seed}"
       - "${study.data}"
       - "report.scenarios=${study.closed_loop_scenarios}"
-      - "report.networks.cmp=${study.root}/recovery/seed_{first_seed}/cmp/checkpoints/best.ckpt"
-      - "report.networks.noncond=${study.root}/train/none-seed{first_seed}/checkpoints/best.ckpt"
+      - "report.networks.cmp=${study.early}"      # a step once, not per seed: {seed} is the first
+      - "report.networks.noncond=${study.none}"
       - "report.drivers=[cmp + learned cost,noncond + learned cost]"
       - report.rankers=[]    # none of them drives here: none is fitted
       - report.animate=[]

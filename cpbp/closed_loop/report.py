@@ -120,6 +120,8 @@ def chosen(drivers: dict[str, D], names: list[str] | None, reference: str) -> di
     """The drivers ``report.drivers`` names, the reference first (every one for null)."""
     if names is None:
         return drivers
+    if not names:  # the reference alone compares nothing (and its GIF has no other side)
+        raise ConfigError("report.drivers=[]: name at least one driver, or null for every one")
     if unknown := sorted(set(names) - set(drivers)):
         known = list(drivers)
         raise ConfigError(f"report.drivers: no such drivers {unknown}; the drivers: {known}")

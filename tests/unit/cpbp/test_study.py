@@ -79,6 +79,19 @@ def test_parallel_steps_run_at_the_same_time(tmp_path):
     assert (tmp_path / ".study" / "b.done").is_file()
 
 
+def test_seed_in_a_step_run_once_is_the_first_seed(tmp_path):
+    steps = [
+        {"name": "each {seed}", "run": "python", "args": ["{seed}"]},
+        {"name": "once", "run": "python", "args": ["{seed}/{first_seed}"]},
+    ]
+    study = Study.of(OmegaConf.create({"root": str(tmp_path), "seeds": [4, 7], "steps": steps}))
+    assert [(s.name, s.args) for s in study.steps] == [
+        ("each 4", ("4",)),
+        ("each 7", ("7",)),
+        ("once", ("4/4",)),
+    ]
+
+
 def test_a_named_parallel_run_waits_for_the_run_before_it(tmp_path):
     """``parallel: true`` then ``parallel: scoring``: two runs, the second started only
     once the first has finished (each scoring step finds both files of the first)."""

@@ -157,6 +157,8 @@ def test_drivers_names_the_rows_that_run_and_refuses_others():
     ]
     with pytest.raises(ConfigError, match=r"no such drivers \['cmp'\]"):
         chosen(every, ["cmp"], REFERENCE)
+    with pytest.raises(ConfigError, match="name at least one driver"):
+        chosen(every, [], REFERENCE)
 
 
 @pytest.mark.slow
