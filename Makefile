@@ -9,7 +9,7 @@ SAMPLES ?= $(or $(WOMD_SAMPLES_DIR),../shared/womd_samples)
 
 .PHONY: demo test lint bench clean
 
-$(STAMP): pyproject.toml Makefile
+$(STAMP): pyproject.toml Makefile setup.py womd_tools/scenario/_scenario_wire.c  # the install builds the C reader
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	# torch pinned to its CPU build: an open range can resolve to a CUDA build.

@@ -1,10 +1,20 @@
 """Factories: Scenario protos (bytes or messages) to the typed :class:`Scenario`.
 
-Nothing downstream of these factories touches a raw proto. The scalar fields and the small
-repeated ones go through the upb protobuf API; the big repeated sub-messages (track states,
-polyline points) are read by :mod:`womd_tools.scenario.wire` from the record's own bytes
-(one walk finds where each track and map feature lies; nothing is re-serialised), with numpy,
-falling back to the API for any element whose layout it does not recognise.
+Nothing downstream of these factories touches a raw proto. Two readers give the same
+arrays:
+
+- **compiled** (``_scenario_wire.c``, built by the install): one pass over the record's
+  bytes in C, for the plain encoding protobuf writes, which is every WOMD record. It
+  declines anything else (malformed bytes, groups, merged sub-messages, undeclared enum
+  values, the lidar fields) and the record goes to the second reader.
+- **protobuf** (the reference): the upb API parses the record; the scalar fields and the
+  small repeated ones are read through it, the big repeated sub-messages (track states,
+  polyline points) by :mod:`womd_tools.scenario.wire` from the record's own bytes with
+  numpy, falling back to the API for any element whose layout it does not recognise. Parse
+  errors are raised from here.
+
+``tests/unit/scenario/test_decode.py`` holds both to the protobuf API's own reading, and to
+each other on mutated records.
 """
 
 from __future__ import annotations
@@ -32,6 +42,11 @@ from womd_tools.scenario.types import (
     Tracks,
 )
 from womd_tools.scenario.validate import validate_scenario
+
+try:  # built by the install (setup.py); without a C compiler, every record takes protobuf's path
+    from womd_tools.scenario import _scenario_wire
+except ImportError:  # pragma: no cover - the test suite requires it (test_decode.py)
+    _scenario_wire = None
 
 _STATE_CHANNELS = (
     ("center_x", 2, "<f8"),
@@ -65,12 +80,8 @@ def scenario_from_bytes(data: bytes, source: Source | None = None) -> Scenario:
         ValidationError: they parse, but the content breaks an invariant.
     """
     source = source or Source()
-    message_type = scenario_pb2().Scenario
-    try:
-        message = message_type.FromString(data)
-    except Exception as err:  # protobuf raises its own DecodeError type
-        raise source.error(DecodeError, f"not a Scenario proto: {err}") from err
-    return _scenario(message, data, source)
+    scenario = _compiled_scenario(data, source)
+    return _validated(scenario, source) if scenario is not None else with_protobuf(data, source)
 
 
 def scenario_from_proto(message: Any, source: Source | None = None) -> Scenario:
@@ -79,14 +90,34 @@ def scenario_from_proto(message: Any, source: Source | None = None) -> Scenario:
     The message is serialised once, so that its big repeated parts are read from wire bytes
     as a record's are.
     """
-    return _scenario(message, message.SerializeToString(), source or Source())
+    source = source or Source()
+    data = message.SerializeToString()
+    scenario = _compiled_scenario(data, source)
+    return _validated(
+        scenario if scenario is not None else _scenario(message, data, source), source
+    )
+
+
+def with_protobuf(data: bytes, source: Source | None = None) -> Scenario:
+    """:func:`scenario_from_bytes` through the protobuf reader alone: the reference, and the
+    reader of every record the compiled one declines."""
+    source = source or Source()
+    try:
+        message = scenario_pb2().Scenario.FromString(data)
+    except Exception as err:  # protobuf raises its own DecodeError type
+        raise source.error(DecodeError, f"not a Scenario proto: {err}") from err
+    return _validated(_scenario(message, data, source), source)
+
+
+def _validated(scenario: Scenario, source: Source) -> Scenario:
+    validate_scenario(scenario, source)
+    return scenario
 
 
 def _scenario(message: Any, data: bytes, source: Source) -> Scenario:
     """``message`` parsed from ``data``: scalars through the API, states and points from
     the bytes."""
-    if not message.scenario_id and not message.tracks:
-        raise source.error(ValidationError, "not a Scenario: no scenario_id and no tracks")
+    check_not_empty(message.scenario_id, len(message.tracks), source)
     timestamps = np.asarray(message.timestamps_seconds, dtype=np.float64)
     spans = wire.value_spans(data, _SCENARIO_TRACKS, _SCENARIO_MAP_FEATURES)
     tracks = tracks_from_wire(
@@ -97,7 +128,7 @@ def _scenario(message: Any, data: bytes, source: Source) -> Scenario:
         source,
         message.scenario_id,
     )
-    scenario = Scenario(
+    return Scenario(
         scenario_id=message.scenario_id,
         timestamps_s=timestamps,
         current_index=int(message.current_time_index),
@@ -112,10 +143,30 @@ def _scenario(message: Any, data: bytes, source: Source) -> Scenario:
             [p.difficulty for p in message.tracks_to_predict], dtype=np.int8
         ),
         objects_of_interest=np.asarray(message.objects_of_interest, dtype=np.int64),
-        extras={"layout": "scenario", "source": source.path, "record": str(source.record_index)},
+        extras=provenance(source),
     )
-    validate_scenario(scenario, source)
-    return scenario
+
+
+def provenance(source: Source) -> dict[str, str]:
+    return {"layout": "scenario", "source": source.path, "record": str(source.record_index)}
+
+
+def check_not_empty(scenario_id: str, num_tracks: int, source: Source) -> None:
+    if not scenario_id and not num_tracks:
+        raise source.error(ValidationError, "not a Scenario: no scenario_id and no tracks")
+
+
+def check_state_counts(
+    counts: list[int], ids: list[int], num_steps: int, source: Source, scenario_id: str
+) -> None:
+    """Every track has one state per timestamp, or the first that has not is named."""
+    for i, (count, track_id) in enumerate(zip(counts, ids, strict=True)):
+        if count != num_steps:
+            raise source.error(
+                ValidationError,
+                f"scenario {scenario_id!r}: track {i} (id {track_id}) has {count} states "
+                f"but the scenario has {num_steps} timestamps",
+            )
 
 
 def _element_spans(spans: list[tuple[int, int]], count: int) -> list[tuple[int, int]]:
@@ -138,17 +189,11 @@ def tracks_from_wire(
     ``spans[i]`` is where track ``i``'s own bytes lie in ``buf``.
     """
     num_tracks = len(tracks)
+    check_state_counts(
+        [len(t.states) for t in tracks], [t.id for t in tracks], num_steps, source, scenario_id
+    )
     firsts = np.full(num_tracks, -1, dtype=np.int64)
-    for i, (track, (start, end)) in enumerate(
-        zip(tracks, _element_spans(spans, num_tracks), strict=True)
-    ):
-        if len(track.states) != num_steps:
-            raise source.error(
-                ValidationError,
-                f"scenario {scenario_id!r}: track {i} (id {track.id}) has "
-                f"{len(track.states)} states "
-                f"but the scenario has {num_steps} timestamps",
-            )
+    for i, (start, end) in enumerate(_element_spans(spans, num_tracks)):
         if start >= 0:
             firsts[i] = wire.find_field(buf, _TRACK_STATES_FIELD, start, end)
 
@@ -328,28 +373,179 @@ def signals_from_proto(dynamic_map_states: Any, num_steps: int) -> SignalStates:
 
     A lane's stop point is taken from its first report (it does not move between steps).
     """
-    steps: list[int] = []
-    lanes: list[int] = []
-    states: list[int] = []
-    first_report: dict[int, Any] = {}
-    for t, frame in enumerate(dynamic_map_states):
-        for lane_state in frame.lane_states:
-            lane = lane_state.lane
-            steps.append(t)
-            lanes.append(lane)
-            states.append(lane_state.state)
-            if lane not in first_report:
-                first_report[lane] = lane_state
-    num_frames = max(num_steps, len(dynamic_map_states))
-    lane_ids, column = np.unique(np.asarray(lanes, dtype=np.int64), return_inverse=True)
+    reports = [
+        (t, lane_state.lane, lane_state.state, lane_state.stop_point)
+        for t, frame in enumerate(dynamic_map_states)
+        for lane_state in frame.lane_states
+    ]
+    return signal_grid(
+        np.asarray([r[0] for r in reports], dtype=np.int64),
+        np.asarray([r[1] for r in reports], dtype=np.int64),
+        np.asarray([r[2] for r in reports], dtype=np.int64),
+        np.asarray([(p.x, p.y, p.z) for *_, p in reports], dtype=np.float64).reshape(-1, 3),
+        max(num_steps, len(dynamic_map_states)),
+    )
+
+
+def signal_grid(
+    steps: np.ndarray,
+    lanes: np.ndarray,
+    states: np.ndarray,
+    stop_points: np.ndarray,
+    num_frames: int,
+) -> SignalStates:
+    """The ``(T, L)`` grid from every lane report, in wire order: ``steps``, ``lanes`` and
+    ``states`` ``(n,)``, each report's stop point ``(n, 3)``. A lane's stop point is taken
+    from its first report (it does not move between steps); a lane reported twice in one
+    step keeps the later state."""
+    lane_ids, first, column = np.unique(lanes, return_index=True, return_inverse=True)
     state_grid = np.zeros((num_frames, lane_ids.shape[0]), dtype=np.int8)
     observed = np.zeros((num_frames, lane_ids.shape[0]), dtype=bool)
     state_grid[steps, column] = states
     observed[steps, column] = True
-    stop_points = np.asarray(
-        [(p.x, p.y, p.z) for p in (first_report[lane].stop_point for lane in lane_ids.tolist())],
-        dtype=np.float64,
-    ).reshape(-1, 3)
     return SignalStates(
-        lane_ids=lane_ids, states=state_grid, stop_points=stop_points, observed=observed
+        lane_ids=lane_ids, states=state_grid, stop_points=stop_points[first], observed=observed
+    )
+
+
+# The compiled reader's outputs, in _scenario_wire.c's order: name, dtype, values per row.
+_COMPILED_OUTPUTS = (
+    ("timestamps", "<f8", 1),
+    ("track_ids", "<i8", 1),
+    ("track_types", "<i8", 1),
+    ("track_states", "<i8", 1),
+    ("state_xyz", "<f8", 3),
+    ("state_box", "<f4", 6),
+    ("state_valid", "u1", 1),
+    ("signal_rows", "<i8", 3),
+    ("signal_stops", "<f8", 3),
+    ("predict_rows", "<i8", 2),
+    ("interest", "<i8", 1),
+    ("feature_ids", "<i8", 1),
+    ("feature_kinds", "<i8", 1),
+    ("feature_types", "<i8", 1),
+    ("feature_points", "<i8", 1),
+    ("points", "<f8", 3),
+    ("lane_speed", "<f8", 1),
+    ("lane_interpolating", "u1", 1),
+    ("entry_count", "<i8", 1),
+    ("entry", "<i8", 1),
+    ("exit_count", "<i8", 1),
+    ("exit", "<i8", 1),
+    ("left_neighbor_count", "<i8", 1),
+    ("left_neighbors", "<i8", 5),
+    ("right_neighbor_count", "<i8", 1),
+    ("right_neighbors", "<i8", 5),
+    ("left_boundary_count", "<i8", 1),
+    ("left_boundaries", "<i8", 4),
+    ("right_boundary_count", "<i8", 1),
+    ("right_boundaries", "<i8", 4),
+    ("sign_lane_count", "<i8", 1),
+    ("sign_lanes", "<i8", 1),
+)
+_BOX_FIELDS = ("length", "width", "height", "heading", "vx", "vy")  # state_box's columns
+
+
+def _compiled_scenario(data: bytes, source: Source) -> Scenario | None:
+    """The scenario from the compiled reader, unvalidated; None where it is not built or
+    declines the bytes (they are then read with protobuf)."""
+    if _scenario_wire is None:
+        return None
+    decoded = _scenario_wire.decode(data)
+    if decoded is None:
+        return None
+    raw_id, current_index, sdc_index, num_frames, *buffers = decoded
+    try:
+        scenario_id = raw_id.decode("utf-8")
+    except UnicodeDecodeError:
+        return None  # whatever protobuf makes of it
+    out = {}
+    for (name, dtype, width), buffer in zip(_COMPILED_OUTPUTS, buffers, strict=True):
+        values = np.frombuffer(buffer, dtype=dtype)
+        out[name] = values.reshape(-1, width) if width > 1 else values
+    check_not_empty(scenario_id, out["track_ids"].shape[0], source)
+    timestamps = out["timestamps"]
+    num_tracks, num_steps = out["track_ids"].shape[0], timestamps.shape[0]
+    check_state_counts(
+        out["track_states"].tolist(), out["track_ids"].tolist(), num_steps, source, scenario_id
+    )
+    xyz = out["state_xyz"].reshape(num_tracks, num_steps, 3)
+    box = out["state_box"].reshape(num_tracks, num_steps, 6)
+    tracks = Tracks(
+        ids=out["track_ids"],
+        types=out["track_types"].astype(np.int8),
+        **{axis: np.ascontiguousarray(xyz[..., k]) for k, axis in enumerate("xyz")},
+        **{name: np.ascontiguousarray(box[..., k]) for k, name in enumerate(_BOX_FIELDS)},
+        valid=out["state_valid"].reshape(num_tracks, num_steps) != 0,
+    )
+    rows, stops = out["signal_rows"], out["signal_stops"]
+    predict = out["predict_rows"]
+    return Scenario(
+        scenario_id=scenario_id,
+        timestamps_s=timestamps,
+        current_index=current_index,
+        sdc_index=sdc_index,
+        tracks=tracks,
+        map=_compiled_map(out),
+        signals=signal_grid(rows[:, 0], rows[:, 1], rows[:, 2], stops, max(num_steps, num_frames)),
+        tracks_to_predict=predict[:, 0].copy(),
+        prediction_difficulty=predict[:, 1].astype(np.int8),
+        objects_of_interest=out["interest"],
+        extras=provenance(source),
+    )
+
+
+def _ragged(values: np.ndarray, counts: np.ndarray) -> Ragged:
+    offsets = np.zeros(counts.shape[0] + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    return Ragged(values=values, offsets=offsets)
+
+
+def _compiled_map(out: dict[str, np.ndarray]) -> MapFeatures:
+    """The map from the compiled reader's per-feature outputs: each kind's features in file
+    order, their points cut from the one flat point list."""
+    kinds, counts = out["feature_kinds"], out["feature_points"]
+    ends = np.cumsum(counts)
+    starts = ends - counts
+
+    def points_of(mask: np.ndarray) -> Ragged:
+        chosen = counts[mask]
+        flat = np.repeat(starts[mask] - (np.cumsum(chosen) - chosen), chosen)
+        return _ragged(out["points"][flat + np.arange(flat.shape[0])], chosen)
+
+    def polylines(kind: str) -> Polylines:
+        mask = kinds == _KIND_FIELDS[kind][0]
+        return Polylines(
+            ids=out["feature_ids"][mask],
+            types=out["feature_types"][mask].astype(np.int8),
+            points=points_of(mask),
+        )
+
+    lane = kinds == _KIND_FIELDS["lane"][0]
+    sign = kinds == _KIND_FIELDS["stop_sign"][0]
+    return MapFeatures(
+        lanes=Lanes(
+            ids=out["feature_ids"][lane],
+            types=out["feature_types"][lane].astype(np.int8),
+            speed_limit_mps=(out["lane_speed"] * MPH_TO_MPS).astype(np.float32),
+            interpolating=out["lane_interpolating"] != 0,
+            polylines=points_of(lane),
+            entry_lanes=_ragged(out["entry"], out["entry_count"]),
+            exit_lanes=_ragged(out["exit"], out["exit_count"]),
+            left_neighbors=_ragged(out["left_neighbors"], out["left_neighbor_count"]),
+            right_neighbors=_ragged(out["right_neighbors"], out["right_neighbor_count"]),
+            left_boundaries=_ragged(out["left_boundaries"], out["left_boundary_count"]),
+            right_boundaries=_ragged(out["right_boundaries"], out["right_boundary_count"]),
+        ),
+        road_lines=polylines("road_line"),
+        road_edges=polylines("road_edge"),
+        stop_signs=StopSigns(
+            ids=out["feature_ids"][sign],
+            positions=points_of(sign).values,
+            lanes=_ragged(out["sign_lanes"], out["sign_lane_count"]),
+        ),
+        crosswalks=polylines("crosswalk"),
+        speed_bumps=polylines("speed_bump"),
+        driveways=polylines("driveway"),
+        num_unknown=int((kinds == 0).sum()),
     )

@@ -134,20 +134,27 @@ def find_field(buf: bytes, field_number: int, start: int = 0, end: int | None = 
     or -1.
 
     Walks the top-level fields of that one message, so it never mistakes payload bytes for
-    a tag.
+    a tag; -1 also where it cannot follow them (a group), so the API reads that part.
     """
-    for number, tag_start, _, _ in _fields(buf, start, len(buf) if end is None else end):
-        if number == field_number:
-            return tag_start
+    try:
+        for number, tag_start, _, _ in _fields(buf, start, len(buf) if end is None else end):
+            if number == field_number:
+                return tag_start
+    except ValueError:
+        pass
     return -1
 
 
 def find_value(buf: bytes, field_number: int, start: int, end: int) -> tuple[int, int]:
     """The value span of the first ``field_number`` in the message ``buf[start:end]``, or
-    ``(-1, -1)``: for a sub-message, where its own fields lie in ``buf``."""
-    for number, _, value_start, value_end in _fields(buf, start, end):
-        if number == field_number:
-            return value_start, value_end
+    ``(-1, -1)`` (also where the walk cannot follow the fields): for a sub-message, where
+    its own fields lie in ``buf``."""
+    try:
+        for number, _, value_start, value_end in _fields(buf, start, end):
+            if number == field_number:
+                return value_start, value_end
+    except ValueError:
+        pass
     return -1, -1
 
 
@@ -155,11 +162,17 @@ def value_spans(buf: bytes, *field_numbers: int) -> dict[int, list[tuple[int, in
     """The value spans of every occurrence of each of ``field_numbers`` in the message
     ``buf``, in wire order, from one walk: for a repeated sub-message, element ``i``'s bytes
     are ``buf[a:b]`` of span ``i``. This is how a record's parts are read without
-    re-serialising them."""
+    re-serialising them.
+
+    Bytes this walk cannot follow (a group, which protobuf accepts as an unknown field) give
+    no spans: the caller then reads those parts through the protobuf API."""
     spans: dict[int, list[tuple[int, int]]] = {number: [] for number in field_numbers}
-    for number, _, a, b in _fields(buf, 0, len(buf)):
-        if number in spans:
-            spans[number].append((a, b))
+    try:
+        for number, _, a, b in _fields(buf, 0, len(buf)):
+            if number in spans:
+                spans[number].append((a, b))
+    except ValueError:
+        return {number: [] for number in field_numbers}
     return spans
 
 

@@ -5,6 +5,7 @@ import pytest
 
 from womd_tools.errors import DecodeError, ValidationError
 from womd_tools.scenario import Source, scenario_from_bytes, scenario_from_proto, wire
+from womd_tools.scenario.decode import with_protobuf
 from womd_tools.scenario.enums import MPH_TO_MPS, ObjectType, SignalState
 from womd_tools.scenario.protos import scenario_pb2
 from womd_tools.scenario.validate import dangling_lane_links
@@ -133,8 +134,9 @@ def assert_decoded_as_the_api_reads(decoded, message) -> None:
             np.testing.assert_array_equal(ragged[k].reshape(-1, 3), points.reshape(-1, 3))
 
 
-def test_fast_path_equals_protobuf_api(scenario, proto):
+def test_fast_path_equals_protobuf_api(scenario, proto, scenario_bytes):
     assert_decoded_as_the_api_reads(scenario, proto)
+    assert_decoded_as_the_api_reads(with_protobuf(scenario_bytes), proto)
 
 
 def test_fast_path_equals_protobuf_api_on_a_synthetic_world():
@@ -143,7 +145,7 @@ def test_fast_path_equals_protobuf_api_on_a_synthetic_world():
     recording = simulate(0, "decode", "intersection", 5, WorldConfig(duration_s=9.1))
     message = scenario_message(recording, np.random.default_rng(0))
     data = message.SerializeToString()
-    for decoded in (scenario_from_bytes(data), scenario_from_proto(message)):
+    for decoded in (scenario_from_bytes(data), scenario_from_proto(message), with_protobuf(data)):
         assert_decoded_as_the_api_reads(decoded, message)
     assert scenario_from_bytes(data).map.lanes.polylines.values.shape[0] > 100
     # the fast path had every element's place: one span per track and per map feature
@@ -152,7 +154,8 @@ def test_fast_path_equals_protobuf_api_on_a_synthetic_world():
 
 
 def test_unusual_layouts_fall_back_to_the_protobuf_api(proto):
-    """States and points the fast path does not recognise must still decode exactly."""
+    """States and points the numpy fast path of the protobuf reader does not recognise must
+    still decode exactly (the compiled reader reads every layout: test_compiled_reader.py)."""
     message = scenario_pb2().Scenario()
     message.CopyFrom(proto)
     message.tracks[0].states[5].ClearField("velocity_y")  # a 54-byte state
@@ -161,7 +164,7 @@ def test_unusual_layouts_fall_back_to_the_protobuf_api(proto):
     message.tracks[2].states[3].center_x = 1e300
     lane = next(f.lane for f in message.map_features if f.HasField("lane"))
     lane.polyline[1].ClearField("z")  # a 18-byte point in the middle of a polyline
-    decoded = scenario_from_proto(message)
+    decoded = with_protobuf(message.SerializeToString())
     reference = naive_states(message)
     np.testing.assert_array_equal(decoded.tracks.vy, reference["velocity_y"].astype(np.float32))
     np.testing.assert_array_equal(decoded.tracks.valid, reference["valid"].astype(bool))
