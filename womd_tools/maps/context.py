@@ -127,18 +127,28 @@ def _stop_point_flags(
     windows_of: np.ndarray,
     radius: float,
 ) -> np.ndarray:
-    """``(n, P)``: the waypoint nearest each stop point of the route's lanes (within radius)."""
+    """``(n, P)``: the waypoint nearest each stop point of the route's lanes (within radius).
+
+    Every (route, stop on one of its lanes) pair at once: the distances from the stop to the
+    route's valid waypoints on that lane, the nearest flagged where it is close enough."""
     flags = np.zeros(batch.valid.shape, dtype=bool)
     lane = graph.owner[batch.point]
-    for r, plan in enumerate(plans):
-        stops = stops_per_window[windows_of[r]]
-        for position in set(plan.lanes) & stops.keys():
-            for stop in stops[position]:
-                d = np.hypot(*(batch.xy[r] - stop).T)
-                d[(lane[r] != position) | ~batch.valid[r]] = np.inf
-                k = int(np.argmin(d))
-                if d[k] <= radius:
-                    flags[r, k] = True
+    pairs = [
+        (r, position, stop)
+        for r, plan in enumerate(plans)
+        for position in set(plan.lanes) & stops_per_window[windows_of[r]].keys()
+        for stop in stops_per_window[windows_of[r]][position]
+    ]
+    if not pairs:
+        return flags
+    rows = np.asarray([r for r, _, _ in pairs], dtype=np.int64)
+    positions = np.asarray([position for _, position, _ in pairs], dtype=lane.dtype)
+    stops = np.asarray([stop for _, _, stop in pairs], dtype=np.float64)  # (m, 2)
+    d = np.hypot(*np.moveaxis(batch.xy[rows] - stops[:, None, :], -1, 0))  # (m, P)
+    d[(lane[rows] != positions[:, None]) | ~batch.valid[rows]] = np.inf
+    nearest = np.argmin(d, axis=1)
+    close = d[np.arange(rows.shape[0]), nearest] <= radius
+    flags[rows[close], nearest[close]] = True
     return flags
 
 
@@ -216,6 +226,10 @@ def _agent_plans(
     found = _AgentPlans(out, [], [], [], [])
     candidates: list[RoutePlan] = []
     offered: list[tuple[int, int, list[int]]] = []  # (window, slot, candidate rows)
+    # An agent that stands still (parked cars, queues at a light) matches the same start
+    # lanes in every window of the scenario: its candidates are searched once, and so is
+    # the choice among them (both depend on the start lanes alone).
+    searched: dict[tuple[tuple[int, int], ...], list[int]] = {}
     for k in range(w):
         step = int(windows.current_step[k])
         found.signals.append(_signal_by_lane(scenario, graph, step))
@@ -238,10 +252,12 @@ def _agent_plans(
             slots.tolist(), matches, ahead, strict=True
         ):
             out["no_route_reason"][k, slot] = reason
-            agent_candidates = candidate_plans(graph, starts, cfg.routes)
-            first = len(candidates)
-            candidates += agent_candidates
-            offered.append((k, slot, list(range(first, len(candidates)))))
+            rows = searched.get(tuple(starts))
+            if rows is None:
+                first = len(candidates)
+                candidates += candidate_plans(graph, starts, cfg.routes)
+                rows = searched[tuple(starts)] = list(range(first, len(candidates)))
+            offered.append((k, slot, rows))
             out["crosswalk_count"][k, slot] = len(agent_crosswalks)
             for j, index in enumerate(agent_crosswalks):
                 out["crosswalk_id"][k, slot, j] = crosswalks.ids[index]
@@ -249,8 +265,11 @@ def _agent_plans(
     # Every candidate of the scenario resampled at once; each agent keeps its distinct ones.
     every = resample(graph, candidates, cfg.routes)
     kept_rows: list[int] = []
+    chosen: dict[int, tuple[list[int], int]] = {}  # by the rows' list, one per start lanes
     for k, slot, rows in offered:
-        kept, same_road = distinct_rows(every, rows, r, cfg.routes.spacing_m)
+        if id(rows) not in chosen:
+            chosen[id(rows)] = distinct_rows(every, rows, r, cfg.routes.spacing_m)
+        kept, same_road = chosen[id(rows)]
         out["route_count"][k, slot] = len(kept)
         out["routes_same_road"][k, slot] = min(same_road, 127)
         for j, row in enumerate(kept):

@@ -509,7 +509,10 @@ def _compiled_map(out: dict[str, np.ndarray]) -> MapFeatures:
     starts = ends - counts
 
     def points_of(mask: np.ndarray) -> Ragged:
-        chosen = counts[mask]
+        chosen, which = counts[mask], np.flatnonzero(mask)
+        if which.size == 0 or which[-1] - which[0] + 1 == which.size:  # one run: a slice
+            span = slice(starts[which[0]], ends[which[-1]]) if which.size else slice(0, 0)
+            return _ragged(out["points"][span], chosen)
         flat = np.repeat(starts[mask] - (np.cumsum(chosen) - chosen), chosen)
         return _ragged(out["points"][flat + np.arange(flat.shape[0])], chosen)
 

@@ -161,3 +161,18 @@ def test_a_group_inside_a_track_decodes_as_protobuf_reads_it(scenario_bytes, pro
     assert decode._scenario_wire.decode(data) is None
     assert_same_outcome(data)
     assert scenario_from_bytes(data).tracks.num_tracks == len(proto.tracks) + 1
+
+
+def test_map_features_of_mixed_kinds_in_any_order_decode_as_protobuf_reads_them(proto):
+    """Each kind's points are cut from one flat list: a slice where the kind's features are
+    consecutive (as in WOMD), a gather where kinds interleave."""
+    message = type(proto)()
+    message.CopyFrom(proto)
+    features = list(message.map_features)
+    order = np.random.default_rng(0).permutation(len(features))
+    del message.map_features[:]
+    message.map_features.extend(features[i] for i in order)
+    assert [f.id for f in message.map_features] == [proto.map_features[i].id for i in order]
+    data = message.SerializeToString()
+    assert decode._scenario_wire.decode(data) is not None
+    assert differences(scenario_from_bytes(data), with_protobuf(data)) == []
