@@ -1,4 +1,5 @@
-"""Read-path benchmark: framing, parse, decode to arrays, naive extraction, tf.data.
+"""Read-path benchmark: framing, parse, decode to arrays (both readers), naive extraction,
+tf.data.
 
 Run on demand (not in the test suite)::
 
@@ -21,6 +22,7 @@ import numpy as np
 
 from womd_tools.io import TFRecordReader, TFRecordWriter
 from womd_tools.scenario import scenario_from_bytes
+from womd_tools.scenario.decode import with_protobuf
 from womd_tools.scenario.protos import scenario_pb2
 
 SAMPLES = Path(
@@ -84,8 +86,12 @@ def main() -> None:
             return sum(1 for r in TFRecordReader(shard) if Scenario.FromString(r.data))
 
         def decode() -> int:
-            # The jobs' path: the states and points are read from the record's own bytes.
+            # The jobs' path: the compiled reader (womd_tools/scenario/_scenario_wire.c).
             return sum(1 for r in TFRecordReader(shard) if scenario_from_bytes(r.data))
+
+        def decode_with_protobuf() -> int:
+            # The reference reader: upb's parse, the states and points from the bytes by numpy.
+            return sum(1 for r in TFRecordReader(shard) if with_protobuf(r.data))
 
         def naive() -> int:
             for r in TFRecordReader(shard):
@@ -95,7 +101,8 @@ def main() -> None:
         stages = {
             "framing + CRC": framing,
             "framing + parse": parse,
-            "framing + parse + decode to arrays": decode,
+            "framing + decode to arrays (compiled reader)": decode,
+            "framing + parse + decode to arrays (protobuf reader)": decode_with_protobuf,
             "framing + parse + naive per-element extraction": naive,
         }
         try:
@@ -116,12 +123,15 @@ def main() -> None:
     for name, rate in rates.items():
         print(f"{name:50s} {rate:12.1f} {1e3 / rate:12.2f}")
     parse_ms = 1e3 / rates["framing + parse"]
-    decode_ms = 1e3 / rates["framing + parse + decode to arrays"] - parse_ms
+    decode_ms = 1e3 / rates["framing + parse + decode to arrays (protobuf reader)"] - parse_ms
     naive_ms = 1e3 / rates["framing + parse + naive per-element extraction"] - parse_ms
     print(
         f"extraction only: arrays {decode_ms:.2f} ms, naive {naive_ms:.2f} ms, "
         f"speed-up {naive_ms / decode_ms:.1f}x"
     )
+    compiled = rates["framing + decode to arrays (compiled reader)"]
+    reference = rates["framing + parse + decode to arrays (protobuf reader)"]
+    print(f"read + decode, compiled reader / protobuf reader: {compiled / reference:.2f}x")
 
 
 if __name__ == "__main__":
