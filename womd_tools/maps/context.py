@@ -227,9 +227,9 @@ def _agent_plans(
     candidates: list[RoutePlan] = []
     offered: list[tuple[int, int, list[int]]] = []  # (window, slot, candidate rows)
     # An agent that stands still (parked cars, queues at a light) matches the same start
-    # lanes in every window of the scenario: its candidates are searched once, and so is
-    # the choice among them (both depend on the start lanes alone).
-    searched: dict[tuple[tuple[int, int], ...], list[int]] = {}
+    # lanes in every window of the scenario: its candidates are searched once. (They are
+    # still resampled once per window: resample()'s last bits depend on the whole batch.)
+    searched: dict[tuple[tuple[int, int], ...], list[RoutePlan]] = {}
     for k in range(w):
         step = int(windows.current_step[k])
         found.signals.append(_signal_by_lane(scenario, graph, step))
@@ -252,12 +252,12 @@ def _agent_plans(
             slots.tolist(), matches, ahead, strict=True
         ):
             out["no_route_reason"][k, slot] = reason
-            rows = searched.get(tuple(starts))
-            if rows is None:
-                first = len(candidates)
-                candidates += candidate_plans(graph, starts, cfg.routes)
-                rows = searched[tuple(starts)] = list(range(first, len(candidates)))
-            offered.append((k, slot, rows))
+            key = tuple(starts)
+            if key not in searched:
+                searched[key] = candidate_plans(graph, starts, cfg.routes)
+            first = len(candidates)
+            candidates += searched[key]
+            offered.append((k, slot, list(range(first, len(candidates)))))
             out["crosswalk_count"][k, slot] = len(agent_crosswalks)
             for j, index in enumerate(agent_crosswalks):
                 out["crosswalk_id"][k, slot, j] = crosswalks.ids[index]
@@ -265,11 +265,8 @@ def _agent_plans(
     # Every candidate of the scenario resampled at once; each agent keeps its distinct ones.
     every = resample(graph, candidates, cfg.routes)
     kept_rows: list[int] = []
-    chosen: dict[int, tuple[list[int], int]] = {}  # by the rows' list, one per start lanes
     for k, slot, rows in offered:
-        if id(rows) not in chosen:
-            chosen[id(rows)] = distinct_rows(every, rows, r, cfg.routes.spacing_m)
-        kept, same_road = chosen[id(rows)]
+        kept, same_road = distinct_rows(every, rows, r, cfg.routes.spacing_m)
         out["route_count"][k, slot] = len(kept)
         out["routes_same_road"][k, slot] = min(same_road, 127)
         for j, row in enumerate(kept):

@@ -242,10 +242,8 @@ def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> Rout
     """Waypoints every ``spacing_m`` from each plan's start along its lanes, all at once.
 
     Consecutive lanes share their junction point, so each lane after the first starts at
-    its second point. Each route's waypoints are computed from its own points alone, so a
-    route resamples to the same bytes in any batch: its arc length is its own running sum,
-    and waypoint ``k`` (at ``k * spacing_m``) finds its segment by integer keys, the route's
-    row and the first waypoint index each point reaches, in one ``searchsorted``.
+    its second point. All routes are laid end to end on one axis (route ``r`` occupies
+    ``[r * span, r * span + length]``) so one ``searchsorted`` finds every waypoint's segment.
     """
     n, p = len(plans), cfg.num_points
     if n == 0:
@@ -265,28 +263,25 @@ def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> Rout
     flat = np.arange(total) + np.repeat(first - (np.cumsum(counts) - counts), counts)
     route = np.repeat(owner, counts)
     xy = graph.points[flat]
-    first_of_route = np.searchsorted(route, np.arange(n))
-    last_of_route = np.r_[first_of_route[1:], route.shape[0]] - 1
     step = np.hypot(*np.diff(xy, axis=0).T)
-    arc = np.zeros(total)
-    for a, b in zip(first_of_route.tolist(), last_of_route.tolist(), strict=True):
-        np.cumsum(step[a:b], out=arc[a + 1 : b + 1])  # this route's own running sum
-    length = arc[last_of_route]
+    step[route[1:] != route[:-1]] = 0.0
+    arc = np.concatenate([[0.0], np.cumsum(step)])
+    first_of_route = np.searchsorted(route, np.arange(n))
+    arc -= arc[first_of_route][route]
+    length = np.zeros(n)
+    np.maximum.at(length, route, arc)
+    span = cfg.length_m + float(length.max()) + 1.0
+    key = route * span + arc  # increasing along the concatenation
     s = np.arange(p) * cfg.spacing_m
-    # reaches[j]: the first waypoint index k with s[k] >= arc[j], exactly as s is computed
-    reaches = np.ceil(arc / cfg.spacing_m)
-    reaches -= (reaches - 1) * cfg.spacing_m >= arc
-    reaches += reaches * cfg.spacing_m < arc
-    key = route * (p + 1) + np.minimum(reaches, p).astype(np.int64)
+    query = (np.arange(n)[:, None] * span + s[None, :]).reshape(-1)
+    last_of_route = np.r_[first_of_route[1:], route.shape[0]] - 1
     rows = np.repeat(np.arange(n), p)
-    query = rows * (p + 1) + np.tile(np.arange(p), n)
     seg = np.clip(
         np.searchsorted(key, query, side="right") - 1, first_of_route[rows], last_of_route[rows]
     )
     nxt = np.minimum(seg + 1, last_of_route[rows])
-    along = np.tile(s, n)
-    gap = arc[nxt] - arc[seg]
-    t = np.where(gap > 0, (along - arc[seg]) / np.where(gap > 0, gap, 1.0), 0.0).clip(0, 1)
+    gap = key[nxt] - key[seg]
+    t = np.where(gap > 0, (query - key[seg]) / np.where(gap > 0, gap, 1.0), 0.0).clip(0, 1)
     points = xy[seg] + t[:, None] * (xy[nxt] - xy[seg])
     valid = (s[None, :] <= length[:, None] + 1e-9).reshape(-1)
     sx, sy = points[:, 0].reshape(n, p), points[:, 1].reshape(n, p)

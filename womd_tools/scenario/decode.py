@@ -45,8 +45,8 @@ from womd_tools.scenario.validate import validate_scenario
 
 try:  # built by the install (setup.py); without a C compiler, every record takes protobuf's path
     from womd_tools.scenario import _scenario_wire
-except ImportError:  # pragma: no cover - the test suite requires it (test_decode.py)
-    _scenario_wire = None
+except ImportError:  # pragma: no cover - the suite requires it (test_compiled_reader.py)
+    _scenario_wire = None  # type: ignore[assignment]
 
 _STATE_CHANNELS = (
     ("center_x", 2, "<f8"),

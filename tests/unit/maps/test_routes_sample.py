@@ -12,7 +12,6 @@ from womd_tools.maps.routes import (
     NoRouteReason,
     RouteConfig,
     StartKind,
-    candidate_plans,
     lane_sequences,
     match_lanes,
     plan_routes,
@@ -188,23 +187,3 @@ def test_reference_route_is_the_one_the_logged_future_follows(context, windows):
                 )
                 costs.append((d.min(axis=1).mean(), j))
         assert int(context.av_reference_route[k]) == min(costs)[1]
-
-
-def test_a_route_resamples_to_the_same_bytes_alone_or_in_any_batch(graph, windows):
-    """The maps stage resamples every agent's candidates of a scenario at once (and each
-    distinct start lanes' candidates once): a route's waypoints must not depend on which
-    other routes share its batch."""
-    slots = np.flatnonzero(windows.slot_valid[0])
-    xy = np.stack([windows.history["x"][0, slots, -1], windows.history["y"][0, slots, -1]], 1)
-    heading = windows.history["heading"][0, slots, -1].astype(np.float64)
-    matches = match_lanes(graph, xy, heading, windows.types[0, slots], CFG.routes)
-    plans = [p for starts, _ in matches for p in candidate_plans(graph, starts, CFG.routes)]
-    assert len(plans) > 20
-    together = resample(graph, plans, CFG.routes)
-    reordered = resample(graph, plans[::-1], CFG.routes)
-    for k, plan in enumerate(plans):
-        alone = resample(graph, [plan], CFG.routes)
-        for name in ("xy", "heading", "curvature", "point", "valid"):
-            expected = getattr(alone, name)[0].tobytes()
-            assert getattr(together, name)[k].tobytes() == expected, (k, name)
-            assert getattr(reordered, name)[len(plans) - 1 - k].tobytes() == expected, (k, name)
