@@ -230,26 +230,35 @@ def _agent_plans(
     # lanes in every window of the scenario: its candidates are searched once. (They are
     # still resampled once per window: resample()'s last bits depend on the whole batch.)
     searched: dict[tuple[tuple[int, int], ...], list[RoutePlan]] = {}
+    # Every agent of every window at once: lane matching and crosswalks are per agent.
+    window_of, slot_of = np.nonzero(windows.slot_valid)
+    xy = np.stack(
+        [
+            windows.history["x"][window_of, slot_of, -1],
+            windows.history["y"][window_of, slot_of, -1],
+        ],
+        axis=1,
+    )
+    heading = windows.history["heading"][window_of, slot_of, -1].astype(np.float64)
+    matches = match_lanes(graph, xy, heading, windows.types[window_of, slot_of], cfg.routes)
+    ahead = crosswalks_ahead(
+        crosswalks,
+        xy,
+        heading,
+        max_count=c,
+        distance_m=cfg.crosswalk_distance_m,
+        behind_m=cfg.crosswalk_behind_m,
+    )
     for k in range(w):
         step = int(windows.current_step[k])
         found.signals.append(_signal_by_lane(scenario, graph, step))
         found.stops.append(_stop_positions(scenario, graph, step))
-        slots = np.flatnonzero(windows.slot_valid[k])
-        xy = np.stack(
-            [windows.history["x"][k, slots, -1], windows.history["y"][k, slots, -1]], axis=1
-        )
-        heading = windows.history["heading"][k, slots, -1].astype(np.float64)
-        matches = match_lanes(graph, xy, heading, windows.types[k, slots], cfg.routes)
-        ahead = crosswalks_ahead(
-            crosswalks,
-            xy,
-            heading,
-            max_count=c,
-            distance_m=cfg.crosswalk_distance_m,
-            behind_m=cfg.crosswalk_behind_m,
-        )
+        agents = np.flatnonzero(window_of == k).tolist()
         for slot, (starts, reason), agent_crosswalks in zip(
-            slots.tolist(), matches, ahead, strict=True
+            slot_of[agents].tolist(),
+            [matches[i] for i in agents],
+            [ahead[i] for i in agents],
+            strict=True,
         ):
             out["no_route_reason"][k, slot] = reason
             key = tuple(starts)
