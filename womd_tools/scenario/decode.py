@@ -117,7 +117,7 @@ def _validated(scenario: Scenario, source: Source) -> Scenario:
 def _scenario(message: Any, data: bytes, source: Source) -> Scenario:
     """``message`` parsed from ``data``: scalars through the API, states and points from
     the bytes."""
-    check_not_empty(message.scenario_id, len(message.tracks), source)
+    _check_not_empty(message.scenario_id, len(message.tracks), source)
     timestamps = np.asarray(message.timestamps_seconds, dtype=np.float64)
     spans = wire.value_spans(data, _SCENARIO_TRACKS, _SCENARIO_MAP_FEATURES)
     tracks = tracks_from_wire(
@@ -143,20 +143,20 @@ def _scenario(message: Any, data: bytes, source: Source) -> Scenario:
             [p.difficulty for p in message.tracks_to_predict], dtype=np.int8
         ),
         objects_of_interest=np.asarray(message.objects_of_interest, dtype=np.int64),
-        extras=provenance(source),
+        extras=_provenance(source),
     )
 
 
-def provenance(source: Source) -> dict[str, str]:
+def _provenance(source: Source) -> dict[str, str]:
     return {"layout": "scenario", "source": source.path, "record": str(source.record_index)}
 
 
-def check_not_empty(scenario_id: str, num_tracks: int, source: Source) -> None:
+def _check_not_empty(scenario_id: str, num_tracks: int, source: Source) -> None:
     if not scenario_id and not num_tracks:
         raise source.error(ValidationError, "not a Scenario: no scenario_id and no tracks")
 
 
-def check_state_counts(
+def _check_state_counts(
     counts: list[int], ids: list[int], num_steps: int, source: Source, scenario_id: str
 ) -> None:
     """Every track has one state per timestamp, or the first that has not is named."""
@@ -189,7 +189,7 @@ def tracks_from_wire(
     ``spans[i]`` is where track ``i``'s own bytes lie in ``buf``.
     """
     num_tracks = len(tracks)
-    check_state_counts(
+    _check_state_counts(
         [len(t.states) for t in tracks], [t.id for t in tracks], num_steps, source, scenario_id
     )
     firsts = np.full(num_tracks, -1, dtype=np.int64)
@@ -378,7 +378,7 @@ def signals_from_proto(dynamic_map_states: Any, num_steps: int) -> SignalStates:
         for t, frame in enumerate(dynamic_map_states)
         for lane_state in frame.lane_states
     ]
-    return signal_grid(
+    return _signal_grid(
         np.asarray([r[0] for r in reports], dtype=np.int64),
         np.asarray([r[1] for r in reports], dtype=np.int64),
         np.asarray([r[2] for r in reports], dtype=np.int64),
@@ -387,7 +387,7 @@ def signals_from_proto(dynamic_map_states: Any, num_steps: int) -> SignalStates:
     )
 
 
-def signal_grid(
+def _signal_grid(
     steps: np.ndarray,
     lanes: np.ndarray,
     states: np.ndarray,
@@ -463,10 +463,10 @@ def _compiled_scenario(data: bytes, source: Source) -> Scenario | None:
     for (name, dtype, width), buffer in zip(_COMPILED_OUTPUTS, buffers, strict=True):
         values = np.frombuffer(buffer, dtype=dtype)
         out[name] = values.reshape(-1, width) if width > 1 else values
-    check_not_empty(scenario_id, out["track_ids"].shape[0], source)
+    _check_not_empty(scenario_id, out["track_ids"].shape[0], source)
     timestamps = out["timestamps"]
     num_tracks, num_steps = out["track_ids"].shape[0], timestamps.shape[0]
-    check_state_counts(
+    _check_state_counts(
         out["track_states"].tolist(), out["track_ids"].tolist(), num_steps, source, scenario_id
     )
     xyz = out["state_xyz"].reshape(num_tracks, num_steps, 3)
@@ -487,11 +487,11 @@ def _compiled_scenario(data: bytes, source: Source) -> Scenario | None:
         sdc_index=sdc_index,
         tracks=tracks,
         map=_compiled_map(out),
-        signals=signal_grid(rows[:, 0], rows[:, 1], rows[:, 2], stops, max(num_steps, num_frames)),
+        signals=_signal_grid(rows[:, 0], rows[:, 1], rows[:, 2], stops, max(num_steps, num_frames)),
         tracks_to_predict=predict[:, 0].copy(),
         prediction_difficulty=predict[:, 1].astype(np.int8),
         objects_of_interest=out["interest"],
-        extras=provenance(source),
+        extras=_provenance(source),
     )
 
 
