@@ -10,9 +10,12 @@ from collections.abc import Sequence
 
 from womd_tools.jobs.prepare import prepare
 from womd_tools.jobs.summary import exit_status
+from womd_tools.scenario.decode import COMPILED_READER_MISSING, compiled_reader_built
 
 
 def main(overrides: Sequence[str]) -> int:
+    if not compiled_reader_built():
+        print(f"note: {COMPILED_READER_MISSING}", file=sys.stderr)
     settings, summaries = prepare(overrides)
     for summary in summaries:
         print(summary.line())

@@ -72,6 +72,18 @@ _TRACK_FIELDS = ("x", "y", "z", "length", "width", "height", "heading", "vx", "v
 _POINT_MEMBERS = (("x", 1, "<f8"), ("y", 2, "<f8"), ("z", 3, "<f8"))
 
 
+COMPILED_READER_MISSING = (
+    "the compiled Scenario reader (womd_tools/scenario/_scenario_wire.c) is not built: "
+    "records are decoded through protobuf, about 3x slower, with the same results; "
+    "`pip install -e .` builds it (it needs a C compiler)"
+)
+
+
+def compiled_reader_built() -> bool:
+    """Whether records are read by the compiled reader (else all go through protobuf)."""
+    return _scenario_wire is not None
+
+
 def scenario_from_bytes(data: bytes, source: Source | None = None) -> Scenario:
     """Parses and decodes one serialized ``waymo.open_dataset.Scenario``.
 

@@ -176,3 +176,21 @@ def test_map_features_of_mixed_kinds_in_any_order_decode_as_protobuf_reads_them(
     data = message.SerializeToString()
     assert decode._scenario_wire.decode(data) is not None
     assert differences(scenario_from_bytes(data), with_protobuf(data)) == []
+
+
+def test_a_job_without_the_compiled_reader_says_so_and_writes_the_same_tables(
+    scenario_path, tmp_path, monkeypatch, capsys
+):
+    from womd_tools.cli.main import main
+    from womd_tools.tables.content import read_table
+
+    def job(out):
+        assert main([f"input={scenario_path}", f"out={out}", "progress=false"]) == 0
+        return read_table(out, "windows")
+
+    compiled = job(tmp_path / "compiled")
+    assert "not built" not in capsys.readouterr().err
+    monkeypatch.setattr(decode, "_scenario_wire", None)
+    fallback = job(tmp_path / "protobuf")
+    assert "the compiled Scenario reader" in capsys.readouterr().err
+    assert fallback.equals(compiled)
