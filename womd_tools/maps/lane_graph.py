@@ -16,7 +16,7 @@ import numpy as np
 from womd_tools.geometry import along_lanes, distance_to_segments
 from womd_tools.maps.inferred_links import with_inferred_links
 from womd_tools.scenario.enums import BoundaryField, LaneType, NeighborField
-from womd_tools.scenario.types import Ragged, Scenario
+from womd_tools.scenario.types import Ragged, Scenario, range_indices
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,7 +71,7 @@ def _per_point(
     last = np.clip(rows[:, end], 0, np.maximum(lengths - 1, 0))
     counts = np.maximum(last - first + 1, 0)
     begin = offsets[owner] + first
-    points = np.repeat(begin - (np.cumsum(counts) - counts), counts) + np.arange(counts.sum())
+    points = range_indices(begin, counts)
     painter = np.full(size, -1, np.int64)
     np.maximum.at(painter, points, np.repeat(np.arange(rows.shape[0]), counts))
     out = np.full(size, empty, dtype=fill.dtype)

@@ -30,6 +30,7 @@ from womd_tools.geometry import (
 )
 from womd_tools.maps.lane_graph import LaneGraph
 from womd_tools.scenario.enums import LaneType, NeighborField, ObjectType
+from womd_tools.scenario.types import range_indices
 
 
 class NoRouteReason(IntEnum):
@@ -142,9 +143,7 @@ def match_lanes(
     hi = np.searchsorted(xs, x + (tolerance + 1e-6), side="left")
     counts = np.maximum(hi - lo, 0)
     agent = np.repeat(np.arange(agents.size), counts)
-    points = graph.by_x[
-        np.repeat(lo - (np.cumsum(counts) - counts), counts) + np.arange(agent.size)
-    ]
+    points = graph.by_x[range_indices(lo, counts)]
     # the same for y: no farther in y than in distance (hypot(dx, dy) >= |dy|)
     dy = graph.points[points, 1] - y[agent]
     inside = np.abs(dy) <= tolerance[agent] + 1e-6
@@ -259,8 +258,7 @@ def resample(graph: LaneGraph, plans: list[RoutePlan], cfg: RouteConfig) -> Rout
     start_index = np.fromiter((plan.start_index for plan in plans), np.int64, n)
     first[opens_plan] = graph.offsets[lanes[opens_plan]] + start_index
     counts = np.maximum(end - first, 0)
-    total = int(counts.sum())
-    flat = np.arange(total) + np.repeat(first - (np.cumsum(counts) - counts), counts)
+    flat = range_indices(first, counts)
     route = np.repeat(owner, counts)
     xy = graph.points[flat]
     step = np.hypot(*np.diff(xy, axis=0).T)

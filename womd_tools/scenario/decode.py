@@ -13,8 +13,8 @@ arrays:
   numpy, falling back to the API for any element whose layout it does not recognise. Parse
   errors are raised from here.
 
-``tests/unit/scenario/test_decode.py`` holds both to the protobuf API's own reading, and to
-each other on mutated records.
+``tests/unit/scenario/test_decode.py`` holds both to the protobuf API's own reading, and
+``test_compiled_reader.py`` holds them to each other, on mutated records too.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ from womd_tools.scenario.types import (
     SignalStates,
     StopSigns,
     Tracks,
+    offsets_of,
+    range_indices,
 )
 from womd_tools.scenario.validate import validate_scenario
 
@@ -242,8 +244,7 @@ def points_from_wire(
     its points through the API)."""
     layout = wire.Layout(field_number, _POINT_MEMBERS)
     counts = np.asarray([len(getattr(m, attribute)) for m in messages], dtype=np.int64)
-    offsets = np.zeros(len(messages) + 1, dtype=np.int64)
-    np.cumsum(counts, out=offsets[1:])
+    offsets = offsets_of(counts)
     # Points are consecutive; while each is exactly the 29-byte layout, point j of a list
     # starts at first + 29 j. exact_prefix() accepts a point only if all before it matched.
     owner = np.repeat(np.arange(len(messages)), counts)
@@ -262,8 +263,7 @@ def _flat(containers: list[Any], fields: tuple[str, ...] = ()) -> Ragged:
     """Ragged int64 lists from repeated fields: of integers (no ``fields``), or of
     sub-messages, one row of their integer ``fields`` each."""
     counts = np.fromiter(map(len, containers), dtype=np.int64, count=len(containers))
-    offsets = np.zeros(len(containers) + 1, dtype=np.int64)
-    np.cumsum(counts, out=offsets[1:])
+    offsets = offsets_of(counts)
     items = itertools.chain.from_iterable(containers)
     if not fields:
         values = np.fromiter(items, dtype=np.int64, count=int(offsets[-1]))
@@ -507,12 +507,6 @@ def _compiled_scenario(data: bytes, source: Source) -> Scenario | None:
     )
 
 
-def _ragged(values: np.ndarray, counts: np.ndarray) -> Ragged:
-    offsets = np.zeros(counts.shape[0] + 1, dtype=np.int64)
-    np.cumsum(counts, out=offsets[1:])
-    return Ragged(values=values, offsets=offsets)
-
-
 def _compiled_map(out: dict[str, np.ndarray]) -> MapFeatures:
     """The map from the compiled reader's per-feature outputs: each kind's features in file
     order, their points cut from the one flat point list."""
@@ -524,9 +518,8 @@ def _compiled_map(out: dict[str, np.ndarray]) -> MapFeatures:
         chosen, which = counts[mask], np.flatnonzero(mask)
         if which.size == 0 or which[-1] - which[0] + 1 == which.size:  # one run: a slice
             span = slice(starts[which[0]], ends[which[-1]]) if which.size else slice(0, 0)
-            return _ragged(out["points"][span], chosen)
-        flat = np.repeat(starts[mask] - (np.cumsum(chosen) - chosen), chosen)
-        return _ragged(out["points"][flat + np.arange(flat.shape[0])], chosen)
+            return Ragged.from_counts(out["points"][span], chosen)
+        return Ragged.from_counts(out["points"][range_indices(starts[mask], chosen)], chosen)
 
     def polylines(kind: str) -> Polylines:
         mask = kinds == _KIND_FIELDS[kind][0]
@@ -545,19 +538,21 @@ def _compiled_map(out: dict[str, np.ndarray]) -> MapFeatures:
             speed_limit_mps=(out["lane_speed"] * MPH_TO_MPS).astype(np.float32),
             interpolating=out["lane_interpolating"] != 0,
             polylines=points_of(lane),
-            entry_lanes=_ragged(out["entry"], out["entry_count"]),
-            exit_lanes=_ragged(out["exit"], out["exit_count"]),
-            left_neighbors=_ragged(out["left_neighbors"], out["left_neighbor_count"]),
-            right_neighbors=_ragged(out["right_neighbors"], out["right_neighbor_count"]),
-            left_boundaries=_ragged(out["left_boundaries"], out["left_boundary_count"]),
-            right_boundaries=_ragged(out["right_boundaries"], out["right_boundary_count"]),
+            entry_lanes=Ragged.from_counts(out["entry"], out["entry_count"]),
+            exit_lanes=Ragged.from_counts(out["exit"], out["exit_count"]),
+            left_neighbors=Ragged.from_counts(out["left_neighbors"], out["left_neighbor_count"]),
+            right_neighbors=Ragged.from_counts(out["right_neighbors"], out["right_neighbor_count"]),
+            left_boundaries=Ragged.from_counts(out["left_boundaries"], out["left_boundary_count"]),
+            right_boundaries=Ragged.from_counts(
+                out["right_boundaries"], out["right_boundary_count"]
+            ),
         ),
         road_lines=polylines("road_line"),
         road_edges=polylines("road_edge"),
         stop_signs=StopSigns(
             ids=out["feature_ids"][sign],
             positions=points_of(sign).values,
-            lanes=_ragged(out["sign_lanes"], out["sign_lane_count"]),
+            lanes=Ragged.from_counts(out["sign_lanes"], out["sign_lane_count"]),
         ),
         crosswalks=polylines("crosswalk"),
         speed_bumps=polylines("speed_bump"),

@@ -15,6 +15,22 @@ import numpy as np
 from womd_tools.scenario.enums import ObjectType
 
 
+def offsets_of(counts: np.ndarray) -> np.ndarray:
+    """``(F + 1,)`` int64 offsets of lists of ``counts`` ``(F,)`` items laid end to end."""
+    offsets = np.zeros(counts.shape[0] + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    return offsets
+
+
+def range_indices(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """The flat indices of the ranges ``[starts[i], starts[i] + counts[i])`` (``counts``
+    non-negative), range after range: a ragged gather in one indexing."""
+    indices: np.ndarray = np.repeat(starts - (np.cumsum(counts) - counts), counts) + np.arange(
+        counts.sum()
+    )
+    return indices
+
+
 def _freeze(obj: object) -> None:
     for f in fields(obj):  # type: ignore[arg-type]
         value = getattr(obj, f.name)
@@ -42,10 +58,14 @@ class Ragged:
         _freeze(self)
 
     @classmethod
+    def from_counts(cls, values: np.ndarray, counts: np.ndarray) -> Ragged:
+        """``values`` cut into consecutive lists of ``counts`` rows."""
+        return cls(values=values, offsets=offsets_of(counts))
+
+    @classmethod
     def from_lists(cls, lists: list[np.ndarray], row_shape: tuple[int, ...], dtype: type) -> Ragged:
         lengths = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-        offsets = np.zeros(len(lists) + 1, dtype=np.int64)
-        np.cumsum(lengths, out=offsets[1:])
+        offsets = offsets_of(lengths)
         if lists and offsets[-1]:
             values = np.concatenate(
                 [np.asarray(x, dtype=dtype).reshape(-1, *row_shape) for x in lists]
@@ -180,7 +200,7 @@ class SignalStates:
 
     lane_ids: np.ndarray  # (L,) int64
     states: np.ndarray  # (T, L) int8 SignalState
-    stop_points: np.ndarray  # (L, 3) float64, the last one reported for the lane
+    stop_points: np.ndarray  # (L, 3) float64, the first one reported for the lane
     observed: np.ndarray  # (T, L) bool
 
     def __post_init__(self) -> None:
