@@ -404,20 +404,18 @@ static int feature_data(uint32_t kind, const uint8_t *p, const uint8_t *end, Dec
             case 10:
                 TRY(repeated_ints(&f, &d->out[LANE_EXIT], 0, &counts[1]));
                 break;
-            case 11:
+            case 11: /* left and right neighbours: LaneNeighbor rows of 5 */
             case 12:
+            case 13: /* left and right boundaries: BoundarySegment rows of 4 */
+            case 14: {
+                static const int link_rows[4] = {LANE_LEFT_N, LANE_RIGHT_N, LANE_LEFT_B,
+                                                 LANE_RIGHT_B};
                 EXPECT(f, LEN);
-                TRY(lane_link(f.value, f.stop, 5,
-                              &d->out[f.number == 11 ? LANE_LEFT_N : LANE_RIGHT_N]));
+                TRY(lane_link(f.value, f.stop, f.number <= 12 ? 5 : 4,
+                              &d->out[link_rows[f.number - 11]]));
                 ++counts[f.number - 9];
                 break;
-            case 13:
-            case 14:
-                EXPECT(f, LEN);
-                TRY(lane_link(f.value, f.stop, 4,
-                              &d->out[f.number == 13 ? LANE_LEFT_B : LANE_RIGHT_B]));
-                ++counts[f.number - 9];
-                break;
+            }
             }
         } else if ((kind == 4 || kind == 5) && f.number == 1) { /* RoadLine, RoadEdge */
             TRY(enum_value(&f, kind == 4 ? 8 : 2, type));
@@ -480,6 +478,13 @@ static int map_feature(const uint8_t *p, const uint8_t *end, Decoded *d) {
     return OK;
 }
 
+/* A length-delimited field holding one ``parse``-able message of the Scenario's. */
+static int message_field(const Field *f, int (*parse)(const uint8_t *, const uint8_t *, Decoded *),
+                         Decoded *d) {
+    if (f->wire != LEN) return DECLINE;
+    return parse(f->value, f->stop, d);
+}
+
 static int scenario(const uint8_t *p, const uint8_t *end, Decoded *d) {
     int64_t ignored = 0;
     Cursor c = {p, end};
@@ -497,8 +502,7 @@ static int scenario(const uint8_t *p, const uint8_t *end, Decoded *d) {
             }
             break;
         case 2:
-            EXPECT(f, LEN);
-            TRY(track(f.value, f.stop, d));
+            TRY(message_field(&f, track, d));
             break;
         case 4:
             TRY(repeated_ints(&f, &d->out[INTEREST], 1, &ignored));
@@ -513,20 +517,17 @@ static int scenario(const uint8_t *p, const uint8_t *end, Decoded *d) {
             d->sdc_track_index = as_int32(f.varint);
             break;
         case 7:
-            EXPECT(f, LEN);
-            TRY(dynamic_map_state(f.value, f.stop, d));
+            TRY(message_field(&f, dynamic_map_state, d));
             break;
         case 8:
-            EXPECT(f, LEN);
-            TRY(map_feature(f.value, f.stop, d));
+            TRY(message_field(&f, map_feature, d));
             break;
         case 10:
             EXPECT(f, VARINT);
             d->current_time_index = as_int32(f.varint);
             break;
         case 11:
-            EXPECT(f, LEN);
-            TRY(required_prediction(f.value, f.stop, d));
+            TRY(message_field(&f, required_prediction, d));
             break;
         case 12: /* compressed lidar and camera tokens: not read here, left to protobuf */
         case 13:
