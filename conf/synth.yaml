@@ -43,6 +43,7 @@ traffic:
   cyclists: 1
   view_radius_m: 90.0          # agents farther from the AV are not observed (invalid)
   occlusion_share: 0.15        # agents that drop out of view once for 0.3-1.5 s
+  slow_leader_share: 0.0       # scenes with a slow heavy vehicle 20-40 m ahead of the AV in its lane
 
 rules:
   gap_s: 3.0              # yielding vehicles wait while priority traffic is due this much sooner
@@ -56,3 +57,5 @@ rules:
   change_threshold: 0.4
   safe_decel: 3.0
   cut_in_anticipation_s: 1.5   # followers yield to a vehicle cutting in this long before it is in their lane
+  driver_spread: 0.0     # each driver's gap_s, politeness, cut_in_anticipation_s within +-this share of the above
+  closing_share: 0.0     # this share of the vehicles never let anybody in: they close the gap instead

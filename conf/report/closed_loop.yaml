@@ -20,6 +20,8 @@ replan_s: 1.0
 workers: 2               # starts run in this many processes
 # world=synthetic
 seed: 5                  # the world's seed (womd-prep synth seed=)
+world_settings: null     # the world's settings by WorldConfig's names (womd_tools/synth/config.py),
+                         # e.g. {temperature:0.25,slow_leader_share:1.0,rules:{closing_share:0.4}}; null: the default world
 layouts: [straight, curved, intersection, merge]
 scenarios: 3             # scenarios per layout (indices 0..N-1)
 start_steps: [19]        # the steps the driver takes over at (19 + k x 10, at most 99)

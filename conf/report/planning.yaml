@@ -2,7 +2,7 @@
 # Each name is a file of conf/prediction/ or conf/ranker/; a CMP prediction whose network
 # is null here is left out.
 _target_: cpbp.evaluation.planning.planning_report   # the report: a function of the composed config
-predictions: [cmp, noncond, ctrv, oracle]
+predictions: [cmp, noncond, ctrv, oracle, world]   # world: left out unless the world stores every rollout
 rankers: [maxent, maxmargin, manual, idm_mobil, nn_classifier, nn_regressor]
 networks:
   cmp: null         # an early-fusion CMP checkpoint

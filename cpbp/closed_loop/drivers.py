@@ -6,7 +6,9 @@ with the settings of the cache the driver learned from
 (:func:`womd_tools.cache.window.build_windows`), and offers its own prediction of the
 other agents under any plan, the *oracle*: the world's rollouts under each proposal in
 the synthetic world, the logged futures in log replay. A driver configured with
-:class:`Oracle` as its predictor uses that one.
+:class:`Oracle` as its predictor uses that one; ``Oracle(reacts=False)`` the oracle's
+prediction under the proposal that carries on for every proposal (nobody reacts to a change
+of plan: in log replay the logged futures already are).
 
 - :class:`PlannerDriver` - the paper's planner: proposals, predictions, a linear cost,
   the most probable proposal (``cpbp.planning.planner``);
@@ -29,6 +31,7 @@ from cpbp.planning.predictors import Batch, Predicted, Predictor
 from cpbp.planning.rankers import Ranker
 from cpbp.planning.scored import scored_batch
 from womd_tools.behaviour.frenet import Lateral, ProposalConfig, Proposals
+from womd_tools.cache.layout import AgentChannel
 
 
 @dataclass
@@ -47,14 +50,44 @@ class WindowDriver(Protocol):
 class Oracle:
     """A driver's predictor that stands for the world's own prediction (see the module)."""
 
-    name = "oracle"
+    def __init__(self, reacts: bool = True) -> None:
+        self.reacts = reacts
+        self.name = "oracle" if reacts else "non-reactive oracle"
 
     def predict(self, batch: Batch, plans: Proposals) -> Predicted:
         raise RuntimeError("the oracle predicts inside a closed loop, which supplies it")
 
 
+class NobodyReacts:
+    """``oracle``'s prediction under each window's proposal that carries on, for every
+    proposal: the world as if nobody reacted to the AV changing its plan."""
+
+    def __init__(self, oracle: Predictor) -> None:
+        self.oracle = oracle
+        self.name = f"non-reactive {oracle.name}"
+
+    def predict(self, batch: Batch, plans: Proposals) -> Predicted:
+        history = batch["agent_history"].numpy()[:, 0, -1]  # the AV now
+        speed = np.hypot(history[:, AgentChannel.VX], history[:, AgentChannel.VY])
+        row = plans.carrying_on(speed)
+        each = self.oracle.predict(batch, plans)
+        windows = np.arange(len(row))
+
+        def carried(a: np.ndarray) -> np.ndarray:
+            return np.broadcast_to(a[windows, row][:, None], a.shape)
+
+        return Predicted(
+            xy=carried(each.xy),
+            heading=carried(each.heading),
+            valid=each.valid,
+            probability=carried(each.probability),
+        )
+
+
 def _bound(predictor: Predictor, oracle: Predictor) -> Predictor:
-    return oracle if isinstance(predictor, Oracle) else predictor
+    if not isinstance(predictor, Oracle):
+        return predictor
+    return oracle if predictor.reacts else NobodyReacts(oracle)
 
 
 class PlannerDriver:

@@ -3,8 +3,9 @@
 Per run, over the steps the driver drove:
 
 - ``collision``: a step in collision with another agent, by the features' own test (boxes
-  as three circles; an agent that comes from behind is the follower's to avoid), checked
-  second by second from each decision;
+  as three circles; an agent that comes from behind in the AV's lane is the follower's to
+  avoid: ``FeatureConfig(followers_yield=True)``, while the cost counts every agent),
+  checked second by second from each decision;
 - ``off_route``: the share of steps the AV's centre is more than a lane width (3.5 m) off
   its route's centre line;
 - ``progress_m``: the distance the AV drove; ``stalled`` when it stood (under 0.5 m/s)
@@ -25,10 +26,12 @@ from __future__ import annotations
 import numpy as np
 
 from cpbp.closed_loop.synthetic import Loop
-from womd_tools.behaviour.features import Plans, Traffic, features
+from womd_tools.behaviour.features import FeatureConfig, Plans, Traffic, features
 from womd_tools.synth.roads import LANE_WIDTH
 from womd_tools.timing import STEP_S, steps
 
+# The collisions a run answers for: not those of a follower running into it in its lane.
+RESPONSIBLE = FeatureConfig(followers_yield=True)
 METRICS = (
     "collision",
     "off_route",
@@ -73,7 +76,7 @@ def collision_steps(loop: Loop) -> int:
             loop.speed[0, part][None, None],
             size[:1],
         )
-        total += int(features(driven, traffic, names=["safety"])[0, 0, 0])
+        total += int(features(driven, traffic, RESPONSIBLE, names=["safety"])[0, 0, 0])
     return total
 
 

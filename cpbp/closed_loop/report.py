@@ -42,14 +42,15 @@ from cpbp.parts import group_option
 from cpbp.planning.predictors import CTRVPredictor, LoggedFuturePredictor
 from cpbp.planning.rankers import load_weights
 from cpbp.planning.run import decision_rows
-from cpbp.planning.scored import bootstrap_interval, score_windows
+from cpbp.planning.scored import score_windows
 from cpbp.settings import check_common, settings_of
 from cpbp.tasks import decisions_file, ensure_cache
 from womd_tools.cache.store import Layout
 from womd_tools.cache.window import WindowSettings
-from womd_tools.configs import check_ranges, conf_dir, within
+from womd_tools.configs import check_ranges, conf_dir, typed, within
 from womd_tools.errors import ConfigError, InputError
 from womd_tools.scenario.reader import read_scenarios
+from womd_tools.stats import bootstrap_interval
 from womd_tools.synth.world import WorldConfig
 from womd_tools.tables.content import read_table
 
@@ -130,13 +131,24 @@ def chosen(drivers: dict[str, D], names: list[str] | None, reference: str) -> di
 
 # --- the synthetic world ---------------------------------------------------------------
 
+# The planted cost scoring every proposal against the world's rollout under the one that
+# carries on: what the reaction is worth when driving.
+NOBODY_REACTS = "non-reactive oracle + planted cost"
+
+
+def synthetic_world(settings: dict[str, Any] | None) -> WorldConfig:
+    """The world of ``report.world_settings``: ``WorldConfig``'s own names and groups
+    (``{temperature: 0.25, slow_leader_share: 1.0, rules: {closing_share: 0.4}}``), each
+    checked by type and range; None, the default world."""
+    return typed(WorldConfig, settings or {}, "report.world_settings")
+
 
 def _synthetic_start(
     job: tuple[dict[str, Any], WindowSettings, dict[str, Driver], str, int, int],
 ) -> tuple[dict[str, dict[str, float]], dict[str, Loop] | None]:
     """Every driver from one start; the loops too where the start is to be drawn."""
     r, settings, drivers, layout, index, start = job
-    world = WorldConfig()
+    world = synthetic_world(r["world_settings"])
     loop_cfg = LoopConfig(start_step=start, duration_s=r["duration_s"], replan_s=r["replan_s"])
     where = {"layout": layout, "index": index, "seed": r["seed"]}
     runs = {
@@ -163,12 +175,12 @@ def _each(function: Callable[[J], R], jobs: list[J], workers: int) -> Iterator[R
 def _synthetic(
     r: dict[str, Any], settings: WindowSettings, drivers: dict[str, WindowDriver], out: Path
 ) -> list[str]:
-    world = WorldConfig()
+    world = synthetic_world(r["world_settings"])
+    planted = world.weight_vector / world.temperature
     every: dict[str, Driver] = {
         REFERENCE: PlantedDriver(),
-        "oracle + planted cost": PlannerDriver(
-            world.weight_vector / world.temperature, Oracle(), "oracle + planted cost"
-        ),
+        "oracle + planted cost": PlannerDriver(planted, Oracle(), "oracle + planted cost"),
+        NOBODY_REACTS: PlannerDriver(planted, Oracle(reacts=False), NOBODY_REACTS),
         **drivers,
     }
     every = chosen(every, r.get("drivers"), REFERENCE)
@@ -196,7 +208,9 @@ def _synthetic(
         "# Closed loop in the reactive synthetic world",
         "",
         f"{len(jobs)} starts (seed {r['seed']}; layouts {', '.join(r['layouts'])}; "
-        f"{r['scenarios']} scenarios each; start steps {r['start_steps']}), "
+        f"{r['scenarios']} scenarios each; start steps {r['start_steps']}"
+        + (f"; world settings {r['world_settings']}" if r["world_settings"] else "")
+        + "), "
         f"{r['duration_s']} s driven per run, a decision every {r['replan_s']} s; "
         f"{seconds:.0f} s on {r['workers']} processes. Means with 95 % intervals (scenarios "
         "resampled); "

@@ -33,6 +33,7 @@ class Counterfactuals:
     plan: np.ndarray  # (W, K, T, 4) x, y, heading, speed in the AV frame
     plan_valid: np.ndarray  # (W, K) False where fewer plans were stored
     chosen: np.ndarray  # (W, K) the plan the AV took
+    proposal: np.ndarray  # (W, K) each plan's index on the proposal grid (-1: none stored)
     future: np.ndarray  # (W, K, S, T, 2) per cache slot (slot 0, the AV, unused)
     future_valid: np.ndarray  # (W, K, S, T)
 
@@ -101,6 +102,7 @@ def load(path: Path, prep_out: Path, split: CacheSplit) -> Counterfactuals:
     plan = np.zeros((w, k, t, 4), np.float32)
     plan_valid = np.zeros((w, k), bool)
     chosen = np.zeros((w, k), bool)
+    proposal = np.full((w, k), -1, np.int64)
     future = np.zeros((w, k, s, t, 2), np.float32)
     future_valid = np.zeros((w, k, s, t), bool)
     plans = table.column("plan").to_pylist()
@@ -108,19 +110,20 @@ def load(path: Path, prep_out: Path, split: CacheSplit) -> Counterfactuals:
     futures = table.column("future_xy").to_pylist()
     valids = table.column("future_valid").to_pylist()
     is_chosen = table.column("chosen").to_pylist()
+    grid = table.column("proposal").to_pylist()
     rows = np.zeros(w, np.int64)
     for n, (key, members) in enumerate(sorted(groups.items(), key=lambda kv: row_of[kv[0]])):
         rows[n] = row_of[key]
         slot_of = {int(a): j for j, a in enumerate(ids_of[key].tolist()) if j > 0}
         for j, i in enumerate(members):
             plan[n, j] = plans[i]
-            plan_valid[n, j], chosen[n, j] = True, is_chosen[i]
+            plan_valid[n, j], chosen[n, j], proposal[n, j] = True, is_chosen[i], grid[i]
             cf_xy, cf_valid = np.asarray(futures[i]), np.asarray(valids[i], bool)
             for a, agent in enumerate(agents[i]):
                 slot = slot_of.get(int(agent))
                 if slot is not None:
                     future[n, j, slot], future_valid[n, j, slot] = cf_xy[a], cf_valid[a]
-    return Counterfactuals(rows, plan, plan_valid, chosen, future, future_valid)
+    return Counterfactuals(rows, plan, plan_valid, chosen, proposal, future, future_valid)
 
 
 def _empty(t: int, s: int) -> Counterfactuals:
@@ -129,6 +132,7 @@ def _empty(t: int, s: int) -> Counterfactuals:
         plan=np.zeros((0, 0, t, 4), np.float32),
         plan_valid=np.zeros((0, 0), bool),
         chosen=np.zeros((0, 0), bool),
+        proposal=np.zeros((0, 0), np.int64),
         future=np.zeros((0, 0, s, t, 2), np.float32),
         future_valid=np.zeros((0, 0, s, t), bool),
     )

@@ -29,14 +29,16 @@ from cpbp.data.cache import CacheSplit
 from cpbp.parts import group_option
 from cpbp.planning.pictures import draw_plan
 from cpbp.planning.planner import Planner
+from cpbp.planning.predictors import RowPredictor, WorldRolloutPredictor, missing_world_rollouts
 from cpbp.planning.rankers import LinearCost
 from cpbp.planning.run import run_planning
-from cpbp.planning.scored import METRICS
+from cpbp.planning.scored import METRICS, per_window_metrics
 from cpbp.settings import check_common, settings_of
 from cpbp.tasks import decisions_file, ensure_cache
 from womd_tools.behaviour.features import feature_names
 from womd_tools.configs import check_ranges, within
 from womd_tools.errors import ConfigError
+from womd_tools.stats import bootstrap_interval
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -108,6 +110,28 @@ class Settings:
         check_ranges(self)
 
 
+def _headroom(hits: dict[tuple[str, str], np.ndarray], scenarios: np.ndarray) -> list[str]:
+    """World minus oracle top-3 accuracy per ranker, paired over the same test windows."""
+    rankers = [r for kind, r in hits if kind == "world" and ("oracle", r) in hits]
+    if not rankers:
+        return []
+    lines = [
+        "",
+        "Reaction headroom: top-3 accuracy with the world's rollouts under each proposal "
+        "minus with the logged futures (the reaction to the plan taken, which favours it: "
+        "womd_tools/synth/headroom.py), the same test windows, points [95 % CI].",
+        "",
+        "| ranker | world - oracle |",
+        "|---|---:|",
+    ]
+    for ranker in rankers:
+        gap = hits[("world", ranker)] - hits[("oracle", ranker)]
+        low, high = bootstrap_interval(gap, scenarios)
+        cell = f"{100 * gap.mean():+.1f} [{100 * low:+.1f}, {100 * high:+.1f}]"
+        lines.append(f"| {ranker} | {cell} |")
+    return lines
+
+
 def planning_report(cfg: DictConfig) -> Path:
     check_common(cfg)
     settings_of(Settings, cfg.report, "report")
@@ -119,6 +143,9 @@ def planning_report(cfg: DictConfig) -> Path:
     planners: dict[str, Planner] = {}
     counts, sizes = "", {}
     test_rows = np.zeros(0, np.int64)  # the scored test windows: the same for every predictor
+    hits: dict[tuple[str, str], np.ndarray] = {}  # per test window, world and oracle rows
+    notes: list[str] = []
+    test_scenarios = np.zeros(0, str)
     model_free_done = False
     for kind in r.predictions:
         extra = {}
@@ -126,6 +153,12 @@ def planning_report(cfg: DictConfig) -> Path:
             if r.networks[kind] is None:
                 continue
             extra["checkpoint"] = r.networks[kind]
+        if kind == "world":  # the data's own world, where it stores what the row needs
+            path = cfg.data.get("counterfactuals")
+            if reason := missing_world_rollouts(None if path is None else Path(path)):
+                print(f"planning: world: left out ({reason})", flush=True)
+                continue
+            extra |= {"counterfactuals": cfg.data.counterfactuals, "prep_root": cfg.data.root}
         predictor = group_option("prediction", kind, **extra)
         rankers = {}
         for name in r.rankers:
@@ -144,22 +177,35 @@ def planning_report(cfg: DictConfig) -> Path:
             flush=True,
         )
         counts = f"{len(run.train)} IRL windows, {len(run.test)} test windows."
+        if isinstance(predictor, WorldRolloutPredictor) and predictor.not_offered:
+            notes.append(
+                f"world: {predictor.not_offered} of the {predictor.offered} valid proposals "
+                "scored were not offered by the world's AV (lane changes the maps stage "
+                "offers where the world has no neighbour lane); they have the logged futures."
+            )
         sizes = {"irl_windows": len(run.train), "test_windows": len(run.test)}
         test_rows = run.test.rows
         timings.update(run.timings_ms)
         for name, ranker in rankers.items():
             row = predictor.name if ranker.uses_predictions else "(none)"
             results[(row, ranker.name)] = run.metrics[name]
+            if predictor.name in ("world", "oracle") and ranker.uses_predictions:
+                hits[(row, ranker.name)] = per_window_metrics(ranker.scores(run.test), run.test)[
+                    "top3_accuracy"
+                ]
+                test_scenarios = run.test.scenario
             model_free_done |= not ranker.uses_predictions
             if isinstance(ranker, LinearCost):
                 learned[f"{ranker.name}/{predictor.name}"] = ranker.weights
-                if ranker.name == "maxent":
+                if ranker.name == "maxent" and not isinstance(predictor, RowPredictor):
                     planners[predictor.name] = Planner(ranker.weights, predictor)
     if not results:
         raise ConfigError("report.predictions: nothing to run (CMP networks are all null)")
     out.mkdir(parents=True, exist_ok=True)
     lines = [f"# Planning evaluation: {cfg.data.root}", "", counts, ""]
     lines += ["Means with 95 % scenario-bootstrap intervals.", "", *_table(results)]
+    lines += _headroom(hits, test_scenarios)
+    lines += [f"\n{note}" for note in notes]
     lines += ["", "| timing | ms |", "|---|---:|"]
     lines += [f"| {name} | {ms:.1f} |" for name, ms in timings.items()]
     lines += ["", "| weights | " + " | ".join(feature_names()) + " |"]

@@ -8,15 +8,20 @@ is one class and one YAML file.
   broadcast over the proposals. ``conditional`` states what the checkpoint must be (plan-
   conditioned or ``fusion=none``) and is checked when it loads.
 - :class:`CTRVPredictor` - constant turn rate and velocity from the last two history steps.
-- :class:`LoggedFuturePredictor` - the logged futures, the same under every proposal (an
-  upper bound for a non-reactive world; "oracle").
+- :class:`LoggedFuturePredictor` - the logged futures, the same under every proposal
+  ("oracle"). In a reactive world they are the reaction to the plan the AV took, not a
+  non-reactive prediction (``womd_tools/synth/headroom.py``).
+- :class:`WorldRolloutPredictor` - a synthetic world's own rollouts under each proposal
+  ("world"): the reactive truth, the ceiling of any conditional prediction. It needs to know
+  which windows it predicts, so it offers ``predict_rows`` (:class:`RowPredictor`).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -25,8 +30,13 @@ from cpbp.models.checkpoint import CheckpointError, load_network
 from cpbp.models.cmp import CMP
 from womd_tools.behaviour.frenet import Proposals
 from womd_tools.cache.layout import AgentChannel
+from womd_tools.errors import InputError
 from womd_tools.geometry import wrap_angle
 from womd_tools.timing import STEP_S
+
+if TYPE_CHECKING:
+    from cpbp.data.cache import CacheSplit
+    from cpbp.data.counterfactual import Counterfactuals
 
 Batch = dict[str, torch.Tensor]
 
@@ -47,6 +57,18 @@ class Predictor(Protocol):
     name: str
 
     def predict(self, batch: Batch, plans: Proposals) -> Predicted: ...
+
+
+@runtime_checkable
+class RowPredictor(Protocol):
+    """A predictor that must know which windows of which split ``batch`` holds (the scoring
+    loop asks it with ``predict_rows``)."""
+
+    name: str
+
+    def predict_rows(
+        self, split: CacheSplit, rows: np.ndarray, batch: Batch, plans: Proposals
+    ) -> Predicted: ...
 
 
 def _np(batch: Batch, name: str) -> np.ndarray:
@@ -168,4 +190,87 @@ class CMPPredictor:
             heading=_headings(xy, heading0[:, None, None]),
             valid=np.repeat(alive[:, :, None], t, axis=2),
             probability=np.stack(probs),
+        )
+
+
+# proposals besides the chosen one a world must store for prediction=world: all of them
+ALL_PROPOSALS = 29
+
+
+def missing_world_rollouts(counterfactuals: Path | None) -> str | None:
+    """Why the world of ``counterfactuals`` (its ``counterfactuals.parquet``) cannot give
+    its rollouts under every proposal; None when it can."""
+    if counterfactuals is None or not counterfactuals.is_file():
+        return f"no counterfactuals.parquet at {counterfactuals}: not a synthetic world"
+    world = counterfactuals.parent / "world.json"
+    try:
+        stored = int(json.loads(world.read_text())["settings"]["world"]["counterfactuals"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        return f"{world}: cannot read its counterfactuals setting ({err})"
+    if stored < ALL_PROPOSALS:
+        return (
+            f"{world}: rollouts under {stored} proposals besides the chosen one; "
+            f"prediction=world needs counterfactuals={ALL_PROPOSALS} (every valid proposal)"
+        )
+    return None
+
+
+class WorldRolloutPredictor:
+    """A synthetic world's rollouts of the other agents under each proposal, as it stored
+    them at every decision window (``counterfactuals.parquet``): the reactive truth. The
+    world must store one under every proposal its AV could take (``counterfactuals=29``). A
+    proposal the planner offers and the world's AV did not (a lane change the maps stage
+    offers where the world's lane has no neighbour) gets the logged futures; ``not_offered``
+    counts them, of ``offered``."""
+
+    name = "world"
+
+    def __init__(self, counterfactuals: str | Path, prep_root: str | Path) -> None:
+        self.path, self.root = Path(counterfactuals), Path(prep_root)
+        self._loaded: dict[str, tuple[Counterfactuals, dict[int, int]]] = {}
+        self.offered = self.not_offered = 0
+
+    def predict(self, batch: Batch, plans: Proposals) -> Predicted:
+        raise TypeError("the world's rollouts are per window: use predict_rows")
+
+    def _of(self, split: CacheSplit) -> tuple[Counterfactuals, dict[int, int]]:
+        if split.split not in self._loaded:
+            from cpbp.data import counterfactual
+
+            if reason := missing_world_rollouts(self.path):
+                raise InputError(reason)
+            cf = counterfactual.load(self.path, self.root, split.store)
+            self._loaded[split.split] = cf, {int(r): w for w, r in enumerate(cf.rows.tolist())}
+        return self._loaded[split.split]
+
+    def predict_rows(
+        self, split: CacheSplit, rows: np.ndarray, batch: Batch, plans: Proposals
+    ) -> Predicted:
+        cf, where = self._of(split)
+        history, alive = _others_now(batch)
+        b, m, t = plans.speed.shape
+        n = alive.shape[1]
+        xy = np.zeros((b, m, 1, n, t, 2))
+        valid = np.zeros((b, n, t), bool)
+        for i, row in enumerate(np.asarray(rows).tolist()):
+            w = where.get(int(row))
+            if w is None:
+                raise InputError(
+                    f"{self.path}: no rollouts stored for window {row} of the {split.split} "
+                    "split (prediction=world scores the world's decision windows)"
+                )
+            stored = {int(p): k for k, p in enumerate(cf.proposal[w].tolist()) if p >= 0}
+            chosen = int(np.argmax(cf.chosen[w]))
+            offered = np.flatnonzero(plans.valid[i]).tolist()
+            self.offered += len(offered)
+            for j in offered:
+                self.not_offered += j not in stored
+                xy[i, j, 0] = cf.future[w, stored.get(j, chosen), 1:]
+            valid[i] = alive[i, :, None] & cf.future_valid[w, chosen, 1:]
+        heading0 = history[:, :, -1, AgentChannel.HEADING]
+        return Predicted(
+            xy=xy,
+            heading=_headings(xy, heading0[:, None, None]),
+            valid=valid,
+            probability=np.ones((b, m, 1)),
         )

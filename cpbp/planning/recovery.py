@@ -29,9 +29,10 @@ from cpbp.data.cache import CacheSplit
 from cpbp.planning.predictors import Predictor
 from cpbp.planning.rankers import MaxEntCost, PlantedCost
 from cpbp.planning.run import run_planning
-from cpbp.planning.scored import ScoredWindows, bootstrap_interval, per_window_metrics
+from cpbp.planning.scored import ScoredWindows, per_window_metrics
 from womd_tools.behaviour.features import feature_names, weights_in_order
 from womd_tools.errors import InputError
+from womd_tools.stats import bootstrap_interval
 from womd_tools.synth.files import DECISIONS_FILE, WORLD_FILE
 
 

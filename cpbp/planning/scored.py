@@ -13,9 +13,10 @@ import numpy as np
 
 from cpbp.data.cache import CacheSplit
 from cpbp.planning.pipeline import labels, proposal_features, proposals
-from cpbp.planning.predictors import Batch, Predicted, Predictor, _np, alive_now
+from cpbp.planning.predictors import Batch, Predicted, Predictor, RowPredictor, _np, alive_now
 from womd_tools.behaviour.frenet import Lateral, PlanChannel, ProposalConfig, Proposals
 from womd_tools.cache.layout import AgentChannel, SizeChannel
+from womd_tools.stats import bootstrap_interval
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,12 @@ def score_windows(
         batch = split.batch(chunk)
         plans = proposals(batch, cfg)
         scenario = np.array([keys[r][0] for r in chunk.tolist()])
-        parts.append(scored_batch(batch, plans, predictor.predict(batch, plans), chunk, scenario))
+        predicted = (
+            predictor.predict_rows(split, chunk, batch, plans)
+            if isinstance(predictor, RowPredictor)
+            else predictor.predict(batch, plans)
+        )
+        parts.append(scored_batch(batch, plans, predicted, chunk, scenario))
     if not parts:
         raise ValueError(f"split {split.split}: no windows to score")
     return ScoredWindows.concat(parts)
@@ -143,21 +149,6 @@ def per_window_metrics(scores: np.ndarray, data: ScoredWindows) -> dict[str, np.
             float
         ),
     }
-
-
-def bootstrap_interval(
-    values: np.ndarray, groups: np.ndarray, draws: int = 1000, seed: int = 0
-) -> tuple[float, float]:
-    """95 % interval of the mean of ``values`` when whole ``groups`` (scenarios) are
-    resampled with replacement."""
-    _, group = np.unique(groups, return_inverse=True)
-    sums = np.bincount(group, weights=values)
-    counts = np.bincount(group).astype(float)
-    g = len(sums)
-    picks = np.random.default_rng(seed).multinomial(g, np.full(g, 1.0 / g), size=draws)
-    means = (picks @ sums) / np.maximum(picks @ counts, 1.0)
-    low, high = np.percentile(means, [2.5, 97.5])
-    return float(low), float(high)
 
 
 def ranking_metrics(scores: np.ndarray, data: ScoredWindows, seed: int = 0) -> dict[str, float]:

@@ -16,15 +16,14 @@ Decisions the paper leaves open, taken here:
   ``beside_m`` laterally; LD is the minimum lateral clearance (gap between the box sides).
 - Boxes are covered by three circles each along their length (radius half the width);
   a step is in collision when any pair of circles overlaps.
-- An agent that starts *behind* the AV (its front behind the AV's rear at the first
-  step, in any lane) is a follower for the whole horizon: collisions with it are its to
-  avoid, and it is never a leader nor beside (``followers_yield=True``). Nor is an agent
-  that runs into the AV from behind in the AV's lane (centre behind the AV's, lateral
-  offset under ``lane_half_width``) at that step. In the synthetic world every agent brakes
-  for a body ahead of it that overlaps its path, the AV changing into its lane too; a
-  non-reactive prediction would instead drive it into every braking or merging proposal
-  and out in front of the AV. An agent alongside at the start is always charged: changing
-  lanes into it is the AV's fault.
+- Every agent is charged, as the paper's features count every agent: a follower that a
+  non-reactive prediction drives into a braking or merging proposal costs that proposal,
+  as it would cost a real planner; that followers brake for the AV is what conditional
+  predictions (and the world's rollouts) say. ``followers_yield=True`` exempts an agent that
+  starts behind the AV in its lane (front behind the AV's rear, lateral offset under
+  ``lane_half_width`` at the first step) for the whole horizon: it is never a leader nor
+  beside, and collisions with it are its to avoid. Agents behind in another lane are charged
+  either way: changing lanes in front of one, or into one, is the AV's doing.
 
 Shapes: plans ``(B, M, T, ...)``; predictions ``(B, K, N, T, 2)`` with headings, validity
 ``(B, K, N, T)``, mode probabilities ``(B, K)``, sizes ``(B, N, 2)`` (length, width).
@@ -48,7 +47,7 @@ class FeatureConfig:
     beside_m: float = 4.0
     circles: int = 3
     min_speed_mps: float = 1.0
-    followers_yield: bool = True
+    followers_yield: bool = False  # True: followers in the AV's lane are exempt
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,6 +59,21 @@ class Traffic:
     valid: np.ndarray  # (B, K, N, T)
     size: np.ndarray  # (B, N, 2) length, width
     probability: np.ndarray  # (B, K)
+
+    def row_for_every_plan(self, row: int) -> Traffic:
+        """Batch row ``row``'s futures in every row: what a non-reactive prediction gives
+        each proposal (the logged futures are the world's rollout under the chosen one)."""
+
+        def every(a: np.ndarray) -> np.ndarray:
+            return np.broadcast_to(a[row : row + 1], a.shape)
+
+        return Traffic(
+            xy=every(self.xy),
+            heading=every(self.heading),
+            valid=every(self.valid),
+            size=every(self.size),
+            probability=every(self.probability),
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,9 +145,10 @@ class Interaction:
 
     @cached_property
     def ahead(self) -> np.ndarray:
-        """Agents the AV answers for: not followers (behind, no overlap, at the start)."""
-        lon = self.frame[0]
-        follows = lon[..., :1] < -(self.length + self.av_length) / 2
+        """Agents the AV answers for: not followers (behind it in its lane at the start)."""
+        lon, lat = self.frame
+        behind = lon[..., :1] < -(self.length + self.av_length) / 2
+        follows = behind & (np.abs(lat[..., :1]) < self.cfg.lane_half_width)
         kept: np.ndarray = ~follows if self.cfg.followers_yield else np.ones_like(follows)
         return kept
 
@@ -197,26 +212,25 @@ def lateral_distance(c: Interaction) -> np.ndarray:
 
 def safety(c: Interaction) -> np.ndarray:
     plans, traffic, cfg = c.plans, c.traffic, c.cfg
-    av_circles = _circles(
-        plans.xy,
-        plans.heading,
-        np.broadcast_to(plans.av_size[:, None, None, 0], plans.heading.shape),
-        cfg.circles,
-    )
+    lon, lat = c.frame
+    # Circle pairs are tested only where the bodies can touch: circle centres lie within
+    # half a length of the box centre, so boxes farther apart than half the two lengths
+    # plus half the two widths cannot collide (the same steps, a fraction of the work).
+    reach = (c.length + c.av_length + c.width + c.av_width) / 2
+    near = c.valid & c.ahead & (lon**2 + lat**2 < reach**2)  # (B, M, K, N, T)
+    b, m, k, n, t = np.nonzero(near)
+    av = _circles(
+        plans.xy[b, m, t], plans.heading[b, m, t], plans.av_size[b, 0], cfg.circles
+    )  # (P, circles, 2)
     other = _circles(
-        traffic.xy,
-        traffic.heading,
-        np.broadcast_to(traffic.size[:, None, :, None, 0], traffic.heading.shape),
-        cfg.circles,
+        traffic.xy[b, k, n, t], traffic.heading[b, k, n, t], traffic.size[b, n, 0], cfg.circles
     )
-    # (B, M, K, N, T, circles, circles) distances between circle centres
-    diff = other[:, None, :, :, :, None, :, :] - av_circles[:, :, None, None, :, :, None, :]
+    diff = other[:, None, :, :] - av[:, :, None, :]  # (P, circles, circles, 2)
+    radius = (traffic.size[b, n, 1] + plans.av_size[b, 1]) / 2
     distance = np.sqrt(np.sum(diff**2, axis=-1))
-    radius = (c.width + c.av_width)[..., None, None] / 2
-    colliding = c.valid & c.ahead & np.any(distance < radius, axis=(-1, -2))
-    if cfg.followers_yield:  # rear-ended in its own lane
-        lon, lat = c.frame
-        colliding &= ~((lon < 0) & (np.abs(lat) < cfg.lane_half_width))
+    touching = np.any(distance < radius[:, None, None], axis=(-1, -2))
+    colliding = np.zeros(near.shape, bool)
+    colliding[b[touching], m[touching], k[touching], n[touching], t[touching]] = True
     steps_in_collision = np.any(colliding, axis=-2).sum(axis=-1)  # (B, M, K)
     return c.expected(steps_in_collision)
 

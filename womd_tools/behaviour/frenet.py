@@ -185,6 +185,14 @@ class Proposals:
         """``(B, M, T, 4)``: the plan tensor the CMP network reads."""
         return plan_tensor(self.xy, self.heading, self.speed)
 
+    def carrying_on(self, speed: np.ndarray) -> np.ndarray:
+        """``(B,)``: each start's proposal that carries on, keeping the lane at the target
+        speed nearest the AV's ``speed`` ``(B,)``: the plan nobody has to react to."""
+        keep = np.flatnonzero(self.lateral == Lateral.KEEP)
+        gap = np.abs(self.target_speed[:, keep] - np.asarray(speed, np.float64)[:, None])
+        chosen: np.ndarray = keep[np.argmin(gap, axis=1)]
+        return chosen
+
 
 def _quartic(
     s0: np.ndarray, v0: np.ndarray, a0: np.ndarray, v1: np.ndarray, tau: np.ndarray, horizon: float

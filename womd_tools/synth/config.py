@@ -37,6 +37,13 @@ class Rules:
     safe_decel: float = within(0, 15, default=3.0, low_open=True)
     # a vehicle cutting in is followed this early (0: once in)
     cut_in_anticipation_s: float = within(0, 30, default=1.5)
+    # Drivers differ: each one's gap_s, politeness and cut_in_anticipation_s lie uniformly
+    # within +-driver_spread of the values above (as a share), and a share of the vehicles
+    # do not let anybody in: politeness and anticipation 0, shorter headways, a little
+    # faster, and they close the gap on a vehicle moving into their lane ahead. 0 and 0:
+    # everybody drives by the values above (the four layouts' default).
+    driver_spread: float = within(0, 1, default=0.0)
+    closing_share: float = within(0, 1, default=0.0)
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -65,6 +72,9 @@ class WorldConfig:
     view_radius_m: float = within(0, 1000, default=90.0, low_open=True)
     # agents that drop out of view once for 0.3-1.5 s
     occlusion_share: float = within(0, 1, default=0.15)
+    # this share of the scenes put a slow heavy vehicle 20-40 m ahead of the AV in its lane:
+    # staying behind it costs travel time, and getting past it means changing lanes
+    slow_leader_share: float = within(0, 1, default=0.0)
     proposals: ProposalConfig = field(default_factory=ProposalConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     rules: Rules = field(default_factory=Rules)

@@ -30,8 +30,13 @@ from womd_tools.timing import steps
 # 2: the AV decides at the windows' current steps from what the cache holds (observation
 # model), commits for replan_s (5 s), rear collisions are the follower's.
 # 3: decisions carry reaction statistics; counterfactuals.parquet.
-FORMAT_VERSION = 5  # 4: lanes the world lets nobody leave are parted by solid lines; 5: the
-# step compiled (its powers round as libm's, not numpy's: the same rules, other bytes)
+# 4: lanes the world lets nobody leave are parted by solid lines; 5: the step compiled (its
+# powers round as libm's, not numpy's: the same rules, other bytes); 6: the cost counts every
+# agent, followers too (other features where a follower meets a proposal, other draws), and
+# decisions carry the features against the logged futures and a reference rollout (the
+# reaction headroom); drivers may differ (rules.driver_spread, rules.closing_share) and a
+# slow leader may block the AV's lane (traffic.slow_leader_share), all off by default
+FORMAT_VERSION = 6
 WORLD_FILE = "world.json"
 DECISIONS_FILE = "av_decisions.parquet"
 COUNTERFACTUALS_FILE = "counterfactuals.parquet"
@@ -53,6 +58,13 @@ def decisions_table(rows: list[dict[str, Any]]) -> pa.Table:
             ("lateral", pa.int8()),
             ("probability", pa.float32()),
             ("features", pa.list_(pa.list_(pa.float32(), len(feature_names())))),
+            # The same against the rollout under the chosen proposal for every proposal
+            # (the logged futures, non-reactive): the reaction headroom's other side.
+            ("features_logged", pa.list_(pa.list_(pa.float32(), len(feature_names())))),
+            # And against the rollout under the proposal that carries on (keep the lane at
+            # the target speed nearest the AV's speed): as if nobody reacted to a change.
+            ("reference", pa.int16()),
+            ("features_reference", pa.list_(pa.list_(pa.float32(), len(feature_names())))),
             ("valid", pa.list_(pa.bool_())),
             # Per observed agent valid at the horizon under every valid proposal: its type,
             # the P-weighted mean residual against constant velocity there, the P-weighted
@@ -118,9 +130,8 @@ def world_document(
             "observation.num_agents nearest agents valid now within "
             "observation.max_distance_m (reactive rollouts of them, pedestrians too, under "
             "each proposal), the signals now held over the horizon, and a "
-            "red or amber stop line on its route as a stopped obstacle. An agent that starts "
-            "behind it is a follower (no safety, headway or lateral-distance cost), nor is a "
-            "collision from behind in its lane charged"
+            "red or amber stop line on its route as a stopped obstacle. Every agent enters "
+            "the cost, followers too (in its rollouts they brake for it)"
         ),
         "shards": [{"file": name, "scenarios": count} for name, count in shards],
         "num_steps": world.num_steps,

@@ -26,6 +26,12 @@ from womd_tools.synth.roads import LANE_WIDTH, SPACING
 LANE_CHANGE_S = 4.0  # at LANE_CHANGE_SPEED or faster; longer when slower
 LANE_CHANGE_SPEED = 5.0
 LOOKAHEAD_M = 150.0  # the farthest leader an agent follows
+# A driver who does not let others in speeds up (desired speed x CLOSING_BOOST) while a
+# vehicle up to CLOSING_RANGE_M ahead in a lane beside moves towards its lane, and nobody
+# changes in front of it closer than CLOSING_HEADWAY_S of its speed (and 5 m).
+CLOSING_BOOST = 1.25
+CLOSING_RANGE_M = 30.0
+CLOSING_HEADWAY_S = 1.5
 STOP, CAUTION = int(SignalState.STOP), int(SignalState.CAUTION)
 
 
@@ -72,13 +78,16 @@ def _leader_along(
     active: np.ndarray,
     lookahead_m: float,
     positions: np.ndarray,  # (A,) filled with every agent's arc along ``route`` (NaN: off it)
+    lets_in: bool,
 ) -> tuple[float, int]:
     """In world ``k``, the gap from agent ``row`` at arc ``s`` along ``route`` to the nearest
-    agent ahead along it (inf if none) and that agent (0 if none)."""
+    agent ahead along it (inf if none) and that agent (0 if none). An agent straddling a
+    lane line occupies both lanes for a row that ``lets_in``; for one that does not, only
+    the lane its centre is in."""
     best, index = np.inf, 0
     for j in range(length.shape[0]):
         p = offset[route, primary[k, j]] + s_primary[k, j]
-        if secondary[k, j] >= 0:
+        if secondary[k, j] >= 0 and lets_in:
             q = offset[route, secondary[k, j]] + s_secondary[k, j]
             if math.isnan(p) or (not math.isnan(q) and q < p):
                 p = q
@@ -92,6 +101,15 @@ def _leader_along(
 
 
 @njit(cache=True)
+def _in_frame(xy: np.ndarray, k: int, i: int, j: int, c: float, s: float) -> tuple[float, float]:
+    """In world ``k``, agent ``j``'s longitudinal and lateral offset in the frame of agent
+    ``i`` (heading cosine ``c``, sine ``s``)."""
+    rx = xy[k, j, 0] - xy[k, i, 0]
+    ry = xy[k, j, 1] - xy[k, i, 1]
+    return rx * c + ry * s, -rx * s + ry * c
+
+
+@njit(cache=True)
 def nearby_in_front(
     xy: np.ndarray,  # (M, A, 2) positions
     cos_h: np.ndarray,  # (M, A)
@@ -100,11 +118,12 @@ def nearby_in_front(
     active: np.ndarray,  # (M, A)
     length: np.ndarray,  # (A,)
     width: np.ndarray,  # (A,)
-    anticipation_s: float,
+    anticipation_s: np.ndarray,  # (A,) each agent's
     lane_width: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per agent the gap to the nearest agent within 15 m ahead whose body overlaps its path
-    laterally or will within ``anticipation_s`` (inf if none) and that agent (0 if none)."""
+    laterally or will within its ``anticipation_s`` (inf if none) and that agent (0 if
+    none)."""
     m, a = active.shape
     best = np.full((m, a), np.inf)
     index = np.zeros((m, a), np.int64)
@@ -114,22 +133,53 @@ def nearby_in_front(
             for j in range(a):
                 if j == i or not active[k, j]:
                     continue
-                rx = xy[k, j, 0] - xy[k, i, 0]
-                ry = xy[k, j, 1] - xy[k, i, 1]
-                lon = rx * c + ry * s
+                lon, lat = _in_frame(xy, k, i, j, c, s)
                 if not lon > 0:
                     continue
                 gap = lon - (length[i] + length[j]) / 2
                 if not gap < 15.0:
                     continue
-                lat = -rx * s + ry * c
                 half = (width[i] + width[j]) / 2 + 0.5
                 lat_rate = d_rate[k, j] - d_rate[k, i]
-                coming = abs(lat + lat_rate * anticipation_s) < half
+                coming = abs(lat + lat_rate * anticipation_s[i]) < half
                 overlapping = abs(lat) < half or (coming and abs(lat) < half + lane_width)
                 if overlapping and gap < best[k, i]:
                     best[k, i], index[k, i] = gap, j
     return best, index
+
+
+@njit(cache=True)
+def closing_in(
+    xy: np.ndarray,  # (M, A, 2) positions
+    cos_h: np.ndarray,  # (M, A)
+    sin_h: np.ndarray,
+    d_rate: np.ndarray,  # (M, A) lateral rates
+    active: np.ndarray,  # (M, A)
+    lets_in: np.ndarray,  # (A,)
+    lane_width: float,
+) -> np.ndarray:
+    """``(M, A)``: an agent that does not let others in sees another within
+    ``CLOSING_RANGE_M`` ahead, in a lane beside its own, moving towards its lane."""
+    m, a = active.shape
+    out = np.zeros((m, a), np.bool_)
+    for k in range(m):
+        for i in range(a):
+            if lets_in[i] or not active[k, i]:
+                continue
+            c, s = cos_h[k, i], sin_h[k, i]
+            for j in range(a):
+                if j == i or not active[k, j]:
+                    continue
+                lon, lat = _in_frame(xy, k, i, j, c, s)
+                if not (lon > 0 and lon < CLOSING_RANGE_M):
+                    continue
+                if abs(lat) < lane_width / 2 or abs(lat) > 1.5 * lane_width:
+                    continue
+                lat_rate = d_rate[k, j] - d_rate[k, i]
+                if lat * lat_rate < 0 and abs(lat_rate) > 0.2:
+                    out[k, i] = True
+                    break
+    return out
 
 
 @njit(cache=True)
@@ -146,6 +196,7 @@ def leaders(
     active: np.ndarray,  # (M, A)
     lookahead_m: float,
     keep_positions: bool,
+    lets_in: np.ndarray,  # (A,) whether a straddling agent counts in both lanes for each
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per row the gap to the nearest agent ahead along its route (inf if none), that
     agent (0 if none), and, with ``keep_positions``, every agent's arc along the row's
@@ -161,7 +212,7 @@ def leaders(
         for i in range(r_count):
             best[k, i], index[k, i] = _leader_along(
                 k, rows[i], route[k, i], s[k, i], offset, primary, s_primary, secondary,
-                s_secondary, length, active, lookahead_m, scratch,
+                s_secondary, length, active, lookahead_m, scratch, lets_in[rows[i]],
             )  # fmt: skip
             if keep_positions:
                 pos[k, i] = scratch
@@ -303,7 +354,7 @@ def conflict_stops(
     arc_y: np.ndarray,
     lane_p: np.ndarray,
     arc_p: np.ndarray,
-    gap_s: float,
+    gap_s: np.ndarray,  # (A,) the gap each driver accepts
     lookahead_m: float,
 ) -> tuple[np.ndarray, bool]:
     """``(M, A, C)`` distance ahead at which a yielding agent waits for priority traffic
@@ -334,7 +385,7 @@ def conflict_stops(
                     if (
                         dist_j > -(length[j] / 2 + 2.0)
                         and dist_j < lookahead_m
-                        and t_j < t_i + gap_s
+                        and t_j < t_i + gap_s[i]
                     ):
                         stop_at[k, i, c] = dist_i - 1.0
                         break
@@ -428,11 +479,19 @@ def _rule_gap(
 
 @njit(cache=True)
 def _follow(
-    k: int, i: int, gap: float, v_lead: float, limit: float, drivers: Any, v: np.ndarray
+    k: int,
+    i: int,
+    gap: float,
+    v_lead: float,
+    limit: float,
+    drivers: Any,
+    v: np.ndarray,
+    boost: float = 1.0,
 ) -> float:
-    """IDM for agent ``i`` of world ``k`` behind a leader ``gap`` ahead at ``v_lead``."""
+    """IDM for agent ``i`` of world ``k`` behind a leader ``gap`` ahead at ``v_lead``, its
+    desired speed raised by ``boost``."""
     return idm(
-        v[k, i], gap, v_lead, drivers.speed_factor[i], drivers.headway_s[i],
+        v[k, i], gap, v_lead, drivers.speed_factor[i] * boost, drivers.headway_s[i],
         drivers.min_gap_m[i], drivers.max_accel[i], drivers.comfort_decel[i], limit,
     )  # fmt: skip
 
@@ -471,7 +530,7 @@ def _lane_change(
             continue
         gap, j = _leader_along(
             k, i, target, s_new, table.offset, primary, s_primary, secondary, s_secondary,
-            length, active, LOOKAHEAD_M, along,
+            length, active, LOOKAHEAD_M, along, drivers.lets_in[i],
         )  # fmt: skip
         gain = _follow(k, i, gap, v[k, j], limit, drivers, v) - accel
         # The new follower: the nearest agent behind on the target route.
@@ -484,7 +543,9 @@ def _lane_change(
                 back_gap, f = back, b
         follower = _follow(k, f, back_gap, v[k, i], limit, drivers, v)
         safe = follower > -rules.safe_decel and back_gap > 2.0 and gap > 2.0
-        gain = gain + rules.politeness * min(follower, 0.0)
+        if not drivers.lets_in[f]:  # it closes the gap instead of braking: well ahead only
+            safe = safe and back_gap > 5.0 + v[k, f] * CLOSING_HEADWAY_S
+        gain = gain + drivers.politeness[i] * min(follower, 0.0)
         if safe and gain > best_gain:
             best_gain, best_side, best_route, best_s = gain, side, target, s_new
     return best_side, best_route, best_s
@@ -520,18 +581,22 @@ def traffic_step(
         LANE_WIDTH,
     )  # fmt: skip
     lead_gap, lead, _ = leaders(
-        s, np.arange(a), route, table.offset, *occ, length, active, LOOKAHEAD_M, False
-    )
+        s, np.arange(a), route, table.offset, *occ, length, active, LOOKAHEAD_M, False,
+        drivers.lets_in,
+    )  # fmt: skip
     # Whoever is right in front, whatever lane it is on: a vehicle that turned off into a
     # sibling connector, one merging or crossing, one cutting in. Lanes alone miss these.
     near_gap, near = nearby_in_front(
         at, np.cos(path), np.sin(path), d_rate, active, length, drivers.width,
-        rules.cut_in_anticipation_s, LANE_WIDTH,
+        drivers.anticipation_s, LANE_WIDTH,
     )  # fmt: skip
+    closing = closing_in(
+        at, np.cos(path), np.sin(path), d_rate, active, drivers.lets_in, LANE_WIDTH
+    )
     front = s + length / 2
     stop_at, anybody = conflict_stops(
         route, s, v, active, front, length, drivers.max_accel, table.offset, *conflicts,
-        rules.gap_s, LOOKAHEAD_M,
+        drivers.gap_s, LOOKAHEAD_M,
     )  # fmt: skip
     if not anybody:
         stop_at = np.empty((m, a, 0))
@@ -550,7 +615,9 @@ def traffic_step(
             )  # fmt: skip
             if rule_gap < gap:
                 gap, v_lead = rule_gap, 0.0
-            own = _follow(k, i, gap, v_lead, table.speed_limit[occ[0][k, i]], drivers, v)
+            boost = CLOSING_BOOST if closing[k, i] else 1.0
+            limit = table.speed_limit[occ[0][k, i]]
+            own = _follow(k, i, gap, v_lead, limit, drivers, v, boost)
             accel[k, i] = min(max(own, -9.0), drivers.max_accel[i])
 
     new_route, new_s, new_d = route.copy(), s.copy(), d.copy()

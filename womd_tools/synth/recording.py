@@ -5,17 +5,19 @@ futures under plans the AV did not take, in the decision window's AV frame."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 
-from womd_tools.behaviour.features import Traffic
+from womd_tools.behaviour.features import Plans, Traffic, features
 from womd_tools.behaviour.frenet import Proposals, plan_tensor
 from womd_tools.geometry import wrap_angle
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth import pedestrians
 from womd_tools.synth.driver import Decision
-from womd_tools.synth.planted import PlantedDecision
+from womd_tools.synth.planted import PlantedDecision, Scored
 from womd_tools.synth.roads import Road
 from womd_tools.synth.scene import Scene
 from womd_tools.timing import STEP_S
@@ -105,6 +107,24 @@ def reaction(
         "reaction_residual_any": mean_any[ok].tolist(),
         "reaction_variance_any": variance_any[ok].tolist(),
     }
+
+
+def features_against(scene: Scene, scored: Scored, rows: Sequence[int]) -> np.ndarray:
+    """``(R, M, 7)``: every proposal's features against the rollout under proposal
+    ``rows[r]`` for all of them, in one pass. With the chosen one, what the logged futures
+    give a planner whatever it proposes (the oracle); with the reference, the world as if
+    nobody reacted to a change of plan. The reaction headroom
+    (:mod:`womd_tools.synth.headroom`) ranks by both."""
+    av_size = np.array([scene.drivers.length[0], scene.drivers.width[0]])
+    plans = Plans.each_its_own_row(scored.proposals, 0, av_size)
+    each = [scored.traffic.row_for_every_plan(row) for row in rows]
+
+    def stacked(cls: type[Any], parts: Sequence[Any]) -> Any:
+        return cls(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)))
+
+    f = features(stacked(Plans, [plans] * len(rows)), stacked(Traffic, each))[:, 0]
+    out: np.ndarray = f.reshape(len(rows), -1, f.shape[-1])
+    return out
 
 
 def counterfactual(
@@ -204,6 +224,8 @@ class Recorder:
             scored.valid,
         )
         choice, p = decision.choice, decision.probabilities
+        reference = int(props.carrying_on(scene.state.v[0, :1])[0])
+        logged, carried_on = features_against(scene, scored, [choice, reference])
         self.decisions.append(
             {
                 "step": t,
@@ -212,6 +234,9 @@ class Recorder:
                 "lateral": int(props.lateral[choice]),
                 "probability": float(p[choice]),
                 "features": scored.features.tolist(),
+                "features_logged": logged.tolist(),
+                "reference": reference,
+                "features_reference": carried_on.tolist(),
                 "valid": valid.tolist(),
                 **reaction(scene, t, traffic, cars, peds, p, valid),
             }

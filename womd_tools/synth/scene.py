@@ -13,7 +13,7 @@ import numpy as np
 
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth import kernels, pedestrians
-from womd_tools.synth.config import ROLLOUT_RADIUS_M, WorldConfig
+from womd_tools.synth.config import ROLLOUT_RADIUS_M, Rules, WorldConfig
 from womd_tools.synth.pedestrians import Crossings, WalkerState
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
 from womd_tools.synth.traffic import Drivers, RouteTable, RuleValues, State, take_drivers
@@ -26,7 +26,17 @@ def _road(layout: str) -> tuple[Road, RouteTable]:
     return road, RouteTable.build(road)
 
 
-def _drivers(rng: np.random.Generator, kinds: list[ObjectType]) -> Drivers:
+def _drivers(
+    rng: np.random.Generator,
+    traits_rng: np.random.Generator,
+    kinds: list[ObjectType],
+    rules: Rules,
+    slow: int | None,
+) -> Drivers:
+    """Every agent's constants. The traits that differ between drivers come from
+    ``traits_rng``, so that a world whose drivers all keep the rules' values draws the same
+    scene as before they could differ. Agent ``slow`` (if any) is a heavy vehicle at under
+    half its lane's limit that never changes lanes."""
     n = len(kinds)
     cyclist = np.array([k == ObjectType.CYCLIST for k in kinds])
     length = np.where(cyclist, rng.uniform(1.6, 1.9, n), rng.uniform(4.2, 5.2, n))
@@ -36,15 +46,43 @@ def _drivers(rng: np.random.Generator, kinds: list[ObjectType]) -> Drivers:
         cyclist, rng.uniform(0.6, 0.8, n), np.where(length > 7, 2.5, rng.uniform(1.8, 2.1, n))
     )
     the_av = np.arange(n) == 0
+    speed_factor = np.where(cyclist, rng.uniform(0.25, 0.35, n), rng.uniform(0.85, 1.1, n))
+    headway_s = rng.uniform(1.0, 1.8, n)
+    min_gap_m = rng.uniform(2.0, 3.0, n)
+    max_accel = np.where(cyclist, 1.0, rng.uniform(1.2, 2.0, n))
+    comfort_decel = rng.uniform(1.8, 2.5, n)
+
+    def around(value: float) -> np.ndarray:
+        if rules.driver_spread == 0:
+            return np.full(n, value)
+        return value * (1 + rules.driver_spread * traits_rng.uniform(-1, 1, n))
+
+    gap_s, politeness = around(rules.gap_s), around(rules.politeness)
+    anticipation_s = around(rules.cut_in_anticipation_s)
+    closing = np.zeros(n, bool)
+    if rules.closing_share > 0:
+        closing = (traits_rng.random(n) < rules.closing_share) & ~cyclist & ~the_av
+        # What gives them away in their history: they follow closer and drive faster.
+        headway_s = np.where(closing, traits_rng.uniform(0.6, 1.0, n), headway_s)
+        speed_factor = np.where(closing, speed_factor + 0.1, speed_factor)
+    can_change = ~cyclist & ~the_av
+    if slow is not None:
+        length[slow], width[slow] = traits_rng.uniform(9, 12), 2.5
+        speed_factor[slow] = traits_rng.uniform(0.3, 0.45)
+        can_change[slow] = False
     return Drivers(
         length=length,
         width=width,
-        speed_factor=np.where(cyclist, rng.uniform(0.25, 0.35, n), rng.uniform(0.85, 1.1, n)),
-        headway_s=rng.uniform(1.0, 1.8, n),
-        min_gap_m=rng.uniform(2.0, 3.0, n),
-        max_accel=np.where(cyclist, 1.0, rng.uniform(1.2, 2.0, n)),
-        comfort_decel=rng.uniform(1.8, 2.5, n),
-        can_change=~cyclist & ~the_av,
+        speed_factor=speed_factor,
+        headway_s=headway_s,
+        min_gap_m=min_gap_m,
+        max_accel=max_accel,
+        comfort_decel=comfort_decel,
+        can_change=can_change,
+        gap_s=gap_s,
+        politeness=np.where(closing, 0.0, politeness),
+        anticipation_s=np.where(closing, 0.0, anticipation_s),
+        lets_in=~closing,
     )
 
 
@@ -55,13 +93,14 @@ def _place_traffic(
     cfg: WorldConfig,
     av: tuple[int, float],
     cyclists: list[int],
+    fixed: list[tuple[int, float]],
 ) -> tuple[list[tuple[int, float]], list[tuple[int, float]]]:
-    """(route, s) of vehicles spread along every route, 14 m clear of each other and the AV
-    along any lane they share."""
+    """(route, s) of vehicles spread along every route, 14 m clear of each other, the AV
+    and the ``fixed`` vehicles along any lane they share."""
     placed: list[tuple[int, float]] = []
 
     def clear(route: int, s: float) -> bool:
-        for other_route, other_s in [av, *placed]:
+        for other_route, other_s in [av, *fixed, *placed]:
             q = int(table.lane_index(np.array(other_route), np.array(other_s)))
             lane = int(table.lanes[other_route, q])
             at = table.offset[route, lane]
@@ -190,7 +229,16 @@ class Scene:
         first_lane = float(table.lane_length[table.lanes[av_route, 0]])
         av_s = float(rng.uniform(15.0, min(90.0, first_lane + 60.0)))
         cyclist_routes = road.cyclist_routes[: cfg.cyclists]
-        placed, riders = _place_traffic(rng, road, table, cfg, (av_route, av_s), cyclist_routes)
+        # rng.spawn leaves rng's own stream where it is: a world without slow leaders or
+        # differing drivers draws the same scenes as before they existed
+        scene_rng = rng.spawn(1)[0]
+        slow_leader = []
+        if scene_rng.random() < cfg.slow_leader_share:
+            slow_leader = [(av_route, av_s + float(scene_rng.uniform(20.0, 40.0)))]
+        placed, riders = _place_traffic(
+            rng, road, table, cfg, (av_route, av_s), cyclist_routes, slow_leader
+        )
+        placed = slow_leader + placed
         starts = [(av_route, av_s), *placed, *riders]
         kinds = [ObjectType.VEHICLE] * (1 + len(placed)) + [ObjectType.CYCLIST] * len(riders)
         entries = sorted({int(table.lanes[r, 0]) for r in range(len(road.routes))})
@@ -198,7 +246,7 @@ class Scene:
         capacity = len(starts) + int(expected * 2 + 4)
         kinds += [ObjectType.VEHICLE] * (capacity - len(starts))
         self.kinds = kinds
-        self.drivers = _drivers(rng, kinds)
+        self.drivers = _drivers(rng, scene_rng, kinds, cfg.rules, 1 if slow_leader else None)
         self.entries = entries
         self.next_spawn = len(starts)
         self.state = _initial_state(rng, table, self.drivers, starts, capacity)

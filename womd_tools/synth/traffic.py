@@ -11,7 +11,10 @@ on a yielding lane (an on-ramp, a permissive left turn) stops short of the confl
 while a priority vehicle, the AV included, would reach it within ``gap_s`` of its own arrival,
 so it goes or waits depending on what the AV does; vehicles stop for red (and for amber when
 they can) and for pedestrians on crosswalks ahead, who in turn wait for a gap in the
-traffic, the AV included (:mod:`womd_tools.synth.pedestrians`).
+traffic, the AV included (:mod:`womd_tools.synth.pedestrians`). Drivers may differ in their
+accepted gap, politeness and cut-in anticipation (:class:`Drivers`, drawn per driver), and
+one who does not let others in counts a vehicle straddling the line only in the lane it is
+centred in and speeds up while one ahead moves towards its lane (``closing_in``).
 
 Each agent follows (IDM) the nearest of: its leader on its lanes, whoever is right in front
 on any lane, and the stopped obstacles the rules put before it (red and amber stop lines,
@@ -164,6 +167,11 @@ class Drivers(NamedTuple):
     comfort_decel: np.ndarray
     # bool: cyclists do not change lanes by MOBIL, nor the AV (slot 0, moved by its plan)
     can_change: np.ndarray
+    # The traits that make drivers react differently (drawn per driver, Rules says how):
+    gap_s: np.ndarray  # at a conflict it waits while priority traffic is due this much sooner
+    politeness: np.ndarray  # MOBIL's weight of the new follower's braking
+    anticipation_s: np.ndarray  # it follows a vehicle cutting in this long before it is in
+    lets_in: np.ndarray  # bool: False, it closes the gap on a vehicle changing in front of it
 
 
 class State(NamedTuple):
@@ -187,19 +195,17 @@ class State(NamedTuple):
 
 
 class RuleValues(NamedTuple):
-    """:class:`Rules` as the compiled step reads them."""
+    """:class:`Rules` as the compiled step reads them (the per-driver ones are in
+    :class:`Drivers`)."""
 
-    gap_s: float
     amber_decel: float
     crosswalk_radius_m: float
     crosswalk_anticipation_s: float
     yield_decel: float
     pedestrian_gap_s: float
     pedestrian_max_wait_s: float
-    politeness: float
     change_threshold: float
     safe_decel: float
-    cut_in_anticipation_s: float
 
     @classmethod
     def of(cls, rules: Rules) -> RuleValues:

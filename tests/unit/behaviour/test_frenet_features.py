@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from womd_tools.behaviour.features import Plans, Traffic, features
+from womd_tools.behaviour.features import FeatureConfig, Plans, Traffic, features
 from womd_tools.behaviour.frenet import Lateral, Paths, ProposalConfig, _quartic, _quintic, generate
 
 CFG = ProposalConfig()
@@ -67,7 +67,9 @@ def test_a_lateral_target_reaches_the_neighbour_centreline_and_headings_follow_t
     assert plans.xy.shape == (1, CFG.num_proposals, CFG.num_steps, 2)
 
 
-def _scene(others_xy: np.ndarray, width: float = 2.0, length: float = 4.0):
+def _scene_inputs(
+    others_xy: np.ndarray, width: float = 2.0, length: float = 4.0
+) -> tuple[Plans, Traffic]:
     """A straight AV plan at 10 m/s along x; ``others_xy`` ``(N, T, 2)`` agents' positions."""
     t = np.arange(1, 51) * 0.1
     xy = np.stack([10 * t, np.zeros_like(t)], -1)[None, None]
@@ -84,7 +86,12 @@ def _scene(others_xy: np.ndarray, width: float = 2.0, length: float = 4.0):
     plans = Plans(
         xy, zeros, speed, zeros, zeros, zeros, np.array([10.0]), np.array([[length, width]])
     )
-    return features(plans, traffic)[0, 0]
+    return plans, traffic
+
+
+def _scene(others_xy: np.ndarray, width: float = 2.0, length: float = 4.0) -> np.ndarray:
+    """The seven features of :func:`_scene_inputs`'s one plan."""
+    return features(*_scene_inputs(others_xy, width, length))[0, 0]
 
 
 def test_a_leader_at_a_known_gap_gives_the_known_headway():
@@ -109,3 +116,18 @@ def test_an_agent_beside_gives_the_lateral_distance_value_and_nobody_beside_give
     far = np.stack([10 * t + 200, np.full_like(t, 30.0)], -1)[None]
     assert _scene(far)[5] == 0
     assert _scene(far)[4] == 0
+
+
+def test_every_agent_is_charged_and_followers_yield_exempts_only_the_avs_own_lane():
+    """Both start 8 m behind, close at 14 m/s and run through the AV (a non-reactive
+    prediction). By default both collisions cost, as the paper's features count every agent;
+    with ``followers_yield`` the one in the AV's lane is its to avoid, while the one that
+    starts in the lane beside and cuts across the AV is still charged."""
+    t = np.arange(1, 51) * 0.1
+    in_lane = np.stack([14 * t - 8.0, np.zeros_like(t)], -1)[None]
+    from_beside = np.stack([14 * t - 8.0, np.maximum(3.5 - 2 * t, 0.0)], -1)[None]
+    assert _scene(in_lane)[6] > 0
+    assert _scene(from_beside)[6] > 0
+    yielding = FeatureConfig(followers_yield=True)
+    assert features(*_scene_inputs(in_lane), yielding)[0, 0, 6] == 0
+    assert features(*_scene_inputs(from_beside), yielding)[0, 0, 6] == _scene(from_beside)[6]

@@ -35,7 +35,10 @@ def _one_vehicle(table, lane_position: int, s: float, v: np.ndarray) -> tuple[St
         accel=full(0.0),
     )
     one = np.ones(1)
-    drivers = Drivers(4.5 * one, 1.9 * one, one, one, 2 * one, 1.5 * one, 2 * one, one < 0)
+    drivers = Drivers(
+        4.5 * one, 1.9 * one, one, one, 2 * one, 1.5 * one, 2 * one, one < 0, 3 * one,
+        0.3 * one, 1.5 * one, one > 0,
+    )  # fmt: skip
     return state, drivers
 
 

@@ -18,7 +18,7 @@ def _nearby_reference(xy, heading, d_rate, active, length, width, anticipation_s
     half = (width[:, None] + width[None, :]) / 2 + 0.5
     gap = lon - (length[:, None] + length[None, :]) / 2
     lat_rate = d_rate[:, None, :] - d_rate[:, :, None]
-    coming = np.abs(lat + lat_rate * anticipation_s) < half
+    coming = np.abs(lat + lat_rate * anticipation_s[None, :, None]) < half
     overlapping = (np.abs(lat) < half) | (coming & (np.abs(lat) < half + lane_width))
     not_self = ~np.eye(xy.shape[1], dtype=bool)[None]
     ahead = active[:, None, :] & not_self & (lon > 0) & (gap < 15.0) & overlapping
@@ -27,12 +27,16 @@ def _nearby_reference(xy, heading, d_rate, active, length, width, anticipation_s
     return np.take_along_axis(gap, j[..., None], -1)[..., 0], j
 
 
-def _leaders_reference(s, length_rows, rows, routes, offset, occ, length, active, lookahead):
+def _leaders_reference(
+    s, length_rows, rows, routes, offset, occ, length, active, lookahead, lets_in
+):
     primary, s_p, secondary, s_s = occ
     r = routes[:, :, None]
     pos = offset[r, primary[:, None, :]] + s_p[:, None, :]
     pos_s = offset[r, np.maximum(secondary, 0)[:, None, :]] + s_s[:, None, :]
-    pos_s = np.where((secondary >= 0)[:, None, :], pos_s, np.nan)
+    # a straddler counts in its second lane only for rows that let others in
+    straddles = (secondary >= 0)[:, None, :] & lets_in[rows][None, :, None]
+    pos_s = np.where(straddles, pos_s, np.nan)
     pos = np.fmin(pos, pos_s)
     not_self = rows[:, None] != np.arange(length.shape[0])[None, :]
     gap = pos - s[..., None] - (length_rows[:, None] + length[None, :]) / 2
@@ -51,14 +55,44 @@ def test_nearby_in_front_equals_numpy(seed):
     d_rate = rng.normal(0, 0.5, (m, a))
     active = rng.random((m, a)) < 0.8
     length, width = rng.uniform(1.6, 11, a), rng.uniform(0.6, 2.5, a)
-    want = _nearby_reference(xy, heading, d_rate, active, length, width, 1.5, 3.5)
+    anticipation = rng.choice([0.0, 1.5, 2.5], a)  # each driver its own
+    want = _nearby_reference(xy, heading, d_rate, active, length, width, anticipation, 3.5)
     got = kernels.nearby_in_front(
-        xy, np.cos(heading), np.sin(heading), d_rate, active, length, width, 1.5, 3.5
+        xy, np.cos(heading), np.sin(heading), d_rate, active, length, width, anticipation, 3.5
     )
     assert np.array_equal(got[0], want[0])
     assert np.array_equal(got[1], want[1])
     assert np.isfinite(want[0]).any()
     assert np.isinf(want[0]).any()
+
+
+def _closing_reference(xy, heading, d_rate, active, lets_in, lane_width):
+    rel = xy[:, None, :, :] - xy[:, :, None, :]
+    c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
+    lon = rel[..., 0] * c + rel[..., 1] * s
+    lat = -rel[..., 0] * s + rel[..., 1] * c
+    lat_rate = d_rate[:, None, :] - d_rate[:, :, None]
+    not_self = ~np.eye(xy.shape[1], dtype=bool)[None]
+    beside = (np.abs(lat) >= lane_width / 2) & (np.abs(lat) <= 1.5 * lane_width)
+    towards = (lat * lat_rate < 0) & (np.abs(lat_rate) > 0.2)
+    ahead = (lon > 0) & (lon < kernels.CLOSING_RANGE_M)
+    seen = active[:, None, :] & not_self & ahead & beside & towards
+    return seen.any(axis=-1) & active & ~lets_in[None, :]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_closing_in_equals_numpy(seed):
+    rng = np.random.default_rng(seed)
+    m, a = 4, 25
+    xy = rng.uniform(-30, 30, (m, a, 2))
+    heading = rng.uniform(-np.pi, np.pi, (m, a))
+    d_rate = rng.normal(0, 0.5, (m, a))
+    active, lets_in = rng.random((m, a)) < 0.8, rng.random(a) < 0.5
+    want = _closing_reference(xy, heading, d_rate, active, lets_in, 3.5)
+    got = kernels.closing_in(xy, np.cos(heading), np.sin(heading), d_rate, active, lets_in, 3.5)
+    assert np.array_equal(got, want)
+    assert want.any()
+    assert not want.all()
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -76,16 +110,19 @@ def test_leaders_equal_numpy(seed):
     occ = (primary, s_p, secondary, s_s)
     length = rng.uniform(1.6, 11, a)
     active = rng.random((m, a)) < 0.8
+    lets_in = rng.random(a) < 0.7
     for rows in (np.arange(a), np.array([3, 7, 11])):
         routes = rng.integers(0, routes_count, (m, len(rows)))
         s = rng.uniform(0, 200, (m, len(rows))).round(0)
         args = (s, rows, routes, offset)
-        want = _leaders_reference(s, length[rows], rows, routes, offset, occ, length, active, 150.0)
-        got = kernels.leaders(*args, *occ, length, active, 150.0, True)
+        want = _leaders_reference(
+            s, length[rows], rows, routes, offset, occ, length, active, 150.0, lets_in
+        )
+        got = kernels.leaders(*args, *occ, length, active, 150.0, True, lets_in)
         assert np.array_equal(got[0], want[0])
         assert np.array_equal(got[1], want[1])
         assert np.array_equal(got[2], want[2], equal_nan=True)
-        gap, j, none = kernels.leaders(*args, *occ, length, active, 150.0, False)
+        gap, j, none = kernels.leaders(*args, *occ, length, active, 150.0, False, lets_in)
         assert np.array_equal(gap, want[0])
         assert np.array_equal(j, want[1])
         assert none.shape == (*want[2].shape[:2], 0)
@@ -218,7 +255,7 @@ def _conflicts_reference(route, s, v, active, front, length, max_accel, offset, 
         active[mm]
         & (dist_j > -(length[None, :] / 2 + 2.0))
         & (dist_j < 150.0)
-        & (t_j < t_i[:, None] + gap_s)
+        & (t_j < t_i[:, None] + gap_s[ii][:, None])
     )
     threat[np.arange(mm.size), ii] = False
     waiting = threat.any(axis=1)
@@ -247,8 +284,9 @@ def test_conflict_stops_equal_numpy(seed):
         rng.uniform(0, 30, c),
     )
     args = (route, s, v, active, front, length, max_accel, offset)
-    want = _conflicts_reference(*args, conflicts, 3.0)
-    got = kernels.conflict_stops(*args, *conflicts, 3.0, 150.0)
+    gap_s = rng.choice([1.5, 3.0, 4.5], a)  # each driver its own
+    want = _conflicts_reference(*args, conflicts, gap_s)
+    got = kernels.conflict_stops(*args, *conflicts, gap_s, 150.0)
     assert np.array_equal(got[0], want[0])
     assert got[1] == want[1]
     assert np.isfinite(want[0]).any()

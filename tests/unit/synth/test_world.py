@@ -253,3 +253,34 @@ def test_prep_on_the_world_and_lane_change_flags_agree_with_the_generator(worlds
     card = (tmp_path / "cards" / "synth.md").read_text()
     assert "## Filter funnel" in card
     assert "## Tensor cache layout" in card
+
+
+def test_drivers_differ_from_their_own_stream_and_a_slow_leader_blocks_the_avs_lane():
+    """Differing drivers change who yields (and the closers' speeds), not where anybody
+    starts; a slow leader is a
+    heavy vehicle 20-40 m ahead of the AV on its route that keeps its lane."""
+    from womd_tools.synth.config import Rules
+    from womd_tools.synth.scene import Scene
+
+    alike = Scene(np.random.default_rng([4, 0]), "straight", WorldConfig())
+    rules = Rules(driver_spread=0.5, closing_share=0.5)
+    differ = Scene(np.random.default_rng([4, 0]), "straight", WorldConfig(rules=rules))
+    for name in ("active", "route", "s"):
+        assert np.array_equal(getattr(alike.state, name), getattr(differ.state, name))
+    assert np.array_equal(alike.drivers.length, differ.drivers.length)
+    assert np.ptp(alike.drivers.gap_s) == 0 < np.ptp(differ.drivers.gap_s)
+    closers = ~differ.drivers.lets_in
+    assert closers.any()
+    assert not closers[0]  # never the AV
+    assert (differ.drivers.politeness[closers] == 0).all()
+    assert (differ.drivers.headway_s[closers] <= 1.0).all()
+
+    for seed in range(5):
+        cfg = WorldConfig(slow_leader_share=1.0)
+        scene = Scene(np.random.default_rng([seed, 0]), "straight", cfg)
+        route, s = scene.state.route[0], scene.state.s[0]
+        assert route[1] == route[0]
+        assert 20.0 <= s[1] - s[0] <= 40.0
+        assert scene.drivers.speed_factor[1] <= 0.45
+        assert scene.drivers.length[1] >= 9.0
+        assert not scene.drivers.can_change[1]

@@ -8,12 +8,12 @@ import pytest
 
 from cpbp.planning.scored import (
     ScoredWindows,
-    bootstrap_interval,
     longitudinal_intention,
     per_window_metrics,
     ranking_metrics,
 )
 from womd_tools.behaviour.features import feature_names
+from womd_tools.stats import bootstrap_interval
 
 
 def _windows() -> ScoredWindows:
