@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cpbp.data.cache import CacheError, CacheSplit, cache_dir
 from cpbp.data.module import CacheDataModule
 from cpbp.models.cmp import CMP, CMPConfig
-from cpbp.models.objectives import loss, targets
+from cpbp.models.objectives import loss, training_targets
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -86,7 +86,7 @@ def main() -> None:
     net = CMP(CMPConfig(fusion="early"))
     optimizer = torch.optim.Adam(net.parameters(), lr=2e-4)
     batch = next(iter(data.train_dataloader()))
-    target = targets(batch)
+    target = training_targets(net.cfg, batch)
 
     def train_step() -> None:
         total, _ = loss(net(batch), target)

@@ -65,8 +65,9 @@ def train_network(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
         for result in trainer.test(module, datamodule=data, verbose=False):
             metrics.update({k: float(v) for k, v in result.items()})
     print(OmegaConf.to_yaml(OmegaConf.create({"metrics": metrics, "output": str(output_dir)})))
-    if reactivity:  # the figure that says whether the network conditions, last
-        print(f"reactivity at the end of training (validation): {describe(reactivity)}")
+    if reactivity:  # the figures that say whether the network beats its baselines and
+        # conditions on the plan, last
+        print(f"at the end of training (validation): {describe(reactivity)}")
     return metrics
 
 

@@ -1,10 +1,10 @@
 # Lightning callbacks of `train.py model=cmp`: each entry a _target_; a relative dirpath lies
 # in the run folder. Turn one off with null or false (callbacks.reactivity=null).
-best_checkpoint:      # checkpoints/best.ckpt: the lowest val/min_ade
+best_checkpoint:      # checkpoints/best.ckpt: the lowest val/ade (the most likely mode's)
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: checkpoints
   filename: best
-  monitor: val/min_ade
+  monitor: val/ade
   mode: min
   save_top_k: 1
   enable_version_counter: false

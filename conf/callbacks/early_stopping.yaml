@@ -1,11 +1,11 @@
 # The default callbacks and early stopping: callbacks=early_stopping
-# [callbacks.early_stopping.patience=N] stops after N epochs without a better val/min_ade.
+# [callbacks.early_stopping.patience=N] stops after N epochs without a better val/ade.
 defaults:
   - default
   - _self_
 
 early_stopping:
   _target_: lightning.pytorch.callbacks.EarlyStopping
-  monitor: val/min_ade
+  monitor: val/ade
   mode: min
   patience: 3

@@ -18,6 +18,22 @@ plan_frame: agent    # agent: the plan as each agent sees it (relative to its po
 plan_stride: 5       # plan_frame=agent: one plan token every 5 future steps (0.5 s)
 plan_offset: true    # the plan adds a zero-started offset to the plan-blind decoding;
                      # false: the conditioned encoding is decoded directly (the paper's drawing)
+decoder: route       # route: speed and lateral offset along each agent's candidate routes,
+                     # zero output = constant speed along the route; displacement: AV-frame
+                     # displacements from constant velocity (the paper's decoder)
+route_spacing_m: 1.0 # the cache's route waypoint spacing (maps.routes.spacing_m)
+max_routes: 4        # the cache's routes per agent (maps.routes.max_routes)
+prior: acceleration  # decoder=route, the zero output: acceleration, the agent's recent
+                     # acceleration decaying along the route; constant_speed along it
+interaction: relative  # relative: agent-agent attention reads each pair's relative pose;
+                     # absolute: a Transformer over AV-frame agent tokens (the paper's)
+agent_frame_history: true  # each agent's history also in its own frame
+best_mode: agent     # agent: each agent's regression takes its own best mode; joint: one
+                     # best mode per window for all its agents (the mode scores learn the joint)
+route_weight: 1.0    # decoder=route: weight of the route scores' cross-entropy
+displacement_weight: 1.0  # weight of the best mode's mean distance to the truth (metres)
+                     # beside its NLL: with the NLL alone, agents given a wide scale early
+                     # pull their mean little, and the prior's accuracy is lost first
 paired_weight: 5.0   # weight of the paired-difference loss on counterfactual pairs
                      # (data.counterfactual_training=true); 0: off
 plan_lr_scale: 10.0  # the plan path (plan encoder, influence, reaction head) learns at 10 x lr

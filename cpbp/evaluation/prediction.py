@@ -19,6 +19,7 @@ import itertools
 import json
 import re
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,10 +32,11 @@ from omegaconf import DictConfig
 from cpbp.data import counterfactual
 from cpbp.data.module import CacheDataModule, WindowBatches
 from cpbp.evaluation.conditioning_pictures import draw_conditioning
+from cpbp.models.baselines import baselines
 from cpbp.models.checkpoint import load_network
-from cpbp.models.cmp import CMP
-from cpbp.models.objectives import Targets, min_ade_fde, targets
-from cpbp.models.reactivity import follower_response, most_likely, plan_shuffle_gap
+from cpbp.models.cmp import CMP, Prediction
+from cpbp.models.objectives import MISS_THRESHOLD_M, Targets, targets, window_metrics
+from cpbp.models.reactivity import follower_response, most_likely, plan_effect, plan_shuffle_gap
 from cpbp.settings import check_common, settings_of
 from cpbp.tasks import ensure_cache
 from womd_tools.configs import check_ranges, within
@@ -45,6 +47,8 @@ import matplotlib.pyplot as plt
 # Student's t 97.5 % quantiles by degrees of freedom (the normal's beyond the table).
 T_975 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262}
 SHUFFLE_BATCHES = 8  # the plan-shuffle gap over this many batches of the split
+CALIBRATION_BINS = (0.0, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.01)
+Predict = Callable[[dict[str, torch.Tensor], torch.Tensor | None], Prediction]
 METRICS = (
     ("logged", "all"),
     ("logged", "interacting"),
@@ -55,19 +59,19 @@ METRICS = (
 
 @dataclass
 class _Mean:
-    """Sums of per-window minADE / minFDE (NaN windows skipped)."""
+    """Sums of per-window metrics by group and name (NaN windows skipped)."""
 
     sums: dict[str, float] = field(default_factory=lambda: defaultdict(float))
     counts: dict[str, int] = field(default_factory=lambda: defaultdict(int))
 
-    def add(self, name: str, ade: torch.Tensor, fde: torch.Tensor) -> None:
-        for metric, values in (("min_ade", ade), ("min_fde", fde)):
-            self.sums[f"{name}_{metric}"] += float(values.nansum())
-            self.counts[f"{name}_{metric}"] += int((~values.isnan()).sum())
+    def add(self, group: str, metrics: dict[str, torch.Tensor]) -> None:
+        for metric, values in metrics.items():
+            self.sums[f"{group}_{metric}"] += float(values.nansum())
+            self.counts[f"{group}_{metric}"] += int((~values.isnan()).sum())
 
     def result(self) -> dict[str, float]:
         return {k: self.sums[k] / self.counts[k] for k in self.sums if self.counts[k]} | {
-            f"{k}_windows": self.counts[k] for k in self.counts if k.endswith("min_ade")
+            f"{k}_windows": self.counts[k] for k in self.counts if k.endswith("_ade")
         }
 
 
@@ -89,41 +93,73 @@ def _masked(target: Targets, agents: torch.Tensor) -> Targets:
     return Targets(target.displacement, target.valid & agents[..., None])
 
 
+def calibration(probability: np.ndarray, hit: np.ndarray) -> list[dict[str, float]]:
+    """The most likely mode's probability against how often it is the jointly best mode,
+    by ``CALIBRATION_BINS``: a calibrated predictor's hit rate equals its probability."""
+    out = []
+    for low, high in itertools.pairwise(CALIBRATION_BINS):
+        inside = (probability >= low) & (probability < high)
+        if inside.any():
+            out.append(
+                {
+                    "low": low,
+                    "high": min(high, 1.0),
+                    "windows": int(inside.sum()),
+                    "probability": float(probability[inside].mean()),
+                    "hit_rate": float(hit[inside].mean()),
+                }
+            )
+    return out
+
+
 @torch.no_grad()
 def evaluate(
-    checkpoint: Path,
+    label: str,
+    predict: Predict,
     data: CacheDataModule,
     split: str = "test",
     cf: counterfactual.Counterfactuals | None = None,
+    network: CMP | None = None,
 ) -> dict[str, Any]:
-    """The checkpoint's figures on ``split``; with ``cf`` (the split's decision windows,
-    rows of ``data``'s cache split) also at those windows under the plans not taken and
-    for the interacting agents."""
-    network = load_network(checkpoint)
-    data.layout.require(future_steps=network.cfg.future_steps, time_step_s=network.cfg.time_step_s)
+    """``predict``'s figures on ``split`` under the plan the AV took; with ``cf`` (the
+    split's decision windows, rows of ``data``'s cache split) also at those windows under
+    the plans not taken, for the interacting agents, and how its prediction moves between
+    two plans (:mod:`cpbp.models.reactivity`); with ``network``, its plan-shuffle gap."""
     loader = data.test_dataloader() if split == "test" else data.val_dataloader()
     means = _Mean()
+    probability, hit = [], []
     for batch in loader:
-        means.add("logged_all", *min_ade_fde(network(batch), targets(batch)))
-    row: dict[str, Any] = {"checkpoint": str(checkpoint), "fusion": network.fusion.name}
-    row["plan_shuffle_gap"] = (
-        plan_shuffle_gap(network, itertools.islice(iter(loader), SHUFFLE_BATCHES))
-        if network.fusion.uses_plan
-        else 0.0
-    )
+        metrics = window_metrics(predict(batch, None), targets(batch))
+        means.add("logged_all", metrics)
+        known = ~metrics["top_probability"].isnan()
+        probability.append(metrics["top_probability"][known].numpy())
+        hit.append(metrics["top_is_best"][known].numpy())
+    row: dict[str, Any] = {"fusion": label}
+    row["calibration"] = calibration(np.concatenate(probability), np.concatenate(hit))
+    if network is not None:
+        row["plan_shuffle_gap"] = (
+            plan_shuffle_gap(network, itertools.islice(iter(loader), SHUFFLE_BATCHES))
+            if network.fusion.uses_plan
+            else 0.0
+        )
     if cf is not None and len(cf):
-        _counterfactual_metrics(network, data, split, cf, means)
+        _counterfactual_metrics(predict, data, split, cf, means)
         source = _windows(data, split)
-        response = follower_response(most_likely(network), lambda rows: source[rows.tolist()], cf)
+        windows = lambda rows: source[rows.tolist()]  # noqa: E731
+        response = follower_response(most_likely(predict), windows, cf)
         if len(response):
             row["follower_gap_predicted_m"] = response.predicted_gap_m
             row["follower_gap_true_m"] = response.true_gap_m
             row["followers"] = len(response)
+        effect = plan_effect(most_likely(predict), windows, cf)
+        if len(effect):
+            row["plan_effect_slope"] = effect.slope
+            row["plan_effect_agents"] = len(effect)
     return row | means.result()
 
 
 def _counterfactual_metrics(
-    network: CMP,
+    predict: Predict,
     data: CacheDataModule,
     split: str,
     cf: counterfactual.Counterfactuals,
@@ -137,88 +173,136 @@ def _counterfactual_metrics(
         batch = source[cf.rows[part].tolist()]
         logged = targets(batch)
         agents = interacting[part]
-        means.add("logged_interacting", *min_ade_fde(network(batch), _masked(logged, agents)))
+        means.add(
+            "logged_interacting", window_metrics(predict(batch, None), _masked(logged, agents))
+        )
         current = batch["agent_history"][:, 1:, -1, None, :2].float()
         alive = batch["agent_history_valid"][:, 1:, -1, None].bool()
         for k in range(cf.plan.shape[1]):
             taken = torch.from_numpy(cf.chosen[part, k] | ~cf.plan_valid[part, k])
             if bool(taken.all()):
                 continue
-            plan = torch.from_numpy(cf.plan[part, k])
-            prediction = network(batch, plan)
+            prediction = predict(batch, torch.from_numpy(cf.plan[part, k]))
             valid = torch.from_numpy(cf.future_valid[part, k, 1:]) & alive & ~taken[:, None, None]
             target = Targets(torch.from_numpy(cf.future[part, k, 1:]) - current, valid)
-            means.add("counterfactual_all", *min_ade_fde(prediction, target))
+            means.add("counterfactual_all", window_metrics(prediction, target))
             means.add(
-                "counterfactual_interacting", *min_ade_fde(prediction, _masked(target, agents))
+                "counterfactual_interacting", window_metrics(prediction, _masked(target, agents))
             )
 
 
 def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per fusion: every figure's mean over its checkpoints and the 95 % t-interval's
-    half-width (0 for a single checkpoint)."""
-    by_fusion: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    """Per label (a fusion, a run or a baseline): every figure's mean over its runs and the
+    95 % t-interval's half-width (0 for a single run)."""
+    by_label: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for r in rows:
-        by_fusion[str(r["fusion"])].append(r)
+        by_label[str(r["fusion"])].append(r)
     out = []
-    for fusion, members in by_fusion.items():
-        summary: dict[str, Any] = {"fusion": fusion, "runs": len(members)}
-        keys = [
-            k
-            for k in members[0]
-            if k.endswith(("min_ade", "min_fde", "windows"))
-            or k.startswith(("follower", "plan_shuffle"))
-        ]
+    for label, members in by_label.items():
+        summary: dict[str, Any] = {"fusion": label, "runs": len(members)}
+        summary["baseline"] = "checkpoint" not in members[0]
+        keys = [k for k, v in members[0].items() if isinstance(v, int | float) and k != "runs"]
         for key in keys:
             summary[key], summary[f"{key}_ci"] = mean_interval(
                 [float(m[key]) for m in members if key in m]
             )
+        summary["calibration"] = calibration(
+            *(
+                np.repeat(
+                    [b[field] for m in members for b in m["calibration"]],
+                    [b["windows"] for m in members for b in m["calibration"]],
+                )
+                for field in ("probability", "hit_rate")
+            )
+        )
         out.append(summary)
     return out
+
+
+COLUMNS = (
+    ("ade", "ADE"),
+    ("fde", "FDE"),
+    ("min_ade", "joint minADE"),
+    ("min_fde", "joint minFDE"),
+    ("marginal_min_ade", "marginal minADE"),
+    ("marginal_min_fde", "marginal minFDE"),
+    ("miss_rate", "miss rate"),
+    ("mode_spread", "modes' spread"),
+)
+
+
+def _cell(r: dict[str, Any], key: str, digits: int = 2) -> str:
+    if key not in r:
+        return "-"
+    ci = f" ± {r[key + '_ci']:.{digits}f}" if r["runs"] > 1 else ""
+    return f"{r[key]:.{digits}f}{ci}"
 
 
 def report(rows: list[dict[str, Any]], out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     (out / "prediction.json").write_text(json.dumps(rows, indent=1))
     summary = summarise(rows)
-    present = [(f, a) for f, a in METRICS if f"{f}_{a}_min_ade" in summary[0]]
-    header = "| fusion | runs |" + "".join(
-        f" {f} minADE, {a} (m) | {f} minFDE, {a} (m) |" for f, a in present
-    )
-    lines = [header, "|---|---:|" + "---:|---:|" * len(present)]
-    for r in summary:
-        cells = []
-        for f, a in present:
-            for metric in ("min_ade", "min_fde"):
-                key = f"{f}_{a}_{metric}"
-                ci = f" ± {r[key + '_ci']:.3f}" if r["runs"] > 1 else ""
-                cells.append(f"{r[key]:.3f}{ci}")
-        lines.append(f"| {r['fusion']} | {r['runs']} | " + " | ".join(cells) + " |")
-    counts = ", ".join(f"{f} {a}: {summary[0][f'{f}_{a}_min_ade_windows']:.0f}" for f, a in present)
-    lines += ["", f"Windows (or window-plans) scored: {counts}."]
+    present = [(f, a) for f, a in METRICS if f"{f}_{a}_ade" in summary[0]]
+    lines = [
+        "ADE / FDE: the most likely mode's, metres per agent and step (the final step). "
+        "Joint minADE / minFDE: the best mode for all of a window's agents together; "
+        "marginal: each agent's own best mode. Miss rate: agents whose marginal minFDE "
+        f"exceeds {MISS_THRESHOLD_M:.0f} m. Modes' spread: mean distance between two modes' "
+        "end points of an agent (0 for one mode).",
+    ]
+    for f, a in present:
+        windows = summary[0][f"{f}_{a}_ade_windows"]
+        lines += ["", f"**{f} futures, {a} agents** ({windows:.0f} windows or window-plans)", ""]
+        lines.append("| prediction | runs | " + " | ".join(name for _, name in COLUMNS) + " |")
+        lines.append("|---|---:|" + "---:|" * len(COLUMNS))
+        for r in summary:
+            cells = [_cell(r, f"{f}_{a}_{key}") for key, _ in COLUMNS]
+            lines.append(f"| {r['fusion']} | {r['runs']} | " + " | ".join(cells) + " |")
     if "followers" in summary[0]:
         lines += [
             "",
-            "The AV's followers (3-40 m behind in its lane) under the fastest vs the slowest "
-            "stored plan of a decision window: how much farther they travel in 5 s.",
+            "How the prediction moves with the plan, at decision windows, between the slowest "
+            "and the fastest stored plan: the AV's followers (3-40 m behind in its lane), how "
+            "much farther they travel in 5 s, predicted against true; and every interacting "
+            "agent's end-point change, the slope of predicted on true (1: the world's "
+            "reaction, 0: none).",
             "",
-            "| fusion | followers | predicted (m) | true (m) | plan-shuffle gap |",
-            "|---|---:|---:|---:|---:|",
+            "| prediction | followers | predicted (m) | true (m) | response | interacting "
+            "agents | plan-effect slope | plan-shuffle gap |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|",
         ]
         for r in summary:
+            true = r.get("follower_gap_true_m", float("nan"))
+            ratio = r.get("follower_gap_predicted_m", float("nan")) / true if true else float("nan")
             lines.append(
                 f"| {r['fusion']} | {r.get('followers', 0):.0f} | "
-                f"{r.get('follower_gap_predicted_m', float('nan')):.2f} | "
-                f"{r.get('follower_gap_true_m', float('nan')):.2f} | "
-                f"{r.get('plan_shuffle_gap', float('nan')):+.4f} |"
+                f"{_cell(r, 'follower_gap_predicted_m')} | {_cell(r, 'follower_gap_true_m')} | "
+                f"{ratio:.0%} | {r.get('plan_effect_agents', 0):.0f} | "
+                f"{_cell(r, 'plan_effect_slope')} | {_cell(r, 'plan_shuffle_gap', 4)} |"
             )
         lines += [
             "",
             "Plan-shuffle gap: the test loss with every window given another window's plan "
             f"minus with its own ({SHUFFLE_BATCHES} batches).",
         ]
+    lines += [
+        "",
+        "Calibration: the most likely mode's probability against how often it is the "
+        "jointly best mode (logged futures, all agents).",
+        "",
+        "| prediction | probability bin | windows | mean probability | hit rate |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for r in summary:
+        if r["baseline"]:
+            continue
+        for b in r["calibration"]:
+            lines.append(
+                f"| {r['fusion']} | {b['low']:.2f}-{b['high']:.2f} | {b['windows']} | "
+                f"{b['probability']:.2f} | {b['hit_rate']:.2f} |"
+            )
     if any(r["runs"] > 1 for r in summary):
-        lines.append("Mean over the runs of each fusion ± the 95 % t-interval's half-width.")
+        lines.append("Mean over the runs of each label ± the 95 % t-interval's half-width.")
     table = out / "prediction.md"
     table.write_text("\n".join(lines) + "\n")
     _chart(summary, present, out / "prediction.png")
@@ -229,19 +313,21 @@ def _chart(summary: list[dict[str, Any]], present: list[tuple[str, str]], path: 
     fig, axes = plt.subplots(1, 2, figsize=(4 + 2 * len(present), 3.4))
     names = [str(r["fusion"]) for r in summary]
     width = 0.8 / len(present)
-    for ax, metric, title in zip(axes, ("min_ade", "min_fde"), ("minADE", "minFDE"), strict=True):
+    for ax, metric, title in zip(
+        axes, ("ade", "min_ade"), ("ADE, most likely mode", "joint minADE"), strict=True
+    ):
         for j, (f, a) in enumerate(present):
             key = f"{f}_{a}_{metric}"
             x = np.arange(len(names)) + (j - (len(present) - 1) / 2) * width
             ax.bar(
                 x,
-                [r[key] for r in summary],
+                [r.get(key, np.nan) for r in summary],
                 width,
-                yerr=[r[key + "_ci"] for r in summary],
+                yerr=[r.get(key + "_ci", 0.0) for r in summary],
                 label=f"{f}, {a}",
             )
-        ax.set_xticks(np.arange(len(names)), names)
-        ax.set_title(f"{title} (m), joint, K modes")
+        ax.set_xticks(np.arange(len(names)), names, rotation=20, ha="right", fontsize=7)
+        ax.set_title(f"{title} (m)")
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -255,6 +341,8 @@ class Settings:
     batch_size: int = within(1, 65_536, default=32)
     split: str = "test"
     group_by: str = "fusion"
+    baselines: bool = True
+    pictures: bool = True
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -275,10 +363,18 @@ def prediction_report(cfg: DictConfig) -> Path:
     )
     data.setup()
     cf = split_counterfactuals(cfg.data, data, r.split)
-    rows = [evaluate(Path(c), data, r.split, cf) for c in r.checkpoints]
-    if r.get("group_by", "fusion") == "run":
-        for row in rows:
-            row["fusion"] = run_label(Path(row["checkpoint"]))
+    rows = []
+    for checkpoint in map(Path, r.checkpoints):
+        network = load_network(checkpoint)
+        data.layout.require(**network.cfg.cache_requirements())
+        label = run_label(checkpoint) if r.group_by == "run" else network.fusion.name
+        row = evaluate(label, network, data, r.split, cf, network)
+        rows.append(row | {"checkpoint": str(checkpoint)})
+    if r.baselines:
+        steps = data.layout.arrays["agent_future"].shape[1]
+        spacing = data.layout.settings.maps.routes.spacing_m
+        for name, predict in baselines(steps, data.layout.time_step_s, spacing).items():
+            rows.append(evaluate(name, predict, data, r.split, cf))
     out = Path(cfg.out)
     table = report(rows, out)
     print(table.read_text(), end="")
@@ -286,7 +382,8 @@ def prediction_report(cfg: DictConfig) -> Path:
     if cf is not None and len(cf) and r.get("pictures", True):
         first: dict[str, str] = {}
         for row in rows:
-            first.setdefault(str(row["fusion"]), str(row["checkpoint"]))
+            if "checkpoint" in row:
+                first.setdefault(str(row["fusion"]), str(row["checkpoint"]))
         networks = {label: load_network(c) for label, c in first.items()}
         source = _windows(data, r.split)
         picture = draw_conditioning(

@@ -32,20 +32,26 @@ over the plans instead of repeating it (:meth:`CMP.predict_plans`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import torch
 from torch import Tensor, nn
 
 from cpbp.models.fusion import Fusion, fusion_class
 from cpbp.models.inputs import (
+    AGENT_FRAME_HISTORY_FEATURES,
     HISTORY_FEATURES,
+    PAIR_FEATURES,
     POSITION_SCALE,
     ROUTE_FEATURES,
+    agent_frame_history,
     history_features,
+    pairwise_relation,
     route_features,
 )
-from cpbp.models.layers import CrossAttentionBlock, masked_max, mlp
+from cpbp.models.layers import CrossAttentionBlock, RelativeAttentionLayer, masked_max, mlp
 from cpbp.models.plan_path import (
     PLAN_FRAMES,
     AgentFramePlanEncoder,
@@ -53,12 +59,26 @@ from cpbp.models.plan_path import (
     PlanEncoder,
     ReactionHead,
 )
+from cpbp.models.routes import (
+    LATERAL_DECAY_S,
+    Candidates,
+    along,
+    candidate_routes,
+    own_lane,
+    prior_speed,
+    recent_acceleration,
+)
 from womd_tools.cache.layout import AgentChannel
 from womd_tools.configs import check_ranges, within
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.timing import STEP_S
 
 OUTPUT_SCALE = 5.0  # metres per unit of decoder output
+LANE_WIDTH_M = 3.5  # the unit of a route's lateral offset as the network reads it
+OWN_LANE_LOGIT = 1.0  # the route scores' head start for the lane the agent sits on
+SPEED_SCALE_OUT = 1.0  # decoder=route: m/s per unit of the speed output
+LATERAL_SCALE_OUT = 0.5  # decoder=route: metres per unit of the lateral output
+DECODERS = ("route", "displacement")
 
 
 @dataclass(frozen=True)
@@ -77,6 +97,25 @@ class CMPConfig:
     # plan_frame=agent: a plan token every this many future steps
     plan_stride: int = within(1, 199, default=5)
     plan_offset: bool = True  # the plan adds a zero-started offset to the plan-blind output
+    # route: speed and lateral offset along each agent's candidate routes (routes.py) |
+    # displacement: AV-frame displacements from constant velocity (the paper's decoder)
+    decoder: str = "route"
+    route_spacing_m: float = within(0, 100, default=1.0, low_open=True)  # the cache's
+    max_routes: int = within(1, 32, default=4)  # the cache's routes per agent
+    agent_frame_history: bool = True  # each agent's history also in its own frame (inputs.py)
+    # relative: agent-agent attention reads each pair's relative pose (layers.py) |
+    # absolute: a Transformer over the AV-frame agent tokens (the paper's)
+    interaction: str = "relative"
+    # decoder=route, its zero output: acceleration, the recent acceleration decaying along
+    # the route | constant_speed, constant speed along it (routes.py)
+    prior: str = "acceleration"
+
+    def cache_requirements(self) -> dict[str, Any]:
+        """What a cache must hold for this network (``Layout.require``'s arguments)."""
+        needs: dict[str, Any] = {"future_steps": self.future_steps, "time_step_s": self.time_step_s}
+        if self.decoder == "route":
+            needs |= {"route_spacing_m": self.route_spacing_m, "max_routes": self.max_routes}
+        return needs
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -85,6 +124,12 @@ class CMPConfig:
             raise ValueError(f"map_tokens must be points or pooled, got {self.map_tokens!r}")
         if self.dim % self.heads:
             raise ValueError(f"dim {self.dim} must be a multiple of heads {self.heads}")
+        if self.interaction not in ("relative", "absolute"):
+            raise ValueError(f"interaction must be relative or absolute, got {self.interaction!r}")
+        if self.prior not in ("acceleration", "constant_speed"):
+            raise ValueError(f"prior must be acceleration or constant_speed, got {self.prior!r}")
+        if self.decoder not in DECODERS:
+            raise ValueError(f"decoder must be one of {DECODERS}, got {self.decoder!r}")
         if self.plan_frame not in PLAN_FRAMES:
             raise ValueError(f"plan_frame must be one of {PLAN_FRAMES}, got {self.plan_frame!r}")
         if self.future_steps % self.plan_stride:
@@ -95,11 +140,51 @@ class CMPConfig:
 
 @dataclass
 class Prediction:
-    """``(..., K, N, T_f, 2)`` mean displacements and scales; ``(..., K)`` mode logits."""
+    """``(..., K, N, T_f, 2)`` mean displacements and scales; ``(..., K)`` mode logits.
+
+    ``decoder=route`` adds ``axes``, the unit route tangent at every mean (the scales are
+    along and across it, not along x and y); ``route_logits`` ``(..., N, C)``, each agent's
+    score of its candidate routes; and every candidate's decoding, ``(..., K, N, C, T_f,
+    2)`` (``by_route_*``): the mean and scales are those of each agent's most likely route,
+    training reads the route nearest the truth."""
 
     mean: Tensor
     scale: Tensor
     logits: Tensor
+    axes: Tensor | None = None
+    route_logits: Tensor | None = None
+    by_route_mean: Tensor | None = None
+    by_route_scale: Tensor | None = None
+    by_route_axes: Tensor | None = None
+
+    def map(self, fn: Callable[[Tensor], Tensor]) -> Prediction:
+        """``fn`` applied to every tensor the prediction holds."""
+        held = {f.name: getattr(self, f.name) for f in fields(self)}
+        return replace(self, **{k: fn(v) for k, v in held.items() if v is not None})
+
+    @staticmethod
+    def concatenated(parts: list[Prediction]) -> Prediction:
+        """The predictions of ``parts`` (of one kind) one after another on the first axis."""
+        names = [f.name for f in fields(parts[0]) if getattr(parts[0], f.name) is not None]
+        return replace(parts[0], **{k: torch.cat([getattr(p, k) for p in parts]) for k in names})
+
+    def along_routes(self, route: Tensor) -> Prediction:
+        """The prediction along ``route`` ``(..., N)`` (a candidate index per agent)."""
+        assert self.by_route_mean is not None
+        assert self.by_route_scale is not None
+        assert self.by_route_axes is not None
+
+        def pick(x: Tensor) -> Tensor:  # (..., K, N, C, T, 2) -> (..., K, N, T, 2)
+            index = route[..., None, :, None, None, None].expand(*x.shape[:-3], 1, *x.shape[-2:])
+            return x.gather(-3, index)[..., 0, :, :]
+
+        return Prediction(
+            pick(self.by_route_mean),
+            pick(self.by_route_scale),
+            self.logits,
+            pick(self.by_route_axes),
+            self.route_logits,
+        )
 
 
 @dataclass
@@ -114,6 +199,9 @@ class Scene:
     modes_kv: tuple[Tensor, Tensor]
     now: Tensor  # (B, N, 5) the agents' current states (AgentChannel), AV frame; 0 if invalid
     blind_modes: Tensor  # (B, N, K, D) the agent-map modes queried without the plan
+    candidates: Candidates | None = None  # decoder=route: every agent's candidate routes
+    route_encoding: Tensor | None = None  # (B, N, C, D + 1) each candidate's, for the decoder
+    route_logits: Tensor | None = None  # (B, N, C) invalid candidates -inf
 
 
 def _rows_of_type(kind: Tensor, encoder: int) -> Tensor:
@@ -126,20 +214,57 @@ def _rows_of_type(kind: Tensor, encoder: int) -> Tensor:
     return ~pedestrian & ~cyclist
 
 
+RELATION_FEATURES = 5
+
+
+def route_relation(cand: Candidates) -> Tensor:
+    """``(B, N, C, RELATION_FEATURES + C)``: how each agent sits on each of its candidates
+    (lateral offset, its size, heading offset, arc length now) and which candidate it is
+    (the map stage ranks own lanes first, then neighbours; the straight line last)."""
+    c = cand.d0.shape[-1]
+    which = torch.eye(c, device=cand.d0.device).expand(*cand.d0.shape, c)
+    return torch.cat(
+        [
+            torch.stack(
+                [
+                    cand.d0 / LANE_WIDTH_M,
+                    cand.d0.abs() / LANE_WIDTH_M,
+                    torch.cos(cand.heading_offset),
+                    torch.sin(cand.heading_offset),
+                    cand.s0 / POSITION_SCALE,
+                ],
+                dim=-1,
+            ),
+            which,
+        ],
+        dim=-1,
+    )
+
+
 class CMP(nn.Module):
     def __init__(self, cfg: CMPConfig) -> None:
         super().__init__()
         self.cfg = cfg
         d, heads, ff, p = cfg.dim, cfg.heads, cfg.ff, cfg.dropout
         # One history encoder per type: vehicle (and unknown), pedestrian, cyclist.
+        history_width = HISTORY_FEATURES + (
+            AGENT_FRAME_HISTORY_FEATURES if cfg.agent_frame_history else 0
+        )
         self.history = nn.ModuleList(
-            nn.LSTM(HISTORY_FEATURES, d, num_layers=2, batch_first=True) for _ in range(3)
+            nn.LSTM(history_width, d, num_layers=2, batch_first=True) for _ in range(3)
         )
         self.route_mlp = mlp([ROUTE_FEATURES, d, d])
         self.crosswalk_mlp = mlp([2, d, d])
         self.token_kind = nn.Embedding(3, d)  # route, crosswalk, and the always-valid null
-        layer = nn.TransformerEncoderLayer(d, heads, ff, p, batch_first=True)
-        self.interaction = nn.TransformerEncoder(layer, num_layers=2, enable_nested_tensor=False)
+        if cfg.interaction == "relative":
+            self.relative: list[RelativeAttentionLayer] = nn.ModuleList(  # type: ignore[assignment]
+                RelativeAttentionLayer(d, heads, ff, p, PAIR_FEATURES) for _ in range(2)
+            )
+        else:
+            layer = nn.TransformerEncoderLayer(d, heads, ff, p, batch_first=True)
+            self.interaction = nn.TransformerEncoder(
+                layer, num_layers=2, enable_nested_tensor=False
+            )
         self.plan_encoder: PlanEncoder = (
             AgentFramePlanEncoder(d, cfg.future_steps, cfg.plan_stride, cfg.time_step_s)
             if cfg.plan_frame == "agent"
@@ -156,8 +281,20 @@ class CMP(nn.Module):
         # With plan_offset the decoder and scorer read the plan-blind encoding (2D) and the
         # plan adds the reaction head's output; without, they read the conditioned encoding.
         blind_width = 2 * d if cfg.plan_offset else width
-        self.decoder = mlp([blind_width, d, cfg.future_steps * 4], p)
+        # decoder=route: the decoder also reads the candidate route it decodes along (its
+        # encoding and the agent's lateral offset from it), and a scorer ranks the routes.
+        route_width = d + RELATION_FEATURES + cfg.max_routes + 1 if cfg.decoder == "route" else 0
+        self.decoder = mlp([blind_width + route_width, d, cfg.future_steps * 4], p)
         self.scorer = mlp([blind_width, d, 1], p)
+        if cfg.decoder == "route":
+            self.route_scorer = mlp([d + route_width, d, 1], p)
+            # Zero-started outputs: a fresh network predicts its prior exactly (along the
+            # own lane, routes.own_lane: the physics baseline) and learns the rest.
+            for head in (self.decoder, self.route_scorer):
+                last = head[-1]
+                assert isinstance(last, nn.Linear)
+                nn.init.zeros_(last.weight)
+                nn.init.zeros_(last.bias)
         if cfg.plan_offset and self.fusion.uses_plan:
             self.reaction = ReactionHead(d, width, cfg.future_steps, p)
 
@@ -175,8 +312,11 @@ class CMP(nn.Module):
     def encode_scene(self, batch: dict[str, Tensor]) -> Scene:
         history = batch["agent_history"]
         b, s, t, _ = history.shape
-        feats = history_features(history, batch["agent_history_valid"])
-        feats = feats.reshape(b * s, t, HISTORY_FEATURES)
+        valid_steps = batch["agent_history_valid"]
+        feats = history_features(history, valid_steps)
+        if self.cfg.agent_frame_history:
+            feats = torch.cat([feats, agent_frame_history(history, valid_steps)], dim=-1)
+        feats = feats.reshape(b * s, t, feats.shape[-1])
         kind = batch["agent_type"].long().reshape(b * s)
         encoded = torch.zeros(b * s, self.cfg.dim, device=history.device)
         for k, lstm in enumerate(self.history):
@@ -186,9 +326,16 @@ class CMP(nn.Module):
                 encoded[rows] = h[-1]
         agents = encoded.reshape(b, s, -1)
         agent_valid = batch["agent_valid"].bool()
-        agents = self.interaction(agents, src_key_padding_mask=~agent_valid)[:, 1:]
+        if self.cfg.interaction == "relative":
+            alive = agent_valid & valid_steps[..., -1].bool()
+            relation = pairwise_relation(history[:, :, -1] * alive[..., None])
+            for layer in self.relative:
+                agents = layer(agents, relation, alive)
+            agents = agents[:, 1:]
+        else:
+            agents = self.interaction(agents, src_key_padding_mask=~agent_valid)[:, 1:]
 
-        route_tokens, route_valid, cross_tokens, cross_valid = self._map_tokens(batch)
+        route_tokens, route_valid, cross_tokens, cross_valid, pooled = self._map_tokens(batch)
         null = self.token_kind.weight[2].expand(b, s, 1, -1)
         tokens = torch.cat([route_tokens, cross_tokens, null], dim=2)[:, 1:]
         valid = torch.cat([route_valid, cross_valid, torch.ones_like(route_valid[..., :1])], dim=2)[
@@ -197,7 +344,7 @@ class CMP(nn.Module):
         map_kv = [block.project(tokens) for block in self.agent_map]
         modes_kv = self.multimodal.project(tokens)
         now = history[:, 1:, -1].float() * batch["agent_history_valid"][:, 1:, -1, None]
-        return Scene(
+        scene = Scene(
             agents=agents,
             agent_valid=agent_valid[:, 1:],
             map_tokens=tokens,
@@ -207,9 +354,50 @@ class CMP(nn.Module):
             now=now,
             blind_modes=self._modes(agents, map_kv, modes_kv, valid),
         )
+        if self.cfg.decoder == "route":
+            self._score_routes(scene, batch, pooled[:, 1:])
+        return scene
 
-    def _map_tokens(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """Route and crosswalk tokens ``(B, S, L, D)`` of every agent and their validity."""
+    def _score_routes(self, scene: Scene, batch: dict[str, Tensor], pooled: Tensor) -> None:
+        """Every agent's candidate routes (its ``pooled`` ``(B, N, R, D)`` cache routes and
+        the straight line), their encodings and scores, into ``scene``."""
+        alive = scene.agent_valid & batch["agent_history_valid"][:, 1:, -1].bool()
+        acceleration = None
+        if self.cfg.prior == "acceleration":
+            acceleration = recent_acceleration(
+                batch["agent_history"][:, 1:],
+                batch["agent_history_valid"][:, 1:],
+                self.cfg.time_step_s,
+            )
+        cand = candidate_routes(
+            batch["routes"][:, 1:],
+            batch["routes_valid"][:, 1:],
+            scene.now,
+            alive,
+            self.cfg.route_spacing_m,
+            acceleration,
+        )
+        stride = self.cfg.route_stride
+        straight = self.route_mlp(route_features(cand.features[:, :, -1, ::stride]))
+        straight = masked_max(straight, cand.point_valid[:, :, -1, ::stride])
+        encoding = torch.cat([pooled, straight[:, :, None]], dim=2)  # (B, N, C, D)
+        encoding = torch.cat([encoding, route_relation(cand)], dim=-1)
+        agents = scene.agents[:, :, None].expand(-1, -1, encoding.shape[2], -1)
+        logits = self.route_scorer(torch.cat([agents, encoding], dim=-1))[..., 0]
+        # The own lane's head start: a fresh network follows it, as the physics baseline.
+        head_start = nn.functional.one_hot(own_lane(cand), logits.shape[-1])
+        logits = logits + OWN_LANE_LOGIT * head_start
+        # An agent with no candidate (not there now) keeps the straight line, never NaN.
+        usable = cand.valid.clone()
+        usable[..., -1] |= ~cand.valid.any(-1)
+        scene.candidates, scene.route_encoding = cand, encoding
+        scene.route_logits = logits.masked_fill(~usable, float("-inf"))
+
+    def _map_tokens(
+        self, batch: dict[str, Tensor]
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+        """Route and crosswalk tokens ``(B, S, L, D)`` of every agent and their validity,
+        and each route's max-pooled encoding ``(B, S, R, D)``."""
         if self.cfg.map_tokens == "pooled":
             routes, route_valid = batch["routes"], batch["routes_valid"].bool()
         else:
@@ -221,8 +409,9 @@ class CMP(nn.Module):
         encoded = self.route_mlp(route_features(routes))  # (B, S, R, P, D)
         cross = self.crosswalk_mlp(batch["crosswalks"].float() / POSITION_SCALE)
         point_valid = batch["crosswalks_valid"].bool()[..., None].expand(cross.shape[:-1])
+        pooled = masked_max(encoded, route_valid)
         if self.cfg.map_tokens == "pooled":
-            route_tokens, route_valid = masked_max(encoded, route_valid), route_valid.any(-1)
+            route_tokens, route_valid = pooled, route_valid.any(-1)
             cross_tokens, cross_valid = masked_max(cross, point_valid), point_valid.any(-1)
         else:
             route_tokens, route_valid = encoded.flatten(2, 3), route_valid.flatten(2, 3)
@@ -232,6 +421,7 @@ class CMP(nn.Module):
             route_valid,
             cross_tokens + self.token_kind.weight[1],
             cross_valid,
+            pooled,
         )
 
     def _modes(
@@ -294,11 +484,15 @@ class CMP(nn.Module):
         head's offsets where given."""
         steps_out = self.cfg.future_steps
         encoding = encoding.transpose(-3, -2)  # (P, K, N, W)
-        out = self.decoder(encoding).reshape(*encoding.shape[:-1], steps_out, 4)
         valid = scene.agent_valid[:, None]  # (B, 1, N): broadcast over plans and modes
         logits = self.scorer(masked_max(encoding, valid))[..., 0]
         if reaction is not None:
-            out, logits = out + reaction[0], logits + reaction[1]
+            logits = logits + reaction[1]
+        if self.cfg.decoder == "route":
+            return self._along_routes(scene, encoding, reaction, logits)
+        out = self.decoder(encoding).reshape(*encoding.shape[:-1], steps_out, 4)
+        if reaction is not None:
+            out = out + reaction[0]
         # The decoder predicts the departure from constant velocity, in units of OUTPUT_SCALE
         # metres: targets are O(1) and training starts from a sensible guess.
         steps = torch.arange(1, steps_out + 1, device=out.device) * self.cfg.time_step_s
@@ -307,6 +501,57 @@ class CMP(nn.Module):
         mean = constant_velocity + out[..., :2] * OUTPUT_SCALE
         scale = (nn.functional.softplus(out[..., 2:]) + 1e-2) * OUTPUT_SCALE
         return Prediction(mean=mean, scale=scale, logits=logits)
+
+    def _along_routes(
+        self,
+        scene: Scene,
+        encoding: Tensor,
+        reaction: tuple[Tensor, Tensor] | None,
+        logits: Tensor,
+    ) -> Prediction:
+        """``decoder=route``: every mode of every agent decoded along each of its candidate
+        routes (``encoding`` ``(P, K, N, W)``): a speed and a lateral offset per step,
+        departures from the prior of :mod:`cpbp.models.routes` (constant speed along the
+        route, the offset decaying onto it), the progress monotone (speeds are >= 0)."""
+        cand, routes = scene.candidates, scene.route_encoding
+        assert cand is not None
+        assert routes is not None
+        assert scene.route_logits is not None
+        p, k, n, width = encoding.shape
+        c = routes.shape[2]
+        per_route = torch.cat(
+            [
+                encoding[..., None, :].expand(p, k, n, c, width),
+                routes[:, None].expand(p, k, n, c, routes.shape[-1]),
+            ],
+            dim=-1,
+        )
+        steps = self.cfg.future_steps
+        out = self.decoder(per_route).reshape(p, k, n, c, steps, 4)
+        if reaction is not None:
+            out = out + reaction[0][..., None, :, :]
+        dt = self.cfg.time_step_s
+        t = torch.arange(1, steps + 1, device=out.device) * dt
+        prior = prior_speed(cand, steps, dt)[:, None]  # (B, 1, N, 1, T)
+        speed = torch.relu(prior + out[..., 0] * SPEED_SCALE_OUT)
+        s = cand.s0[:, None, ..., None] + torch.cumsum(speed, dim=-1) * dt
+        d = cand.d0[:, None, ..., None] * torch.exp(-t / LATERAL_DECAY_S)
+        d = d + out[..., 1] * LATERAL_SCALE_OUT
+        points, tangent = along(cand.points[:, None], cand.length[:, None], cand.spacing, s, d)
+        mean = points - scene.now[:, None, :, None, None, : AgentChannel.Y + 1]
+        scale = (nn.functional.softplus(out[..., 2:]) + 1e-2) * OUTPUT_SCALE
+        full = Prediction(
+            mean[..., 0, :, :],
+            scale[..., 0, :, :],
+            logits,
+            route_logits=scene.route_logits,
+            by_route_mean=mean,
+            by_route_scale=scale,
+            by_route_axes=tangent,
+        )
+        chosen = full.along_routes(scene.route_logits.argmax(-1))
+        full.mean, full.scale, full.axes = chosen.mean, chosen.scale, chosen.axes
+        return full
 
     def forward(self, batch: dict[str, Tensor], plan: Tensor | None = None) -> Prediction:
         """Training and evaluation: each window with its own plan (the AV's logged future
@@ -327,15 +572,7 @@ class CMP(nn.Module):
         if batched:
             scene = self.encode_scene(window)
             if not self.fusion.uses_plan:
-                single = self.decode(scene, None)
-                return Prediction(
-                    *(
-                        t.expand(plans.shape[0], *t.shape[1:])
-                        for t in (single.mean, single.scale, single.logits)
-                    )
-                )
+                m = plans.shape[0]
+                return self.decode(scene, None).map(lambda t: t.expand(m, *t.shape[1:]))
             return self.decode(scene, self.encode_plan(plans, scene))
-        outputs = [self.forward(window, plan[None]) for plan in plans]
-        return Prediction(
-            *(torch.cat([getattr(o, f) for o in outputs]) for f in ("mean", "scale", "logits"))
-        )
+        return Prediction.concatenated([self.forward(window, plan[None]) for plan in plans])

@@ -37,6 +37,7 @@ POSITION_SCALE = 20.0  # metres per unit of network input
 SPEED_SCALE = 10.0  # metres per second per unit
 NUM_SIGNAL_STATES = 9  # WOMD's TrafficSignalLaneState values, one-hot
 HISTORY_FEATURES = 7
+AGENT_FRAME_HISTORY_FEATURES = 7
 ROUTE_FEATURES = 8 + NUM_SIGNAL_STATES
 AV_PLAN_FEATURES = 5
 
@@ -59,6 +60,66 @@ def history_features(history: Tensor, valid: Tensor) -> Tensor:
         dim=-1,
     )
     return feats * valid[..., None]
+
+
+def agent_frame_history(history: Tensor, valid: Tensor) -> Tensor:
+    """``(..., T, 5)`` AV-frame history -> ``(..., T, 7)`` the same in the agent's own frame
+    at its current (last) step: position relative to it, heading relative to it (cos,
+    sin), velocity along and across its heading, speed; zeros where invalid.
+
+    Motion is the same wherever on the map and whichever way an agent drives; in the AV
+    frame the network must learn that separately for every pose (HiVT rotates each agent
+    into its own frame for this reason). The speeds make acceleration one difference."""
+    history = history.float()
+    c = AgentChannel
+    now = history[..., -1:, :]
+    cos, sin = torch.cos(now[..., c.HEADING]), torch.sin(now[..., c.HEADING])
+    dx, dy = history[..., c.X] - now[..., c.X], history[..., c.Y] - now[..., c.Y]
+    vx, vy = history[..., c.VX], history[..., c.VY]
+    turned = history[..., c.HEADING] - now[..., c.HEADING]
+    feats = torch.stack(
+        [
+            (cos * dx + sin * dy) / POSITION_SCALE,
+            (-sin * dx + cos * dy) / POSITION_SCALE,
+            torch.cos(turned),
+            torch.sin(turned),
+            (cos * vx + sin * vy) / SPEED_SCALE,
+            (-sin * vx + cos * vy) / SPEED_SCALE,
+            torch.hypot(vx, vy) / SPEED_SCALE,
+        ],
+        dim=-1,
+    )
+    return feats * valid[..., None]
+
+
+PAIR_FEATURES = 7
+
+
+def pairwise_relation(now: Tensor) -> Tensor:
+    """``now`` ``(B, S, 5)`` the agents' current states (AV frame) -> ``(B, S, S, 7)``: agent
+    j as agent i sees it, in i's frame: position, heading (cos, sin), velocity minus i's,
+    distance."""
+    now = now.float()
+    c = AgentChannel
+    heading = now[..., c.HEADING]
+    cos, sin = torch.cos(heading)[:, :, None], torch.sin(heading)[:, :, None]  # i's
+    dx = now[:, None, :, c.X] - now[:, :, None, c.X]
+    dy = now[:, None, :, c.Y] - now[:, :, None, c.Y]
+    dvx = now[:, None, :, c.VX] - now[:, :, None, c.VX]
+    dvy = now[:, None, :, c.VY] - now[:, :, None, c.VY]
+    turned = heading[:, None, :] - heading[:, :, None]
+    return torch.stack(
+        [
+            (cos * dx + sin * dy) / POSITION_SCALE,
+            (-sin * dx + cos * dy) / POSITION_SCALE,
+            torch.cos(turned),
+            torch.sin(turned),
+            (cos * dvx + sin * dvy) / SPEED_SCALE,
+            (-sin * dvx + cos * dvy) / SPEED_SCALE,
+            torch.hypot(dx, dy) / POSITION_SCALE,
+        ],
+        dim=-1,
+    )
 
 
 def route_features(routes: Tensor) -> Tensor:

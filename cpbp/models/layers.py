@@ -99,3 +99,42 @@ def mlp(sizes: list[int], dropout: float = 0.0) -> nn.Sequential:
         if i < len(sizes) - 2:
             layers += [nn.ReLU(), nn.Dropout(dropout)]
     return nn.Sequential(*layers)
+
+
+class RelativeAttentionLayer(nn.Module):
+    """Agent-agent self-attention that reads each pair's relative pose: the keys and values
+    agent i attends to are agent j's token plus an encoding of where j is *as i sees it*
+    (``relation`` ``(B, S, S, F)``, :func:`cpbp.models.inputs.pairwise_relation`), then
+    post-norm residual and feed-forward, as in the Transformer (HiVT's local encoder).
+
+    Absolute AV-frame tokens make every pairwise gap a difference the network must learn
+    to take for every pose; a follower's braking depends on its gap to its leader and their
+    speed difference, which this layer is given directly."""
+
+    def __init__(self, dim: int, heads: int, ff: int, dropout: float, features: int) -> None:
+        super().__init__()
+        if dim % heads:
+            raise ValueError(f"dim {dim} is not a multiple of heads {heads}")
+        self.heads, self.head_dim = heads, dim // heads
+        self.q, self.k, self.v = (nn.Linear(dim, dim) for _ in range(3))
+        self.relation = mlp([features, dim, dim])
+        self.out = nn.Linear(dim, dim)
+        self.norm1, self.norm2 = nn.LayerNorm(dim), nn.LayerNorm(dim)
+        self.ff = FeedForward(dim, ff, dropout)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x: Tensor, relation: Tensor, valid: Tensor) -> Tensor:
+        """``x`` ``(B, S, D)``, ``valid`` ``(B, S)``: the agents that may be attended to."""
+        b, s, _ = x.shape
+        h, d = self.heads, self.head_dim
+        pair = self.relation(relation)  # (B, S, S, D)
+        q = self.q(x).reshape(b, s, h, d)
+        k = (self.k(x)[:, None] + pair).reshape(b, s, s, h, d)
+        v = (self.v(x)[:, None] + pair).reshape(b, s, s, h, d)
+        scores = torch.einsum("bihd,bijhd->bhij", q, k) / math.sqrt(d)
+        scores = scores.masked_fill(~valid[:, None, None, :], float("-inf"))
+        weights = self.drop(torch.softmax(scores, dim=-1))
+        mixed = torch.einsum("bhij,bijhd->bihd", weights, v).reshape(b, s, h * d)
+        x = self.norm1(x + self.drop(self.out(mixed)))
+        out: Tensor = self.norm2(x + self.drop(self.ff(x)))
+        return out

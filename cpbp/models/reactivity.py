@@ -15,8 +15,8 @@ import numpy as np
 import torch
 
 from cpbp.data.counterfactual import Counterfactuals
-from cpbp.models.cmp import CMP
-from cpbp.models.objectives import loss, targets
+from cpbp.models.cmp import CMP, Prediction
+from cpbp.models.objectives import loss, training_targets
 from womd_tools.behaviour.frenet import PlanChannel
 
 
@@ -102,9 +102,63 @@ def follower_response(
     )
 
 
-def most_likely(network: CMP) -> Callable[[dict[str, Any], np.ndarray], np.ndarray]:
-    """``predict(batch, plans)``: the network's most likely mode's ``(B, N, T, 2)``
-    displacements under ``plans`` ``(B, T, 4)``."""
+@dataclass(frozen=True)
+class PlanEffect:
+    """Every interacting agent's change of its end point between a decision window's
+    slowest and fastest stored plan, predicted and true ``(A, 2)``; the predictor tracks
+    the world's reaction as far as :attr:`slope` (1: exactly; 0: not at all)."""
+
+    predicted: np.ndarray
+    true: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.true)
+
+    @property
+    def slope(self) -> float:
+        """Least squares through the origin of the predicted change on the true one."""
+        scale = float((self.true**2).sum())
+        return float((self.predicted * self.true).sum()) / scale if scale else float("nan")
+
+
+def plan_effect(
+    predict: Callable[[dict[str, Any], np.ndarray], np.ndarray],
+    windows: Callable[[np.ndarray], dict[str, Any]],
+    cf: Counterfactuals,
+    min_speed_gap: float = 3.0,
+) -> PlanEffect:
+    """:class:`PlanEffect` over every agent that interacts with the AV at a decision window
+    (:meth:`Counterfactuals.interacting`) whose end is known under both plans; ``predict``
+    and ``windows`` as for :func:`follower_response`."""
+    slow, fast, spread = slowest_and_fastest(cf)
+    usable = np.flatnonzero(spread >= min_speed_gap)
+    interacting = cf.interacting()[:, 1:]
+    predicted, true = [], []
+    for start in range(0, len(usable), 32):
+        chunk = usable[start : start + 32]
+        batch = windows(cf.rows[chunk])
+        alive = np.asarray(batch["agent_history_valid"][:, 1:, -1], bool)
+        known = interacting[chunk] & alive
+        for k in (slow[chunk], fast[chunk]):
+            known &= cf.future_valid[chunk, k, 1:, -1]
+        ends = {}
+        for name, k in (("slow", slow[chunk]), ("fast", fast[chunk])):
+            ends[name] = predict(batch, cf.plan[chunk, k])[..., -1, :], cf.future[chunk, k, 1:, -1]
+        predicted.append((ends["fast"][0] - ends["slow"][0])[known])
+        true.append((ends["fast"][1] - ends["slow"][1])[known])
+    empty = np.zeros((0, 2))
+    return PlanEffect(
+        np.concatenate(predicted) if predicted else empty,
+        np.concatenate(true) if true else empty,
+    )
+
+
+def most_likely(
+    network: Callable[[dict[str, Any], torch.Tensor | None], Prediction],
+) -> Callable[[dict[str, Any], np.ndarray], np.ndarray]:
+    """``predict(batch, plans)``: the most likely mode's ``(B, N, T, 2)`` displacements
+    under ``plans`` ``(B, T, 4)`` of ``network`` (a CMP network, or any predictor called as
+    one: ``network(batch, plan)``)."""
 
     def predict(batch: dict[str, Any], plans: np.ndarray) -> np.ndarray:
         with torch.no_grad():
@@ -134,7 +188,7 @@ def plan_shuffle_gap(
     others = plans[order].split([len(b["plan_target"]) for b in windows])
     gaps = []
     for batch, other in zip(windows, others, strict=True):
-        target = targets(batch)
+        target = training_targets(network.cfg, batch)
         own = loss(network(batch, batch["plan_target"]), target)[0]
         shuffled = loss(network(batch, other), target)[0]
         gaps.append(float(shuffled - own))

@@ -22,7 +22,7 @@ import torch
 from torch import Tensor
 
 from cpbp.models.cmp import CMP, CMPConfig
-from cpbp.models.objectives import loss, min_ade_fde, targets
+from cpbp.models.objectives import loss, min_ade_fde, most_likely_ade_fde, training_targets
 
 
 class CMPModule(L.LightningModule):
@@ -34,6 +34,9 @@ class CMPModule(L.LightningModule):
         lr_gamma: float = 0.5,
         paired_weight: float = 5.0,
         plan_lr_scale: float = 1.0,
+        best_mode: str = "agent",
+        route_weight: float = 1.0,
+        displacement_weight: float = 1.0,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -44,16 +47,24 @@ class CMPModule(L.LightningModule):
         data = getattr(self.trainer, "datamodule", None)
         layout = getattr(data, "layout", None)
         if layout is not None:
-            cfg = self.net.cfg
-            layout.require(future_steps=cfg.future_steps, time_step_s=cfg.time_step_s)
+            layout.require(**self.net.cfg.cache_requirements())
 
     def forward(self, batch: dict[str, Tensor]) -> Any:
         return self.net(batch)
 
     def _step(self, batch: dict[str, Tensor], prefix: str) -> Tensor:
         prediction = self.net(batch)
-        target = targets(batch)
-        total, parts = loss(prediction, target, batch, self.hparams["paired_weight"])
+        target = training_targets(self.net.cfg, batch)
+        h = self.hparams
+        total, parts = loss(
+            prediction,
+            target,
+            batch,
+            h["paired_weight"],
+            h["best_mode"],
+            h["route_weight"],
+            h["displacement_weight"],
+        )
         size = int(batch["agent_history"].shape[0])
         sync = prefix != "train"  # epoch metrics averaged over the ranks of a DDP run
         self.log(f"{prefix}/loss", total, batch_size=size, prog_bar=not sync, sync_dist=sync)
@@ -65,6 +76,9 @@ class CMPModule(L.LightningModule):
                 f"{prefix}/min_ade", ade.nanmean(), batch_size=size, prog_bar=True, sync_dist=True
             )
             self.log(f"{prefix}/min_fde", fde.nanmean(), batch_size=size, sync_dist=True)
+            ade, fde = most_likely_ade_fde(prediction, target)
+            self.log(f"{prefix}/ade", ade.nanmean(), batch_size=size, prog_bar=True, sync_dist=True)
+            self.log(f"{prefix}/fde", fde.nanmean(), batch_size=size, sync_dist=True)
         return total
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:

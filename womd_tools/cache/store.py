@@ -141,8 +141,26 @@ class Layout:
                 found = None if spec is None else spec.channels
                 raise CacheError(f"{path}: {name} channels {found}, this code reads {channels}")
 
-    def require(self, *, future_steps: int | None = None, time_step_s: float | None = None) -> None:
-        """Refuses, in one line, a consumer whose horizon or time step is not the cache's."""
+    def require(
+        self,
+        *,
+        future_steps: int | None = None,
+        time_step_s: float | None = None,
+        route_spacing_m: float | None = None,
+        max_routes: int | None = None,
+    ) -> None:
+        """Refuses, in one line, a consumer whose horizon, time step or routes (waypoint
+        spacing, routes per agent) are not the cache's."""
+        routes = self.settings.maps.routes
+        for name, wanted, held in (
+            ("route waypoint spacing (m)", route_spacing_m, routes.spacing_m),
+            ("routes per agent", max_routes, routes.max_routes),
+        ):
+            if wanted is not None and abs(wanted - held) > 1e-9:
+                raise CacheError(
+                    f"cache {self.config_hash} has a {name} of {held}; this consumer "
+                    f"expects {wanted}"
+                )
         if future_steps is not None and future_steps != self.future_steps:
             raise CacheError(
                 f"cache {self.config_hash} holds T_f = {self.future_steps} future steps; "

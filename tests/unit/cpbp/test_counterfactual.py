@@ -4,6 +4,7 @@ future, the other plans differ, and training pairs carry them."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from cpbp.data import counterfactual
@@ -11,7 +12,7 @@ from cpbp.data.cache import CacheSplit as TorchSplit
 from cpbp.data.module import CacheDataModule, PairedCounterfactualBatches
 from cpbp.models.cmp import Prediction
 from cpbp.models.objectives import paired_difference, shared_best_mode, targets
-from cpbp.models.reactivity import follower_response
+from cpbp.models.reactivity import follower_response, plan_effect
 from womd_tools.cache.store import CacheSplit, cache_dir
 
 
@@ -151,3 +152,17 @@ def test_follower_response_measures_what_a_predictor_does_with_the_plan(synth_ca
     assert (exact.true_fast - exact.true_slow).mean() > 1.0  # followers do react
     blind = follower_response(constant, windows, cf)
     np.testing.assert_array_equal(blind.predicted_fast, blind.predicted_slow)
+    # Every interacting agent's end-point change: the world's rollouts track it with slope
+    # 1, a plan-blind predictor with slope 0.
+    tracked = plan_effect(rollouts, windows, cf)
+    assert len(tracked) > 0
+    assert tracked.slope == pytest.approx(1.0, abs=1e-4)
+    assert plan_effect(constant, windows, cf).slope == 0.0
+
+
+def test_each_agent_may_take_its_own_best_mode():
+    # Agent 0 is best in mode 0, agent 1 in mode 1; jointly mode 2 is best for both.
+    per_agent = torch.tensor([[[1.0, 4.0], [4.0, 1.0], [2.0, 2.0]]])  # (B=1, K=3, N=2)
+    errors = per_agent[..., None]  # (B, K, N, T=1)
+    assert shared_best_mode(errors, None).tolist() == [2]
+    assert shared_best_mode(errors, None, per_agent=True).tolist() == [[0, 1]]

@@ -38,8 +38,26 @@ def test_runs_are_grouped_by_their_folder_and_the_scene_is_drawn(synth_cache, tm
     )
     prediction_report(cfg)
     rows = json.loads((out / "prediction.json").read_text())
-    assert [r["fusion"] for r in rows] == ["none", "early-av"]
-    assert "| early-av | 1 |" in (out / "prediction.md").read_text()
+    assert [r["fusion"] for r in rows] == [
+        "none",
+        "early-av",
+        "constant velocity",
+        "CTRV",
+        "constant speed along own lane",
+        "decaying acceleration along own lane",
+    ]
+    table = (out / "prediction.md").read_text()
+    assert "| early-av | 1 |" in table
+    assert "| constant velocity | 1 |" in table
+    # The baselines ignore the plan and have one mode: no spread, no response.
+    baseline = rows[2]
+    assert baseline["logged_all_mode_spread"] == 0.0
+    if "followers" in baseline:
+        assert baseline["follower_gap_predicted_m"] == 0.0
+    # A smoke network is not yet better than its prior: the figures tell them apart anyway.
+    assert rows[0]["logged_all_ade"] != rows[2]["logged_all_ade"]
+    assert all(0.0 <= r["logged_all_miss_rate"] <= 1.0 for r in rows)
+    assert "Calibration" in table
     with Image.open(out / "conditioning.png") as picture:
         assert picture.size[0] > 800
     none = rows[0]

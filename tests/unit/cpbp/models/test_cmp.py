@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from cpbp.data.cache import CacheSplit, cache_dir
 from cpbp.data.module import CacheDataModule
 from cpbp.models.cmp import CMP, CMPConfig
-from cpbp.models.objectives import loss, min_ade_fde, targets
+from cpbp.models.objectives import loss, min_ade_fde, training_targets
 from cpbp.tasks import train_network
 from cpbp.training.cmp_module import CMPModule
 from cpbp.training.run import build
@@ -51,12 +51,12 @@ def test_a_tiny_model_overfits_one_batch(split):
     torch.manual_seed(0)
     net = CMP(CMPConfig(**TINY, fusion="early"))
     optimizer = torch.optim.Adam(net.parameters(), lr=1e-2)
-    target = targets(batch)
+    target = training_targets(net.cfg, batch)
     with torch.no_grad():
         start_loss = float(loss(net(batch), target)[0])
         start_ade = float(min_ade_fde(net(batch), target)[0].nanmean())
     for _ in range(250):
-        total, _ = loss(net(batch), target)
+        total, _ = loss(net(batch), target, displacement_weight=1.0)
         optimizer.zero_grad()
         total.backward()
         optimizer.step()
@@ -64,8 +64,9 @@ def test_a_tiny_model_overfits_one_batch(split):
         end_loss = float(loss(net(batch), target)[0])
         end_ade = float(min_ade_fde(net(batch), target)[0].nanmean())
     assert end_loss < 0.1 * start_loss
-    # Training starts from constant velocity (about 1.7 m here) and must fit far below it.
-    assert end_ade < 0.5 * start_ade, (start_ade, end_ade)
+    # Training starts from the physics prior (decaying acceleration along the own lane,
+    # about 0.25 m here) and must fit far below it.
+    assert end_ade < 0.6 * start_ade, (start_ade, end_ade)
 
 
 def _slower(plan: torch.Tensor) -> torch.Tensor:
@@ -106,7 +107,7 @@ def test_the_plan_is_learned_in_only_with_fusion(split, fusion, sensitive):
             future = batch["agent_future"].clone()
             future[..., :2] += plan[:, None, :, :2] * 0.3  # the agents follow the plan
             shifted["agent_future"] = future
-            total, _ = loss(net(shifted, plan), targets(shifted))
+            total, _ = loss(net(shifted, plan), training_targets(net.cfg, shifted))
             optimizer.zero_grad()
             total.backward()
             optimizer.step()
@@ -255,4 +256,7 @@ def test_reactivity_is_logged_while_training_and_reported_last(
         assert gaps == [0.0] * len(gaps)
         assert metrics["val/follower_response_m"] == 0.0
     last = capsys.readouterr().out.strip().splitlines()[-1]
-    assert last.startswith("reactivity at the end of training (validation): followers' response")
+    assert last.startswith("at the end of training (validation): ADE "), last
+    assert "constant velocity" in last
+    assert "followers' response" in last
+    assert "val/ade_most_likely" in header
