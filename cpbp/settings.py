@@ -49,14 +49,11 @@ class Optimisation:
     lr_gamma: float = within(0, 1, default=0.5, low_open=True)
     paired_weight: float = within(0, 1000, default=5.0)
     plan_lr_scale: float = within(0, 1000, default=10.0, low_open=True)
-    best_mode: str = "agent"  # agent: each agent's own best mode | joint: one per window
     route_weight: float = within(0, 1000, default=1.0)  # decoder=route: route score CE
     displacement_weight: float = within(0, 1000, default=1.0)  # the best mode's distance
 
     def __post_init__(self) -> None:
         check_ranges(self)
-        if self.best_mode not in ("agent", "joint"):
-            raise ValueError(f"best_mode must be agent or joint, got {self.best_mode!r}")
 
 
 @dataclass(frozen=True, slots=True)

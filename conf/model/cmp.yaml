@@ -28,8 +28,9 @@ prior: acceleration  # decoder=route, the zero output: acceleration, the agent's
 interaction: relative  # relative: agent-agent attention reads each pair's relative pose;
                      # absolute: a Transformer over AV-frame agent tokens (the paper's)
 agent_frame_history: true  # each agent's history also in its own frame
-best_mode: agent     # agent: each agent's regression takes its own best mode; joint: one
-                     # best mode per window for all its agents (the mode scores learn the joint)
+mode_scores: agent   # agent: each agent trains and scores its own best mode, joint mode j is
+                     # every agent's j-th most likely; joint: one best mode and one score per
+                     # window, shared by its agents (the paper's)
 route_weight: 1.0    # decoder=route: weight of the route scores' cross-entropy
 displacement_weight: 1.0  # weight of the best mode's mean distance to the truth (metres)
                      # beside its NLL: with the NLL alone, agents given a wide scale early

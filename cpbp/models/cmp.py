@@ -4,8 +4,10 @@ Scene encoding (plan-independent): per-type two-layer LSTMs over each agent's hi
 encoders of each agent's route waypoints and crosswalk points as map tokens, one per point
 (every ``route_stride``-th waypoint; ``map_tokens=points``, so that the plan-conditioned
 query can pick out *where* along a route the interaction happens, as DIPP's Agent2Map) or
-one max-pooled token per route and crosswalk (``map_tokens=pooled``, for the ablation); a
-two-layer agent-agent Transformer, after which the AV is dropped, giving (N, D).
+one max-pooled token per route and crosswalk (``map_tokens=pooled``, for the ablation); two
+layers of agent-agent attention, reading each pair's relative pose (``interaction=
+relative``) or a Transformer over AV-frame tokens (``absolute``, the paper's), after which
+the AV is dropped, giving (N, D).
 Plan encoding (:mod:`cpbp.models.plan_path`): by default the plan as each agent sees it
 (relative to its pose and to its own constant-velocity extrapolation), one token every
 ``plan_stride`` future steps, (N, T_f / plan_stride, D); ``plan_frame=av`` is the paper's
@@ -17,9 +19,12 @@ both, ``none`` omits the plan.
 Per agent the agent-map module is two cross-attention layers over its map tokens and a
 multi-modal attention layer with K learned mode queries, (K, D). The decoder maps each
 mode's plan-blind encoding (K, N, 2D) to Gaussians (mu_x, mu_y, sigma_x, sigma_y) per step
-as displacements from the agent's current position, (K, N, T_f, 4); mode scores come from
-max-pooling over agents, (K,). The plan-conditioned encoding ((K, N, 2D) or (K, N, 3D))
-goes through a *reaction head* whose output layer starts at zero, and its output is added
+as displacements from the agent's current position, (K, N, T_f, 4) (``decoder=
+displacement``, the paper's), or along each agent's candidate routes, a speed and a lateral
+offset per step departing from a physics prior (``decoder=route``, the default:
+:mod:`cpbp.models.routes`); mode scores come from max-pooling over agents, (K,). The
+plan-conditioned encoding ((K, N, 2D) or (K, N, 3D)) goes through a *reaction head* whose
+output layer starts at zero, and its output is added
 to the decoder's and the scorer's (``plan_offset``, after tbsim's ego-conditioned
 decoder): a fresh conditional network is the non-conditional one, and the plan's effect is
 learned as an offset, never drowned by the scene path. ``plan_offset=false`` decodes the
@@ -109,6 +114,9 @@ class CMPConfig:
     # decoder=route, its zero output: acceleration, the recent acceleration decaying along
     # the route | constant_speed, constant speed along it (routes.py)
     prior: str = "acceleration"
+    # agent: every agent scores its own modes, and the K joint modes are each agent's modes
+    # by rank (Prediction.ranked) | joint: one score per mode of the window (the paper's)
+    mode_scores: str = "agent"
 
     def cache_requirements(self) -> dict[str, Any]:
         """What a cache must hold for this network (``Layout.require``'s arguments)."""
@@ -126,6 +134,8 @@ class CMPConfig:
             raise ValueError(f"dim {self.dim} must be a multiple of heads {self.heads}")
         if self.interaction not in ("relative", "absolute"):
             raise ValueError(f"interaction must be relative or absolute, got {self.interaction!r}")
+        if self.mode_scores not in ("agent", "joint"):
+            raise ValueError(f"mode_scores must be agent or joint, got {self.mode_scores!r}")
         if self.prior not in ("acceleration", "constant_speed"):
             raise ValueError(f"prior must be acceleration or constant_speed, got {self.prior!r}")
         if self.decoder not in DECODERS:
@@ -152,6 +162,7 @@ class Prediction:
     scale: Tensor
     logits: Tensor
     axes: Tensor | None = None
+    agent_logits: Tensor | None = None  # (..., K, N) mode_scores=agent: each agent's
     route_logits: Tensor | None = None
     by_route_mean: Tensor | None = None
     by_route_scale: Tensor | None = None
@@ -183,7 +194,41 @@ class Prediction:
             pick(self.by_route_scale),
             self.logits,
             pick(self.by_route_axes),
+            self.agent_logits,
             self.route_logits,
+        )
+
+    def ranked(self, agent_valid: Tensor) -> Prediction:
+        """``mode_scores=agent``: every agent's modes sorted by its own scores, so that
+        joint mode j is each agent's j-th most likely, with the log of the mean over the
+        ``agent_valid`` ``(B, N)`` agents of their j-th probability as its score (mode 0,
+        each agent's most likely, is the most likely joint mode). Planning weighs joint
+        futures (``Traffic.probability``); agents' route and speed choices are nearly
+        independent here, and ranking keeps each agent's likely futures together."""
+        if self.agent_logits is None:
+            return self
+        order = self.agent_logits.argsort(dim=-2, descending=True)  # (..., K, N)
+
+        def sort(x: Tensor | None, tail: int) -> Tensor | None:  # (..., K, N, *tail) by order
+            if x is None:
+                return None
+            index = order.reshape(*order.shape, *([1] * tail))
+            return x.gather(-2 - tail, index.expand(*order.shape, *x.shape[-tail:]))
+
+        agent_logits = self.agent_logits.gather(-2, order)
+        probability = agent_logits.softmax(-2)
+        valid = agent_valid[:, None].float()  # (B, 1, N)
+        mean_probability = (probability * valid).sum(-1) / valid.sum(-1).clamp(min=1)
+        return replace(
+            self,
+            mean=sort(self.mean, 2),
+            scale=sort(self.scale, 2),
+            axes=sort(self.axes, 2),
+            agent_logits=agent_logits,
+            by_route_mean=sort(self.by_route_mean, 3),
+            by_route_scale=sort(self.by_route_scale, 3),
+            by_route_axes=sort(self.by_route_axes, 3),
+            logits=torch.log(mean_probability.clamp(min=1e-12)),
         )
 
 
@@ -200,7 +245,8 @@ class Scene:
     now: Tensor  # (B, N, 5) the agents' current states (AgentChannel), AV frame; 0 if invalid
     blind_modes: Tensor  # (B, N, K, D) the agent-map modes queried without the plan
     candidates: Candidates | None = None  # decoder=route: every agent's candidate routes
-    route_encoding: Tensor | None = None  # (B, N, C, D + 1) each candidate's, for the decoder
+    route_encoding: Tensor | None = None  # (B, N, C, W) each candidate's, and how the agent
+    # sits on it (route_relation), for the decoder and the route scorer
     route_logits: Tensor | None = None  # (B, N, C) invalid candidates -inf
 
 
@@ -282,7 +328,7 @@ class CMP(nn.Module):
         # plan adds the reaction head's output; without, they read the conditioned encoding.
         blind_width = 2 * d if cfg.plan_offset else width
         # decoder=route: the decoder also reads the candidate route it decodes along (its
-        # encoding and the agent's lateral offset from it), and a scorer ranks the routes.
+        # encoding and how the agent sits on it), and a scorer ranks the routes.
         route_width = d + RELATION_FEATURES + cfg.max_routes + 1 if cfg.decoder == "route" else 0
         self.decoder = mlp([blind_width + route_width, d, cfg.future_steps * 4], p)
         self.scorer = mlp([blind_width, d, 1], p)
@@ -485,11 +531,20 @@ class CMP(nn.Module):
         steps_out = self.cfg.future_steps
         encoding = encoding.transpose(-3, -2)  # (P, K, N, W)
         valid = scene.agent_valid[:, None]  # (B, 1, N): broadcast over plans and modes
-        logits = self.scorer(masked_max(encoding, valid))[..., 0]
-        if reaction is not None:
-            logits = logits + reaction[1]
+        agent_logits = None
+        if self.cfg.mode_scores == "agent":
+            agent_logits = self.scorer(encoding)[..., 0]  # (P, K, N)
+            if reaction is not None:
+                agent_logits = agent_logits + reaction[1]
+            logits = masked_max(agent_logits[..., None], valid)[..., 0]  # ranked() redoes it
+        else:
+            logits = self.scorer(masked_max(encoding, valid))[..., 0]
+            if reaction is not None:
+                logits = logits + masked_max(reaction[1][..., None], valid)[..., 0]
         if self.cfg.decoder == "route":
-            return self._along_routes(scene, encoding, reaction, logits)
+            prediction = self._along_routes(scene, encoding, reaction, logits)
+            prediction.agent_logits = agent_logits
+            return prediction
         out = self.decoder(encoding).reshape(*encoding.shape[:-1], steps_out, 4)
         if reaction is not None:
             out = out + reaction[0]
@@ -500,7 +555,7 @@ class CMP(nn.Module):
         constant_velocity = velocity[:, None, :, None, :] * steps[:, None]
         mean = constant_velocity + out[..., :2] * OUTPUT_SCALE
         scale = (nn.functional.softplus(out[..., 2:]) + 1e-2) * OUTPUT_SCALE
-        return Prediction(mean=mean, scale=scale, logits=logits)
+        return Prediction(mean=mean, scale=scale, logits=logits, agent_logits=agent_logits)
 
     def _along_routes(
         self,
@@ -511,8 +566,9 @@ class CMP(nn.Module):
     ) -> Prediction:
         """``decoder=route``: every mode of every agent decoded along each of its candidate
         routes (``encoding`` ``(P, K, N, W)``): a speed and a lateral offset per step,
-        departures from the prior of :mod:`cpbp.models.routes` (constant speed along the
-        route, the offset decaying onto it), the progress monotone (speeds are >= 0)."""
+        departures from the prior of :mod:`cpbp.models.routes` (``model.prior``'s speed
+        along the route, the offset decaying onto it), the progress monotone (speeds are
+        >= 0)."""
         cand, routes = scene.candidates, scene.route_encoding
         assert cand is not None
         assert routes is not None
@@ -553,14 +609,19 @@ class CMP(nn.Module):
         full.mean, full.scale, full.axes = chosen.mean, chosen.scale, chosen.axes
         return full
 
-    def forward(self, batch: dict[str, Tensor], plan: Tensor | None = None) -> Prediction:
+    def forward(
+        self, batch: dict[str, Tensor], plan: Tensor | None = None, ranked: bool = True
+    ) -> Prediction:
         """Training and evaluation: each window with its own plan (the AV's logged future
-        unless ``plan`` is given)."""
+        unless ``plan`` is given). ``ranked``: each agent's modes by its own scores
+        (:meth:`Prediction.ranked`); training reads them as decoded (``ranked=False``), so
+        that a mode index means the same decoder output under either plan of a pair."""
         scene = self.encode_scene(batch)
-        if not self.fusion.uses_plan:
-            return self.decode(scene, None)
-        plan = batch["plan_target"] if plan is None else plan
-        return self.decode(scene, self.encode_plan(plan, scene))
+        tokens = None
+        if self.fusion.uses_plan:
+            tokens = self.encode_plan(batch["plan_target"] if plan is None else plan, scene)
+        out = self.decode(scene, tokens)
+        return out.ranked(scene.agent_valid) if ranked else out
 
     @torch.no_grad()
     def predict_plans(
@@ -573,6 +634,7 @@ class CMP(nn.Module):
             scene = self.encode_scene(window)
             if not self.fusion.uses_plan:
                 m = plans.shape[0]
-                return self.decode(scene, None).map(lambda t: t.expand(m, *t.shape[1:]))
-            return self.decode(scene, self.encode_plan(plans, scene))
+                single = self.decode(scene, None).ranked(scene.agent_valid)
+                return single.map(lambda t: t.expand(m, *t.shape[1:]))
+            return self.decode(scene, self.encode_plan(plans, scene)).ranked(scene.agent_valid)
         return Prediction.concatenated([self.forward(window, plan[None]) for plan in plans])

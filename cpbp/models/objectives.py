@@ -137,21 +137,20 @@ def loss(
     target: Targets,
     batch: dict[str, Tensor] | None = None,
     paired_weight: float = 0.0,
-    best_mode: str = "joint",
     route_weight: float = 1.0,
     displacement_weight: float = 0.0,
 ) -> tuple[Tensor, dict[str, Tensor]]:
-    """The Gaussian NLL of the best mode plus the mode scores' cross-entropy against the
-    jointly best mode (pairs in a ``batch`` share their modes); with ``paired_weight``, plus
-    that weight times :func:`paired_difference`.
+    """The Gaussian NLL of the best mode plus the mode scores' cross-entropy against it
+    (pairs in a ``batch`` share their modes), plus ``displacement_weight`` times the best
+    mode's mean distance to the truth; with ``paired_weight``, plus that weight times
+    :func:`paired_difference`. ``prediction`` as decoded (``CMP(..., ranked=False)``).
 
-    ``best_mode``: ``joint``, one best mode per window, shared by all its agents; ``agent``,
-    each agent's regression takes its own best mode (the scores still learn the joint one).
-    A prediction along routes (``decoder=route``) is scored along the route nearest the
-    truth (``target.route``), and its route scores add ``route_weight`` times their
-    cross-entropy against that route."""
-    if best_mode not in ("joint", "agent"):
-        raise ValueError(f"best_mode must be joint or agent, got {best_mode!r}")
+    With every agent's own mode scores (``mode_scores=agent``: ``prediction.agent_logits``)
+    the best mode is every agent's own, and each agent's scores learn it; with one score per
+    mode of the window, one best mode for all of its agents (summed over them). A prediction
+    along routes (``decoder=route``) is scored along the route nearest the truth
+    (``target.route``), and its route scores add ``route_weight`` times their cross-entropy
+    against that route."""
     parts: dict[str, Tensor] = {}
     route_ce = None
     if prediction.by_route_mean is not None:
@@ -170,8 +169,8 @@ def loss(
         parts["route_ce"] = route_ce.detach()
     partner = None if batch is None else batch.get("pair_partner")
     errors = mode_errors(prediction, target)
-    joint = shared_best_mode(errors, partner)
-    k = shared_best_mode(errors, partner, per_agent=True) if best_mode == "agent" else joint
+    per_agent = prediction.agent_logits is not None
+    k = shared_best_mode(errors, partner, per_agent=per_agent)
     agent_k = _per_agent(k, prediction.mean.shape[2])
     mean, scale = _in_mode(prediction.mean, agent_k), _in_mode(prediction.scale, agent_k)
     axes = None if prediction.axes is None else _in_mode(prediction.axes, agent_k)
@@ -179,7 +178,16 @@ def loss(
     nll = (torch.log(scale).sum(-1) + 0.5 * (z**2).sum(-1)) * target.valid
     count = target.valid.sum().clamp(min=1)
     nll_mean = nll.sum() / count
-    ce = torch.nn.functional.cross_entropy(prediction.logits, joint)
+    if prediction.agent_logits is not None:
+        scored = target.valid.any(-1)  # (B, N) agents with a truth to be scored against
+        scores = prediction.agent_logits.transpose(1, 2)[scored]  # (A, K)
+        ce = (
+            torch.nn.functional.cross_entropy(scores, agent_k[scored])
+            if len(scores)
+            else (prediction.agent_logits.sum() * 0)
+        )
+    else:
+        ce = torch.nn.functional.cross_entropy(prediction.logits, k)
     total = nll_mean + ce
     parts |= {"nll": nll_mean.detach(), "ce": ce.detach()}
     if displacement_weight > 0:

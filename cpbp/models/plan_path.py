@@ -28,7 +28,7 @@ import torch
 from torch import Tensor, nn
 
 from cpbp.models.inputs import AV_PLAN_FEATURES, PLAN_FEATURES, agent_frame_plan, plan_features
-from cpbp.models.layers import masked_max, mlp, sinusoidal
+from cpbp.models.layers import mlp, sinusoidal
 
 PLAN_FRAMES = ("agent", "av")
 
@@ -103,7 +103,8 @@ class ReactionHead(nn.Module):
 
     def forward(self, tokens: Tensor, change: Tensor, agent_valid: Tensor) -> tuple[Tensor, Tensor]:
         """``tokens`` ``(P, N or 1, L, D)``, ``change`` ``(P, N, K, W)`` -> offsets
-        ``(P, K, N, T_f, 4)`` (decoder units) and mode-logit offsets ``(P, K)``."""
+        ``(P, K, N, T_f, 4)`` (decoder units) and every agent's mode-logit offsets
+        ``(P, K, N)``."""
         p, n, k, _ = change.shape
         length = tokens.shape[-2]
         per_token = self.future_steps // length
@@ -115,5 +116,5 @@ class ReactionHead(nn.Module):
         bias = self.steps_out.bias.reshape(length, per_token * 4)
         out = torch.einsum("pknld,lod->pknlo", h, weight) + bias
         offsets = out.reshape(p, k, n, self.future_steps, 4)
-        logits = masked_max(self.logit(change.transpose(1, 2)), agent_valid[:, None])[..., 0]
+        logits = self.logit(change.transpose(1, 2))[..., 0]  # (P, K, N): per agent
         return offsets, logits

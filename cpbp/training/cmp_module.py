@@ -34,7 +34,6 @@ class CMPModule(L.LightningModule):
         lr_gamma: float = 0.5,
         paired_weight: float = 5.0,
         plan_lr_scale: float = 1.0,
-        best_mode: str = "agent",
         route_weight: float = 1.0,
         displacement_weight: float = 1.0,
     ) -> None:
@@ -53,7 +52,7 @@ class CMPModule(L.LightningModule):
         return self.net(batch)
 
     def _step(self, batch: dict[str, Tensor], prefix: str) -> Tensor:
-        prediction = self.net(batch)
+        prediction = self.net(batch, ranked=False)
         target = training_targets(self.net.cfg, batch)
         h = self.hparams
         total, parts = loss(
@@ -61,7 +60,6 @@ class CMPModule(L.LightningModule):
             target,
             batch,
             h["paired_weight"],
-            h["best_mode"],
             h["route_weight"],
             h["displacement_weight"],
         )
@@ -76,7 +74,8 @@ class CMPModule(L.LightningModule):
                 f"{prefix}/min_ade", ade.nanmean(), batch_size=size, prog_bar=True, sync_dist=True
             )
             self.log(f"{prefix}/min_fde", fde.nanmean(), batch_size=size, sync_dist=True)
-            ade, fde = most_likely_ade_fde(prediction, target)
+            ranked = prediction.ranked(batch["agent_valid"][:, 1:].bool())
+            ade, fde = most_likely_ade_fde(ranked, target)
             self.log(f"{prefix}/ade", ade.nanmean(), batch_size=size, prog_bar=True, sync_dist=True)
             self.log(f"{prefix}/fde", fde.nanmean(), batch_size=size, sync_dist=True)
         return total

@@ -54,7 +54,6 @@ def build(cfg: DictConfig, output_dir: Path) -> tuple[L.Trainer, CMPModule, Cach
         lr_gamma=cfg.model.lr_gamma,
         paired_weight=cfg.model.paired_weight,
         plan_lr_scale=cfg.model.plan_lr_scale,
-        best_mode=cfg.model.get("best_mode", "agent"),
         route_weight=cfg.model.get("route_weight", 1.0),
         displacement_weight=cfg.model.get("displacement_weight", 1.0),
     )

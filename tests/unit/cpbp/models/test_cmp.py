@@ -12,8 +12,8 @@ from hydra import compose, initialize_config_dir
 
 from cpbp.data.cache import CacheSplit, cache_dir
 from cpbp.data.module import CacheDataModule
-from cpbp.models.cmp import CMP, CMPConfig
-from cpbp.models.objectives import loss, min_ade_fde, training_targets
+from cpbp.models.cmp import CMP, CMPConfig, Prediction
+from cpbp.models.objectives import loss, training_targets, window_metrics
 from cpbp.tasks import train_network
 from cpbp.training.cmp_module import CMPModule
 from cpbp.training.run import build
@@ -52,21 +52,24 @@ def test_a_tiny_model_overfits_one_batch(split):
     net = CMP(CMPConfig(**TINY, fusion="early"))
     optimizer = torch.optim.Adam(net.parameters(), lr=1e-2)
     target = training_targets(net.cfg, batch)
-    with torch.no_grad():
-        start_loss = float(loss(net(batch), target)[0])
-        start_ade = float(min_ade_fde(net(batch), target)[0].nanmean())
+
+    def fitted() -> tuple[float, float]:
+        with torch.no_grad():
+            total = float(loss(net(batch, ranked=False), target, displacement_weight=1.0)[0])
+            ade = window_metrics(net(batch), target)["marginal_min_ade"].nanmean()
+        return total, float(ade)
+
+    start_loss, start_ade = fitted()
     for _ in range(250):
-        total, _ = loss(net(batch), target, displacement_weight=1.0)
+        total, _ = loss(net(batch, ranked=False), target, displacement_weight=1.0)
         optimizer.zero_grad()
         total.backward()
         optimizer.step()
-    with torch.no_grad():
-        end_loss = float(loss(net(batch), target)[0])
-        end_ade = float(min_ade_fde(net(batch), target)[0].nanmean())
+    end_loss, end_ade = fitted()
     assert end_loss < 0.1 * start_loss
     # Training starts from the physics prior (decaying acceleration along the own lane,
-    # about 0.25 m here) and must fit far below it.
-    assert end_ade < 0.6 * start_ade, (start_ade, end_ade)
+    # about 0.25 m here) and must fit far below it: every agent's best mode.
+    assert end_ade < 0.5 * start_ade, (start_ade, end_ade)
 
 
 def _slower(plan: torch.Tensor) -> torch.Tensor:
@@ -260,3 +263,30 @@ def test_reactivity_is_logged_while_training_and_reported_last(
     assert "constant velocity" in last
     assert "followers' response" in last
     assert "val/ade_most_likely" in header
+
+
+def test_each_agents_modes_are_ranked_by_its_own_scores():
+    """``mode_scores=agent``: joint mode j holds every agent's j-th most likely mode, and
+    the joint scores are the agents' mean probabilities by rank (mode 0 the most likely)."""
+    # Two agents, three modes: agent 0 prefers mode 2, agent 1 mode 0; agent 2 is padding.
+    agent_logits = torch.tensor([[[0.0, 3.0, 9.0], [1.0, 2.0, 0.0], [5.0, 1.0, 0.0]]])
+    agent_logits = agent_logits.transpose(1, 2)  # (B=1, K=3, N=3)
+    mean = torch.arange(3.0)[None, :, None, None, None].expand(1, 3, 3, 4, 2)  # mode k at k
+    raw = Prediction(mean, torch.ones_like(mean), torch.zeros(1, 3), agent_logits=agent_logits)
+    ranked = raw.ranked(torch.tensor([[True, True, False]]))
+    first = ranked.mean[0, :, :, 0, 0]  # (K, N): which raw mode each rank holds
+    assert first[:, 0].tolist() == [2.0, 1.0, 0.0]
+    assert first[:, 1].tolist() == [1.0, 0.0, 2.0]
+    probability = ranked.logits.exp()[0]
+    expected = (agent_logits[0, :, :2].softmax(0).sort(0, descending=True).values).mean(-1)
+    torch.testing.assert_close(probability, expected)
+    assert (probability[:-1] >= probability[1:]).all()
+
+
+def test_a_network_ranks_its_modes_unless_asked_not_to(batch):
+    torch.manual_seed(0)
+    net = CMP(CMPConfig(**TINY, fusion="early")).eval()
+    with torch.no_grad():
+        raw, ranked = net(batch, ranked=False), net(batch)
+    torch.testing.assert_close(ranked.mean, raw.ranked(batch["agent_valid"][:, 1:]).mean)
+    assert (ranked.logits[:, :-1] >= ranked.logits[:, 1:]).all()
