@@ -1,5 +1,6 @@
 """The paper's central claim on a trained network: a conditional CMP makes the AV's
-followers brake when the plan brakes, and the non-conditional one does not.
+followers brake when the plan brakes, and the non-conditional one does not; and the trained
+network is more accurate than the physics it starts from.
 
 Slow (``-m slow``): a small dense world is made and prepared, then a small CMP is trained
 for a fixed number of steps (about 2 minutes on a 2-core CPU) with counterfactual pairs.
@@ -13,9 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 
 from cpbp.evaluation.prediction import split_counterfactuals
+from cpbp.models.baselines import along_own_lane, constant_velocity
+from cpbp.models.objectives import mode_errors, targets
 from cpbp.models.reactivity import follower_response, most_likely
 from cpbp.training.run import build
 from womd_tools.cli.main import main as womd_prep
@@ -27,6 +31,7 @@ CONF = Path(__file__).resolve().parents[2] / "conf"
 
 NETWORK = ["model.dim=32", "model.heads=4", "model.ff=128", "model.lr=1e-3"]
 STEPS = 240
+TRAINED: dict[str, tuple] = {}  # fusion -> (network, data module), for the accuracy test
 
 
 @pytest.fixture(scope="module")
@@ -64,6 +69,7 @@ def _response(world, fusion: str, tmp_path) -> tuple[float, float, int]:
         )
     trainer, module, data = build(cfg, tmp_path)
     trainer.fit(module, datamodule=data)
+    TRAINED[fusion] = (module.net.eval(), data)
     predict = most_likely(module.net.eval())
     held_out = [
         (data.val_set, data.val_counterfactuals),
@@ -90,3 +96,33 @@ def test_the_non_conditional_network_does_not(world, tmp_path):
     predicted, true, _ = _response(world, "none", tmp_path / "none")
     assert true > 3.0
     assert predicted == 0.0
+
+
+def test_the_trained_network_beats_constant_velocity_and_its_modes_beat_its_prior(world, tmp_path):
+    """On the held-out test scenarios: the most likely mode is more accurate than constant
+    velocity, and every agent's best mode than the physics prior the network starts from
+    (the decaying acceleration along the own lane): what its modes learned is information
+    the prior does not have. The truth is the world's logged futures."""
+    if "early" not in TRAINED:
+        _response(world, "early", tmp_path / "early")
+    network, data = TRAINED["early"]
+    cfg = network.cfg
+    sums = {"network": 0.0, "best mode": 0.0, "constant velocity": 0.0, "prior": 0.0}
+    count = 0
+    for batch in data.test_dataloader():
+        target = targets(batch)
+        with torch.no_grad():
+            prediction = network(batch)
+        errors = mode_errors(prediction, target)  # (B, K, N, T)
+        sums["network"] += float(errors[:, 0].sum())  # ranked: mode 0 the most likely
+        sums["best mode"] += float(errors.sum(-1).min(1).values.sum())
+        for name, guess in (
+            ("constant velocity", constant_velocity(batch, cfg.future_steps, cfg.time_step_s)),
+            ("prior", along_own_lane(batch, cfg.future_steps, cfg.time_step_s, 1.0, True)),
+        ):
+            sums[name] += float(mode_errors(guess, target).sum())
+        count += int(target.valid.sum())
+    ade = {name: value / count for name, value in sums.items()}
+    assert count > 1000
+    assert ade["network"] < 0.8 * ade["constant velocity"], ade
+    assert ade["best mode"] < 0.8 * ade["prior"], ade
