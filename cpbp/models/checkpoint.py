@@ -38,6 +38,7 @@ def load_network(checkpoint: str | Path) -> CMP:
         first = str(err).splitlines()[0]
         raise CheckpointError(
             f"{path}: its weights do not fit this version's CMP network ({first}); "
-            f"checkpoints from before the agent-frame plan path (2026-12-17) must be retrained"
+            "checkpoints from before the route decoder and per-agent modes (2026-12-22) "
+            "must be retrained"
         ) from err
     return network.eval()
