@@ -77,7 +77,23 @@ def agent_frame_history(history: Tensor, valid: Tensor) -> Tensor:
     dx, dy = history[..., c.X] - now[..., c.X], history[..., c.Y] - now[..., c.Y]
     vx, vy = history[..., c.VX], history[..., c.VY]
     turned = history[..., c.HEADING] - now[..., c.HEADING]
-    feats = torch.stack(
+    feats = _seen_from(cos, sin, dx, dy, turned, vx, vy, torch.hypot(vx, vy) / SPEED_SCALE)
+    return feats * valid[..., None]
+
+
+def _seen_from(
+    cos: Tensor,
+    sin: Tensor,
+    dx: Tensor,
+    dy: Tensor,
+    turned: Tensor,
+    vx: Tensor,
+    vy: Tensor,
+    last: Tensor,
+) -> Tensor:
+    """An offset (dx, dy), a heading change and a velocity (vx, vy), AV frame, as seen from a
+    pose of heading (cos, sin): ahead and left, scaled, with ``last`` appended -> ``(..., 7)``."""
+    return torch.stack(
         [
             (cos * dx + sin * dy) / POSITION_SCALE,
             (-sin * dx + cos * dy) / POSITION_SCALE,
@@ -85,11 +101,10 @@ def agent_frame_history(history: Tensor, valid: Tensor) -> Tensor:
             torch.sin(turned),
             (cos * vx + sin * vy) / SPEED_SCALE,
             (-sin * vx + cos * vy) / SPEED_SCALE,
-            torch.hypot(vx, vy) / SPEED_SCALE,
+            last,
         ],
         dim=-1,
     )
-    return feats * valid[..., None]
 
 
 PAIR_FEATURES = 7
@@ -108,18 +123,7 @@ def pairwise_relation(now: Tensor) -> Tensor:
     dvx = now[:, None, :, c.VX] - now[:, :, None, c.VX]
     dvy = now[:, None, :, c.VY] - now[:, :, None, c.VY]
     turned = heading[:, None, :] - heading[:, :, None]
-    return torch.stack(
-        [
-            (cos * dx + sin * dy) / POSITION_SCALE,
-            (-sin * dx + cos * dy) / POSITION_SCALE,
-            torch.cos(turned),
-            torch.sin(turned),
-            (cos * dvx + sin * dvy) / SPEED_SCALE,
-            (-sin * dvx + cos * dvy) / SPEED_SCALE,
-            torch.hypot(dx, dy) / POSITION_SCALE,
-        ],
-        dim=-1,
-    )
+    return _seen_from(cos, sin, dx, dy, turned, dvx, dvy, torch.hypot(dx, dy) / POSITION_SCALE)
 
 
 def route_features(routes: Tensor) -> Tensor:

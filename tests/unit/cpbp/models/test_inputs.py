@@ -1,4 +1,5 @@
-"""The plan as each agent sees it, on hand-placed agents whose answers are known."""
+"""The plan, an agent's history and the other agents as each agent sees them, on
+hand-placed agents whose answers are known."""
 
 from __future__ import annotations
 
@@ -7,7 +8,14 @@ import math
 import pytest
 import torch
 
-from cpbp.models.inputs import POSITION_SCALE, SPEED_SCALE, AgentPlanChannel, agent_frame_plan
+from cpbp.models.inputs import (
+    POSITION_SCALE,
+    SPEED_SCALE,
+    AgentPlanChannel,
+    agent_frame_history,
+    agent_frame_plan,
+    pairwise_relation,
+)
 
 DT = 0.1
 
@@ -59,3 +67,27 @@ def test_plans_broadcast_over_the_agents_of_one_window():
     assert feats.shape == (3, 2, 50, len(AgentPlanChannel))
     one = agent_frame_plan(plans[1:2], agents[:, 1:], DT)
     torch.testing.assert_close(feats[1:2, 1:], one)
+
+
+def test_history_and_pairs_in_each_agents_own_frame():
+    """An agent driving at 8 m/s on a heading of 30 degrees: in its own frame its past lies
+    straight behind it and its velocity straight ahead; another agent 10 m ahead of it
+    along that heading, 2 m/s slower, is seen 10 m ahead, closing at 2 m/s."""
+    heading = math.radians(30)
+    direction = torch.tensor([math.cos(heading), math.sin(heading)])
+    t = torch.arange(-4, 1, dtype=torch.float32) * 0.1  # five steps up to now
+    xy = torch.tensor([3.0, -1.0]) + 8.0 * t[:, None] * direction
+    velocity = (8.0 * direction).expand(5, 2)
+    history = torch.cat([xy, torch.full((5, 1), heading), velocity], -1)[None, None]
+    feats = agent_frame_history(history, torch.ones(1, 1, 5, dtype=torch.bool))[0, 0]
+    torch.testing.assert_close(feats[:, 0], 8.0 * t / POSITION_SCALE)  # behind it
+    torch.testing.assert_close(feats[:, 1], torch.zeros(5), atol=1e-6, rtol=0)
+    torch.testing.assert_close(feats[:, 4], torch.full((5,), 8.0 / SPEED_SCALE))
+    ahead = torch.cat([xy[-1] + 10.0 * direction, torch.tensor([heading]), 6.0 * direction])
+    now = torch.stack([history[0, 0, -1], ahead])[None]  # (B=1, S=2, 5)
+    pair = pairwise_relation(now)[0, 0, 1]  # agent 1 as agent 0 sees it
+    torch.testing.assert_close(
+        pair[:2], torch.tensor([10.0 / POSITION_SCALE, 0.0]), atol=1e-5, rtol=0
+    )
+    torch.testing.assert_close(pair[4], torch.tensor(-2.0 / SPEED_SCALE))
+    torch.testing.assert_close(pair[6], torch.tensor(10.0 / POSITION_SCALE))
