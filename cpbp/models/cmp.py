@@ -209,27 +209,21 @@ class Prediction:
             return self
         order = self.agent_logits.argsort(dim=-2, descending=True)  # (..., K, N)
 
-        def sort(x: Tensor | None, tail: int) -> Tensor | None:  # (..., K, N, *tail) by order
-            if x is None:
-                return None
+        def sort(x: Tensor, tail: int) -> Tensor:  # (..., K, N, *tail) by order
             index = order.reshape(*order.shape, *([1] * tail))
             return x.gather(-2 - tail, index.expand(*order.shape, *x.shape[-tail:]))
 
+        # the fields with a mode axis, and how many axes follow the agents' in each
+        tails = {"mean": 2, "scale": 2, "axes": 2}
+        tails |= {"by_route_mean": 3, "by_route_scale": 3, "by_route_axes": 3}
+        held = {name: getattr(self, name) for name in tails}
+        ranked = {name: sort(x, tails[name]) for name, x in held.items() if x is not None}
         agent_logits = self.agent_logits.gather(-2, order)
         probability = agent_logits.softmax(-2)
         valid = agent_valid[:, None].float()  # (B, 1, N)
         mean_probability = (probability * valid).sum(-1) / valid.sum(-1).clamp(min=1)
-        return replace(
-            self,
-            mean=sort(self.mean, 2),
-            scale=sort(self.scale, 2),
-            axes=sort(self.axes, 2),
-            agent_logits=agent_logits,
-            by_route_mean=sort(self.by_route_mean, 3),
-            by_route_scale=sort(self.by_route_scale, 3),
-            by_route_axes=sort(self.by_route_axes, 3),
-            logits=torch.log(mean_probability.clamp(min=1e-12)),
-        )
+        logits = torch.log(mean_probability.clamp(min=1e-12))
+        return replace(self, **ranked, agent_logits=agent_logits, logits=logits)
 
 
 @dataclass
