@@ -19,6 +19,6 @@ last_checkpoint:
 learning_rate:        # dropped when every logger is off (it needs one)
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: epoch
-reactivity:           # the followers' response and the plan-shuffle gap, logged this often
+reactivity:           # ADE beside its baselines, the response to the plan, logged this often
   _target_: cpbp.training.reactivity.ReactivityMonitor
   every_n_steps: 100
