@@ -36,7 +36,7 @@ from cpbp.models.baselines import baselines
 from cpbp.models.checkpoint import load_network
 from cpbp.models.cmp import CMP, Prediction
 from cpbp.models.objectives import MISS_THRESHOLD_M, Targets, targets, window_metrics
-from cpbp.models.reactivity import follower_response, most_likely, plan_effect, plan_shuffle_gap
+from cpbp.models.reactivity import most_likely, plan_responses, plan_shuffle_gap
 from cpbp.settings import check_common, settings_of
 from cpbp.tasks import ensure_cache
 from womd_tools.configs import check_ranges, within
@@ -146,12 +146,11 @@ def evaluate(
         _counterfactual_metrics(predict, data, split, cf, means)
         source = _windows(data, split)
         windows = lambda rows: source[rows.tolist()]  # noqa: E731
-        response = follower_response(most_likely(predict), windows, cf)
+        response, effect = plan_responses(most_likely(predict), windows, cf)
         if len(response):
             row["follower_gap_predicted_m"] = response.predicted_gap_m
             row["follower_gap_true_m"] = response.true_gap_m
             row["followers"] = len(response)
-        effect = plan_effect(most_likely(predict), windows, cf)
         if len(effect):
             row["plan_effect_slope"] = effect.slope
             row["plan_effect_agents"] = len(effect)

@@ -189,13 +189,14 @@ class Prediction:
             index = route[..., None, :, None, None, None].expand(*x.shape[:-3], 1, *x.shape[-2:])
             return x.gather(-3, index)[..., 0, :, :]
 
-        return Prediction(
-            pick(self.by_route_mean),
-            pick(self.by_route_scale),
-            self.logits,
-            pick(self.by_route_axes),
-            self.agent_logits,
-            self.route_logits,
+        return replace(
+            self,
+            mean=pick(self.by_route_mean),
+            scale=pick(self.by_route_scale),
+            axes=pick(self.by_route_axes),
+            by_route_mean=None,
+            by_route_scale=None,
+            by_route_axes=None,
         )
 
     def ranked(self, agent_valid: Tensor) -> Prediction:

@@ -7,7 +7,7 @@ name: the reactivity monitor logs them while training, the prediction report at 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -71,37 +71,6 @@ def followers(batch: dict[str, Any]) -> np.ndarray:
     return out
 
 
-def follower_response(
-    predict: Callable[[dict[str, Any], np.ndarray], np.ndarray],
-    windows: Callable[[np.ndarray], dict[str, Any]],
-    cf: Counterfactuals,
-    min_speed_gap: float = 3.0,
-) -> FollowerResponse:
-    """``predict(batch, plan)`` gives ``(B, N, T, 2)`` predicted displacements of the other
-    agents under ``plan`` ``(B, T, 4)``; ``windows(rows)`` the batch of cf's rows. Windows
-    whose slowest and fastest stored plans end less than ``min_speed_gap`` m/s apart are
-    left out."""
-    slow, fast, spread = slowest_and_fastest(cf)
-    usable = np.flatnonzero(spread >= min_speed_gap)
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in FollowerResponse.__dataclass_fields__}
-    for start in range(0, len(usable), 32):
-        chunk = usable[start : start + 32]
-        batch = windows(cf.rows[chunk])
-        current_x = np.asarray(batch["agent_history"][:, 1:, -1, 0], np.float64)
-        plans = {"slow": slow[chunk], "fast": fast[chunk]}
-        known = followers(batch)  # a follower counts where both of its futures are known
-        for k in plans.values():
-            known &= cf.future_valid[chunk, k, 1:, -1]
-        for name, k in plans.items():
-            predicted = predict(batch, cf.plan[chunk, k])[..., -1, 0]  # (B, N) along the AV's x
-            truth = cf.future[chunk, k, 1:, -1, 0] - current_x
-            parts[f"predicted_{name}"].append(predicted[known])
-            parts[f"true_{name}"].append(truth[known])
-    return FollowerResponse(
-        **{k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
-    )
-
-
 @dataclass(frozen=True)
 class PlanEffect:
     """Every interacting agent's change of its end point between a decision window's
@@ -121,6 +90,105 @@ class PlanEffect:
         return float((self.predicted * self.true).sum()) / scale if scale else float("nan")
 
 
+@dataclass(frozen=True)
+class _Ends:
+    """One chunk of decision windows under their slowest and fastest stored plan: the
+    predicted end displacements and the true end positions ``(B, N, 2)`` by plan
+    (``slow``, ``fast``), and where both true ends are known ``(B, N)``."""
+
+    rows: np.ndarray  # the chunk's rows of cf
+    batch: dict[str, Any]
+    predicted: dict[str, np.ndarray]
+    true: dict[str, np.ndarray]
+    known: np.ndarray
+
+
+def _slowest_and_fastest_ends(
+    predict: Callable[[dict[str, Any], np.ndarray], np.ndarray],
+    windows: Callable[[np.ndarray], dict[str, Any]],
+    cf: Counterfactuals,
+    min_speed_gap: float,
+) -> Iterator[_Ends]:
+    """The decision windows whose slowest and fastest stored plans end at least
+    ``min_speed_gap`` m/s apart, 32 at a time, each predicted once under both plans."""
+    slow, fast, spread = slowest_and_fastest(cf)
+    usable = np.flatnonzero(spread >= min_speed_gap)
+    for start in range(0, len(usable), 32):
+        chunk = usable[start : start + 32]
+        batch = windows(cf.rows[chunk])
+        plans = {"slow": slow[chunk], "fast": fast[chunk]}
+        known = np.ones(cf.future_valid[chunk, 0, 1:, -1].shape, bool)
+        for k in plans.values():
+            known &= cf.future_valid[chunk, k, 1:, -1]
+        yield _Ends(
+            rows=chunk,
+            batch=batch,
+            predicted={n: predict(batch, cf.plan[chunk, k])[..., -1, :] for n, k in plans.items()},
+            true={n: cf.future[chunk, k, 1:, -1] for n, k in plans.items()},
+            known=known,
+        )
+
+
+def _followers_of(ends: _Ends) -> dict[str, np.ndarray]:
+    """:class:`FollowerResponse`'s fields over one chunk (a follower counts where both of
+    its futures are known); distances along the AV's x."""
+    current_x = np.asarray(ends.batch["agent_history"][:, 1:, -1, 0], np.float64)
+    known = followers(ends.batch) & ends.known
+    out = {}
+    for name in ("slow", "fast"):
+        out[f"predicted_{name}"] = ends.predicted[name][..., 0][known]
+        out[f"true_{name}"] = (ends.true[name][..., 0] - current_x)[known]
+    return out
+
+
+def _effect_of(ends: _Ends, interacting: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:class:`PlanEffect`'s predicted and true end-point changes over one chunk."""
+    alive = np.asarray(ends.batch["agent_history_valid"][:, 1:, -1], bool)
+    known = interacting[ends.rows] & alive & ends.known
+    predicted = ends.predicted["fast"] - ends.predicted["slow"]
+    return predicted[known], (ends.true["fast"] - ends.true["slow"])[known]
+
+
+def _responses(
+    chunks: Iterator[_Ends], cf: Counterfactuals, want_effect: bool
+) -> tuple[FollowerResponse, PlanEffect | None]:
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in FollowerResponse.__dataclass_fields__}
+    interacting = cf.interacting()[:, 1:] if want_effect else None
+    predicted, true = [], []
+    for ends in chunks:
+        for k, v in _followers_of(ends).items():
+            parts[k].append(v)
+        if interacting is not None:
+            p, t = _effect_of(ends, interacting)
+            predicted.append(p)
+            true.append(t)
+    response = FollowerResponse(
+        **{k: np.concatenate(v) if v else np.zeros(0) for k, v in parts.items()}
+    )
+    if interacting is None:
+        return response, None
+    empty = np.zeros((0, 2))
+    effect = PlanEffect(
+        np.concatenate(predicted) if predicted else empty,
+        np.concatenate(true) if true else empty,
+    )
+    return response, effect
+
+
+def follower_response(
+    predict: Callable[[dict[str, Any], np.ndarray], np.ndarray],
+    windows: Callable[[np.ndarray], dict[str, Any]],
+    cf: Counterfactuals,
+    min_speed_gap: float = 3.0,
+) -> FollowerResponse:
+    """``predict(batch, plan)`` gives ``(B, N, T, 2)`` predicted displacements of the other
+    agents under ``plan`` ``(B, T, 4)``; ``windows(rows)`` the batch of cf's rows. Windows
+    whose slowest and fastest stored plans end less than ``min_speed_gap`` m/s apart are
+    left out."""
+    chunks = _slowest_and_fastest_ends(predict, windows, cf, min_speed_gap)
+    return _responses(chunks, cf, want_effect=False)[0]
+
+
 def plan_effect(
     predict: Callable[[dict[str, Any], np.ndarray], np.ndarray],
     windows: Callable[[np.ndarray], dict[str, Any]],
@@ -130,27 +198,21 @@ def plan_effect(
     """:class:`PlanEffect` over every agent that interacts with the AV at a decision window
     (:meth:`Counterfactuals.interacting`) whose end is known under both plans; ``predict``
     and ``windows`` as for :func:`follower_response`."""
-    slow, fast, spread = slowest_and_fastest(cf)
-    usable = np.flatnonzero(spread >= min_speed_gap)
-    interacting = cf.interacting()[:, 1:]
-    predicted, true = [], []
-    for start in range(0, len(usable), 32):
-        chunk = usable[start : start + 32]
-        batch = windows(cf.rows[chunk])
-        alive = np.asarray(batch["agent_history_valid"][:, 1:, -1], bool)
-        known = interacting[chunk] & alive
-        for k in (slow[chunk], fast[chunk]):
-            known &= cf.future_valid[chunk, k, 1:, -1]
-        ends = {}
-        for name, k in (("slow", slow[chunk]), ("fast", fast[chunk])):
-            ends[name] = predict(batch, cf.plan[chunk, k])[..., -1, :], cf.future[chunk, k, 1:, -1]
-        predicted.append((ends["fast"][0] - ends["slow"][0])[known])
-        true.append((ends["fast"][1] - ends["slow"][1])[known])
-    empty = np.zeros((0, 2))
-    return PlanEffect(
-        np.concatenate(predicted) if predicted else empty,
-        np.concatenate(true) if true else empty,
-    )
+    return plan_responses(predict, windows, cf, min_speed_gap)[1]
+
+
+def plan_responses(
+    predict: Callable[[dict[str, Any], np.ndarray], np.ndarray],
+    windows: Callable[[np.ndarray], dict[str, Any]],
+    cf: Counterfactuals,
+    min_speed_gap: float = 3.0,
+) -> tuple[FollowerResponse, PlanEffect]:
+    """:func:`follower_response` and :func:`plan_effect` from one prediction of every window
+    under both plans."""
+    chunks = _slowest_and_fastest_ends(predict, windows, cf, min_speed_gap)
+    response, effect = _responses(chunks, cf, want_effect=True)
+    assert effect is not None
+    return response, effect
 
 
 def most_likely(

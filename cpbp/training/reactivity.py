@@ -39,7 +39,7 @@ from lightning.pytorch.utilities import rank_zero_info
 from cpbp.models.baselines import along_own_lane, constant_velocity
 from cpbp.models.cmp import CMP, Prediction
 from cpbp.models.objectives import mode_errors, targets
-from cpbp.models.reactivity import follower_response, most_likely, plan_effect, plan_shuffle_gap
+from cpbp.models.reactivity import most_likely, plan_responses, plan_shuffle_gap
 
 
 class ReactivityMonitor(L.Callback):
@@ -66,7 +66,7 @@ class ReactivityMonitor(L.Callback):
             cf = getattr(data, "val_counterfactuals", None)
             if cf is not None and len(cf):
                 source = data.val_set
-                response = follower_response(
+                response, effect = plan_responses(
                     most_likely(network), lambda rows: source[rows.tolist()], cf
                 )
                 if len(response):
@@ -75,7 +75,6 @@ class ReactivityMonitor(L.Callback):
                     out["val/follower_response_true_m"] = true
                     out["val/follower_response_ratio"] = predicted / true if true else float("nan")
                     out["val/followers"] = float(len(response))
-                effect = plan_effect(most_likely(network), lambda rows: source[rows.tolist()], cf)
                 if len(effect):
                     out["val/plan_effect_slope"] = effect.slope
             return out
