@@ -205,39 +205,39 @@ def loss(
     return total, parts
 
 
+def _per_mode(errors: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
+    """``(B, K)`` every mode's ADE over a window's valid agents and steps and its FDE over
+    the agents valid at the last step, from ``errors`` ``(B, K, N, T)`` (NaN for a window
+    with none)."""
+    counted = valid[:, None]
+    ade = errors.sum(dim=(-1, -2)) / counted.sum(dim=(-1, -2)).clamp(min=1)
+    last = counted[..., -1]
+    fde = (errors[..., -1] * last).sum(-1) / last.sum(-1).clamp(min=1)
+    nan = torch.full_like(ade, float("nan"))
+    has_any, has_last = valid.any(-1).any(-1)[:, None], valid[..., -1].any(-1)[:, None]
+    return torch.where(has_any, ade, nan), torch.where(has_last, fde, nan)
+
+
+def _most_likely(per_mode: Tensor, logits: Tensor) -> Tensor:
+    """``(B,)`` the highest-scored mode's entry of ``per_mode`` ``(B, K)``."""
+    k = logits.argmax(-1)
+    if k.dim() == 0 or k.shape[0] != per_mode.shape[0]:
+        k = k.expand(per_mode.shape[0])
+    return per_mode[torch.arange(per_mode.shape[0]), k]
+
+
 def min_ade_fde(prediction: Prediction, target: Targets) -> tuple[Tensor, Tensor]:
     """Per window: joint minADE over valid agents and steps, and minFDE over the agents
     valid at the last step (windows with none are NaN)."""
-    errors = mode_errors(prediction, target)  # (B, K, N, T)
-    valid = target.valid[:, None]
-    ade = errors.sum(dim=(-1, -2)) / valid.sum(dim=(-1, -2)).clamp(min=1)
-    last = valid[..., -1]
-    fde = (errors[..., -1] * last).sum(-1) / last.sum(-1).clamp(min=1)
-    has_any, has_last = target.valid.any(-1).any(-1), target.valid[..., -1].any(-1)
-    nan = torch.full_like(ade[:, 0], float("nan"))
-    return (
-        torch.where(has_any, ade.min(dim=1).values, nan),
-        torch.where(has_last, fde.min(dim=1).values, nan),
-    )
+    ade, fde = _per_mode(mode_errors(prediction, target), target.valid)
+    return ade.min(dim=1).values, fde.min(dim=1).values
 
 
 def most_likely_ade_fde(prediction: Prediction, target: Targets) -> tuple[Tensor, Tensor]:
     """Per window: the ADE of the highest-scored mode over valid agents and steps, and its
     FDE over the agents valid at the last step (windows with none are NaN)."""
-    errors = mode_errors(prediction, target)  # (B, K, N, T)
-    k = prediction.logits.argmax(-1)
-    if k.dim() == 0 or k.shape[0] != errors.shape[0]:
-        k = k.expand(errors.shape[0])
-    chosen = errors[torch.arange(errors.shape[0]), k]  # (B, N, T)
-    valid = target.valid
-    ade = chosen.sum(dim=(-1, -2)) / valid.sum(dim=(-1, -2)).clamp(min=1)
-    last = valid[..., -1]
-    fde = (chosen[..., -1] * last).sum(-1) / last.sum(-1).clamp(min=1)
-    nan = torch.full_like(ade, float("nan"))
-    return (
-        torch.where(valid.any(-1).any(-1), ade, nan),
-        torch.where(last.any(-1), fde, nan),
-    )
+    ade, fde = _per_mode(mode_errors(prediction, target), target.valid)
+    return _most_likely(ade, prediction.logits), _most_likely(fde, prediction.logits)
 
 
 MISS_THRESHOLD_M = 2.0  # an agent's prediction misses when its best mode ends farther off
@@ -262,8 +262,7 @@ def window_metrics(prediction: Prediction, target: Targets) -> dict[str, Tensor]
     def over_agents(x: Tensor, weight: Tensor) -> Tensor:
         return (x * weight).sum(-1) / weight.sum(-1)
 
-    ml_ade, ml_fde = most_likely_ade_fde(prediction, target)
-    joint_ade, joint_fde = min_ade_fde(prediction, target)
+    ade, fde = _per_mode(errors, valid)  # (B, K)
     lastf = last.float()
     marginal_fde = final.min(1).values
     end = prediction.mean[..., -1, :]  # (B, K, N, 2)
@@ -272,10 +271,10 @@ def window_metrics(prediction: Prediction, target: Targets) -> dict[str, Tensor]
     spread = pairs / max(k * (k - 1), 1)
     best = errors.sum((-1, -2)).argmin(-1)
     return {
-        "ade": ml_ade,
-        "fde": ml_fde,
-        "min_ade": joint_ade,
-        "min_fde": joint_fde,
+        "ade": _most_likely(ade, prediction.logits),
+        "fde": _most_likely(fde, prediction.logits),
+        "min_ade": ade.min(dim=1).values,
+        "min_fde": fde.min(dim=1).values,
         "marginal_min_ade": (per_agent_ade.min(1).values * steps).sum(-1) / steps.sum(-1),
         "marginal_min_fde": over_agents(marginal_fde, lastf),
         "miss_rate": over_agents((marginal_fde > MISS_THRESHOLD_M).float(), lastf),
