@@ -17,6 +17,26 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return wrapped
 
 
+def to_frame(
+    x: np.ndarray, y: np.ndarray, x0: np.ndarray, y0: np.ndarray, heading: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``x, y`` in the frame of the pose ``(x0, y0, heading)``: its origin at
+    ``(x0, y0)``, its x axis along ``heading`` (every argument broadcast with numpy's
+    rules). The one rotation into a frame: :func:`from_frame` is its inverse."""
+    dx, dy = x - x0, y - y0
+    c, s = np.cos(heading), np.sin(heading)
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def from_frame(
+    x: np.ndarray, y: np.ndarray, x0: np.ndarray, y0: np.ndarray, heading: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``x, y`` given in the frame of the pose ``(x0, y0, heading)``, in the frame
+    that pose is given in (the inverse of :func:`to_frame`)."""
+    c, s = np.cos(heading), np.sin(heading)
+    return x0 + c * x - s * y, y0 + s * x + c * y
+
+
 def headings_along(xy: np.ndarray) -> np.ndarray:
     """``(B, P)`` headings of waypoints ``(B, P, 2)``: the direction of the central
     difference (one-sided at the ends)."""

@@ -1,8 +1,7 @@
 """A closed-loop run as a GIF: the reference run (the planted driver's, or the log's)
 beside another driver's from the same start, the lanes, the agents, the AV and its trail
-(matplotlib, Pillow). A run is a synthetic :class:`~cpbp.closed_loop.synthetic.Loop` or a
-log :class:`~cpbp.closed_loop.logs.Replay`: both give ``xy``, ``valid``, ``speed``,
-``av``, ``pedestrian``, ``lines()`` and their start and end steps."""
+(matplotlib, Pillow). A run is any closed loop's world
+(:class:`~cpbp.closed_loop.loop.World`) that gives ``pedestrian`` and ``lines()`` too."""
 
 from __future__ import annotations
 
@@ -11,8 +10,8 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from cpbp.closed_loop.logs import Replay
-from cpbp.closed_loop.synthetic import Loop
+from cpbp.closed_loop.logs import LogWorld
+from cpbp.closed_loop.synthetic import SyntheticWorld
 from womd_tools.timing import STEP_S
 
 matplotlib.use("Agg")
@@ -26,7 +25,10 @@ VEHICLE, PEDESTRIAN = np.array([0.23, 0.43, 0.66]), np.array([0.35, 0.63, 0.31])
 
 
 def animate(
-    reference: Loop | Replay, other: Loop | Replay, path: Path, names: tuple[str, str]
+    reference: SyntheticWorld | LogWorld,
+    other: SyntheticWorld | LogWorld,
+    path: Path,
+    names: tuple[str, str],
 ) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 5), dpi=72)
     artists = []

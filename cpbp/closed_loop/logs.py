@@ -4,8 +4,8 @@ window's current step; the other agents are replayed from the log, or driven by 
 their logged paths (``agents="idm"``).
 
 Every ``replan_s`` the driver sees the window the cache would hold of the scene now
-(:func:`window_now`), built by :func:`womd_tools.cache.window.build_windows` with the
-settings of the cache it learned from:
+(:meth:`LogWorld.scenario_now` built by :func:`cpbp.closed_loop.loop.window_now` with the
+settings of the cache it learned from):
 
 - history: the last ``T_h`` steps as they were driven (the AV's simulated states, the
   others' logged or IDM states);
@@ -27,15 +27,16 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 
-from cpbp.closed_loop.drivers import Choice, WindowDriver
-from cpbp.planning.predictors import LoggedFuturePredictor
-from womd_tools.cache.window import WindowSettings, build_windows
-from womd_tools.geometry import arc_at_nearest, point_at_arc, wrap_angle
+from cpbp.closed_loop.drivers import WindowDriver
+from cpbp.closed_loop.loop import Decision, LoopConfig, Window, decide_on_window, drive
+from cpbp.planning.predictors import LoggedFuturePredictor, Predictor
+from womd_tools.behaviour.frenet import Proposals
+from womd_tools.cache.window import WindowSettings
+from womd_tools.geometry import arc_at_nearest, from_frame, point_at_arc, to_frame, wrap_angle
 from womd_tools.scenario.enums import ObjectType, SignalState
 from womd_tools.scenario.types import Scenario, SignalStates, Tracks
-from womd_tools.timing import STEP_S, steps
+from womd_tools.timing import STEP_S
 
 AGENT_MODES = ("log", "idm")
 # IDM along a logged path (Treiber's parameters, the ones cpbp.planning.baselines uses)
@@ -45,36 +46,27 @@ IDM_MOVING_MPS = 0.5  # agents whose logged speed never exceeds this stay on the
 STANDING_MPS = 0.5  # an AV slower than this keeps its heading
 
 
-@dataclass(frozen=True)
-class ReplayConfig:
-    duration_s: float = 5.0  # driven, cut where the log ends
-    replan_s: float = 1.0
-    agents: str = "log"  # "log": playback; "idm": IDM along each agent's logged path
-
-    def __post_init__(self) -> None:
-        if self.agents not in AGENT_MODES:
-            raise ValueError(f"agents must be one of {AGENT_MODES}, got {self.agents!r}")
-        if not self.duration_s > 0 or not self.replan_s > 0:
-            raise ValueError("duration_s and replan_s must be positive")
-
-
 @dataclass
-class Replay:
+class LogWorld:
     """One run on a logged scene: every agent's states over the log's steps (the log's up
     to ``start_step``, then as driven; the AV is track ``av``)."""
 
     scenario: Scenario
     start_step: int
     end_step: int
-    cfg: ReplayConfig
+    loop: LoopConfig
     settings: WindowSettings
+    agents: str  # how the others drive: AGENT_MODES
     xy: np.ndarray  # (A, T, 2)
     heading: np.ndarray  # (A, T)
     speed: np.ndarray  # (A, T)
     valid: np.ndarray  # (A, T)
     driven: np.ndarray  # (A, T) the states the loop made (the rest are the log's)
     size: np.ndarray  # (A, 2) length and width (:func:`sizes`)
-    choices: list[tuple[int, Choice]] = field(default_factory=list)
+    decisions: list[Decision] = field(default_factory=list)
+    followers: _IdmAgents | None = None  # agents="idm"
+    script: tuple[np.ndarray, ...] | None = None  # the AV's chosen path, speeds, headings
+    since: int = 0  # its steps driven
 
     @property
     def av(self) -> int:
@@ -89,6 +81,30 @@ class Replay:
         """The lane centres, for pictures."""
         lines: list[np.ndarray] = [line[:, :2] for line in self.scenario.map.lanes.polylines]
         return lines
+
+    # --- the closed loop's world ---------------------------------------------------------
+
+    def decide(self, driver: WindowDriver, t: int) -> Decision:
+        return decide_on_window(self, driver, t)
+
+    def oracle(self, window: Window, t: int) -> Predictor:
+        return LoggedFuturePredictor()
+
+    def follow(self, window: Window, t: int, choice: int, proposals: Proposals) -> None:
+        self.script, self.since = _global_script(self, t, choice, proposals), 0
+
+    def step(self, t: int) -> None:
+        if self.script is not None:
+            xy, heading, v = (part[self.since] for part in self.script)
+            self.xy[self.av, t + 1], self.heading[self.av, t + 1] = xy, heading
+            self.speed[self.av, t + 1] = v
+            self.valid[self.av, t + 1] = self.driven[self.av, t + 1] = True
+            self.since += 1
+        if self.followers is not None:
+            self.followers.step(t)
+
+    def scenario_now(self, t: int) -> Scenario:
+        return _scenario_now(self, t)
 
 
 def sizes(tracks: Tracks, t: int) -> np.ndarray:
@@ -117,10 +133,14 @@ def replay(
     start_step: int,
     driver: WindowDriver | None,
     settings: WindowSettings,
-    cfg: ReplayConfig | None = None,
-) -> Replay:
-    """``scenario`` from ``start_step``, the AV driven by ``driver`` (None: its log)."""
-    cfg = cfg or ReplayConfig()
+    loop: LoopConfig | None = None,
+    agents: str = "log",
+) -> LogWorld:
+    """``scenario`` from ``start_step`` for ``loop.duration_s`` (cut where the log ends),
+    the AV driven by ``driver`` (None: its log), the others as ``agents`` says."""
+    loop = loop or LoopConfig(duration_s=5.0)
+    if agents not in AGENT_MODES:
+        raise ValueError(f"agents must be one of {AGENT_MODES}, got {agents!r}")
     tracks = scenario.tracks
     history = settings.windows.history_steps
     last = scenario.num_steps - 1
@@ -131,47 +151,32 @@ def replay(
         )
     if not tracks.valid[scenario.sdc_index, start_step]:
         raise ValueError(f"{scenario.scenario_id}: the AV is not valid at step {start_step}")
-    if steps(cfg.replan_s) > settings.windows.future_steps:
-        raise ValueError(f"replan_s {cfg.replan_s} is longer than a proposal's horizon")
-    end = min(start_step + steps(cfg.duration_s), last)
-    speed = np.hypot(tracks.vx, tracks.vy).astype(float)
-    run = Replay(
+    if loop.replan_steps > settings.windows.future_steps:
+        raise ValueError(f"replan_s {loop.replan_s} is longer than a proposal's horizon")
+    run = LogWorld(
         scenario,
         start_step,
-        end,
-        cfg,
+        min(start_step + loop.steps, last),
+        loop,
         settings,
+        agents,
         xy=np.stack([tracks.x, tracks.y], -1).astype(float),
         heading=tracks.heading.astype(float),
-        speed=speed,
+        speed=np.hypot(tracks.vx, tracks.vy).astype(float),
         valid=tracks.valid.copy(),
         driven=np.zeros(tracks.valid.shape, bool),
         size=sizes(tracks, start_step),
     )
-    if driver is None and cfg.agents == "log":
+    if driver is None and agents == "log":
         return run  # the log itself
-    followers = _IdmAgents(run) if cfg.agents == "idm" else None
-    av, every = run.av, steps(cfg.replan_s)
-    script: tuple[np.ndarray, ...] | None = None
-    for t in range(start_step, end):
-        if driver is not None and (t - start_step) % every == 0:
-            batch = window_now(run, t)
-            choice = driver.choose(batch, LoggedFuturePredictor())
-            run.choices.append((t, choice))
-            script = _global_script(run, t, choice)
-        if script is not None:
-            k = (t - start_step) % every
-            xy, heading, v = script
-            run.xy[av, t + 1] = xy[k]
-            run.heading[av, t + 1] = heading[k]
-            run.speed[av, t + 1] = v[k]
-            run.valid[av, t + 1] = run.driven[av, t + 1] = True
-        if followers is not None:
-            followers.step(t)
+    run.followers = _IdmAgents(run) if agents == "idm" else None
+    drive(run, driver)
     return run
 
 
-def _global_script(run: Replay, t: int, choice: Choice) -> tuple[np.ndarray, ...]:
+def _global_script(
+    run: LogWorld, t: int, choice: int, proposals: Proposals
+) -> tuple[np.ndarray, ...]:
     """What the AV does from step ``t + 1`` under the chosen proposal, in the scene's frame:
     it travels the proposal's speeds along the polyline from its own position now through
     the proposal's points, with the proposal's headings. The proposals start from the AV's
@@ -179,17 +184,14 @@ def _global_script(run: Replay, t: int, choice: Choice) -> tuple[np.ndarray, ...
     literally would move a standing AV by that much in one step."""
     x0, y0 = run.xy[run.av, t]
     h = run.heading[run.av, t]
-    local = choice.proposals.xy[0, choice.choice]  # (T, 2) AV frame at t
-    c, s = np.cos(h), np.sin(h)
-    points = np.stack(
-        [x0 + c * local[:, 0] - s * local[:, 1], y0 + s * local[:, 0] + c * local[:, 1]], -1
-    )
-    speed = choice.proposals.speed[0, choice.choice]
+    local = proposals.xy[0, choice]  # (T, 2) AV frame at t
+    points = np.stack(from_frame(local[:, 0], local[:, 1], x0, y0, h), -1)
+    speed = proposals.speed[0, choice]
     travelled = np.cumsum(speed) * STEP_S
     xy, _ = point_at_arc(np.vstack([[x0, y0], points]), travelled)
     # the proposal's headings, but kept while the AV (nearly) stands: a standing
     # proposal's heading is ill-defined (a tiny sideways drift of the path turns it)
-    heading = wrap_angle(choice.proposals.heading[0, choice.choice] + h)
+    heading = wrap_angle(proposals.heading[0, choice] + h)
     last = float(h)
     for k in range(len(heading)):
         if speed[k] < STANDING_MPS:
@@ -203,7 +205,7 @@ class _IdmAgents:
     logged path with IDM behind the nearest agent ahead (the AV included), straight on past
     the path's end; the rest keep their logged states."""
 
-    def __init__(self, run: Replay) -> None:
+    def __init__(self, run: LogWorld) -> None:
         tracks, t = run.scenario.tracks, run.start_step
         fastest = run.speed.max(axis=1, where=run.valid, initial=0.0)  # its logged top speed
         moving = fastest > IDM_MOVING_MPS
@@ -226,10 +228,10 @@ class _IdmAgents:
         size = run.size
         v = run.speed[agents, t]
         xy, heading = run.xy[agents, t], run.heading[agents, t]
-        rel = run.xy[None, :, t] - xy[:, None]  # (n, A, 2)
-        c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
-        lon = c * rel[..., 0] + s * rel[..., 1]
-        lat = -s * rel[..., 0] + c * rel[..., 1]
+        lon, lat = to_frame(  # (n, A): every agent seen from each follower
+            run.xy[None, :, t, 0], run.xy[None, :, t, 1],
+            xy[:, None, 0], xy[:, None, 1], heading[:, None],
+        )  # fmt: skip
         gap = lon - (size[None, :, 0] + size[agents, 0, None]) / 2
         ahead = run.valid[None, :, t] & (lon > 0) & (np.abs(lat) < LEADER_LATERAL_M)
         ahead[np.arange(len(agents)), agents] = False
@@ -251,18 +253,10 @@ class _IdmAgents:
             run.valid[agent, t + 1] = run.driven[agent, t + 1] = True
 
 
-# --- a window driver's view: the window the cache would hold of the scene now -------
+# --- a window driver's view: the scene now -----------------------------------------
 
 
-def window_now(run: Replay, t: int) -> dict[str, torch.Tensor]:
-    """The cache's arrays of the window at step ``t`` (see the module docstring)."""
-    scenario = _scenario_now(run, t)
-    history = run.settings.windows.history_steps
-    built = build_windows(scenario, run.settings, at=[history - 1])
-    return {name: torch.from_numpy(a) for name, a in built.arrays.items()}
-
-
-def _mission(run: Replay, t: int, horizon: int) -> tuple[np.ndarray, np.ndarray, float]:
+def _mission(run: LogWorld, t: int, horizon: int) -> tuple[np.ndarray, np.ndarray, float]:
     """The AV's mission (module docstring): ``(horizon, 2)`` points, headings, speed."""
     path = logged_path(run.scenario.tracks, run.av)
     v = max(float(run.speed[run.av, t]), 1.0)
@@ -271,7 +265,7 @@ def _mission(run: Replay, t: int, horizon: int) -> tuple[np.ndarray, np.ndarray,
     return xy, heading, v
 
 
-def _scenario_now(run: Replay, t: int) -> Scenario:
+def _scenario_now(run: LogWorld, t: int) -> Scenario:
     """The scene's last ``T_h`` steps as driven and the next ``T_f`` (the AV's mission, the
     others' logged futures, invalid past the log), as a scenario of ``T_h + T_f`` steps."""
     base, tracks = run.scenario, run.scenario.tracks

@@ -1,6 +1,17 @@
-"""What a closed-loop run did (:mod:`cpbp.closed_loop.synthetic`), per run and over many.
+"""What a closed-loop run did, over the steps its driver drove: the metrics both worlds
+share, and each world's own where what the world holds differs.
 
-Per run, over the steps the driver drove:
+Both worlds (:func:`synthetic_metrics`, :func:`replay_metrics`):
+
+- ``progress_m``: the distance the AV drove; ``stalled`` when it stood (under 0.5 m/s)
+  through the run's last 2 s (a driver that freezes; a wait at a red light counts too);
+- comfort: ``max_accel`` (|longitudinal|), ``max_jerk``, ``max_lateral_accel``, from the
+  driven trajectory;
+- ``red_crossings``: red or amber stop lines the AV's front crossed;
+- ``ade_5s``/``fde_5s`` over the first 5 s, ``ade_run``/``fde_run`` over the run, against
+  the reference run from the same start (the planted driver's; the logged AV).
+
+The synthetic world:
 
 - ``collision``: a step in collision with another agent, by the features' own test (boxes
   as three circles; an agent that comes from behind in the AV's lane is the follower's to
@@ -8,105 +19,47 @@ Per run, over the steps the driver drove:
   checked second by second from each decision;
 - ``off_route``: the share of steps the AV's centre is more than a lane width (3.5 m) off
   its route's centre line;
-- ``progress_m``: the distance the AV drove; ``stalled`` when it stood (under 0.5 m/s)
-  through the run's last 2 s (a driver that freezes; a wait at a red light counts too);
-- comfort: ``max_accel`` (|longitudinal|), ``max_jerk``, ``max_lateral_accel``, from the
-  driven trajectory;
 - ``min_headway_s``: the least time gap to a leader in the AV's lane (inf when none);
-- ``red_crossings``: red or amber stop lines the AV's front crossed;
-- human-likeness against the planted driver's run from the same start and seed
-  (``reference``): ``ade_5s``/``fde_5s`` over the first 5 s, ``ade_run``/``fde_run`` over
-  the run; at the states this driver visited, ``kl`` (mean KL of the planted driver's choice
+- at the states this driver visited, ``kl`` (mean KL of the planted driver's choice
   distribution from this driver's, over proposals by index) and ``cost_gap`` (the planted
   cost of this driver's choice above the cheapest, mean).
+
+Logged scenes:
+
+- ``overlap``: whether the AV's box overlapped any valid agent's box at any driven step
+  (the separating-axis test on the logged sizes); ``overlap_steps`` how many steps;
+- ``off_lanes``: the share of driven steps the AV's centre is farther than
+  ``lane_half_width_m`` from every vehicle lane's centre line (WOMD lanes have no width);
+  ``edge_crossings``: road edges the AV's centre path crossed;
+- ``progress_ratio``: the arc length gained along the AV's logged path over the log's own
+  over the same steps (NaN when the log stood); ``red_crossings`` are stop points of lanes
+  red or amber at that step that the AV's front passed, in the lane's direction (within
+  its half width).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from cpbp.closed_loop.synthetic import Loop
+from cpbp.closed_loop.logs import LogWorld, logged_path
+from cpbp.closed_loop.synthetic import SyntheticWorld
 from womd_tools.behaviour.features import FeatureConfig, Plans, Traffic, features
+from womd_tools.geometry import (
+    arc_at_nearest,
+    boxes_overlap,
+    crossing,
+    distance_to_segments,
+    to_frame,
+    wrap_angle,
+)
+from womd_tools.scenario.enums import LaneType, SignalState
 from womd_tools.synth.roads import LANE_WIDTH
 from womd_tools.timing import STEP_S, steps
 
-# The collisions a run answers for: not those of a follower running into it in its lane.
-RESPONSIBLE = FeatureConfig(followers_yield=True)
-METRICS = (
-    "collision",
-    "off_route",
-    "progress_m",
-    "stalled",
-    "max_accel",
-    "max_jerk",
-    "max_lateral_accel",
-    "min_headway_s",
-    "red_crossings",
-    "ade_5s",
-    "fde_5s",
-    "ade_run",
-    "fde_run",
-    "kl",
-    "cost_gap",
-)
 STALLED_S, STOOD_MPS = 2.0, 0.5
 
 
-def _driven(loop: Loop) -> slice:
-    return slice(loop.start_step, loop.end_step + 1)
-
-
-def collision_steps(loop: Loop) -> int:
-    """Steps in collision, each decision's second checked against what the others did."""
-    steps, size = loop.cfg.replan_steps, loop.size[:, :2]
-    total = 0
-    for start in range(loop.start_step, loop.end_step, steps):
-        part = slice(start + 1, min(start + steps, loop.end_step) + 1)
-        others = np.arange(1, loop.xy.shape[0])
-        traffic = Traffic(
-            xy=loop.xy[others, part][None, None],
-            heading=loop.heading[others, part][None, None],
-            valid=loop.valid[others, part][None, None],
-            size=size[others][None],
-            probability=np.ones((1, 1)),
-        )
-        driven = Plans.driven(
-            loop.xy[0, part][None, None],
-            loop.heading[0, part][None, None],
-            loop.speed[0, part][None, None],
-            size[:1],
-        )
-        total += int(features(driven, traffic, RESPONSIBLE, names=["safety"])[0, 0, 0])
-    return total
-
-
-def _headway(loop: Loop) -> float:
-    """The least gap / speed to an agent ahead in the AV's lane over the driven steps."""
-    best = np.inf
-    lengths = loop.size[:, 0]
-    for t in range(loop.start_step, loop.end_step + 1):
-        rel = loop.xy[1:, t] - loop.xy[0, t]
-        h = loop.heading[0, t]
-        lon = rel[:, 0] * np.cos(h) + rel[:, 1] * np.sin(h)
-        lat = -rel[:, 0] * np.sin(h) + rel[:, 1] * np.cos(h)
-        gap = lon - (lengths[1:] + lengths[0]) / 2
-        ahead = loop.valid[1:, t] & (gap > 0) & (np.abs(lat) < LANE_WIDTH / 2)
-        if ahead.any():
-            best = min(best, float(gap[ahead].min()) / max(float(loop.speed[0, t]), 1.0))
-    return best
-
-
-def _red_crossings(loop: Loop) -> int:
-    """Red or amber stop lines ahead of the AV's front at one step and behind it at the next."""
-    front = float(loop.world.drivers.length[0]) / 2
-    crossings = 0
-    for t in range(loop.start_step, loop.end_step):
-        line = loop.stop_lines.get(t)
-        if line is None:
-            continue
-        rel, h = line - loop.xy[0, t + 1], loop.heading[0, t + 1]
-        crossings += int(rel[0] * np.cos(h) + rel[1] * np.sin(h) < front)
-    return crossings
+# --- both worlds -------------------------------------------------------------------------
 
 
 def comfort(xy: np.ndarray, speed: np.ndarray, heading: np.ndarray) -> dict[str, float]:
@@ -142,8 +95,67 @@ def displacement(xy: np.ndarray, reference: np.ndarray | None) -> dict[str, floa
     }
 
 
-def run_metrics(loop: Loop, reference: Loop | None) -> dict[str, float]:
-    driven = _driven(loop)
+# --- the synthetic world -----------------------------------------------------------------
+
+# The collisions a run answers for: not those of a follower running into it in its lane.
+RESPONSIBLE = FeatureConfig(followers_yield=True)
+
+
+def collision_steps(loop: SyntheticWorld) -> int:
+    """Steps in collision, each decision's second checked against what the others did."""
+    steps, size = loop.loop.replan_steps, loop.size[:, :2]
+    total = 0
+    for start in range(loop.start_step, loop.end_step, steps):
+        part = slice(start + 1, min(start + steps, loop.end_step) + 1)
+        others = np.arange(1, loop.xy.shape[0])
+        traffic = Traffic(
+            xy=loop.xy[others, part][None, None],
+            heading=loop.heading[others, part][None, None],
+            valid=loop.valid[others, part][None, None],
+            size=size[others][None],
+            probability=np.ones((1, 1)),
+        )
+        driven = Plans.driven(
+            loop.xy[0, part][None, None],
+            loop.heading[0, part][None, None],
+            loop.speed[0, part][None, None],
+            size[:1],
+        )
+        total += int(features(driven, traffic, RESPONSIBLE, names=["safety"])[0, 0, 0])
+    return total
+
+
+def _headway(loop: SyntheticWorld) -> float:
+    """The least gap / speed to an agent ahead in the AV's lane over the driven steps."""
+    best = np.inf
+    lengths = loop.size[:, 0]
+    for t in range(loop.start_step, loop.end_step + 1):
+        x, y = loop.xy[:, t, 0], loop.xy[:, t, 1]
+        lon, lat = to_frame(x[1:], y[1:], x[0], y[0], loop.heading[0, t])
+        gap = lon - (lengths[1:] + lengths[0]) / 2
+        ahead = loop.valid[1:, t] & (gap > 0) & (np.abs(lat) < LANE_WIDTH / 2)
+        if ahead.any():
+            best = min(best, float(gap[ahead].min()) / max(float(loop.speed[0, t]), 1.0))
+    return best
+
+
+def _red_crossings(loop: SyntheticWorld) -> int:
+    """Red or amber stop lines ahead of the AV's front at one step and behind it at the next."""
+    front = float(loop.scene.drivers.length[0]) / 2
+    crossings = 0
+    for t in range(loop.start_step, loop.end_step):
+        line = loop.stop_lines.get(t)
+        if line is None:
+            continue
+        lon, _ = to_frame(
+            line[0], line[1], loop.xy[0, t + 1, 0], loop.xy[0, t + 1, 1], loop.heading[0, t + 1]
+        )
+        crossings += int(lon < front)
+    return crossings
+
+
+def synthetic_metrics(loop: SyntheticWorld, reference: SyntheticWorld | None) -> dict[str, float]:
+    driven = slice(loop.start_step, loop.end_step + 1)
     xy, speed, heading = loop.xy[0, driven], loop.speed[0, driven], loop.heading[0, driven]
     offsets = np.asarray(loop.route_offset[driven])
     out = {
@@ -153,7 +165,7 @@ def run_metrics(loop: Loop, reference: Loop | None) -> dict[str, float]:
         "min_headway_s": _headway(loop),
         "red_crossings": float(_red_crossings(loop)),
     }
-    out |= displacement(xy, None if reference is None else reference.xy[0, _driven(reference)])
+    out |= displacement(xy, None if reference is None else reference.xy[0, driven])
     kl, gap_cost = [], []
     for d in loop.decisions:
         if d.planted_probabilities is None or d.planted_cost is None:
@@ -167,3 +179,120 @@ def run_metrics(loop: Loop, reference: Loop | None) -> dict[str, float]:
     out["kl"] = float(np.mean(kl)) if kl else float("nan")
     out["cost_gap"] = float(np.mean(gap_cost)) if gap_cost else float("nan")
     return out
+
+
+# --- logged scenes -----------------------------------------------------------------------
+
+LANE_HALF_WIDTH_M = 2.0  # half a 4 m lane: WOMD gives lane centres, not widths
+STOP_STATES = (
+    SignalState.STOP,
+    SignalState.ARROW_STOP,
+    SignalState.FLASHING_STOP,
+    SignalState.CAUTION,
+    SignalState.ARROW_CAUTION,
+)
+SAME_DIRECTION_RAD = np.pi / 4  # a stop point binds an AV heading within this of its lane
+
+
+def overlap_steps(run: LogWorld) -> int:
+    """Driven steps at which the AV's box overlaps another valid agent's."""
+    av, size = run.av, run.size
+    others = np.flatnonzero(np.arange(len(size)) != av)
+    count = 0
+    for t in range(run.start_step + 1, run.end_step + 1):
+        seen = others[run.valid[others, t]]
+        if not run.valid[av, t] or not len(seen):
+            continue
+        hit = boxes_overlap(
+            run.xy[av, t], float(run.heading[av, t]), size[av],
+            run.xy[seen, t], run.heading[seen, t], size[seen],
+        )  # fmt: skip
+        count += int(hit.any())
+    return count
+
+
+def _lane_segments(run: LogWorld) -> tuple[np.ndarray, np.ndarray]:
+    lanes = run.scenario.map.lanes
+    starts, ends = [], []
+    for kind, line in zip(lanes.types, lanes.polylines, strict=True):
+        if (
+            kind in (LaneType.FREEWAY, LaneType.SURFACE_STREET, LaneType.UNDEFINED)
+            and len(line) > 1
+        ):
+            starts.append(line[:-1, :2])
+            ends.append(line[1:, :2])
+    if not starts:
+        return np.zeros((0, 2)), np.zeros((0, 2))
+    return np.concatenate(starts), np.concatenate(ends)
+
+
+def off_lanes(run: LogWorld, half_width_m: float = LANE_HALF_WIDTH_M) -> float:
+    driven = run.xy[run.av, run.start_step + 1 : run.end_step + 1]
+    distance = distance_to_segments(driven, *_lane_segments(run))
+    return float(np.mean(distance > half_width_m)) if len(driven) else 0.0
+
+
+def edge_crossings(run: LogWorld) -> int:
+    path = run.xy[run.av, run.start_step : run.end_step + 1]
+    edges = run.scenario.map.road_edges.points
+    return sum(crossing(path, edge[:, :2]) is not None for edge in edges if len(edge) > 1)
+
+
+def red_crossings(run: LogWorld) -> int:
+    """Stop points passed while their lane was red or amber (see the module docstring)."""
+    signals, lanes = run.scenario.signals, run.scenario.map.lanes
+    front = run.size[run.av, 0] / 2
+    lane_row = {int(i): k for k, i in enumerate(lanes.ids)}
+    crossings = 0
+    for column, (lane, (stop_x, stop_y, _)) in enumerate(
+        zip(signals.lane_ids, signals.stop_points, strict=True)
+    ):
+        k = lane_row.get(int(lane))
+        if k is None or len(lanes.polylines[k]) < 2:
+            continue
+        line = lanes.polylines[k][:, :2]
+        nearest = int(np.argmin(np.linalg.norm(line - [stop_x, stop_y], axis=-1)))
+        step = line[min(nearest + 1, len(line) - 1)] - line[max(nearest - 1, 0)]
+        lane_heading = np.arctan2(step[1], step[0])
+        for t in range(run.start_step, run.end_step):
+            if signals.states[t, column] not in STOP_STATES:
+                continue
+            h = run.heading[run.av, t]
+            if abs(wrap_angle(np.asarray(h - lane_heading))) > SAME_DIRECTION_RAD:
+                continue
+            (lon0, lat0), (lon1, _) = (
+                to_frame(
+                    stop_x,
+                    stop_y,
+                    run.xy[run.av, when, 0],
+                    run.xy[run.av, when, 1],
+                    run.heading[run.av, when],
+                )
+                for when in (t, t + 1)
+            )
+            crossings += int(lon0 >= front > lon1 and abs(lat0) < LANE_HALF_WIDTH_M)
+    return crossings
+
+
+def replay_metrics(run: LogWorld, reference: LogWorld | None) -> dict[str, float]:
+    driven = slice(run.start_step, run.end_step + 1)
+    av = run.av
+    xy, speed, heading = run.xy[av, driven], run.speed[av, driven], run.heading[av, driven]
+    path = logged_path(run.scenario.tracks, av)
+    gained = arc_at_nearest(path, xy[-1]) - arc_at_nearest(path, xy[0])
+    logged = run.scenario.tracks
+    log_xy = np.stack([logged.x[av, driven], logged.y[av, driven]], -1)[logged.valid[av, driven]]
+    log_gained = (
+        arc_at_nearest(path, log_xy[-1]) - arc_at_nearest(path, log_xy[0]) if len(log_xy) else 0.0
+    )
+    steps_overlapping = overlap_steps(run)
+    return {
+        "overlap": float(steps_overlapping > 0),
+        "overlap_steps": float(steps_overlapping),
+        "off_lanes": off_lanes(run),
+        "edge_crossings": float(edge_crossings(run)),
+        **comfort(xy, speed, heading),
+        "progress_ratio": gained / log_gained if log_gained > 1.0 else float("nan"),
+        "red_crossings": float(red_crossings(run)),
+        **displacement(xy, None if reference is None else reference.xy[av, driven]),
+    }

@@ -7,226 +7,205 @@ reference. Writes ``<out>/closed_loop.md`` (``closed_loop_logs.md``) and the GIF
 Every window driver builds its windows with the settings of ``data``'s cache (its
 ``layout.json``): the cache the learned cost and the networks were trained on.
 
-Drivers, in both worlds: the planner with the learned cost (``report.weights``) and the
-oracle (the world's rollouts, or the logged futures), CTRV, or the CMP checkpoints of
-``report.networks`` (a conditional and a non-conditional one) as predictions; every ranker of
-``report.rankers`` with the oracle, fitted on the IRL windows of ``report.fit_data``'s
-cache with the logged futures (as ``report=planning`` fits them); and a driver that always
-brakes. The synthetic world adds its planted driver (the reference) and the planner with
-the planted cost; log replay has the log as its reference. ``report.drivers`` runs only the
-drivers it names (the reference always runs): rows added to a table made before, from the
-same starts.
+Drivers, in both worlds (:mod:`cpbp.closed_loop.roster`): the planner with the learned cost
+(``report.weights``) and the oracle (the world's rollouts, or the logged futures), CTRV, or
+the CMP checkpoints of ``report.networks`` (a conditional and a non-conditional one) as
+predictions; every ranker of ``report.rankers`` with the oracle, fitted on the IRL windows of
+``report.fit_data``'s cache with the logged futures (as ``report=planning`` fits them); and a
+driver that always brakes. The synthetic world adds its planted driver (the reference) and
+the planner with the planted cost; log replay has the log as its reference.
+``report.drivers`` runs only the drivers it names (the reference always runs): rows added to
+a table made before, from the same starts. The starts run on the jobs' process executor
+(``report.workers`` processes).
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import time
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 import polars as pl
 from omegaconf import DictConfig, OmegaConf
 
-from cpbp.closed_loop.drivers import AlwaysBrake, Oracle, PlannerDriver, RankerDriver, WindowDriver
-from cpbp.closed_loop.log_metrics import REPLAY_METRICS, replay_metrics
-from cpbp.closed_loop.logs import Replay, ReplayConfig, replay
-from cpbp.closed_loop.metrics import METRICS, run_metrics
-from cpbp.closed_loop.synthetic import Driver, Loop, LoopConfig, PlantedDriver, run
-from cpbp.data.cache import CacheSplit
-from cpbp.parts import group_option
-from cpbp.planning.predictors import CTRVPredictor, LoggedFuturePredictor
-from cpbp.planning.rankers import load_weights
-from cpbp.planning.run import decision_rows
-from cpbp.planning.scored import score_windows
+from cpbp.closed_loop.drivers import Oracle, PlannerDriver
+from cpbp.closed_loop.logs import replay
+from cpbp.closed_loop.loop import LoopConfig
+from cpbp.closed_loop.metrics import replay_metrics, synthetic_metrics
+from cpbp.closed_loop.roster import chosen, fit_data, fitted_rankers, window_drivers
+from cpbp.closed_loop.synthetic import PlantedDriver, run_synthetic
 from cpbp.settings import check_common, settings_of
-from cpbp.tasks import decisions_file, ensure_cache
+from cpbp.tasks import ensure_cache
 from womd_tools.cache.store import Layout
 from womd_tools.cache.window import WindowSettings
-from womd_tools.configs import check_ranges, conf_dir, typed, within
+from womd_tools.configs import check_ranges, typed, within
 from womd_tools.errors import ConfigError, InputError
+from womd_tools.jobs.executors import Executor
 from womd_tools.scenario.reader import read_scenarios
+from womd_tools.scenario.types import Scenario
 from womd_tools.stats import bootstrap_interval
 from womd_tools.synth.world import WorldConfig
 from womd_tools.tables.content import read_table
 
 REFERENCE = "planted driver"
-AGENTS_SAID = {"log": "replayed from the log", "idm": "driven by IDM along their logged paths"}
 LOG = "log"
+AGENTS_SAID = {"log": "replayed from the log", "idm": "driven by IDM along their logged paths"}
 WORLDS = ("synthetic", "logs")
-D = TypeVar("D")
-J = TypeVar("J")
-R = TypeVar("R")
-
-
-def _fit_data(r: dict[str, Any], data: DictConfig) -> DictConfig:
-    """The data the rankers are fitted on: ``report.fit_data``, a ``conf/data`` option by
-    name or a data config of its own, or (null) the evaluation's own."""
-    given = r.get("fit_data")
-    if given is None:
-        return data
-    if isinstance(given, dict):
-        return OmegaConf.create(given)
-    path = conf_dir() / "data" / f"{given}.yaml"
-    if not path.is_file():
-        known = sorted(p.stem for p in path.parent.glob("*.yaml"))
-        raise ConfigError(f"report.fit_data={given}: no such data option; known: {known}")
-    node = OmegaConf.load(path)
-    assert isinstance(node, DictConfig)
-    return node
-
-
-def fitted_rankers(r: dict[str, Any], data: DictConfig) -> dict[str, WindowDriver]:
-    """Every ranker of ``report.rankers`` fitted on the fit data's IRL windows, as a driver
-    with the oracle."""
-    if not r["rankers"]:
-        return {}
-    fit = _fit_data(r, data)
-    split = CacheSplit(ensure_cache(fit), "train")
-    if len(split) == 0:
-        raise InputError(
-            f"{fit.root}: no train split to fit the rankers on; name a data option that has "
-            "one (report.fit_data=synth_small) or report.rankers=[]"
-        )
-    rows = decision_rows(split, decisions_file(fit), eligible_only=True)[: r["fit_windows"]]
-    train = score_windows(split, rows, LoggedFuturePredictor())
-    out: dict[str, WindowDriver] = {}
-    for name in r["rankers"]:
-        ranker = group_option("ranker", name)
-        ranker.fit(train)
-        out[f"{ranker.name} + oracle"] = RankerDriver(ranker, Oracle(), f"{ranker.name} + oracle")
-    print(f"closed loop: {len(out)} rankers fitted on {len(train)} windows of {fit.root}")
-    return out
-
-
-def window_drivers(r: dict[str, Any], data: DictConfig) -> dict[str, WindowDriver]:
-    learned = load_weights(r["weights"])
-    out: dict[str, WindowDriver] = {
-        "oracle + learned cost": PlannerDriver(learned, Oracle(), "oracle + learned cost"),
-        "ctrv + learned cost": PlannerDriver(learned, CTRVPredictor(), "ctrv + learned cost"),
-    }
-    for kind, checkpoint in (r.get("networks") or {}).items():  # cmp, noncond
-        if checkpoint:
-            name = f"{kind} + learned cost"
-            predictor = group_option("prediction", kind, checkpoint=checkpoint)
-            out[name] = PlannerDriver(learned, predictor, name)
-    return out | fitted_rankers(r, data) | {"always brake": AlwaysBrake()}
-
-
-def chosen(drivers: dict[str, D], names: list[str] | None, reference: str) -> dict[str, D]:
-    """The drivers ``report.drivers`` names, the reference first (every one for null)."""
-    if names is None:
-        return drivers
-    if not names:  # the reference alone compares nothing (and its GIF has no other side)
-        raise ConfigError("report.drivers=[]: name at least one driver, or null for every one")
-    if unknown := sorted(set(names) - set(drivers)):
-        known = list(drivers)
-        raise ConfigError(f"report.drivers: no such drivers {unknown}; the drivers: {known}")
-    return {n: d for n, d in drivers.items() if n == reference or n in names}
-
-
-# --- the synthetic world ---------------------------------------------------------------
-
 # The planted cost scoring every proposal against the world's rollout under the one that
 # carries on: what the reaction is worth when driving.
 NOBODY_REACTS = "non-reactive oracle + planted cost"
+RANKERS = ("maxent", "maxmargin", "manual", "idm_mobil", "nn_classifier", "nn_regressor")
 
 
-def synthetic_world(settings: dict[str, Any] | None) -> WorldConfig:
+@dataclass(frozen=True, slots=True)
+class Settings:
+    """``report=closed_loop``'s settings (conf/report/closed_loop.yaml)."""
+
+    world: str = "synthetic"
+    weights: str | None = None
+    networks: dict[str, str | None] = field(default_factory=dict)
+    drivers: tuple[str, ...] | None = None
+    rankers: tuple[str, ...] = RANKERS
+    fit_data: Any = None  # a conf/data option's name, or a data group (given as it is)
+    fit_windows: int = within(1, 1_000_000, default=400)
+    duration_s: float = within(0, 60, default=8.0, low_open=True)
+    replan_s: float = within(0.1, 20, default=1.0)
+    workers: int = within(1, 1024, default=2)
+    seed: int = within(0, 2**32 - 1, default=5)
+    world_settings: WorldConfig = field(default_factory=WorldConfig)
+    layouts: tuple[str, ...] = ("straight", "curved", "intersection", "merge")
+    scenarios: int = within(1, 100_000, default=3)
+    start_steps: tuple[int, ...] = within(0, 599, default=(19,))
+    animate: tuple[str, ...] = ("intersection",)
+    split: str = "test"
+    max_starts: int = within(1, 1_000_000, default=200)
+    agents: str = "log"
+
+    def __post_init__(self) -> None:
+        check_ranges(self)
+        if self.world not in WORLDS:
+            raise ValueError(f"world={self.world}: one of {list(WORLDS)}")
+        if self.agents not in AGENTS_SAID:
+            raise ValueError(f"agents={self.agents}: one of {list(AGENTS_SAID)}")
+
+    @property
+    def loop(self) -> LoopConfig:
+        return LoopConfig(duration_s=self.duration_s, replan_s=self.replan_s)
+
+
+@dataclass(frozen=True)
+class Start:
+    """One start every driver drives from: a synthetic scenario ``(layout, index, step)``
+    or a logged one ``(source path, record, scenario id, step)``."""
+
+    number: int
+    settings: Settings
+    window: WindowSettings
+    drivers: dict[str, Any]  # the reference first
+    scene: tuple[Any, ...]
+    drawn: bool  # its runs are kept for the GIF
+
+
+def _drive(start: Start) -> tuple[int, dict[str, dict[str, float]], dict[str, Any] | None]:
+    """Every driver from one start, and each run's metrics against the reference's."""
+    s, window = start.settings, start.window
+    runs: dict[str, Any]
+    if s.world == "synthetic":
+        layout, index, step = start.scene
+        where = {"layout": layout, "index": index, "seed": s.seed, "start_step": step}
+        runs = {
+            name: run_synthetic(
+                driver, **where, settings=window, world=s.world_settings, loop=s.loop
+            )
+            for name, driver in start.drivers.items()
+        }
+        metrics = {name: synthetic_metrics(run, runs[REFERENCE]) for name, run in runs.items()}
+    else:
+        path, record, scenario_id, step = start.scene
+        scenario = _scenario(path, record, scenario_id)
+        runs = {
+            name: replay(scenario, step, driver, window, s.loop, s.agents)
+            for name, driver in start.drivers.items()
+        }
+        metrics = {name: replay_metrics(run, runs[LOG]) for name, run in runs.items()}
+    return start.number, metrics, (runs if start.drawn else None)
+
+
+def closed_loop_report(cfg: DictConfig) -> Path:
+    check_common(cfg)
+    raw = cfg.report
+    given = {"world_settings": synthetic_world(raw.get("world_settings")), "fit_data": None}
+    s = settings_of(Settings, raw, "report", **given)
+    window = Layout.read(ensure_cache(cfg.data)).settings
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if s.weights is None:
+        raise ConfigError("report.weights: the weights.json of `train.py model=irl`")
+    fit = fit_data(raw.get("fit_data"), cfg.data) if s.rankers else cfg.data
+    rankers = fitted_rankers(s.rankers, fit, s.fit_windows)
+    drivers: dict[str, Any] = window_drivers(s.weights, s.networks, rankers)
+    if s.world == "synthetic":
+        planted = s.world_settings.weight_vector / s.world_settings.temperature
+        drivers = {
+            REFERENCE: PlantedDriver(),
+            "oracle + planted cost": PlannerDriver(planted, Oracle(), "oracle + planted cost"),
+            NOBODY_REACTS: PlannerDriver(planted, Oracle(reacts=False), NOBODY_REACTS),
+            **drivers,
+        }
+        drivers = chosen(drivers, s.drivers, REFERENCE)
+        scenes: list[tuple[Any, ...]] = [
+            (layout, index, step)
+            for layout in s.layouts
+            for index in range(s.scenarios)
+            for step in s.start_steps
+        ]
+        drawn = [sc[0] in s.animate and sc[1] == 0 and sc[2] == s.start_steps[0] for sc in scenes]
+    else:
+        drivers = chosen({LOG: None, **drivers}, s.drivers, LOG)
+        scenes = log_starts(Path(cfg.data.root), s.split, s.max_starts)
+        drawn = [k == 0 for k in range(len(scenes))]
+    starts = [
+        Start(k, s, window, drivers, scene, draw)
+        for k, (scene, draw) in enumerate(zip(scenes, drawn, strict=True))
+    ]
+    lines = _page(s, starts, out, str(cfg.data.root))
+    report = out / ("closed_loop.md" if s.world == "synthetic" else "closed_loop_logs.md")
+    report.write_text("\n".join(lines) + "\n")
+    print(f"closed-loop report: {report}")
+    return report
+
+
+def synthetic_world(settings: Any) -> WorldConfig:
     """The world of ``report.world_settings``: ``WorldConfig``'s own names and groups
     (``{temperature: 0.25, slow_leader_share: 1.0, rules: {closing_share: 0.4}}``), each
     checked by type and range; None, the default world."""
-    return typed(WorldConfig, settings or {}, "report.world_settings")
+    raw = (
+        OmegaConf.to_container(settings, resolve=True)
+        if isinstance(settings, DictConfig)
+        else settings
+    )
+    return typed(WorldConfig, raw or {}, "report.world_settings")
 
 
-def _synthetic_start(
-    job: tuple[dict[str, Any], WindowSettings, dict[str, Driver], str, int, int],
-) -> tuple[dict[str, dict[str, float]], dict[str, Loop] | None]:
-    """Every driver from one start; the loops too where the start is to be drawn."""
-    r, settings, drivers, layout, index, start = job
-    world = synthetic_world(r["world_settings"])
-    loop_cfg = LoopConfig(start_step=start, duration_s=r["duration_s"], replan_s=r["replan_s"])
-    where = {"layout": layout, "index": index, "seed": r["seed"]}
-    runs = {
-        name: run(driver, **where, settings=settings, world=world, loop=loop_cfg)
-        for name, driver in drivers.items()
-    }
-    metrics = {name: run_metrics(loop, runs[REFERENCE]) for name, loop in runs.items()}
-    drawn = layout in r["animate"] and index == 0 and start == r["start_steps"][0]
-    return metrics, (runs if drawn else None)
+def _changed(settings: Any, default: Any) -> dict[str, Any]:
+    """The settings (a dataclass, its groups recursively) that differ from ``default``."""
+    out: dict[str, Any] = {}
+    for name in settings.__dataclass_fields__:
+        value, was = getattr(settings, name), getattr(default, name)
+        if hasattr(value, "__dataclass_fields__"):
+            if inner := _changed(value, was):
+                out[name] = inner
+        elif value != was:
+            out[name] = value
+    return out
 
 
-def _each(function: Callable[[J], R], jobs: list[J], workers: int) -> Iterator[R]:
-    """``function`` of every start, in order: here for one worker, else in that many
-    spawned processes. Not forked: a child forked from a process whose torch has started
-    its thread pool (the rankers are fitted here) can wait forever inside torch."""
-    if workers == 1:
-        yield from map(function, jobs)
-        return
-    spawn = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
-        yield from pool.map(function, jobs)
+# --- log replay's starts -----------------------------------------------------------------
 
 
-def _synthetic(
-    r: dict[str, Any], settings: WindowSettings, drivers: dict[str, WindowDriver], out: Path
-) -> list[str]:
-    world = synthetic_world(r["world_settings"])
-    planted = world.weight_vector / world.temperature
-    every: dict[str, Driver] = {
-        REFERENCE: PlantedDriver(),
-        "oracle + planted cost": PlannerDriver(planted, Oracle(), "oracle + planted cost"),
-        NOBODY_REACTS: PlannerDriver(planted, Oracle(reacts=False), NOBODY_REACTS),
-        **drivers,
-    }
-    every = chosen(every, r.get("drivers"), REFERENCE)
-    jobs = [
-        (r, settings, every, layout, index, start)
-        for layout in r["layouts"]
-        for index in range(r["scenarios"])
-        for start in r["start_steps"]
-    ]
-    started = time.perf_counter()
-    per_driver: dict[str, list[dict[str, float]]] = {}
-    scenarios = []  # each start's scenario: the intervals resample scenarios, not starts
-    pictures = []
-    results = _each(_synthetic_start, jobs, r["workers"])
-    for job, (metrics, loops) in zip(jobs, results, strict=True):
-        layout, index = job[3], job[4]
-        scenarios.append(f"{layout}/{index}")
-        for name, values in metrics.items():
-            per_driver.setdefault(name, []).append(values)
-        if loops is not None:
-            pictures.append(_picture(out, f"closed_loop_{layout}.gif", loops, REFERENCE))
-        print(f"closed loop: {len(per_driver[REFERENCE])} of {len(jobs)} starts")
-    seconds = time.perf_counter() - started
-    return [
-        "# Closed loop in the reactive synthetic world",
-        "",
-        f"{len(jobs)} starts (seed {r['seed']}; layouts {', '.join(r['layouts'])}; "
-        f"{r['scenarios']} scenarios each; start steps {r['start_steps']}"
-        + (f"; world settings {r['world_settings']}" if r["world_settings"] else "")
-        + "), "
-        f"{r['duration_s']} s driven per run, a decision every {r['replan_s']} s; "
-        f"{seconds:.0f} s on {r['workers']} processes. Means with 95 % intervals (scenarios "
-        "resampled); "
-        "ADE/FDE, KL and cost gap are against the planted driver's run from the same start "
-        "(see cpbp/closed_loop/metrics.py for every definition).",
-        "",
-        _table(per_driver, np.array(scenarios), SHOWN),
-        "",
-        *[f"![{p}]({p})" for p in pictures],
-    ]
-
-
-# --- log replay ------------------------------------------------------------------------
-
-
-def log_starts(root: Path, split: str, max_starts: int) -> list[tuple[str, int, str, int]]:
+def log_starts(root: Path, split: str, max_starts: int) -> list[tuple[Any, ...]]:
     """``(source path, record index, scenario id, current step)`` of the windows of
     ``split`` in a prepared folder's windows table, in scenario and step order."""
     columns = ["source_path", "source_record", "scenario_id", "current_step", "split"]
@@ -235,15 +214,15 @@ def log_starts(root: Path, split: str, max_starts: int) -> list[tuple[str, int, 
     except (OSError, ValueError, KeyError) as err:
         raise InputError(f"{root}: no readable windows table ({err}); prepare it first") from err
     assert isinstance(table, pl.DataFrame)
-    chosen = table.filter(pl.col("split") == split).sort("scenario_id", "current_step")
-    if chosen.height == 0:
+    windows = table.filter(pl.col("split") == split).sort("scenario_id", "current_step")
+    if windows.height == 0:
         found = sorted(table.get_column("split").unique().to_list())
         raise InputError(f"{root}: no windows in split {split!r} (it has {found}); report.split=")
-    rows = chosen.head(max_starts).select(columns[:4]).rows()
+    rows = windows.head(max_starts).select(columns[:4]).rows()
     return [(str(p), int(i), str(s), int(t)) for p, i, s, t in rows]
 
 
-def _scenario(path: str, index: int, scenario_id: str) -> Any:
+def _scenario(path: str, index: int, scenario_id: str) -> Scenario:
     for record in read_scenarios(path):
         if record.record_index == index:
             if record.scenario is None or record.scenario.scenario_id != scenario_id:
@@ -252,57 +231,64 @@ def _scenario(path: str, index: int, scenario_id: str) -> Any:
     raise InputError(f"{path}: no record {index}; the windows table is older than its source")
 
 
-def _log_start(
-    job: tuple[dict[str, Any], WindowSettings, dict[str, WindowDriver], tuple[Any, ...], bool],
-) -> tuple[dict[str, dict[str, float]], dict[str, Replay] | None]:
-    r, settings, drivers, (path, index, scenario_id, step), drawn = job
-    scenario = _scenario(path, index, scenario_id)
-    cfg = ReplayConfig(duration_s=r["duration_s"], replan_s=r["replan_s"], agents=r["agents"])
-    runs = {LOG: replay(scenario, step, None, settings, cfg)}
-    runs |= {name: replay(scenario, step, d, settings, cfg) for name, d in drivers.items()}
-    metrics = {name: replay_metrics(each, runs[LOG]) for name, each in runs.items()}
-    return metrics, (runs if drawn else None)
+# --- the page ----------------------------------------------------------------------------
 
 
-def _logs(
-    r: dict[str, Any],
-    data: DictConfig,
-    settings: WindowSettings,
-    drivers: dict[str, WindowDriver],
-    out: Path,
-) -> list[str]:
-    starts = log_starts(Path(data.root), r["split"], r["max_starts"])
-    drivers = chosen(drivers, r.get("drivers"), LOG)
-    jobs = [(r, settings, drivers, start, k == 0) for k, start in enumerate(starts)]
+def _page(s: Settings, starts: list[Start], out: Path, root: str) -> list[str]:
+    synthetic = s.world == "synthetic"
+    reference = REFERENCE if synthetic else LOG
     started = time.perf_counter()
+    executor = Executor(kind="process", workers=s.workers)
+    results: list[Any] = [None] * len(starts)
+    for done, (number, metrics, runs) in enumerate(executor.run(_drive, starts), 1):
+        results[number] = (metrics, runs)
+        print(f"closed loop{'' if synthetic else ' on logs'}: {done} of {len(starts)} starts")
+    seconds = time.perf_counter() - started
     per_driver: dict[str, list[dict[str, float]]] = {}
     pictures = []
-    for metrics, runs in _each(_log_start, jobs, r["workers"]):
+    for start, (metrics, runs) in zip(starts, results, strict=True):
         for name, values in metrics.items():
             per_driver.setdefault(name, []).append(values)
         if runs is not None:
-            pictures.append(_picture(out, "closed_loop_logs.gif", runs, LOG))
-        print(f"closed loop on logs: {len(per_driver[LOG])} of {len(jobs)} starts")
-    seconds = time.perf_counter() - started
-    scenarios = np.array([s[2] for s in starts])
-    others = AGENTS_SAID[r["agents"]]
+            gif = f"closed_loop_{start.scene[0]}.gif" if synthetic else "closed_loop_logs.gif"
+            pictures.append(_picture(out, gif, runs, reference))
+    if synthetic:
+        scenarios = np.array(
+            [f"{layout}/{index}" for layout, index, _ in (x.scene for x in starts)]
+        )
+        changed = _changed(s.world_settings, WorldConfig())
+        world = f"; world settings {changed}" if changed else ""
+        head = [
+            "# Closed loop in the reactive synthetic world",
+            "",
+            f"{len(starts)} starts (seed {s.seed}; layouts {', '.join(s.layouts)}; "
+            f"{s.scenarios} scenarios each; start steps {list(s.start_steps)}{world}), "
+            f"{s.duration_s} s driven per run, a decision every {s.replan_s} s; "
+            f"{seconds:.0f} s on {s.workers} processes. Means with 95 % intervals (scenarios "
+            "resampled); ADE/FDE, KL and cost gap are against the planted driver's run from "
+            "the same start (see cpbp/closed_loop/metrics.py for every definition).",
+        ]
+    else:
+        scenarios = np.array([x.scene[2] for x in starts])
+        head = [
+            "# Closed loop on logged scenes",
+            "",
+            f"{len(starts)} starts: the windows of split {s.split} of {root} "
+            f"({len(set(scenarios.tolist()))} scenarios); the other agents "
+            f"{AGENTS_SAID[s.agents]}; up to {s.duration_s} s driven per run (cut where the "
+            f"log ends), a decision every {s.replan_s} s; {seconds:.0f} s on {s.workers} "
+            "processes. Means with 95 % intervals (scenarios resampled); ADE/FDE and "
+            "progress against the logged AV (see cpbp/closed_loop/metrics.py for every "
+            "definition).",
+        ]
+    shown = SHOWN if synthetic else SHOWN_LOGS
     return [
-        "# Closed loop on logged scenes",
+        *head,
         "",
-        f"{len(starts)} starts: the windows of split {r['split']} of {data.root} "
-        f"({len(set(scenarios.tolist()))} scenarios); the other agents {others}; "
-        f"up to {r['duration_s']} s driven per run (cut where the log ends), a decision "
-        f"every {r['replan_s']} s; {seconds:.0f} s on {r['workers']} processes. Means with "
-        "95 % intervals (scenarios resampled); ADE/FDE and progress against the logged AV "
-        "(see cpbp/closed_loop/log_metrics.py for every definition).",
-        "",
-        _table(per_driver, scenarios, SHOWN_LOGS),
+        _table(per_driver, scenarios, shown),
         "",
         *[f"![{p}]({p})" for p in pictures],
     ]
-
-
-# --- the page --------------------------------------------------------------------------
 
 
 def _picture(out: Path, name: str, runs: dict[str, Any], reference: str) -> str:
@@ -313,42 +299,6 @@ def _picture(out: Path, name: str, runs: dict[str, Any], reference: str) -> str:
     other = "oracle + learned cost" if "oracle + learned cost" in runs else others[0]
     animate(runs[reference], runs[other], out / name, (f"{reference} (reference)", other))
     return name
-
-
-@dataclass(frozen=True, slots=True)
-class Settings:
-    """``report=closed_loop``'s numeric settings (conf/report/closed_loop.yaml)."""
-
-    fit_windows: int = within(1, 1_000_000, default=400)
-    duration_s: float = within(0, 60, default=8.0, low_open=True)
-    replan_s: float = within(0.1, 20, default=1.0)
-    workers: int = within(1, 1024, default=2)
-    seed: int = within(0, 2**32 - 1, default=5)
-    scenarios: int = within(1, 100_000, default=3)
-    start_steps: tuple[int, ...] = within(0, 599, default=(19,))
-    max_starts: int = within(1, 1_000_000, default=200)
-
-    def __post_init__(self) -> None:
-        check_ranges(self)
-
-
-def closed_loop_report(cfg: DictConfig) -> Path:
-    check_common(cfg)
-    settings_of(Settings, cfg.report, "report")
-    r: dict[str, Any] = OmegaConf.to_container(cfg.report, resolve=True)  # type: ignore[assignment]
-    if r["world"] not in WORLDS:
-        raise ConfigError(f"report.world={r['world']}: one of {list(WORLDS)}")
-    settings = Layout.read(ensure_cache(cfg.data)).settings
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    drivers = window_drivers(r, cfg.data)
-    if r["world"] == "synthetic":
-        lines, report = _synthetic(r, settings, drivers, out), out / "closed_loop.md"
-    else:
-        lines, report = _logs(r, cfg.data, settings, drivers, out), out / "closed_loop_logs.md"
-    report.write_text("\n".join(lines) + "\n")
-    print(f"closed-loop report: {report}")
-    return report
 
 
 SHOWN = {
@@ -378,8 +328,6 @@ SHOWN_LOGS = {
     "ade_5s": ("ADE 5 s (m)", "{:.2f}"),
     "fde_run": ("FDE run (m)", "{:.2f}"),
 }
-assert set(SHOWN) <= set(METRICS)
-assert set(SHOWN_LOGS) <= set(REPLAY_METRICS)
 
 
 def _table(

@@ -282,6 +282,8 @@ def test_every_torch_side_range_is_enforced_at_its_bounds():
         ranges = declared_ranges(cls)
         assert ranges, cls
         for key, allowed in ranges.items():
+            if "." in key:  # a group's (report.world_settings: the world's), checked there
+                continue
             whole = cls.__dataclass_fields__[key].type in ("int", "tuple[int, ...]")
             kind = int if whole else float
             for value in _beyond(allowed):

@@ -808,3 +808,21 @@ def run_steps(
                     shown_at <= walking[2][k, i] + walkers.linger_s[i]
                 )
     return state, walking, xy, heading, valid, ped_xy, ped_shown
+
+
+@njit(cache=True)
+def nearest_waypoints(points: np.ndarray, line: np.ndarray, first: int) -> np.ndarray:
+    """``(n,)`` the index of the waypoint of ``line`` ``(P, 2)`` from ``first`` on nearest
+    to each of ``points`` ``(n, 2)`` (the first of equals): ``first + argmin`` of numpy's
+    ``norm(points[:, None] - line[None, first:], axis=-1)``, without its ``(n, P)``
+    temporaries (the closed loop projects every proposal's points on the AV's route)."""
+    out = np.empty(points.shape[0], np.int64)
+    for i in range(points.shape[0]):
+        best, at = np.inf, first
+        for k in range(first, line.shape[0]):
+            dx, dy = points[i, 0] - line[k, 0], points[i, 1] - line[k, 1]
+            distance = math.sqrt(dx * dx + dy * dy)
+            if distance < best:
+                best, at = distance, k
+        out[i] = at
+    return out

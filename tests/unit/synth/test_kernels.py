@@ -312,3 +312,19 @@ def test_poses_equal_numpy(seed):
     np.testing.assert_allclose(
         got[2], h + np.arctan2(d_rate, np.maximum(v, 0.1)), rtol=0, atol=1e-12
     )
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_nearest_waypoints_equal_numpy(seed):
+    """The closed loop's projection on the AV's route, against numpy's norm and argmin; a
+    line that doubles back, and points equally near two waypoints, on purpose."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 3 * np.pi, 300)
+    line = np.stack([20 * np.cos(t), 10 * np.sin(t)], -1)  # comes back near itself
+    points = rng.uniform(-25, 25, (400, 2))
+    points[:5] = (line[10] + line[11]) / 2  # halfway between two waypoints
+    first = int(rng.integers(0, 100))
+    want = first + np.argmin(
+        np.linalg.norm(points[:, None] - line[None, first:], axis=-1), axis=-1
+    )
+    np.testing.assert_array_equal(kernels.nearest_waypoints(points, line, first), want)

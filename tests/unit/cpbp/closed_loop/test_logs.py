@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 
 from cpbp.closed_loop.drivers import AlwaysBrake, Oracle, PlannerDriver
-from cpbp.closed_loop.log_metrics import (
+from cpbp.closed_loop.logs import replay
+from cpbp.closed_loop.loop import LoopConfig, window_now
+from cpbp.closed_loop.metrics import (
     edge_crossings,
     off_lanes,
     overlap_steps,
     red_crossings,
     replay_metrics,
 )
-from cpbp.closed_loop.logs import ReplayConfig, replay, window_now
 from cpbp.planning.rankers import ManualCost
 from womd_tools.cache.window import WindowSettings, build_windows
 from womd_tools.maps.context import MapConfig
@@ -105,7 +106,7 @@ def hand_scene(others=(), stop_x=None, state=SignalState.STOP):
 
 
 def _log(scene, duration_s=5.0, agents="log"):
-    return replay(scene, START, None, SETTINGS, ReplayConfig(duration_s=duration_s, agents=agents))
+    return replay(scene, START, None, SETTINGS, LoopConfig(duration_s=duration_s), agents)
 
 
 def _moved(run, dx=0.0, dy=0.0, speed_scale=1.0):
@@ -193,9 +194,9 @@ def test_idm_agents_stop_behind_an_av_that_brakes_where_playback_runs_into_it():
     """A follower 15 m behind at the AV's speed: replayed from its log it drives through an
     AV that brakes to a stop; driven by IDM along its logged path it stops behind it."""
     scene = hand_scene(others=[(-15.0, 0.0, AV_SPEED)])
-    cfg = ReplayConfig(duration_s=6.0, agents="log")
-    playback = replay(scene, START, AlwaysBrake(), SETTINGS, cfg)
-    idm = replay(scene, START, AlwaysBrake(), SETTINGS, dataclasses.replace(cfg, agents="idm"))
+    loop = LoopConfig(duration_s=6.0)
+    playback = replay(scene, START, AlwaysBrake(), SETTINGS, loop, agents="log")
+    idm = replay(scene, START, AlwaysBrake(), SETTINGS, loop, agents="idm")
     assert playback.speed[0, playback.end_step] < 1.0  # the AV stopped
     assert overlap_steps(playback) > 0
     assert overlap_steps(idm) == 0
@@ -217,7 +218,7 @@ def test_the_replays_first_window_is_the_caches_but_for_the_avs_future(sample):
     """At the start step nothing has been driven: the window the driver sees is the one the
     cache holds of that step, except the AV's future (its mission, not its log)."""
     reference = replay(sample, START, None, SETTINGS)
-    seen = window_now(reference, START)
+    seen = window_now(reference, START).batch
     cached = build_windows(sample, SETTINGS, at=[START]).arrays
     for name in ("agent_history", "agent_history_valid", "agent_type", "agent_valid",
                  "agent_size", "crosswalks", "crosswalks_valid"):  # fmt: skip
@@ -228,14 +229,15 @@ def test_the_replays_first_window_is_the_caches_but_for_the_avs_future(sample):
 
 
 def test_the_planner_drives_a_real_scene(sample):
-    cfg = ReplayConfig(duration_s=3.0, replan_s=1.0)
-    reference = replay(sample, START, None, SETTINGS, cfg)
-    driven = replay(sample, START, PlannerDriver(ManualCost().weights, Oracle()), SETTINGS, cfg)
-    assert [t for t, _ in driven.choices] == [START, START + 10, START + 20]
+    loop = LoopConfig(duration_s=3.0, replan_s=1.0)
+    reference = replay(sample, START, None, SETTINGS, loop)
+    driven = replay(sample, START, PlannerDriver(ManualCost().weights, Oracle()), SETTINGS, loop)
+    assert [d.step for d in driven.decisions] == [START, START + 10, START + 20]
     av = driven.av
     assert driven.driven[av, START + 1 : START + 31].all()
     assert driven.driven.sum() == 30  # playback: nobody else is driven
-    for t, choice in driven.choices:  # the AV travels its chosen proposal from where it is
+    for choice in driven.decisions:  # the AV travels its chosen proposal from where it is
+        t = choice.step
         speed = choice.proposals.speed[0, choice.choice, :10]
         steps = np.linalg.norm(np.diff(driven.xy[av, t : t + 11], axis=0), axis=-1)
         assert np.all(steps <= speed * STEP_S + 1e-9)  # no jump onto the proposal's start
@@ -296,7 +298,7 @@ def test_an_av_waiting_at_the_light_that_keeps_waiting_keeps_its_pose(sample):
     standing proposal's heading is ill-defined). It creeps 0.37 m in 3 s: the stop
     proposal starts from the logged acceleration's noise."""
     assert sample.tracks.vx[sample.sdc_index, START] ** 2 < 0.01
-    run = replay(sample, START, AlwaysBrake(), SETTINGS, ReplayConfig(duration_s=3.0))
+    run = replay(sample, START, AlwaysBrake(), SETTINGS, LoopConfig(duration_s=3.0))
     av = run.av
     driven = slice(START, START + 31)
     assert np.linalg.norm(run.xy[av, driven] - run.xy[av, START], axis=-1).max() < 0.5

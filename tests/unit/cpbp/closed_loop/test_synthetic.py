@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from cpbp.closed_loop.drivers import AlwaysBrake, Oracle, PlannerDriver
-from cpbp.closed_loop.metrics import collision_steps, run_metrics
-from cpbp.closed_loop.synthetic import LoopConfig, PlantedDriver, run
+from cpbp.closed_loop.loop import LoopConfig
+from cpbp.closed_loop.metrics import collision_steps
+from cpbp.closed_loop.metrics import synthetic_metrics as run_metrics
+from cpbp.closed_loop.synthetic import PlantedDriver, run_synthetic
 from cpbp.planning.predictors import CTRVPredictor
 from womd_tools.cache.window import WindowSettings
 from womd_tools.maps.context import MapConfig
@@ -25,7 +27,9 @@ SETTINGS = WindowSettings(WindowConfig(), MapConfig())  # conf/prep.yaml's
 
 
 def _runs(driver, layout, loop=SHORT, settings=SETTINGS):
-    return run(driver, layout=layout, index=0, seed=SEED, settings=settings, world=WORLD, loop=loop)
+    return run_synthetic(
+        driver, layout=layout, index=0, seed=SEED, settings=settings, world=WORLD, loop=loop
+    )
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +64,7 @@ def test_the_window_offers_the_lane_changes_the_world_offers():
     were parted by broken lines (23 of 96 decisions over 3 scenarios x 4 layouts, 8 s)."""
     weights = WORLD.weight_vector / WORLD.temperature
     for index in (0, 1):
-        loop = run(
+        loop = run_synthetic(
             PlannerDriver(weights, Oracle()), layout="intersection", index=index, seed=SEED,
             settings=SETTINGS, world=WORLD, loop=LoopConfig(duration_s=3.0),
         )  # fmt: skip
@@ -101,7 +105,7 @@ def test_a_red_line_is_counted_when_the_front_passes_it_and_not_before(planted):
     ahead = np.array([np.cos(h), np.sin(h)])
     moved = float(np.linalg.norm(loop.xy[0, start + 1] - loop.xy[0, start]))
     assert moved > 0.2
-    front = float(loop.world.drivers.length[0]) / 2
+    front = float(loop.scene.drivers.length[0]) / 2
     crossed = dataclasses.replace(
         loop, stop_lines={start: loop.xy[0, start] + ahead * (front + moved / 2)}
     )
@@ -146,7 +150,8 @@ def test_the_report_writes_its_table_and_animation(tmp_path, synth_cache):
 
 
 def test_drivers_names_the_rows_that_run_and_refuses_others():
-    from cpbp.closed_loop.report import REFERENCE, chosen
+    from cpbp.closed_loop.report import REFERENCE
+    from cpbp.closed_loop.roster import chosen
     from womd_tools.errors import ConfigError
 
     every = {REFERENCE: 0, "oracle + learned cost": 1, "cmp + learned cost": 2}
