@@ -23,6 +23,7 @@ from cpbp.closed_loop.loop import LoopConfig
 from womd_tools.cache.window import WindowSettings
 from womd_tools.maps.context import MapConfig
 from womd_tools.scenario.decode import scenario_from_proto
+from womd_tools.synth import kernels
 from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.world import WorldConfig
 from womd_tools.windows.extract import WindowConfig
@@ -48,12 +49,12 @@ def before() -> Iterator[None]:
         return scenario_from_proto(scenario_message(recording, np.random.default_rng(0)))
 
     synthetic.SyntheticWorld.scenario_now = through_proto  # type: ignore[method-assign]
-    synthetic.nearest_waypoints = _numpy_nearest  # type: ignore[assignment]
+    kernels.nearest_waypoints = _numpy_nearest
     try:
         yield
     finally:
         synthetic.SyntheticWorld.scenario_now = shipped_scenario  # type: ignore[method-assign]
-        synthetic.nearest_waypoints = shipped_nearest
+        kernels.nearest_waypoints = shipped_nearest
 
 
 def _drive(world: WorldConfig, settings: WindowSettings) -> tuple[float, int, list[int]]:

@@ -99,6 +99,7 @@ def test_imports_run_down_the_data_flow(package):
 # (relative to cpbp/) may use the prep engine or the synthetic world.
 JOB_USERS = ("tasks.py", "cli.py", "evaluation/")
 WORLD_USERS = ("evaluation/", "closed_loop/", "planning/recovery.py")
+EXECUTORS = "womd_tools.jobs.executors"  # where tasks run: a leaf of the engine
 # what the closed loop may use of the world: its public face, its driver seam and loop,
 # and the parts of a scene it reads (never a private name)
 WORLD_SEAM = (
@@ -123,6 +124,8 @@ def test_cpbp_core_uses_neither_the_prep_engine_nor_the_world():
         where = path.relative_to(root).as_posix()
         for name in _imports(path):
             if name.startswith("womd_tools.jobs") and not where.startswith(JOB_USERS):
+                if where.startswith("closed_loop/") and name == EXECUTORS:
+                    continue  # the closed loop's starts run on the executors, the engine's leaf
                 found.append(f"cpbp/{where} imports {name}")
             if name.startswith("womd_tools.synth") and not where.startswith(WORLD_USERS):
                 found.append(f"cpbp/{where} imports {name}")
@@ -131,14 +134,15 @@ def test_cpbp_core_uses_neither_the_prep_engine_nor_the_world():
 
 def test_the_closed_loop_uses_only_the_worlds_public_seam():
     """``cpbp/closed_loop`` imports no private name of ``womd_tools.synth`` and no module
-    outside its seam, and never the prep engine (its windows come from the shared builder)."""
+    outside its seam, and of the prep engine only its executors, where the report's starts
+    run (its windows come from the shared builder)."""
     root = Path(__file__).resolve().parents[1] / "cpbp" / "closed_loop"
     found = []
     for path in sorted(root.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
             if not isinstance(node, ast.ImportFrom) or not node.module:
                 continue
-            if node.module.startswith("womd_tools.jobs"):
+            if node.module.startswith("womd_tools.jobs") and node.module != EXECUTORS:
                 found.append(f"{path.name} imports {node.module}")
             if node.module.startswith("womd_tools.synth"):
                 modules = (

@@ -29,20 +29,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cpbp.closed_loop.drivers import WindowDriver
+from cpbp.closed_loop.idm import IdmAgents, logged_path
 from cpbp.closed_loop.loop import Decision, LoopConfig, Window, decide_on_window, drive
 from cpbp.planning.predictors import LoggedFuturePredictor, Predictor
 from womd_tools.behaviour.frenet import Proposals
 from womd_tools.cache.window import WindowSettings
-from womd_tools.geometry import arc_at_nearest, from_frame, point_at_arc, to_frame, wrap_angle
+from womd_tools.geometry import arc_at_nearest, from_frame, point_at_arc, wrap_angle
 from womd_tools.scenario.enums import ObjectType, SignalState
 from womd_tools.scenario.types import Scenario, SignalStates, Tracks
 from womd_tools.timing import STEP_S
 
 AGENT_MODES = ("log", "idm")
-# IDM along a logged path (Treiber's parameters, the ones cpbp.planning.baselines uses)
-IDM_ACCEL, IDM_BRAKE, IDM_HEADWAY_S, IDM_GAP_M = 1.5, 2.0, 1.5, 2.0
-LEADER_LATERAL_M = 1.8  # an agent ahead within this of one's heading line leads it
-IDM_MOVING_MPS = 0.5  # agents whose logged speed never exceeds this stay on their log
 STANDING_MPS = 0.5  # an AV slower than this keeps its heading
 
 
@@ -64,7 +61,7 @@ class LogWorld:
     driven: np.ndarray  # (A, T) the states the loop made (the rest are the log's)
     size: np.ndarray  # (A, 2) length and width (:func:`sizes`)
     decisions: list[Decision] = field(default_factory=list)
-    followers: _IdmAgents | None = None  # agents="idm"
+    followers: IdmAgents | None = None  # agents="idm"
     script: tuple[np.ndarray, ...] | None = None  # the AV's chosen path, speeds, headings
     since: int = 0  # its steps driven
 
@@ -118,16 +115,6 @@ def sizes(tracks: Tracks, t: int) -> np.ndarray:
     return out
 
 
-def logged_path(tracks: Tracks, agent: int) -> np.ndarray:
-    """``(P, 2)`` the agent's valid logged positions, repeated points dropped."""
-    xy: np.ndarray = np.stack([tracks.x[agent], tracks.y[agent]], -1)[tracks.valid[agent]]
-    if len(xy) < 2:
-        return xy
-    keep = np.concatenate([[True], np.linalg.norm(np.diff(xy, axis=0), axis=-1) > 1e-3])
-    out: np.ndarray = xy[keep]
-    return out
-
-
 def replay(
     scenario: Scenario,
     start_step: int,
@@ -169,7 +156,7 @@ def replay(
     )
     if driver is None and agents == "log":
         return run  # the log itself
-    run.followers = _IdmAgents(run) if agents == "idm" else None
+    run.followers = IdmAgents(run) if agents == "idm" else None
     drive(run, driver)
     return run
 
@@ -198,59 +185,6 @@ def _global_script(
             heading[k] = last
         last = float(heading[k])
     return xy, heading, speed
-
-
-class _IdmAgents:
-    """Vehicles and cyclists valid at the start step, moving in the log, follow their
-    logged path with IDM behind the nearest agent ahead (the AV included), straight on past
-    the path's end; the rest keep their logged states."""
-
-    def __init__(self, run: LogWorld) -> None:
-        tracks, t = run.scenario.tracks, run.start_step
-        fastest = run.speed.max(axis=1, where=run.valid, initial=0.0)  # its logged top speed
-        moving = fastest > IDM_MOVING_MPS
-        kinds = np.isin(tracks.types, [ObjectType.VEHICLE, ObjectType.CYCLIST])
-        chosen = tracks.valid[:, t] & moving & kinds
-        chosen[run.av] = False
-        self.run = run
-        paths = {int(a): logged_path(tracks, int(a)) for a in np.flatnonzero(chosen)}
-        self.paths = [p for p in paths.values() if len(p) >= 2]  # a path to follow
-        self.agents = np.array([a for a, p in paths.items() if len(p) >= 2], np.int64)
-        self.s = np.array(
-            [arc_at_nearest(p, run.xy[a, t]) for a, p in zip(self.agents, self.paths, strict=True)]
-        )
-        self.desired = fastest[self.agents]
-
-    def step(self, t: int) -> None:
-        run, agents = self.run, self.agents
-        if not len(agents):
-            return
-        size = run.size
-        v = run.speed[agents, t]
-        xy, heading = run.xy[agents, t], run.heading[agents, t]
-        lon, lat = to_frame(  # (n, A): every agent seen from each follower
-            run.xy[None, :, t, 0], run.xy[None, :, t, 1],
-            xy[:, None, 0], xy[:, None, 1], heading[:, None],
-        )  # fmt: skip
-        gap = lon - (size[None, :, 0] + size[agents, 0, None]) / 2
-        ahead = run.valid[None, :, t] & (lon > 0) & (np.abs(lat) < LEADER_LATERAL_M)
-        ahead[np.arange(len(agents)), agents] = False
-        gap = np.where(ahead, gap, np.inf)
-        leader = np.argmin(gap, axis=1)
-        lead_gap = gap[np.arange(len(agents)), leader]
-        lead_v = np.where(np.isfinite(lead_gap), run.speed[leader, t], v)
-        star = IDM_GAP_M + np.maximum(
-            v * IDM_HEADWAY_S + v * (v - lead_v) / (2 * np.sqrt(IDM_ACCEL * IDM_BRAKE)), 0.0
-        )
-        interaction = np.where(np.isfinite(lead_gap), (star / np.maximum(lead_gap, 0.5)) ** 2, 0.0)
-        accel = IDM_ACCEL * (1 - (v / np.maximum(self.desired, 1.0)) ** 4 - interaction)
-        v_next = np.maximum(v + np.clip(accel, -8.0, IDM_ACCEL) * STEP_S, 0.0)
-        self.s = self.s + v_next * STEP_S
-        for k, agent in enumerate(agents.tolist()):  # past its path's end: straight on
-            point, h = point_at_arc(self.paths[k], self.s[k : k + 1])
-            run.xy[agent, t + 1], run.heading[agent, t + 1] = point[0], h[0]
-            run.speed[agent, t + 1] = v_next[k]
-            run.valid[agent, t + 1] = run.driven[agent, t + 1] = True
 
 
 # --- a window driver's view: the scene now -----------------------------------------

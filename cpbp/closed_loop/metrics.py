@@ -41,7 +41,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from cpbp.closed_loop.logs import LogWorld, logged_path
+from cpbp.closed_loop.idm import logged_path
+from cpbp.closed_loop.logs import LogWorld
 from cpbp.closed_loop.synthetic import SyntheticWorld
 from womd_tools.behaviour.features import FeatureConfig, Plans, Traffic, features
 from womd_tools.geometry import (

@@ -29,24 +29,22 @@ from typing import Any
 import numpy as np
 
 from cpbp.closed_loop.loop import Decision, LoopConfig, Window, decide_on_window, drive
-from cpbp.planning.predictors import Batch, Predicted
+from cpbp.closed_loop.rollouts import WorldRollouts, scripts
 from womd_tools.behaviour.features import maxent_probabilities
 from womd_tools.behaviour.frenet import Proposals
 from womd_tools.cache.window import WindowSettings
-from womd_tools.geometry import headings_along, to_frame, wrap_angle
+from womd_tools.geometry import wrap_angle
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.scenario.types import MapFeatures, Scenario
 from womd_tools.synth import pedestrians
 from womd_tools.synth.config import WorldConfig
 from womd_tools.synth.driver import Commitment
-from womd_tools.synth.kernels import nearest_waypoints
 from womd_tools.synth.loop import drive as drive_world
 from womd_tools.synth.observe import stop_line
 from womd_tools.synth.planted import PlantedDriver as PlantedAV
 from womd_tools.synth.planted import Scored
 from womd_tools.synth.proto import GlobalFrame, road_features, scenario_of
 from womd_tools.synth.recording import Recording
-from womd_tools.synth.roads import SPACING
 from womd_tools.synth.scene import Scene
 from womd_tools.timing import STEP_S
 
@@ -274,59 +272,3 @@ def planted_probabilities(cfg: WorldConfig, features: np.ndarray, valid: np.ndar
     cost = features @ cfg.weight_vector / max(cfg.temperature, 1e-6)
     p: np.ndarray = maxent_probabilities(cost[None], valid[None])[0]
     return p
-
-
-def scripts(run: SyntheticWorld, window: Window, plans: Proposals) -> tuple[np.ndarray, ...]:
-    """The proposals as the world's AV scripts ``(s, d, v, d')`` along its route now, each
-    ``(M, T)``: every point projected on the route (nearest waypoint ahead of the AV's
-    last metres, then along and across its heading)."""
-    scene = run.scene
-    line = scene.table.xy[scene.av_route_now()]  # (P, 2) every SPACING metres
-    line_heading = headings_along(line[None])[0]
-    road_xy = window.to_world(plans.xy[0])  # (M, T, 2)
-    first = max(int((float(scene.state.s[0, 0]) - 5.0) / SPACING), 0)
-    nearest = nearest_waypoints(road_xy.reshape(-1, 2), line, first).reshape(road_xy.shape[:2])
-    point = line[nearest]
-    along, across = to_frame(road_xy[..., 0], road_xy[..., 1], point[..., 0], point[..., 1],
-                             line_heading[nearest])  # fmt: skip
-    d_rate = np.gradient(across, STEP_S, axis=-1)
-    return nearest * SPACING + along, across, plans.speed[0], d_rate
-
-
-@dataclass
-class WorldRollouts:
-    """The synthetic world's oracle: its own traffic and pedestrians rolled out under each
-    of a driver's proposals, for the slots of the window at step ``t``."""
-
-    run: SyntheticWorld
-    window: Window
-    t: int
-    name = "oracle (world rollouts)"
-
-    def predict(self, batch: Batch, plans: Proposals) -> Predicted:
-        run, window = self.run, self.window
-        rolled = run.scene.rollouts(scripts(run, window, plans), self.t)
-        m, steps = plans.xy.shape[1], plans.xy.shape[2]
-        others = window.slots[1:]
-        xy = np.zeros((m, len(others), steps, 2))
-        heading = np.zeros((m, len(others), steps))
-        valid = np.zeros((len(others), steps), bool)
-        for k, agent in enumerate(others.tolist()):
-            if agent < 0:
-                continue
-            if agent < run.vehicles:
-                row = np.searchsorted(rolled.agents, agent)
-                if row >= len(rolled.agents) or rolled.agents[row] != agent:
-                    continue  # beyond the rollout radius: it cannot reach the AV in time
-                xy[:, k], heading[:, k] = window.to_av(rolled.xy[:, row], rolled.heading[:, row])
-                valid[k] = rolled.valid[0, row]
-            else:
-                p = agent - run.vehicles
-                xy[:, k], _ = window.to_av(rolled.ped_xy[:, p], np.zeros((m, steps)))
-                valid[k] = rolled.ped_shown[0, p]
-        return Predicted(
-            xy=xy[None, :, None],
-            heading=heading[None, :, None],
-            valid=valid[None],
-            probability=np.ones((1, m, 1)),
-        )

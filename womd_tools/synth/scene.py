@@ -11,6 +11,7 @@ from functools import cache
 
 import numpy as np
 
+from womd_tools.geometry import headings_along, to_frame
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth import kernels, pedestrians
 from womd_tools.synth.config import ROLLOUT_RADIUS_M, Rules, WorldConfig
@@ -338,6 +339,18 @@ class Scene:
         """The AV's route now (after a lane change it has crossed, the new lane's)."""
         self.av_lane_switch()
         return int(self.state.route[0, 0])
+
+    def along_av_route(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Road-frame points ``(..., 2)`` as ``(s, d)`` along the AV's route now: each
+        projected on the route's nearest waypoint from the AV's last 5 m on, then along and
+        across the route's heading there (how a driver's plan becomes the AV's script)."""
+        line = self.table.xy[self.av_route_now()]  # (P, 2) every SPACING metres
+        first = max(int((float(self.state.s[0, 0]) - 5.0) / SPACING), 0)
+        flat = np.ascontiguousarray(xy.reshape(-1, 2))
+        nearest = kernels.nearest_waypoints(flat, line, first).reshape(xy.shape[:-1])
+        point, heading = line[nearest], headings_along(line[None])[0][nearest]
+        along, across = to_frame(xy[..., 0], xy[..., 1], point[..., 0], point[..., 1], heading)
+        return nearest * SPACING + along, across
 
     def rollouts(self, script: tuple[np.ndarray, ...], t: int) -> Rollouts:
         """The traffic and the pedestrians under each of ``M`` AV scripts at once (``s, d,

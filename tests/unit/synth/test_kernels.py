@@ -324,7 +324,5 @@ def test_nearest_waypoints_equal_numpy(seed):
     points = rng.uniform(-25, 25, (400, 2))
     points[:5] = (line[10] + line[11]) / 2  # halfway between two waypoints
     first = int(rng.integers(0, 100))
-    want = first + np.argmin(
-        np.linalg.norm(points[:, None] - line[None, first:], axis=-1), axis=-1
-    )
+    want = first + np.argmin(np.linalg.norm(points[:, None] - line[None, first:], axis=-1), axis=-1)
     np.testing.assert_array_equal(kernels.nearest_waypoints(points, line, first), want)
