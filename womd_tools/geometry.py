@@ -17,24 +17,27 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return wrapped
 
 
+Coordinate = np.ndarray | float  # an array, or one number broadcast against the others
+
+
 def to_frame(
-    x: np.ndarray, y: np.ndarray, x0: np.ndarray, y0: np.ndarray, heading: np.ndarray
+    x: Coordinate, y: Coordinate, x0: Coordinate, y0: Coordinate, heading: Coordinate
 ) -> tuple[np.ndarray, np.ndarray]:
     """Points ``x, y`` in the frame of the pose ``(x0, y0, heading)``: its origin at
     ``(x0, y0)``, its x axis along ``heading`` (every argument broadcast with numpy's
     rules). The one rotation into a frame: :func:`from_frame` is its inverse."""
-    dx, dy = x - x0, y - y0
+    dx, dy = np.subtract(x, x0), np.subtract(y, y0)
     c, s = np.cos(heading), np.sin(heading)
     return c * dx + s * dy, -s * dx + c * dy
 
 
 def from_frame(
-    x: np.ndarray, y: np.ndarray, x0: np.ndarray, y0: np.ndarray, heading: np.ndarray
+    x: Coordinate, y: Coordinate, x0: Coordinate, y0: Coordinate, heading: Coordinate
 ) -> tuple[np.ndarray, np.ndarray]:
     """Points ``x, y`` given in the frame of the pose ``(x0, y0, heading)``, in the frame
     that pose is given in (the inverse of :func:`to_frame`)."""
     c, s = np.cos(heading), np.sin(heading)
-    return x0 + c * x - s * y, y0 + s * x + c * y
+    return np.add(x0, c * x) - s * y, np.add(y0, s * x) + c * y
 
 
 def headings_along(xy: np.ndarray) -> np.ndarray:

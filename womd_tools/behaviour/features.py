@@ -39,6 +39,7 @@ from functools import cached_property
 import numpy as np
 
 from womd_tools.behaviour.frenet import Proposals
+from womd_tools.geometry import to_frame
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,10 +139,9 @@ class Interaction:
     @cached_property
     def frame(self) -> tuple[np.ndarray, np.ndarray]:
         """Longitudinal and lateral offsets of every agent in the plan's frame."""
-        rel = self.traffic.xy[:, None] - self.plans.xy[:, :, None, None]
-        heading = self.plans.heading
-        c, s = np.cos(heading)[:, :, None, None], np.sin(heading)[:, :, None, None]
-        return rel[..., 0] * c + rel[..., 1] * s, -rel[..., 0] * s + rel[..., 1] * c
+        agents, plan = self.traffic.xy[:, None], self.plans.xy[:, :, None, None]
+        heading = self.plans.heading[:, :, None, None]
+        return to_frame(agents[..., 0], agents[..., 1], plan[..., 0], plan[..., 1], heading)
 
     @cached_property
     def ahead(self) -> np.ndarray:

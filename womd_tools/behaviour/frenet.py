@@ -20,7 +20,7 @@ from enum import IntEnum
 import numpy as np
 
 from womd_tools.configs import check_ranges, within
-from womd_tools.geometry import curvature_along, headings_along
+from womd_tools.geometry import curvature_along, headings_along, to_frame
 from womd_tools.timing import STEP_S
 
 
@@ -157,10 +157,8 @@ class Paths:
         rel = self.xy - xy[:, None, :]
         nearest = np.argmin(np.einsum("bpc,bpc->bp", rel, rel), axis=1)
         b = np.arange(self.xy.shape[0])
-        h = self.heading[b, nearest]
-        delta = xy - self.xy[b, nearest]
-        along = delta[:, 0] * np.cos(h) + delta[:, 1] * np.sin(h)
-        lateral = -delta[:, 0] * np.sin(h) + delta[:, 1] * np.cos(h)
+        at = self.xy[b, nearest]
+        along, lateral = to_frame(xy[:, 0], xy[:, 1], at[:, 0], at[:, 1], self.heading[b, nearest])
         return nearest * self.spacing + along, lateral
 
 

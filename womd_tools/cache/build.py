@@ -6,7 +6,7 @@ import numpy as np
 import pyarrow as pa
 
 from womd_tools.cache.layout import ROUTE_CHANNELS, cache_layout
-from womd_tools.geometry import wrap_angle
+from womd_tools.geometry import to_frame, wrap_angle
 from womd_tools.maps.context import MapConfig
 from womd_tools.windows.extract import WindowConfig
 
@@ -26,12 +26,11 @@ def column(table: pa.Table, name: str) -> np.ndarray:
     return shaped
 
 
-def to_frame(x: np.ndarray, y: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def in_av_frames(x: np.ndarray, y: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Global ``x, y`` (``(W, ...)``) into each window's AV frame (``pose`` ``(W, 3)``)."""
     shape = (-1,) + (1,) * (x.ndim - 1)
-    dx, dy = x - pose[:, 0].reshape(shape), y - pose[:, 1].reshape(shape)
-    c, s = np.cos(pose[:, 2]).reshape(shape), np.sin(pose[:, 2]).reshape(shape)
-    return c * dx + s * dy, -s * dx + c * dy
+    x0, y0, heading = (pose[:, k].reshape(shape) for k in range(3))
+    return to_frame(x, y, x0, y0, heading)
 
 
 def _keys(table: pa.Table) -> list[tuple[str, int]]:
@@ -80,11 +79,11 @@ def build_arrays(
     out: dict[str, np.ndarray] = {}
     for part in ("history", "future"):
         valid = column(windows, f"{part}_valid")
-        x, y = to_frame(column(windows, f"{part}_x"), column(windows, f"{part}_y"), pose)
+        x, y = in_av_frames(column(windows, f"{part}_x"), column(windows, f"{part}_y"), pose)
         heading = wrap_angle(column(windows, f"{part}_heading") - pose[:, 2, None, None])
         vx, vy = column(windows, f"{part}_vx"), column(windows, f"{part}_vy")
-        c, s = np.cos(pose[:, 2])[:, None, None], np.sin(pose[:, 2])[:, None, None]
-        states = _stacked([x, y, heading, c * vx + s * vy, -s * vx + c * vy], np.float32)
+        vx, vy = to_frame(vx, vy, 0.0, 0.0, pose[:, 2, None, None])  # turned, not moved
+        states = _stacked([x, y, heading, vx, vy], np.float32)
         states[~valid] = 0.0
         out[f"agent_{part}"] = states
         out[f"agent_{part}_valid"] = valid
@@ -95,7 +94,7 @@ def build_arrays(
     ).astype(np.float32)
 
     route_valid = column(maps, "route_valid")
-    rx, ry = to_frame(column(maps, "route_x"), column(maps, "route_y"), pose)
+    rx, ry = in_av_frames(column(maps, "route_x"), column(maps, "route_y"), pose)
     channels = {
         "x": rx,
         "y": ry,
@@ -107,7 +106,7 @@ def build_arrays(
     routes[~route_valid] = 0.0
     out["routes"] = routes
     out["routes_valid"] = route_valid
-    cx, cy = to_frame(column(maps, "crosswalk_x"), column(maps, "crosswalk_y"), pose)
+    cx, cy = in_av_frames(column(maps, "crosswalk_x"), column(maps, "crosswalk_y"), pose)
     crosswalk_valid = column(maps, "crosswalk_id") >= 0
     crosswalks = np.stack([cx, cy], axis=-1)
     crosswalks[~crosswalk_valid] = 0.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from womd_tools.geometry import to_frame
 from womd_tools.scenario.types import Polylines
 
 
@@ -34,7 +35,7 @@ def crosswalks_ahead(
         return [[] for _ in range(n)]
     pts = crosswalks.points.values[None, :, :2] - xy[:, None, :]  # (n, points, 2)
     distance = np.hypot(pts[..., 0], pts[..., 1])
-    along = pts[..., 0] * np.cos(heading)[:, None] + pts[..., 1] * np.sin(heading)[:, None]
+    along, _ = to_frame(pts[..., 0], pts[..., 1], 0.0, 0.0, heading[:, None])
     ok = (distance <= distance_m) & (along >= -behind_m)
     nearest = np.full((n, len(crosswalks.ids)), np.inf)
     held = lengths > 0  # a polygon without points is never near
