@@ -65,10 +65,9 @@ def main() -> None:
     parser.add_argument("other", type=Path, help="a checkout with the numpy step")
     args = parser.parse_args()
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from womd_tools.synth.pedestrians import WalkerState
     from womd_tools.synth.roads import LAYOUTS
     from womd_tools.synth.scene import Scene
-    from womd_tools.synth.traffic import State
+    from womd_tools.synth.state import State, WalkerState
     from womd_tools.synth.world import WorldConfig
 
     with tempfile.TemporaryDirectory() as tmp:

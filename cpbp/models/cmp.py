@@ -307,7 +307,7 @@ class CMP(nn.Module):
                 layer, num_layers=2, enable_nested_tensor=False
             )
         self.plan_encoder: PlanEncoder = (
-            AgentFramePlanEncoder(d, cfg.future_steps, cfg.plan_stride, cfg.time_step_s)
+            AgentFramePlanEncoder(d, cfg.plan_stride, cfg.time_step_s)
             if cfg.plan_frame == "agent"
             else AVFramePlanEncoder(d, heads, ff, p, cfg.future_steps)
         )

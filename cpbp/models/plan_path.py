@@ -45,13 +45,10 @@ class PlanEncoder(nn.Module):
 class AgentFramePlanEncoder(PlanEncoder):
     frame = "agent"
 
-    def __init__(self, dim: int, future_steps: int, stride: int, time_step_s: float) -> None:
-        super().__init__()
-        if stride < 1 or future_steps % stride:
-            raise ValueError(f"plan_stride {stride} must divide future_steps {future_steps}")
+    def __init__(self, dim: int, stride: int, time_step_s: float) -> None:
+        super().__init__()  # CMPConfig holds stride to dividing the horizon
         self.stride, self.time_step_s = stride, time_step_s
         self.mlp = mlp([PLAN_FEATURES, dim, dim])
-        self.register_buffer("position", sinusoidal(future_steps // stride, dim), persistent=False)
 
     def forward(self, plan: Tensor, now: Tensor) -> Tensor:
         feats = agent_frame_plan(plan, now, self.time_step_s)  # (P', N, T_f, F)

@@ -22,6 +22,7 @@ from numba import njit
 
 from womd_tools.scenario.enums import SignalState
 from womd_tools.synth.roads import LANE_WIDTH, SPACING
+from womd_tools.synth.state import State, WalkerState
 
 LANE_CHANGE_S = 4.0  # at LANE_CHANGE_SPEED or faster; longer when slower
 LANE_CHANGE_SPEED = 5.0
@@ -555,7 +556,7 @@ def _lane_change(
 def traffic_step(
     table: Any,  # traffic.RouteTable
     drivers: Any,  # traffic.Drivers, (A,) each
-    state: tuple[Any, ...],  # traffic.State's fields, (M, A) each
+    state: State,  # (M, A) each
     at: np.ndarray,  # (M, A, 2) and (M, A): the agents' positions and path headings now
     path: np.ndarray,
     rules: Any,  # traffic.RuleValues
@@ -567,13 +568,14 @@ def traffic_step(
     script: tuple[Any, ...],  # (s, d, v, d') (M,) each: the scripted agent 0 at the step's end
     decide: np.ndarray,  # (A,) agents that may decide a lane change now
     dt: float,
-) -> tuple[Any, ...]:
+) -> State:
     """One step of every world in the batch, by the rules of :mod:`~womd_tools.synth.traffic`:
     each agent follows (IDM) the nearest of its leader along its lanes, whoever is right in
     front on any lane, and the stopped obstacles the rules put before it; then lane changes
     are decided (MOBIL) on the state before any of them, and the motion is integrated.
-    Returns the new state's fields in ``State`` order."""
-    active, route, s, v, d, d_rate, change_start, change_age, _ = state
+    Returns the new state."""
+    active, route, s, v, d = state.active, state.route, state.s, state.v, state.d
+    d_rate, change_start, change_age = state.d_rate, state.change_start, state.change_age
     length = drivers.length
     m, a = s.shape
     occ = occupancy(
@@ -660,8 +662,9 @@ def traffic_step(
                 out_active[k, i] = active[k, i]
             out_accel[k, i] = (v1 - v[k, i]) / dt
             out_s[k, i], out_v[k, i], out_d[k, i], out_rate[k, i] = s1, v1, d1, rate
-    return (
-        out_active, new_route, out_s, out_v, out_d, out_rate, new_start, new_age, out_accel
+    return State(
+        active=out_active, route=new_route, s=out_s, v=out_v, d=out_d, d_rate=out_rate,
+        change_start=new_start, change_age=new_age, accel=out_accel,
     )  # fmt: skip
 
 
@@ -669,25 +672,25 @@ def traffic_step(
 def walker_step(
     walkers: Any,  # pedestrians.Walkers, (P,) each
     walk_length: np.ndarray,  # (P,) the length of each one's crossing (walker_lengths)
-    walking: tuple[Any, ...],  # pedestrians.WalkerState's fields, (M, P) each
-    traffic: tuple[Any, ...],  # traffic.State's fields before the step
+    walking: WalkerState,  # (M, P) each
+    traffic: State,  # the vehicles before the step
     length: np.ndarray,  # (A,) the vehicles' lengths
     offset: np.ndarray,  # (routes, lanes) a lane's start along a route, NaN off it
     crossings: Any,  # pedestrians.Crossings
     rules: Any,  # traffic.RuleValues
     time_s: float,
     dt: float,
-) -> tuple[Any, ...]:
+) -> WalkerState:
     """One step of every pedestrian (:mod:`~womd_tools.synth.pedestrians`): who starts and
-    how far everyone walks. Returns the new ``WalkerState`` fields."""
-    progress, started_at, finished_at = walking
+    how far everyone walks. Returns the new state."""
+    progress, started_at, finished_at = walking.progress, walking.started_at, walking.finished_at
     m, p = progress.shape
     e_count = crossings.lane.shape[0]
     gap_missing = np.zeros((m, e_count), np.bool_)
     hard = np.zeros((m, e_count), np.bool_)
     if e_count and p:
         gap_missing, hard = crossing_threats(
-            traffic[2], traffic[3], traffic[1], traffic[0], length, offset, crossings.lane,
+            traffic.s, traffic.v, traffic.route, traffic.active, length, offset, crossings.lane,
             crossings.arc, rules.pedestrian_gap_s, rules.yield_decel,
         )  # fmt: skip
     new_progress, new_started, new_finished = progress.copy(), started_at.copy(), finished_at.copy()
@@ -709,7 +712,7 @@ def walker_step(
                 new_progress[k, i] = min(progress[k, i] + step, 1.0)
                 if new_progress[k, i] >= 1.0:
                     new_finished[k, i] = time_s + dt
-    return new_progress, new_started, new_finished
+    return WalkerState(new_progress, new_started, new_finished)
 
 
 @njit(cache=True)
@@ -725,11 +728,11 @@ def walker_lengths(walkers: Any) -> np.ndarray:
 
 @njit(cache=True)
 def blocked_crossings(
-    walkers: Any, walk_length: np.ndarray, walking: tuple[Any, ...], crossings: Any, rules: Any
+    walkers: Any, walk_length: np.ndarray, walking: WalkerState, crossings: Any, rules: Any
 ) -> np.ndarray:
     """``(M, E)``: a pedestrian who has started is within ``crosswalk_radius_m`` of the
     crossing now or will be within ``crosswalk_anticipation_s``."""
-    progress, started_at, finished_at = walking
+    progress, started_at, finished_at = walking.progress, walking.started_at, walking.finished_at
     if not walkers.speed.shape[0] or not crossings.lane.shape[0]:
         return np.zeros((progress.shape[0], crossings.lane.shape[0]), np.bool_)
     return crossings_blocked(
@@ -744,9 +747,9 @@ def run_steps(
     table: Any,  # traffic.RouteTable
     drivers: Any,  # traffic.Drivers of the agents rolled
     decide_phase: np.ndarray,  # (A,) an agent may decide a lane change when (t + it) % 10 == 0
-    state: tuple[Any, ...],  # traffic.State's fields, (M, A) each
+    state: State,  # (M, A) each
     walkers: Any,  # pedestrians.Walkers
-    walking: tuple[Any, ...],  # pedestrians.WalkerState's fields, (M, P) each
+    walking: WalkerState,  # (M, P) each
     rules: Any,  # traffic.RuleValues
     crossings: Any,  # pedestrians.Crossings
     conflicts: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
@@ -760,7 +763,7 @@ def run_steps(
     the end, and, after each step, the vehicles' ``(M, A, K, 2)`` positions, ``(M, A, K)``
     body headings and activity, the pedestrians' ``(M, P, K, 2)`` positions and whether each
     is in the scene."""
-    m, a = state[2].shape
+    m, a = state.s.shape
     k_count = script[0].shape[1]
     p = walkers.speed.shape[0]
     xy = np.empty((m, a, k_count, 2))
@@ -771,7 +774,7 @@ def run_steps(
     decide = np.empty(a, np.bool_)
     walk_length = walker_lengths(walkers)
     at, path, _ = poses(
-        table.xy, table.heading, state[1], state[2], state[4], state[5], state[3], SPACING
+        table.xy, table.heading, state.route, state.s, state.d, state.d_rate, state.v, SPACING
     )
     for step in range(k_count):
         t = t0 + step
@@ -789,15 +792,15 @@ def run_steps(
         )  # fmt: skip
         state = moved
         at, path, body = poses(
-            table.xy, table.heading, state[1], state[2], state[4], state[5], state[3], SPACING
+            table.xy, table.heading, state.route, state.s, state.d, state.d_rate, state.v, SPACING
         )
         xy[:, :, step] = at
         heading[:, :, step] = body
-        valid[:, :, step] = state[0]
+        valid[:, :, step] = state.active
         shown_at = (t + 1) * dt
         for k in range(m):
             for i in range(p):
-                u = walking[0][k, i]
+                u = walking.progress[k, i]
                 ped_xy[k, i, step, 0] = walkers.start[i, 0] + u * (
                     walkers.end[i, 0] - walkers.start[i, 0]
                 )
@@ -805,7 +808,7 @@ def run_steps(
                     walkers.end[i, 1] - walkers.start[i, 1]
                 )
                 ped_shown[k, i, step] = shown_at >= walkers.arrives_at[i] and (
-                    shown_at <= walking[2][k, i] + walkers.linger_s[i]
+                    shown_at <= walking.finished_at[k, i] + walkers.linger_s[i]
                 )
     return state, walking, xy, heading, valid, ped_xy, ped_shown
 

@@ -24,7 +24,8 @@ from womd_tools.scenario.enums import SignalState
 from womd_tools.synth import kernels
 from womd_tools.synth.config import Rules
 from womd_tools.synth.roads import Road
-from womd_tools.synth.traffic import Drivers, RouteTable, RuleValues, State
+from womd_tools.synth.state import State, WalkerState
+from womd_tools.synth.traffic import Drivers, RouteTable, RuleValues
 
 SIZE_M = 0.6  # length and width of a pedestrian's box
 
@@ -50,17 +51,6 @@ class Walkers(NamedTuple):
     def direction(self) -> np.ndarray:
         out: np.ndarray = (self.end - self.start) / np.maximum(self.length, 1e-6)[:, None]
         return out
-
-
-class WalkerState(NamedTuple):
-    """``(M, P)``: progress along the crossing (0 to 1), when it started and finished."""
-
-    progress: np.ndarray
-    started_at: np.ndarray  # inf until started
-    finished_at: np.ndarray  # inf until across
-
-    def tile(self, m: int) -> WalkerState:
-        return WalkerState(*(np.repeat(field, m, axis=0) for field in self))
 
 
 def draw_walkers(
@@ -160,7 +150,7 @@ def blocked(walkers: Walkers, state: WalkerState, crossings: Crossings, rules: R
     """``(M, E)``: a pedestrian who has started is within ``crosswalk_radius_m`` of the
     crossing now or will be within ``crosswalk_anticipation_s``."""
     return kernels.blocked_crossings(
-        walkers, walkers.length, tuple(state), crossings, RuleValues.of(rules)
+        walkers, walkers.length, state, crossings, RuleValues.of(rules)
     )
 
 
@@ -181,8 +171,8 @@ def step(
         *kernels.walker_step(
             walkers,
             walkers.length,
-            tuple(state),
-            tuple(traffic),
+            state,
+            traffic,
             drivers.length,
             table.offset,
             crossings,

@@ -15,9 +15,10 @@ from womd_tools.geometry import headings_along, to_frame
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.synth import kernels, pedestrians
 from womd_tools.synth.config import ROLLOUT_RADIUS_M, Rules, WorldConfig
-from womd_tools.synth.pedestrians import Crossings, WalkerState
+from womd_tools.synth.pedestrians import Crossings
 from womd_tools.synth.roads import LANE_WIDTH, SPACING, Road, build_road
-from womd_tools.synth.traffic import Drivers, RouteTable, RuleValues, State, take_drivers
+from womd_tools.synth.state import State, WalkerState
+from womd_tools.synth.traffic import Drivers, RouteTable, RuleValues, take_drivers
 from womd_tools.timing import STEP_S
 
 
@@ -275,13 +276,13 @@ class Scene:
         drivers = self.drivers if agents is None else take_drivers(self.drivers, agents)
         phase = self.decide_phase if agents is None else self.decide_phase[agents]
         final, walked, *tracks = kernels.run_steps(
-            self.table, drivers, phase, tuple(np.ascontiguousarray(f) for f in state),
-            self.walkers, tuple(walking), self.rule_values, self.crossings, self.conflicts,
+            self.table, drivers, phase, State(*(np.ascontiguousarray(f) for f in state)),
+            self.walkers, walking, self.rule_values, self.crossings, self.conflicts,
             self.signal_per_lane, t, tuple(np.ascontiguousarray(p, float) for p in script),
             STEP_S,
         )  # fmt: skip
         rolled = Rollouts(np.arange(state.s.shape[1]) if agents is None else agents, *tracks)
-        return State(*final), WalkerState(*walked), rolled
+        return final, walked, rolled
 
     def pose(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """Positions and body headings (the path's turned by the lateral motion)."""

@@ -174,26 +174,6 @@ class Drivers(NamedTuple):
     lets_in: np.ndarray  # bool: False, it closes the gap on a vehicle changing in front of it
 
 
-class State(NamedTuple):
-    """``(M, A)`` arrays: the batch of worlds and their agents."""
-
-    active: np.ndarray
-    route: np.ndarray
-    s: np.ndarray
-    v: np.ndarray
-    d: np.ndarray
-    d_rate: np.ndarray
-    change_start: np.ndarray  # d when the current lane change began
-    change_age: np.ndarray  # seconds since it began, inf when none
-    accel: np.ndarray
-
-    def take(self, agents: np.ndarray) -> State:
-        return State(*(field[:, agents] for field in self))
-
-    def tile(self, m: int) -> State:
-        return State(*(np.repeat(field, m, axis=0) for field in self))
-
-
 class RuleValues(NamedTuple):
     """:class:`Rules` as the compiled step reads them (the per-driver ones are in
     :class:`Drivers`)."""

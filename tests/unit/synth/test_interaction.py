@@ -11,7 +11,8 @@ from womd_tools.synth import pedestrians
 from womd_tools.synth.config import Rules
 from womd_tools.synth.interaction import Reactions, explained_share, report
 from womd_tools.synth.scene import _road
-from womd_tools.synth.traffic import Drivers, State
+from womd_tools.synth.state import State
+from womd_tools.synth.traffic import Drivers
 
 
 def _one_vehicle(table, lane_position: int, s: float, v: np.ndarray) -> tuple[State, Drivers]:
