@@ -16,6 +16,7 @@ from typing import Any, TypeVar
 from omegaconf import DictConfig, OmegaConf
 
 from womd_tools.configs import check_ranges, typed, within
+from womd_tools.errors import ConfigError
 
 T = TypeVar("T")
 
@@ -78,11 +79,39 @@ def settings_of(cls: type[T], node: Any, where: str, **given: Any) -> T:
         else dict(node or {})
     )
     names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    if missing := sorted(k for k in names & set(raw) if raw[k] == "???"):
+        raise ConfigError(f"{where}.{missing[0]}: missing; give it on the command line")
     return typed(cls, {k: v for k, v in raw.items() if k in names}, where, **given)
 
 
-def check_common(cfg: DictConfig) -> None:
-    """The settings every program reads: the seed and the data's batching."""
-    settings_of(Seed, cfg, "")
-    if cfg.get("data") is not None:
-        settings_of(DataSettings, cfg.data, "data")
+@dataclass(frozen=True, slots=True)
+class Common:
+    """The settings every program reads, checked: the seed and the data's batching (None
+    where the program has no ``data``)."""
+
+    seed: int
+    data: DataSettings | None
+
+
+def check_common(cfg: DictConfig) -> Common:
+    """:class:`Common` of a composed config, every setting type- and range-checked."""
+    data = settings_of(DataSettings, cfg.data, "data") if cfg.get("data") is not None else None
+    return Common(settings_of(Seed, cfg, "").seed, data)
+
+
+@dataclass(frozen=True, slots=True)
+class Training:
+    """``train.py model=cmp``'s settings, checked before any data is prepared: the network
+    (its one :class:`~cpbp.models.cmp.CMPConfig`), the optimiser and the common ones."""
+
+    network: Any  # cpbp.models.cmp.CMPConfig (imported lazily: torch)
+    optimisation: Optimisation
+    common: Common
+
+
+def training_settings(cfg: DictConfig) -> Training:
+    from cpbp.models.cmp import CMPConfig
+
+    given = {f.name: cfg.model[f.name] for f in fields(CMPConfig) if f.name in cfg.model}
+    network = settings_of(CMPConfig, given | {"fusion": cfg.fusion._target_}, "model")
+    return Training(network, settings_of(Optimisation, cfg.model, "model"), check_common(cfg))

@@ -20,12 +20,11 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from cpbp.data.cache import CacheError, cache_dir
-from cpbp.models.cmp import CMPConfig
 from cpbp.parts import make
 from cpbp.planning.rankers import WEIGHTS_FILE
-from cpbp.settings import CostLearning, Optimisation, check_common, settings_of
+from cpbp.settings import CostLearning, check_common, settings_of, training_settings
 from cpbp.training.reactivity import ReactivityMonitor, describe
-from cpbp.training.run import build, network_settings
+from cpbp.training.run import build
 
 
 def ensure_cache(data: DictConfig) -> Path:
@@ -51,11 +50,9 @@ def decisions_file(data: DictConfig) -> Path | None:
 
 
 def train_network(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
-    check_common(cfg)
-    settings_of(Optimisation, cfg.model, "model")
-    settings_of(CMPConfig, network_settings(cfg), "model")
+    settings = training_settings(cfg)
     ensure_cache(cfg.data)
-    trainer, module, data = build(cfg, output_dir)
+    trainer, module, data = build(cfg, output_dir, settings)
     trainer.fit(module, datamodule=data, ckpt_path=cfg.ckpt_path, weights_only=True)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     monitors = [c for c in trainer.callbacks if isinstance(c, ReactivityMonitor)]  # type: ignore[attr-defined]
@@ -82,7 +79,7 @@ def learn_cost(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
             "ranker=maxent|maxmargin|manual|idm_mobil|nn_classifier|nn_regressor"
         )
     check_common(cfg)
-    settings_of(CostLearning, cfg.model, "model")
+    learning = settings_of(CostLearning, cfg.model, "model")
     folder = ensure_cache(cfg.data)
     predictor = make(cfg.prediction)
     ranker = make(cfg.ranker)
@@ -90,8 +87,8 @@ def learn_cost(cfg: DictConfig, output_dir: Path) -> dict[str, float]:
         folder,
         predictor,
         {ranker.name: ranker},
-        cfg.model.max_windows,
-        cfg.model.test_filter,
+        learning.max_windows,
+        learning.test_filter,
         decisions=decisions_file(cfg.data),
     )
     result = run.metrics[ranker.name]

@@ -33,6 +33,7 @@ from cpbp.closed_loop.loop import LoopConfig
 from cpbp.closed_loop.page import AGENTS_SAID, LOG, REFERENCE, Start, page
 from cpbp.closed_loop.roster import chosen, fit_data, fitted_rankers, window_drivers
 from cpbp.closed_loop.synthetic import PlantedDriver
+from cpbp.planning.rankers import RANKERS
 from cpbp.settings import check_common, settings_of
 from cpbp.tasks import ensure_cache
 from womd_tools.cache.store import Layout
@@ -45,7 +46,6 @@ WORLDS = ("synthetic", "logs")
 # The planted cost scoring every proposal against the world's rollout under the one that
 # carries on: what the reaction is worth when driving.
 NOBODY_REACTS = "non-reactive oracle + planted cost"
-RANKERS = ("maxent", "maxmargin", "manual", "idm_mobil", "nn_classifier", "nn_regressor")
 
 
 @dataclass(frozen=True, slots=True)

@@ -209,8 +209,12 @@ PICK_FROM_TABLE = "if (cb_obj.indices.length) { slider.value = cb_obj.indices[0]
 
 @dataclass(frozen=True, slots=True)
 class Settings:
-    """``report=explore``'s numeric settings (conf/report/explore.yaml)."""
+    """``report=explore``'s settings (conf/report/explore.yaml)."""
 
+    weights: str | None = None
+    prediction: str = "ctrv"
+    checkpoint: str | None = None
+    split: str = "test"
     window: int = within(0, 2**31 - 1, default=0)
 
     def __post_init__(self) -> None:
@@ -220,16 +224,17 @@ class Settings:
 def explore_report(cfg: DictConfig) -> Path:
     """``report=explore``: writes ``<out>/plan_explorer.html``; returns its path."""
     check_common(cfg)
-    settings_of(Settings, cfg.report, "report")
-    r, out = cfg.report, Path(cfg.out)
+    r, out = settings_of(Settings, cfg.report, "report"), Path(cfg.out)
+    if r.weights is None:
+        raise ConfigError("report.weights: the weights.json of `train.py model=irl`")
     folder = ensure_cache(cfg.data)
     split = CacheSplit(folder, r.split)
-    if not 0 <= int(r.window) < len(split):
+    if not 0 <= r.window < len(split):
         raise ConfigError(f"report.window={r.window}: the {r.split} split has {len(split)} windows")
     extra = {} if r.checkpoint is None else {"checkpoint": r.checkpoint}
     predictor = group_option("prediction", r.prediction, **extra)
     weights = load_weights(r.weights)
-    window = split.batch([int(r.window)])
+    window = split.batch([r.window])
     plan = Planner(weights, predictor).plan(window)
     title = (
         f"{r.split} window {r.window}: {predictor.name} predictions, cost {Path(r.weights).name}; "

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -30,7 +30,7 @@ from cpbp.parts import group_option
 from cpbp.planning.pictures import draw_plan
 from cpbp.planning.planner import Planner
 from cpbp.planning.predictors import RowPredictor, WorldRolloutPredictor, missing_world_rollouts
-from cpbp.planning.rankers import LinearCost
+from cpbp.planning.rankers import RANKERS, LinearCost
 from cpbp.planning.run import run_planning
 from cpbp.planning.scored import METRICS, per_window_metrics
 from cpbp.settings import check_common, settings_of
@@ -101,13 +101,19 @@ def _table(results: dict[tuple[str, str], dict[str, float]]) -> list[str]:
 
 @dataclass(frozen=True, slots=True)
 class Settings:
-    """``report=planning``'s numeric settings (conf/report/planning.yaml)."""
+    """``report=planning``'s settings (conf/report/planning.yaml)."""
 
+    predictions: tuple[str, ...] = ("cmp", "noncond", "ctrv", "oracle", "world")
+    rankers: tuple[str, ...] = RANKERS
+    networks: dict[str, str | None] = field(default_factory=dict)
     max_windows: int = within(1, 10_000_000, default=400)
+    test_filter: str = "irl_eligible"
     pictures: int = within(0, 1000, default=3)
 
     def __post_init__(self) -> None:
         check_ranges(self)
+        if self.test_filter not in ("irl_eligible", "all"):
+            raise ValueError(f"test_filter must be irl_eligible or all, got {self.test_filter!r}")
 
 
 def _headroom(hits: dict[tuple[str, str], np.ndarray], scenarios: np.ndarray) -> list[str]:
@@ -134,9 +140,9 @@ def _headroom(hits: dict[tuple[str, str], np.ndarray], scenarios: np.ndarray) ->
 
 def planning_report(cfg: DictConfig) -> Path:
     check_common(cfg)
-    settings_of(Settings, cfg.report, "report")
+    r = settings_of(Settings, cfg.report, "report")
     folder = ensure_cache(cfg.data)
-    r, out = cfg.report, Path(cfg.out)
+    out = Path(cfg.out)
     results: dict[tuple[str, str], dict[str, float]] = {}
     timings: dict[str, float] = {}
     learned: dict[str, np.ndarray] = {}

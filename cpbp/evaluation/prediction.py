@@ -337,6 +337,7 @@ def _chart(summary: list[dict[str, Any]], present: list[tuple[str, str]], path: 
 class Settings:
     """``report=prediction``'s settings (conf/report/prediction.yaml)."""
 
+    checkpoints: tuple[str, ...] = ()
     batch_size: int = within(1, 65_536, default=32)
     split: str = "test"
     group_by: str = "fusion"
@@ -353,12 +354,12 @@ class Settings:
 
 
 def prediction_report(cfg: DictConfig) -> Path:
-    check_common(cfg)
-    settings_of(Settings, cfg.report, "report")
+    common = check_common(cfg)
+    r = settings_of(Settings, cfg.report, "report")
+    assert common.data is not None, "evaluate.py always has data"
     ensure_cache(cfg.data)
-    r = cfg.report
     data = CacheDataModule(
-        cfg.data.root, cfg.data.config_hash, r.batch_size, 0, cfg.data.val_fraction, cfg.seed
+        cfg.data.root, cfg.data.config_hash, r.batch_size, 0, common.data.val_fraction, common.seed
     )
     data.setup()
     cf = split_counterfactuals(cfg.data, data, r.split)
@@ -378,7 +379,7 @@ def prediction_report(cfg: DictConfig) -> Path:
     table = report(rows, out)
     print(table.read_text(), end="")
     print(f"wrote {table} and {out / 'prediction.png'}")
-    if cf is not None and len(cf) and r.get("pictures", True):
+    if cf is not None and len(cf) and r.pictures:
         first: dict[str, str] = {}
         for row in rows:
             if "checkpoint" in row:

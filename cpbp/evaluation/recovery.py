@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,9 +36,8 @@ from womd_tools.jobs.synth_job import compose_synth, run_synth
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _prepared(cfg: DictConfig, seed: int) -> tuple[Path, Path]:
+def _prepared(r: Settings, seed: int) -> tuple[Path, Path]:
     """The seed's world and cache folder (made if missing)."""
-    r = cfg.report
     root = Path(r.root) / f"seed_{seed}"
     world = root / "world"
     # Paths quoted: Hydra's override grammar reads a bare "=" in a value as an error.
@@ -50,26 +49,25 @@ def _prepared(cfg: DictConfig, seed: int) -> tuple[Path, Path]:
     return world, cache_dir(root, None)
 
 
-def _trained_cmp(cfg: DictConfig, seed: int) -> Path:
+def _trained_cmp(r: Settings, seed: int) -> Path:
     """An early-fusion CMP checkpoint trained on the seed's cache (trained if missing)."""
-    run = Path(cfg.report.root) / f"seed_{seed}" / "cmp"
+    run = Path(r.root) / f"seed_{seed}" / "cmp"
     checkpoint = run / "checkpoints" / "best.ckpt"
     if not checkpoint.is_file():
         command = [sys.executable, str(REPO / "train.py"), "model=cmp", "fusion=early"]
         command += [f"data.root='{run.parent}'", "data.prepare=null", f"seed={seed}"]
-        command += [f"hydra.run.dir='{run}'", "test=false", *cfg.report.cmp.overrides]
+        command += [f"hydra.run.dir='{run}'", "test=false", *r.cmp.overrides]
         print("stage c: " + " ".join(command[1:]), flush=True)
         subprocess.run(command, check=True, cwd=REPO)
     return checkpoint
 
 
-def _stages(cfg: DictConfig, seed: int) -> list[StageResult]:
-    r = cfg.report
-    world, folder = _prepared(cfg, seed)
+def _stages(r: Settings, seed: int) -> list[StageResult]:
+    world, folder = _prepared(r, seed)
     ranker = group_option("ranker", r.ranker)
     predictors: dict[str, Predictor] = {"b": LoggedFuturePredictor()}
     if r.cmp.train:
-        predictors["c"] = CMPPredictor(_trained_cmp(cfg, seed), conditional=True)
+        predictors["c"] = CMPPredictor(_trained_cmp(r, seed), conditional=True)
     results = [world_stage(world, ranker)]
     for stage, predictor in predictors.items():
         results.append(pipeline_stage(stage, folder, world, predictor, ranker, r.max_windows))
@@ -132,13 +130,27 @@ def _per_seed(by_seed: dict[int, list[StageResult]], planted: np.ndarray) -> lis
 
 
 @dataclass(frozen=True, slots=True)
-class Settings:
-    """``report=recovery``'s numeric settings (conf/report/recovery.yaml)."""
+class CmpStage:
+    """Stage c: an early-fusion CMP per seed (minutes on a CPU), with these train.py
+    overrides."""
 
+    train: bool = False
+    overrides: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Settings:
+    """``report=recovery``'s settings (conf/report/recovery.yaml)."""
+
+    root: str = "outputs/recovery"
     seeds: tuple[int, ...] = within(0, 2**32 - 1, default=(1, 2, 3))
     num_scenarios: int = within(1, 10_000_000, default=200)
     duration_s: float = within(1, 60, default=20.0, low_open=True)
+    synth: tuple[str, ...] = ()  # more womd-prep synth overrides
+    prep: tuple[str, ...] = ()  # more womd-prep overrides
+    ranker: str = "maxent"
     max_windows: int = within(1, 10_000_000, default=5000)
+    cmp: CmpStage = field(default_factory=CmpStage)
 
     def __post_init__(self) -> None:
         check_ranges(self)
@@ -146,11 +158,10 @@ class Settings:
 
 def recovery_report(cfg: DictConfig) -> dict[int, list[StageResult]]:
     check_common(cfg)
-    settings_of(Settings, cfg.report, "report")
-    r = cfg.report
+    r = settings_of(Settings, cfg.report, "report")
     if not r.seeds:
         raise ConfigError("report.seeds is empty")
-    by_seed = {int(seed): _stages(cfg, int(seed)) for seed in r.seeds}
+    by_seed = {seed: _stages(r, seed) for seed in r.seeds}
     planted = planted_weights_of(Path(r.root) / f"seed_{r.seeds[0]}" / "world")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)

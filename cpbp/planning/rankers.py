@@ -48,6 +48,8 @@ class Ranker(Protocol):
 
 
 WEIGHTS_FILE = "weights.json"  # what train.py model=irl writes beside its metrics
+# every ranker the reports compare, by its conf/ranker option
+RANKERS = ("maxent", "maxmargin", "manual", "idm_mobil", "nn_classifier", "nn_regressor")
 
 
 def load_weights(path: str | Path) -> np.ndarray:

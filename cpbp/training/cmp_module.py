@@ -15,6 +15,7 @@ the loss terms; the same under ``test/``.
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from typing import Any
 
 import lightning as L
@@ -28,7 +29,7 @@ from cpbp.models.objectives import loss, min_ade_fde, most_likely_ade_fde, train
 class CMPModule(L.LightningModule):
     def __init__(
         self,
-        model: dict[str, Any],
+        model: CMPConfig | dict[str, Any],  # a checkpoint gives back the dict saved
         lr: float = 2e-4,
         lr_step_epochs: int = 5,
         lr_gamma: float = 0.5,
@@ -38,8 +39,10 @@ class CMPModule(L.LightningModule):
         displacement_weight: float = 1.0,
     ) -> None:
         super().__init__()
+        cfg = model if isinstance(model, CMPConfig) else CMPConfig(**model)
+        model = asdict(cfg)  # what the checkpoint keeps (save_hyperparameters reads it)
         self.save_hyperparameters()
-        self.net = CMP(CMPConfig(**model))
+        self.net = CMP(cfg)
 
     def setup(self, stage: str) -> None:
         """Refuses a cache whose horizon or time step is not the network's, before any step."""

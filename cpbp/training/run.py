@@ -4,7 +4,7 @@ from the ``logger`` and ``callbacks`` groups (lists of ``_target_`` s)."""
 
 from __future__ import annotations
 
-from dataclasses import fields
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -13,15 +13,9 @@ from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
 from cpbp.data.module import CacheDataModule
-from cpbp.models.cmp import CMPConfig
 from cpbp.parts import make
+from cpbp.settings import Training, training_settings
 from cpbp.training.cmp_module import CMPModule
-
-
-def network_settings(cfg: DictConfig) -> dict[str, Any]:
-    """The ``model`` keys that are :class:`CMPConfig` fields, and the fusion's class."""
-    given = {f.name: cfg.model[f.name] for f in fields(CMPConfig) if f.name in cfg.model}
-    return given | {"fusion": cfg.fusion._target_}
 
 
 def _entries(group: DictConfig | None) -> list[Any]:
@@ -45,27 +39,24 @@ def callbacks(cfg: DictConfig, output_dir: Path, *, logging: bool) -> list[Any]:
     return [c for c in made if logging or not isinstance(c, LearningRateMonitor)]
 
 
-def build(cfg: DictConfig, output_dir: Path) -> tuple[L.Trainer, CMPModule, CacheDataModule]:
-    L.seed_everything(cfg.seed, workers=True)
-    module = CMPModule(
-        network_settings(cfg),
-        lr=cfg.model.lr,
-        lr_step_epochs=cfg.model.lr_step_epochs,
-        lr_gamma=cfg.model.lr_gamma,
-        paired_weight=cfg.model.paired_weight,
-        plan_lr_scale=cfg.model.plan_lr_scale,
-        route_weight=cfg.model.get("route_weight", 1.0),
-        displacement_weight=cfg.model.get("displacement_weight", 1.0),
-    )
-    d = cfg.data
+def build(
+    cfg: DictConfig, output_dir: Path, settings: Training | None = None
+) -> tuple[L.Trainer, CMPModule, CacheDataModule]:
+    """The trainer, the module and the data module of ``cfg``, from its checked
+    ``settings`` (:func:`cpbp.settings.training_settings` of ``cfg`` when not given)."""
+    s = settings or training_settings(cfg)
+    assert s.common.data is not None, "train.py always has data"
+    L.seed_everything(s.common.seed, workers=True)
+    module = CMPModule(s.network, **asdict(s.optimisation))
+    d, batching = cfg.data, s.common.data
     counterfactuals = d.get("counterfactuals")
     data = CacheDataModule(
         d.root,
         d.config_hash,
-        d.batch_size,
-        d.num_workers,
-        d.val_fraction,
-        cfg.seed,
+        batching.batch_size,
+        batching.num_workers,
+        batching.val_fraction,
+        s.common.seed,
         None if counterfactuals is None else str(counterfactuals),
         bool(d.get("counterfactual_training")),
     )
