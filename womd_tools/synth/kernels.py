@@ -810,7 +810,16 @@ def run_steps(
                 ped_shown[k, i, step] = shown_at >= walkers.arrives_at[i] and (
                     shown_at <= walking.finished_at[k, i] + walkers.linger_s[i]
                 )
-    return state, walking, xy, heading, valid, ped_xy, ped_shown
+    # Plain tuples across the boundary: boxing a named tuple calls its class's Python
+    # constructor, and a signal handler raising there (womd-prep's Ctrl-C or SIGTERM) left
+    # numba's boxing with a NULL it does not check (measured: segfaults in 3 of 20 signalled
+    # runs); the caller names them again.
+    vehicles = (
+        state.active, state.route, state.s, state.v, state.d, state.d_rate, state.change_start,
+        state.change_age, state.accel,
+    )  # fmt: skip
+    walkers_now = (walking.progress, walking.started_at, walking.finished_at)
+    return vehicles, walkers_now, xy, heading, valid, ped_xy, ped_shown
 
 
 @njit(cache=True)

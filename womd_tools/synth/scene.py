@@ -282,7 +282,7 @@ class Scene:
             STEP_S,
         )  # fmt: skip
         rolled = Rollouts(np.arange(state.s.shape[1]) if agents is None else agents, *tracks)
-        return final, walked, rolled
+        return State(*final), WalkerState(*walked), rolled
 
     def pose(self, state: State) -> tuple[np.ndarray, np.ndarray]:
         """Positions and body headings (the path's turned by the lateral motion)."""
