@@ -87,14 +87,17 @@ class Settings:
 def closed_loop_report(cfg: DictConfig) -> Path:
     check_common(cfg)
     raw = cfg.report
-    given = {"world_settings": synthetic_world(raw.get("world_settings")), "fit_data": None}
+    given = {
+        "world_settings": synthetic_world(raw.get("world_settings")),
+        "fit_data": raw.get("fit_data"),  # a name or a data group, which fit_data reads
+    }
     s = settings_of(Settings, raw, "report", **given)
     window = Layout.read(ensure_cache(cfg.data)).settings
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     if s.weights is None:
         raise ConfigError("report.weights: the weights.json of `train.py model=irl`")
-    fit = fit_data(raw.get("fit_data"), cfg.data) if s.rankers else cfg.data
+    fit = fit_data(s.fit_data, cfg.data) if s.rankers else cfg.data
     rankers = fitted_rankers(s.rankers, fit, s.fit_windows)
     drivers: dict[str, Any] = window_drivers(s.weights, s.networks, rankers)
     if s.world == "synthetic":
