@@ -2,6 +2,7 @@
 # input=... out=... windows.stride=5 executor=process executor.workers=2`.
 defaults:
   - executor: sequential
+  - windows: default    # the window contract (conf/windows/default.yaml)
   - _self_
 
 stage: windows        # windows | maps | cache | card; a job (jobs/NAME.yaml) names a chain
@@ -16,15 +17,6 @@ max_error_share: 0.05 # exit non-zero when more than this share of records is ba
 max_record_bytes: 67108864
 memory_budget_gb: null  # refuse settings whose arrays would need more (null: half this machine)
 progress: true
-
-windows:
-  history_steps: 20   # T_h, including the current step
-  future_steps: 50    # T_f
-  stride: 10          # steps between consecutive current steps
-  num_agents: 10      # N nearest other agents (the AV is always slot 0)
-  agent_types: [vehicle, pedestrian, cyclist]
-  max_distance_m: 100.0
-  drop_implausible: false  # leave agents beyond physical bounds out of the slots (flags: always)
 
 maps:
   routes:

@@ -2,7 +2,11 @@
 # `womd-prep synth out=DIR num_scenarios=N duration_s=20 seed=S [key=value...]`
 defaults:
   - executor: sequential
-  - _self_
+  - windows: default         # the windows the world is made for (conf/windows/default.yaml):
+  - _self_                   # its AV first decides at step windows.history_steps - 1, checks
+                             # its plan every windows.stride steps (redrawing if it would now
+                             # collide), observes the windows.num_agents nearest agents within
+                             # windows.max_distance_m and plans windows.future_steps ahead
 
 out: ???
 num_scenarios: 16
@@ -14,11 +18,8 @@ force: false
 progress: true
 memory_budget_gb: null     # refuse a world whose rows would need more (null: half this machine)
 
-replan_s: 5.0              # the AV commits to each draw this long; 5 s (the horizon): a decision
+replan_s: 5.0              # the AV commits to each draw this long; 5 s (the windows' future): a decision
                            # window's logged future is its choice; 1.0: receding horizon
-first_decision_step: 19    # the windows' first current step (windows.history_steps - 1)
-safety_check_s: 1.0        # between decisions the AV checks its plan this often (the windows'
-                           # stride) and decides afresh if it would now collide
 counterfactuals: 5         # per decision window, the rollouts under this many other proposals
                            # (and the chosen one) go to counterfactuals.parquet
 temperature: 0.5           # choice noise: P ~ exp(-w.f / temperature); 0 = always the cheapest
@@ -29,12 +30,7 @@ weights: {}                # the planted linear cost: each feature's planted_wei
 
 proposals:                 # the Frenet behaviour generator the planner uses too
   num_speeds: 10
-  horizon_s: 5.0
   min_speed_mps: 0.0
-
-observation:               # what the AV decides from: what the cache's window will hold
-  num_agents: 10           # = windows.num_agents of the prep job
-  max_distance_m: 100.0    # = windows.max_distance_m
 
 traffic:
   vehicle_spacing_m: 35.0      # mean gap between vehicles placed along a lane at the start

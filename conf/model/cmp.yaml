@@ -1,6 +1,6 @@
 # Stage 1: the CMP network (the fusion is its own group). The architecture is the paper's; the
 # width and learning rate are sized for a 2-core CPU (experiment=paper: D 256, 8 heads,
-# feed-forward 1024, lr 2e-4).
+# feed-forward 1024, lr 2e-4). Its horizon and routes are the cache's (layout.json).
 name: cmp
 task:                # what train.py runs with this model
   _target_: cpbp.tasks.train_network
@@ -9,7 +9,6 @@ modes: 3
 heads: 4
 ff: 256
 dropout: 0.1
-future_steps: 50     # T_f; checked against the cache's layout.json when training starts
 map_tokens: points   # points: each agent attends over route waypoints and crosswalk points
                      # (as DIPP's Agent2Map); pooled: one max-pooled token per route/crosswalk
 route_stride: 5      # map_tokens=points: every 5th waypoint (5 m apart) is a token
@@ -21,8 +20,6 @@ plan_offset: true    # the plan adds a zero-started offset to the plan-blind dec
 decoder: route       # route: speed and lateral offset along each agent's candidate routes,
                      # zero output = constant speed along the route; displacement: AV-frame
                      # displacements from constant velocity (the paper's decoder)
-route_spacing_m: 1.0 # the cache's route waypoint spacing (maps.routes.spacing_m)
-max_routes: 4        # the cache's routes per agent (maps.routes.max_routes)
 prior: acceleration  # decoder=route, the zero output: acceleration, the agent's recent
                      # acceleration decaying along the route; constant_speed along it
 interaction: relative  # relative: agent-agent attention reads each pair's relative pose;

@@ -39,6 +39,7 @@ from cpbp.tasks import ensure_cache
 from womd_tools.cache.store import Layout
 from womd_tools.configs import check_ranges, typed, within
 from womd_tools.errors import ConfigError, InputError
+from womd_tools.synth.config import refuse_made_for
 from womd_tools.synth.world import WorldConfig
 from womd_tools.tables.content import read_table
 
@@ -134,13 +135,18 @@ def closed_loop_report(cfg: DictConfig) -> Path:
 def synthetic_world(settings: Any) -> WorldConfig:
     """The world of ``report.world_settings``: ``WorldConfig``'s own names and groups
     (``{temperature: 0.25, slow_leader_share: 1.0, rules: {closing_share: 0.4}}``), each
-    checked by type and range; None, the default world."""
-    raw = (
+    checked by type and range; None, the default world. What the windows decide is not
+    among them: the world is made for the cache's windows (``run_synthetic``)."""
+    raw: Any = (
         OmegaConf.to_container(settings, resolve=True)
         if isinstance(settings, DictConfig)
         else settings
-    )
-    return typed(WorldConfig, raw or {}, "report.world_settings")
+    ) or {}
+    for key, value in raw.items() if isinstance(raw, dict) else ():
+        refuse_made_for(str(key), "report.world_settings.")
+        for inner in value if isinstance(value, dict) else ():
+            refuse_made_for(f"{key}.{inner}", "report.world_settings.")
+    return typed(WorldConfig, raw, "report.world_settings")
 
 
 # --- log replay's starts -----------------------------------------------------------------

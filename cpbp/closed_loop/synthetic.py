@@ -214,19 +214,14 @@ def run_synthetic(
 ) -> SyntheticWorld:
     """Scenario ``index`` of the world ``seed`` (as ``womd-prep synth`` draws it), driven by
     ``driver`` from ``start_step`` (None: the first with a whole history, ``T_h - 1`` of
-    ``settings``) for ``loop.duration_s``; a driver's windows are built with ``settings``
-    (those of the cache it learned from)."""
-    cfg, loop = world or WorldConfig(), loop or LoopConfig()
+    ``settings``) for ``loop.duration_s``; the world is made for ``settings``' windows
+    (those of the cache its drivers learned from), which they build theirs with."""
+    cfg, loop = (world or WorldConfig()).made_for(settings.windows), loop or LoopConfig()
     history = settings.windows.history_steps
     start = history - 1 if start_step is None else start_step
     if start < history - 1:
         raise ValueError(
             f"start_step must be at least {history - 1} (the cache's {history} steps of history)"
-        )
-    if settings.windows.future_steps != cfg.proposals.num_steps:
-        raise ValueError(
-            f"the cache's windows look {settings.windows.future_steps} steps ahead, the "
-            f"world's proposals {cfg.proposals.num_steps}"
         )
     if start + loop.steps > cfg.num_steps:
         raise ValueError(

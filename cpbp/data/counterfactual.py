@@ -56,6 +56,8 @@ class Counterfactuals:
     def interacting(self) -> np.ndarray:
         """``(W, S)`` agents whose positions under the stored plans lie more than
         ``INTERACTING_SPAN_M`` apart at some step where all of them are valid."""
+        if self.future.size == 0:  # no windows (a small split), or no agents in them
+            return np.zeros(self.future.shape[0:1] + self.future.shape[2:3], bool)
         stored = self.plan_valid[:, :, None, None]
         everywhere = (self.future_valid | ~stored).all(axis=1) & self.future_valid.any(1)
         xy = np.where(stored[..., None], self.future, np.nan)  # (W, K, S, T, 2)

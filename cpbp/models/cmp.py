@@ -39,10 +39,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor, nn
+
+if TYPE_CHECKING:
+    from womd_tools.cache.store import Layout
 
 from cpbp.models.fusion import Fusion, fusion_class
 from cpbp.models.inputs import (
@@ -75,6 +78,7 @@ from cpbp.models.routes import (
 )
 from womd_tools.cache.layout import AgentChannel
 from womd_tools.configs import check_ranges, within
+from womd_tools.errors import ConfigError
 from womd_tools.scenario.enums import ObjectType
 from womd_tools.timing import STEP_S
 
@@ -117,6 +121,23 @@ class CMPConfig:
     # agent: every agent scores its own modes, and the K joint modes are each agent's modes
     # by rank (Prediction.ranked) | joint: one score per mode of the window (the paper's)
     mode_scores: str = "agent"
+
+    def shaped_by(self, layout: Layout) -> CMPConfig:
+        """This network shaped by the cache it learns from (its ``layout.json``): the
+        windows' future and time step, the routes' spacing and count (nothing to reconcile
+        with the prep job's settings)."""
+        routes = layout.settings.maps.routes
+        try:
+            return replace(
+                self,
+                future_steps=layout.future_steps,
+                time_step_s=layout.time_step_s,
+                route_spacing_m=routes.spacing_m,
+                max_routes=routes.max_routes,
+            )
+        except ValueError as err:  # a rule between the model's settings and the cache's
+            where = "future_steps: the cache's windows.future_steps"
+            raise ConfigError(f"model: {err} ({where})") from None
 
     def cache_requirements(self) -> dict[str, Any]:
         """What a cache must hold for this network (``Layout.require``'s arguments)."""

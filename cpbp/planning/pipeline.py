@@ -46,8 +46,9 @@ LANE_OFFSET_M = 3.5  # no neighbour-lane offsets in the cache: a typical lane wi
 
 
 def proposals(batch: dict[str, torch.Tensor], cfg: ProposalConfig | None = None) -> Proposals:
-    """Proposals ``(B, M, T)`` for every window of ``batch`` (AV frame)."""
-    cfg = cfg or ProposalConfig()
+    """Proposals ``(B, M, T)`` for every window of ``batch`` (AV frame); by default as long
+    as the windows' future."""
+    cfg = cfg or ProposalConfig.over(batch["plan_target"].shape[1])
     routes, valid = _np(batch, "routes"), batch["routes_valid"].numpy()
     ref = np.maximum(batch["av_reference_route"].numpy().astype(np.int64), 0)
     b = np.arange(routes.shape[0])

@@ -38,7 +38,7 @@ class Planner:
         proposal_config: ProposalConfig | None = None,
     ) -> None:
         self.weights, self.predictor = weights, predictor
-        self.proposal_config = proposal_config or ProposalConfig()
+        self.proposal_config = proposal_config  # None: as long as the windows' future
 
     def plan(self, window: dict[str, torch.Tensor]) -> Plan:
         """``window``: one window of the cache (a batch of one)."""

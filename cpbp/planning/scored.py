@@ -86,8 +86,9 @@ def score_windows(
     batch_size: int = 32,
     proposal_config: ProposalConfig | None = None,
 ) -> ScoredWindows:
-    cfg = proposal_config or ProposalConfig()
-    split.layout.require(future_steps=cfg.num_steps, time_step_s=cfg.dt)
+    layout = split.layout
+    cfg = proposal_config or ProposalConfig.over(layout.future_steps, layout.time_step_s)
+    layout.require(future_steps=cfg.num_steps, time_step_s=cfg.dt)  # a given one
     parts = []
     keys = split.store.keys()
     for start in range(0, len(rows), batch_size):

@@ -12,6 +12,7 @@ import lightning as L
 from lightning.pytorch.callbacks import LearningRateMonitor
 from omegaconf import DictConfig, OmegaConf
 
+from cpbp.data.cache import Layout, cache_dir
 from cpbp.data.module import CacheDataModule
 from cpbp.parts import make
 from cpbp.settings import Training, training_settings
@@ -43,12 +44,14 @@ def build(
     cfg: DictConfig, output_dir: Path, settings: Training | None = None
 ) -> tuple[L.Trainer, CMPModule, CacheDataModule]:
     """The trainer, the module and the data module of ``cfg``, from its checked
-    ``settings`` (:func:`cpbp.settings.training_settings` of ``cfg`` when not given)."""
+    ``settings`` (:func:`cpbp.settings.training_settings` of ``cfg`` when not given); the
+    network shaped by the data's cache, which must exist."""
     s = settings or training_settings(cfg)
     assert s.common.data is not None, "train.py always has data"
-    L.seed_everything(s.common.seed, workers=True)
-    module = CMPModule(s.network, **asdict(s.optimisation))
     d, batching = cfg.data, s.common.data
+    network = s.network.shaped_by(Layout.read(cache_dir(Path(d.root), d.config_hash)))
+    L.seed_everything(s.common.seed, workers=True)
+    module = CMPModule(network, **asdict(s.optimisation))
     counterfactuals = d.get("counterfactuals")
     data = CacheDataModule(
         d.root,

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Any
 
 import numpy as np
 
@@ -60,6 +61,12 @@ class ProposalConfig:
 
     def __post_init__(self) -> None:
         check_ranges(self)
+
+    @classmethod
+    def over(cls, future_steps: int, dt: float = STEP_S, **settings: Any) -> ProposalConfig:
+        """Proposals over a window's future of ``future_steps`` steps of ``dt`` (the window
+        contract's: a plan is as long as the future it is judged against)."""
+        return cls(horizon_s=round(future_steps * dt, 9), dt=dt, **settings)
 
     @property
     def num_steps(self) -> int:

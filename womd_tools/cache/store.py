@@ -102,10 +102,9 @@ class Layout:
         return layout
 
     def check_world(self, world_folder: Path) -> None:
-        """Refuses, in one line, a synthetic world whose decision grid these windows do not
-        sit on (:func:`womd_tools.synth.files.check_agrees`)."""
-        agents = self.arrays["agent_valid"].shape[0] - 1  # slot 0 is the AV
-        check_agrees(world_folder, self.window_stride, agents, "cache")
+        """Refuses, in one line, a synthetic world made for other windows than these
+        (:func:`womd_tools.synth.files.check_agrees`)."""
+        check_agrees(world_folder, self.settings.windows, "cache")
 
     def current_step(self, window_index: int) -> int:
         """The scenario step that is window ``window_index``'s current step."""

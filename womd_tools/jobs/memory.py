@@ -137,5 +137,5 @@ def world_estimate(
         f"a world of {num_scenarios} scenarios' counterfactual rows",
         PROCESS_BASE_BYTES + rows * per_row,
         1,
-        ["num_scenarios", "counterfactuals", "observation.num_agents", "duration_s"],
+        ["num_scenarios", "counterfactuals", "windows.num_agents", "duration_s"],
     )

@@ -9,13 +9,12 @@ from womd_tools.jobs.compose import compose, job_synth_overrides
 from womd_tools.jobs.config import PrepSettings
 from womd_tools.jobs.runner import run_job
 from womd_tools.jobs.summary import StageSummary
-from womd_tools.synth.files import check_settings_agree
 
 
 def prepare(overrides: Sequence[str]) -> tuple[PrepSettings, list[StageSummary]]:
-    """Makes the synthetic world a job names (if any), then runs the job's stages; returns
-    the settings and one summary per stage. Raises :class:`~womd_tools.errors.WomdError`
-    with a one-line message for bad settings or input."""
+    """Makes the synthetic world a job names (if any), for the job's windows, then runs the
+    job's stages; returns the settings and one summary per stage. Raises
+    :class:`~womd_tools.errors.WomdError` with a one-line message for bad settings or input."""
     overrides = list(overrides)
     synth = job_synth_overrides(overrides)
     settings = compose(overrides)
@@ -25,8 +24,6 @@ def prepare(overrides: Sequence[str]) -> tuple[PrepSettings, list[StageSummary]]
         from womd_tools.jobs.synth_job import compose_synth, run_synth
 
         progress = [o for o in overrides if o.startswith("progress=")]
-        made = compose_synth([*synth, *progress])
-        w = settings.windows
-        check_settings_agree(made.world, w.stride, w.num_agents, "job")
+        made = compose_synth([*synth, *progress], windows=settings.windows)
         print(f"synth: {run_synth(made)}")
     return settings, run_job(settings)

@@ -141,9 +141,9 @@ def run_job(settings: PrepSettings) -> list[StageSummary]:
     """Checks the inputs, takes the output's lock (which checks the folder), runs the
     stages in data-flow order."""
     files = expand_inputs(settings.inputs)
-    for given in settings.inputs:  # a synthetic world's windows sit on its decision grid
+    for given in settings.inputs:  # a synthetic world's windows are those it was made for
         if "://" not in given and Path(given).is_dir():
-            check_agrees(Path(given), settings.windows.stride, settings.windows.num_agents, "input")
+            check_agrees(Path(given), settings.windows, "input")
     chosen = [stage for name, stage in registry().items() if name in settings.stages]
     scenario_stages = [stage.name for stage in chosen if stage.reads_scenarios]
     with OutputLock(settings.out) as lock, one_start_per_job():

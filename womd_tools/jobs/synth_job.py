@@ -30,6 +30,7 @@ from womd_tools.io.atomic import (
 from womd_tools.jobs.executors import Executor, executor_from
 from womd_tools.jobs.lock import OutputLock
 from womd_tools.jobs.memory import Estimate, world_estimate
+from womd_tools.synth.config import MADE_FOR, refuse_made_for
 from womd_tools.synth.files import (
     FORMAT_VERSION,
     WORLD_FILE,
@@ -40,6 +41,7 @@ from womd_tools.synth.files import (
 from womd_tools.synth.proto import scenario_message
 from womd_tools.synth.roads import LAYOUTS
 from womd_tools.synth.world import WorldConfig, simulate
+from womd_tools.windows.extract import WindowConfig
 
 
 @dataclass(frozen=True)
@@ -67,7 +69,16 @@ class SynthSettings:
         }
 
 
-def compose_synth(overrides: list[str]) -> SynthSettings:
+def compose_synth(overrides: list[str], windows: WindowConfig | None = None) -> SynthSettings:
+    """The settings of ``womd-prep synth`` with ``overrides``; the world is made for
+    ``windows`` (a job's prep windows) or, not given, for the composed ``windows`` group."""
+    for override in overrides:
+        refuse_made_for(override.split("=", 1)[0].lstrip("+~"), "")
+    if windows is not None and (given := [o for o in overrides if o.startswith("windows.")]):
+        raise ConfigError(
+            f"{given[0]}: this world is made for the job's windows; set them in the job's "
+            "overrides (or on the command line)"
+        )
     raw = compose_raw("synth", overrides)
     layouts = raw["layouts"]
     if not isinstance(layouts, list) or not layouts or set(map(str, layouts)) - set(LAYOUTS):
@@ -86,6 +97,10 @@ def compose_synth(overrides: list[str]) -> SynthSettings:
     except ConfigError as err:  # the traffic group's settings by their full names
         name = str(err).split(" ", 1)[0].rstrip(":")
         raise ConfigError(f"traffic.{err}" if name in _TRAFFIC_KEYS else str(err)) from None
+    try:
+        world = world.made_for(windows or WindowConfig.of(raw["windows"]))
+    except ValueError as err:  # a rule between the windows and the world's own settings
+        raise ConfigError(str(err)) from None
     settings = SynthSettings(
         out=Path(str(raw["out"])),
         num_scenarios=top.num_scenarios,
@@ -132,17 +147,20 @@ _SYNTH_SCALARS = tuple(f.name for f in fields(_SynthScalars))
 _WORLD_KEYS = (
     "duration_s",
     "replan_s",
-    "first_decision_step",
-    "safety_check_s",
     "weights",
     "temperature",
     "counterfactuals",
     "proposals",
-    "observation",
     "rules",
 )
 # The traffic group of conf/synth.yaml: WorldConfig's other fields.
-_TRAFFIC_KEYS = frozenset(f.name for f in fields(WorldConfig)) - {*_WORLD_KEYS, "layouts"}
+_TRAFFIC_KEYS = frozenset(f.name for f in fields(WorldConfig)) - {
+    *_WORLD_KEYS,
+    "layouts",
+    "first_decision_step",
+    "safety_check_s",
+    "observation",
+}
 
 
 def setting_ranges() -> dict[str, Range]:
@@ -151,8 +169,14 @@ def setting_ranges() -> dict[str, Range]:
     world = {
         (f"traffic.{key}" if key in _TRAFFIC_KEYS else key): allowed
         for key, allowed in declared_ranges(WorldConfig).items()
+        if key not in MADE_FOR
     }
-    return declared_ranges(_SynthScalars) | world | declared_ranges(Executor, "executor.")
+    return (
+        declared_ranges(_SynthScalars)
+        | world
+        | declared_ranges(WindowConfig, "windows.")
+        | declared_ranges(Executor, "executor.")
+    )
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@ modules share."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -11,10 +11,27 @@ from womd_tools.behaviour.features import planted_weights, weights_in_order
 from womd_tools.behaviour.frenet import ProposalConfig
 from womd_tools.behaviour.observation import ObservationConfig
 from womd_tools.configs import check_ranges, within
+from womd_tools.errors import ConfigError
 from womd_tools.timing import STEP_S, steps
+from womd_tools.windows.extract import WindowConfig
 
 ROUTE_SPACING_M = 1.0  # the maps stage's maps.spacing_m
 ROLLOUT_RADIUS_M = 120.0  # agents farther from the AV cannot reach it within the horizon
+# WorldConfig's settings the windows decide (WorldConfig.made_for), by what they follow.
+MADE_FOR = {
+    "first_decision_step": "windows.history_steps (minus 1)",
+    "safety_check_s": "windows.stride",
+    "observation": "windows.num_agents and windows.max_distance_m",
+    "observation.num_agents": "windows.num_agents",
+    "observation.max_distance_m": "windows.max_distance_m",
+    "proposals.horizon_s": "windows.future_steps",
+}
+
+
+def refuse_made_for(name: str, where: str) -> None:
+    """Refuses, in one line, a world setting that the windows decide."""
+    if name in MADE_FOR:
+        raise ConfigError(f"{where}{name} follows {MADE_FOR[name]}; set that instead")
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,9 +73,10 @@ class WorldConfig:
     layouts: tuple[str, ...] = ("straight", "curved", "intersection", "merge")
     # the AV commits to a draw this long (5 s: label = decision), at most the proposal horizon
     replan_s: float = within(STEP_S, 20, default=5.0)
-    # and checks it this often, redrawing if it would collide
+    # These four come from the windows the world is made for (made_for): it checks its
+    # plan this often (their stride), redrawing if it would collide, ...
     safety_check_s: float = within(STEP_S, 20, default=1.0)
-    # the windows' first current step (history steps - 1)
+    # ... first decides at their first current step (history steps - 1), ...
     first_decision_step: int = within(0, 199, default=19)
     weights: dict[str, float] = field(default_factory=planted_weights)
     # the choice noise: 0 picks the cheapest proposal
@@ -75,8 +93,8 @@ class WorldConfig:
     # this share of the scenes put a slow heavy vehicle 20-40 m ahead of the AV in its lane:
     # staying behind it costs travel time, and getting past it means changing lanes
     slow_leader_share: float = within(0, 1, default=0.0)
-    proposals: ProposalConfig = field(default_factory=ProposalConfig)
-    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    proposals: ProposalConfig = field(default_factory=ProposalConfig)  # ... over their future
+    observation: ObservationConfig = field(default_factory=ObservationConfig)  # ... their slots
     rules: Rules = field(default_factory=Rules)
     # proposals besides the chosen one whose rollouts are stored
     counterfactuals: int = within(0, 99, default=5)
@@ -88,14 +106,15 @@ class WorldConfig:
             raise ValueError(f"synth proposals.dt must be the world's step, {STEP_S} s")
         if self.replan_s > self.proposals.horizon_s:
             raise ValueError(
-                f"synth replan_s must be at most the proposal horizon "
-                f"({self.proposals.horizon_s} s), got {self.replan_s}"
+                f"synth replan_s must be at most the proposal horizon (windows.future_steps, "
+                f"{self.proposals.horizon_s:g} s), got {self.replan_s}"
             )
         if self.first_decision_step > self.proposals.num_steps:
             # the AV's draw at step 0 (to start moving) lasts one horizon
             raise ValueError(
-                f"synth first_decision_step must be at most the proposal horizon "
-                f"({self.proposals.num_steps} steps), got {self.first_decision_step}"
+                f"synth: the first decision (windows.history_steps - 1, step "
+                f"{self.first_decision_step}) must come within the horizon of the draw at step "
+                f"0 (windows.future_steps, {self.proposals.num_steps} steps)"
             )
         if self.counterfactuals >= self.proposals.num_proposals:
             raise ValueError(
@@ -105,8 +124,21 @@ class WorldConfig:
         if min(self.view_radius_m, self.observation.max_distance_m) > ROLLOUT_RADIUS_M:
             raise ValueError(
                 f"synth: the AV observes agents up to {ROLLOUT_RADIUS_M} m away (the rollout "
-                "radius); lower view_radius_m or observation.max_distance_m"
+                "radius); lower traffic.view_radius_m or windows.max_distance_m"
             )
+
+    def made_for(self, windows: WindowConfig) -> WorldConfig:
+        """This world made for ``windows`` (the window contract, ``conf/windows/``): its AV
+        first decides at their first current step, checks its plan a stride apart, observes
+        their slots and plans over their future, so a window of it holds what the AV
+        decided from. :func:`womd_tools.synth.files.window_contract` reads it back."""
+        return replace(
+            self,
+            first_decision_step=windows.history_steps - 1,
+            safety_check_s=round(windows.stride * STEP_S, 9),
+            observation=ObservationConfig(windows.num_agents, windows.max_distance_m),
+            proposals=replace(self.proposals, horizon_s=round(windows.future_steps * STEP_S, 9)),
+        )
 
     @property
     def num_steps(self) -> int:

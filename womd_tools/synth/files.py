@@ -26,6 +26,7 @@ from womd_tools.errors import ConfigError, InputError
 from womd_tools.io.atomic import write_bytes_atomically
 from womd_tools.synth.config import WorldConfig
 from womd_tools.timing import steps
+from womd_tools.windows.extract import WindowConfig
 
 # 2: the AV decides at the windows' current steps from what the cache holds (observation
 # model), commits for replan_s (5 s), rear collisions are the follower's.
@@ -139,34 +140,39 @@ def world_document(
     }
 
 
-def check_agrees(world_folder: Path, stride: int, num_agents: int, where: str) -> None:
-    """Refuses, in one line, windows of a world that do not sit on its decision grid: the
-    world's AV checks its plan every ``safety_check_s`` (a window's stride apart) and
-    observes the ``observation.num_agents`` nearest agents (the window's slots), so a
-    ``windows.stride`` or ``windows.num_agents`` of another value would label windows with
-    decisions the AV did not take from what they hold. No ``world.json``: not a world."""
+# The window contract's settings a world is made for, as WorldConfig.made_for sets them.
+CONTRACT = ("history_steps", "future_steps", "stride", "num_agents", "max_distance_m")
+
+
+def window_contract(world: dict[str, Any]) -> dict[str, float]:
+    """The windows a world was made for, read back from its recorded settings
+    (``world.json``'s ``settings.world``; :meth:`WorldConfig.made_for` wrote them)."""
+    return {
+        "history_steps": int(world["first_decision_step"]) + 1,
+        "future_steps": steps(float(world["proposals"]["horizon_s"])),
+        "stride": steps(float(world["safety_check_s"])),
+        "num_agents": int(world["observation"]["num_agents"]),
+        "max_distance_m": float(world["observation"]["max_distance_m"]),
+    }
+
+
+def check_agrees(world_folder: Path, windows: WindowConfig, where: str) -> None:
+    """Refuses, in one line, windows of a world made for other windows: its AV decided on
+    their grid from what they hold (:meth:`WorldConfig.made_for`), so windows cut with
+    another stride, history, future, slot count or distance would be labelled with
+    decisions it did not take from what they hold. No ``world.json``: not a world."""
     path = world_folder / WORLD_FILE
     if not path.is_file():
         return
     try:
-        world = json.loads(path.read_text())["settings"]["world"]
-        check_s, seen = float(world["safety_check_s"]), int(world["observation"]["num_agents"])
+        made_for = window_contract(json.loads(path.read_text())["settings"]["world"])
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise InputError(f"{path}: not a womd-prep synth world.json ({err})") from err
-    if steps(check_s) != stride or seen != num_agents:
+    these = {name: getattr(windows, name) for name in CONTRACT}
+    if differ := [name for name in CONTRACT if float(made_for[name]) != float(these[name])]:
+        theirs = " ".join(f"windows.{n}={made_for[n]:g}" for n in differ)
+        ours = " ".join(f"windows.{n}={these[n]:g}" for n in differ)
         raise ConfigError(
-            f"{where}: windows.stride={stride} and windows.num_agents={num_agents}, but the "
-            f"world {world_folder} was made with safety_check_s={check_s:g} "
-            f"({steps(check_s)} steps) and observation.num_agents={seen}; they must agree"
-        )
-
-
-def check_settings_agree(world: WorldConfig, stride: int, num_agents: int, where: str) -> None:
-    """The same check before a world is made, from its settings."""
-    if steps(world.safety_check_s) != stride or world.observation.num_agents != num_agents:
-        raise ConfigError(
-            f"{where}: the world's safety_check_s={world.safety_check_s:g} "
-            f"({steps(world.safety_check_s)} steps) and observation.num_agents="
-            f"{world.observation.num_agents} must equal the windows' stride={stride} and "
-            f"num_agents={num_agents}"
+            f"{where}: the world {world_folder} was made for {theirs}, these windows have "
+            f"{ours}; cut them with the world's (or make the world with these)"
         )
