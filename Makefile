@@ -1,20 +1,21 @@
 # Two entry points, each doing its own set-up on a fresh machine:
 #   make demo   - create .venv, install everything, run the main job on the embedded default
-#   make test   - create .venv, install everything, run ruff, mypy and pytest
+#   make test   - create .venv, install everything, run ruff, mypy and pytest (the docs too)
+#   make docs   - the users' manual, site/ from docs/
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 SAMPLES ?= $(or $(WOMD_SAMPLES_DIR),../shared/womd_samples)
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test docs cards lint bench clean
 
 $(STAMP): pyproject.toml Makefile setup.py womd_tools/scenario/_scenario_wire.c  # the install builds the C reader
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	# torch pinned to its CPU build: an open range can resolve to a CUDA build.
 	$(BIN)/pip install --quiet "torch==2.13.0"
-	$(BIN)/pip install --quiet -e ".[train,ray,dev]"
+	$(BIN)/pip install --quiet -e ".[train,ray,dev,docs]"
 	# Scenario protos: the official wheel, without its unresolvable pins.
 	$(BIN)/pip install --quiet --no-deps "waymo-open-dataset-tf-2-12-0==1.6.7"
 	touch $(STAMP)
@@ -46,6 +47,17 @@ test: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/pytest
 	$(BIN)/pytest -m slow   # crash-anywhere (20 kill points) and random signals (40 trials)
+
+# The committed data cards (data_cards/), rebuilt from their jobs; a test fails when they
+# are not what the jobs write.
+cards: $(STAMP)
+	$(BIN)/womd-prep job=synth_small card.dir=data_cards progress=false
+	WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample card.dir=data_cards progress=false
+
+# Material's banner about its successor is not for this project's users.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+	@echo "the manual: site/index.html"
 
 bench: $(STAMP)
 	$(BIN)/python bench/read.py

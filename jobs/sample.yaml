@@ -5,4 +5,4 @@ overrides:
   - input=[${oc.env:WOMD_SAMPLES_DIR,../shared/womd_samples}/motion_data_one_scenario.tfrecord,${oc.env:WOMD_SAMPLES_DIR,../shared/womd_samples}/motion_data_one_example.tfrecord]
   - out=outputs/sample
   - card.dataset=womd_samples
-  - card.dir=data_cards  # the repository's card folder (paths are relative to the cwd)
+  # the card goes to <out>/data_cards; `make cards` refreshes the committed copy in data_cards/

@@ -12,4 +12,4 @@ overrides:
   - input=outputs/synth_small/world
   - out=outputs/synth_small
   - card.dataset=synth_small
-  - card.dir=data_cards  # the repository's card folder (paths are relative to the cwd)
+  # the card goes to <out>/data_cards; `make cards` refreshes the committed copy in data_cards/

@@ -51,6 +51,7 @@ RANKS = {
     },
     "cpbp": {
         "parts": 0,
+        "quiet": 0,
         "data": 0,
         "models": 1,
         "planning": 2,

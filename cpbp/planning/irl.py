@@ -25,6 +25,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, TensorDataset
 
+from cpbp.quiet import quiet_lightning
 from womd_tools.behaviour.features import feature_names
 
 
@@ -118,6 +119,7 @@ def fit_weights(
         decay_every=decay_every,
         objective=objective,
     )
+    quiet_lightning()
     trainer = L.Trainer(
         max_steps=steps,
         accelerator="cpu",

@@ -15,6 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 from cpbp.data.cache import Layout, cache_dir
 from cpbp.data.module import CacheDataModule
 from cpbp.parts import make
+from cpbp.quiet import quiet_lightning
 from cpbp.settings import Training, training_settings
 from cpbp.training.cmp_module import CMPModule
 
@@ -65,6 +66,7 @@ def build(
     )
     made_loggers = loggers(cfg, output_dir)
     trainer_args: dict[str, Any] = OmegaConf.to_container(cfg.trainer, resolve=True)  # type: ignore[assignment]
+    quiet_lightning()
     trainer = L.Trainer(
         **trainer_args,
         logger=made_loggers or False,

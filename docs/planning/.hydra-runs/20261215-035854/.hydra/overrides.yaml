@@ -1,4 +1,0 @@
-- report=planning
-- data.root=/tmp/exp/rec/seed_1
-- report.networks.cmp=/tmp/exp/rec/seed_1/cmp/checkpoints/best.ckpt
-- out=docs/planning
