@@ -12,12 +12,13 @@ SAMPLES ?= $(or $(WOMD_SAMPLES_DIR),../shared/womd_samples)
 
 $(STAMP): pyproject.toml Makefile setup.py womd_tools/scenario/_scenario_wire.c  # the install builds the C reader
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
+	# -qq: errors only (the machine's own pip settings warn of index folders it lacks)
+	$(BIN)/pip install -qq --upgrade pip
 	# torch pinned to its CPU build: an open range can resolve to a CUDA build.
-	$(BIN)/pip install --quiet "torch==2.13.0"
-	$(BIN)/pip install --quiet -e ".[train,ray,dev,docs]"
+	$(BIN)/pip install -qq "torch==2.13.0"
+	$(BIN)/pip install -qq -e ".[train,ray,dev,docs]"
 	# Scenario protos: the official wheel, without its unresolvable pins.
-	$(BIN)/pip install --quiet --no-deps "waymo-open-dataset-tf-2-12-0==1.6.7"
+	$(BIN)/pip install -qq --no-deps "waymo-open-dataset-tf-2-12-0==1.6.7"
 	touch $(STAMP)
 
 # The main job: a small synthetic world through every stage, a smoke training of the CMP
@@ -51,8 +52,8 @@ test: $(STAMP)
 # The committed data cards (data_cards/), rebuilt from their jobs; a test fails when they
 # are not what the jobs write.
 cards: $(STAMP)
-	$(BIN)/womd-prep job=synth_small card.dir=data_cards progress=false
-	WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample card.dir=data_cards progress=false
+	$(BIN)/womd-prep job=synth_small card.dir=data_cards force=true progress=false
+	WOMD_SAMPLES_DIR=$(SAMPLES) $(BIN)/womd-prep job=sample card.dir=data_cards force=true progress=false
 
 # Material's banner about its successor is not for this project's users.
 docs: $(STAMP)

@@ -7,10 +7,18 @@ The one compiled module, the Scenario wire reader, is optional: where it cannot 
 C compiler), the install goes on and decoding takes the protobuf API path, slower, with the
 same results."""
 
+from pathlib import Path
+
 from setuptools import Extension, find_packages, setup
 
+# Each config group is a resource package of its own, so that setuptools packages it as
+# one (a folder of package data inside another package reads to it as a package left out).
+GROUPS = sorted(
+    p.name for p in Path(__file__).resolve().parent.joinpath("conf").iterdir() if p.is_dir()
+)
 RESOURCES = {
-    "womd_tools.conf": ("conf", ["*.yaml", "*/*.yaml"]),
+    "womd_tools.conf": ("conf", ["*.yaml"]),
+    **{f"womd_tools.conf.{group}": (f"conf/{group}", ["*.yaml"]) for group in GROUPS},
     "womd_tools.job_files": ("jobs", ["*.yaml"]),
     "womd_tools.card_template": ("data_cards", ["template.md"]),
 }

@@ -33,8 +33,9 @@ maps:
   crosswalk_distance_m: 40.0
   crosswalk_behind_m: 5.0
   lane_change_horizon_m: 0.0  # a neighbour lane beside the AV now (m ahead it may begin)
-  lane_half_width_m: 1.85     # the AV's future must stay within its routes' lanes: half
-                              # their width from boundary lines, this where none recorded
+  lane_half_width_m: 1.85     # the AV's future must stay on its routes' surface: half the
+                              # lanes' width from boundary lines, this where none recorded,
+  junction_offset_m: 3.5      # and there up to this far sideways inside the road edges
   stop_point_radius_m: 2.0
   irl_min_speed_mps: 3.0             # IRL drops windows where the AV is slower
   irl_keep_no_lane_change_share: 0.5 # ...and keeps this share of those without lane change

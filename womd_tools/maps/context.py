@@ -10,7 +10,7 @@ import numpy as np
 
 from womd_tools.configs import check_ranges, within
 from womd_tools.maps.crosswalks import crosswalks_ahead, resample_polygon
-from womd_tools.maps.filters import av_filters
+from womd_tools.maps.filters import Surface, av_filters
 from womd_tools.maps.lane_graph import LaneGraph, lane_graph
 from womd_tools.maps.routes import (
     NoRouteReason,
@@ -20,6 +20,7 @@ from womd_tools.maps.routes import (
     candidate_plans,
     distinct_rows,
     match_lanes,
+    reaching,
     resample,
 )
 from womd_tools.scenario.types import Scenario
@@ -37,10 +38,13 @@ class MapConfig:
     # reference route, or begins within this many metres ahead of it: 0, beside the AV now,
     # as the proposals' lateral offsets (and the synthetic world's) assume
     lane_change_horizon_m: float = within(0, 1000, default=0.0)
-    # the AV's logged future must stay within the lanes of its routes to give a reference
-    # route: half the lane width from the lane's boundary lines, this where none are recorded
-    # (half a 3.7 m, 12 ft lane)
+    # the AV's logged future must stay on the surface of its routes to give a reference
+    # route (maps/filters.py): half the lane width from the lane's boundary lines, this
+    # where none are recorded (half a 3.7 m, 12 ft lane), ...
     lane_half_width_m: float = within(0.5, 5, default=1.85)
+    # ... and there, up to this far sideways with no road edge between: a turn through a
+    # junction cuts its corner (real drivers 1.8-3.5 m off the junction lane's centre)
+    junction_offset_m: float = within(0.5, 20, default=3.5)
     stop_point_radius_m: float = within(0, 100, default=2.0)
     irl_min_speed_mps: float = within(0, 100, default=3.0)
     irl_keep_no_lane_change_share: float = within(0, 1, default=0.5)
@@ -177,7 +181,7 @@ def map_context(scenario: Scenario, windows: Windows, cfg: MapConfig) -> MapCont
         spacing_m=cfg.routes.spacing_m,
         route_length_m=cfg.routes.length_m,
         lane_change_horizon_m=cfg.lane_change_horizon_m,
-        lane_half_width_m=cfg.lane_half_width_m,
+        surface=Surface(cfg.lane_half_width_m, cfg.junction_offset_m),
         min_speed_mps=cfg.irl_min_speed_mps,
         keep_share=cfg.irl_keep_no_lane_change_share,
     )
@@ -274,7 +278,10 @@ def _agent_plans(
     # Every candidate of the scenario resampled at once; each agent keeps its distinct ones.
     every = resample(graph, candidates, cfg.routes)
     kept_rows: list[int] = []
-    for k, slot, rows in offered:
+    for k, slot, offered_rows in offered:
+        rows = reaching(every, offered_rows)
+        if offered_rows and not rows:
+            out["no_route_reason"][k, slot] = NoRouteReason.PAST_LANE_END
         kept, same_road = distinct_rows(every, rows, r, cfg.routes.spacing_m)
         out["route_count"][k, slot] = len(kept)
         out["routes_same_road"][k, slot] = min(same_road, 127)

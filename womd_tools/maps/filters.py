@@ -5,11 +5,16 @@ The AV reference route is the one, among the AV's own-lane routes, that its logg
 follows most closely (mean distance to the route of its positions over the route's reach,
 the whole track where the scenario holds more than the window's 5 s: a navigation route
 knows the destination): the route a route planner would hand over. It must fit: the
-window's logged 5 s future must stay within the lanes of the AV's routes (own and neighbour
-lanes: a lane change moves onto a neighbour's), each position no farther sideways from the
-nearest route than half that lane's width there (:func:`followed`); otherwise there is none
-(``av_reference_reason`` says why). Only that choice uses the logged future; speeds and
-lateral offsets of the future never reach planning inputs.
+window's logged 5 s future must stay on the drivable surface of the AV's routes (own and
+neighbour lanes: a lane change moves onto a neighbour's; :func:`off_surface`). Where the
+nearest route's lane has boundary lines, that surface is the lane, half its width either
+side of the route; where it has none (a junction's lanes rarely do), it reaches up to
+``junction_offset_m`` sideways, as long as no road edge lies between the route and the
+position: a driver cuts a turn's corner inside the kerbs. A window loses its reference only
+when its future stays off that surface for ``MIN_OFF_STEPS`` steps in a row (half a
+second): a position a few centimetres over a line does not decide 5 s. Otherwise there is
+none, and ``av_reference_reason`` says why. Only that choice uses the logged future; speeds
+and lateral offsets of the future never reach planning inputs.
 
 The AV can change lanes to a side when a neighbour lane lies there beside its point on its
 reference route (the route's first waypoint), or begins within ``lane_change_horizon_m``
@@ -25,11 +30,12 @@ A window is IRL-eligible when it has a reference route, the AV's mean speed is a
 from __future__ import annotations
 
 import hashlib
+from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
 
-from womd_tools.geometry import nearest_on_segments
+from womd_tools.geometry import nearest_on_segments, wrap_angle
 from womd_tools.maps.lane_graph import LaneGraph, half_widths
 from womd_tools.maps.routes import RouteBatch, RoutePlan, StartKind
 from womd_tools.scenario.enums import RoadLineType
@@ -40,13 +46,23 @@ from womd_tools.windows.extract import Windows
 LANE_LINE_M = 0.05
 # Half a lane is never less: a narrower measure is a boundary recorded across the lane.
 NARROWEST_HALF_WIDTH_M = 0.5
+# A lane within this of the opposite of the route's direction carries oncoming traffic: a
+# junction's crossing and turning lanes, which a cut corner passes over, do not.
+ONCOMING_RAD = np.radians(170.0)
+
+
+# A window's future off the routes' surface this many steps in a row (0.5 s at 10 Hz) loses
+# its reference; fewer (a position rounded, a line touched in a lane change) do not.
+MIN_OFF_STEPS = 5
 
 
 class ReferenceReason(IntEnum):
     FOUND = 0
     NO_OWN_LANE_ROUTE = 1  # the AV has no routes of its own lane (no lane near, aligned)
     NO_LOGGED_FUTURE = 2  # the AV is not valid after the window's current step
-    NOT_FOLLOWED = 3  # the logged future leaves the lanes of the AV's routes
+    LEFT_LANES = 3  # the logged future leaves the lanes of its routes (their lines recorded)
+    LEFT_ROAD = 4  # where no lines are recorded, it crosses a road edge or goes farther
+    # than junction_offset_m from the routes
 
 
 def keep_share_hash(scenario_id: str, window_index: int) -> float:
@@ -74,11 +90,11 @@ def reference_route(
     kinds: list[StartKind],
     driven_xy: np.ndarray,
     future_xy: np.ndarray,
-    lane_half_width_m: float,
+    surface: Surface,
 ) -> tuple[int, ReferenceReason]:
     """Index into ``rows`` of the own-lane route closest to the logged track over the
     route's reach (``driven_xy``), or -1, and why; the window's logged future
-    (``future_xy``) must stay within the lanes of the routes (:func:`followed`)."""
+    (``future_xy``) must stay on the routes' surface (:func:`off_surface`)."""
     own = [j for j, kind in enumerate(kinds) if kind == StartKind.OWN_LANE]
     if not own:
         return -1, ReferenceReason.NO_OWN_LANE_ROUTE
@@ -88,37 +104,120 @@ def reference_route(
     best = own[int(np.argmin(costs))]
     # Fitting is judged against all the AV's routes, neighbours too: a lane change leaves
     # the own lane for a neighbour's, and its window keeps the own lane as reference.
-    if not followed(graph, future_xy, batch, rows, lane_half_width_m):
-        return -1, ReferenceReason.NOT_FOLLOWED
-    return best, ReferenceReason.FOUND
+    reason = fit(graph, future_xy, batch, rows, surface)
+    return (best if reason == ReferenceReason.FOUND else -1), reason
 
 
-def followed(
-    graph: LaneGraph,
-    xy: np.ndarray,
-    batch: RouteBatch,
-    rows: list[int],
-    lane_half_width_m: float,
-) -> bool:
-    """Whether every position ``(n, 2)`` lies within the lane of its nearest route: no
-    farther sideways than half the lane's width at the route's nearest waypoint (from the
-    lane's boundary lines, at least :data:`NARROWEST_HALF_WIDTH_M`; ``lane_half_width_m``
-    where none are recorded), plus :data:`LANE_LINE_M`. Sideways is measured to the route's
-    polyline with its first and last segments extended, so that a position past the end of
-    the mapped road is judged by its offset, not by how far it has driven beyond."""
-    offset, nearest = _lateral_offsets(xy, batch, rows)
+def fit(
+    graph: LaneGraph, xy: np.ndarray, batch: RouteBatch, rows: list[int], surface: Surface
+) -> ReferenceReason:
+    """Whether the positions ``xy`` ``(n, 2)`` follow the routes ``rows`` (FOUND), or leave
+    their lanes or the road: off their surface (:func:`off_surface`) for at least
+    :data:`MIN_OFF_STEPS` positions in a row, the reason that of the first such run."""
+    off = off_surface(graph, xy, batch, rows, surface)
+    run = _first_run(off != OnSurface.ON, MIN_OFF_STEPS)
+    if run is None:
+        return ReferenceReason.FOUND
+    left_road = bool(np.any(off[run] == OnSurface.OFF_ROAD))
+    return ReferenceReason.LEFT_ROAD if left_road else ReferenceReason.LEFT_LANES
+
+
+@dataclass(frozen=True, slots=True)
+class Surface:
+    """How far from its routes the AV may drive and still follow them (``maps:``)."""
+
+    lane_half_width_m: float  # a lane's half width where no boundary lines are recorded
+    junction_offset_m: float  # ... and how far sideways a driver may cut a corner there
+
+
+class OnSurface(IntEnum):
+    ON = 0
+    OFF_LANE = 1  # beyond the lane's width where its boundary lines are recorded
+    OFF_ROAD = 2  # where none are: across a road edge, or beyond junction_offset_m
+
+
+def off_surface(
+    graph: LaneGraph, xy: np.ndarray, batch: RouteBatch, rows: list[int], surface: Surface
+) -> np.ndarray:
+    """Per position ``(n, 2)``, :class:`OnSurface`: within the lane of its nearest route
+    (half the lane's width at the route's nearest waypoint from the lane's boundary lines,
+    at least :data:`NARROWEST_HALF_WIDTH_M`, plus :data:`LANE_LINE_M`) is on; where the lane
+    has no lines, within ``lane_half_width_m`` is on, and so is up to ``junction_offset_m``
+    with no road edge between the route and the position and no oncoming lane under it
+    (a turn's corner cut inside the kerbs). Sideways is measured to the
+    route's polyline with its first and last segments extended, so that a position past the
+    end of the mapped road is judged by its offset, not by how far it has driven beyond."""
+    offset, nearest, foot = _lateral_offsets(xy, batch, rows)
+    heading = graph.heading[nearest]
+    out = np.full(len(xy), OnSurface.ON, np.int8)
     # Only positions off by more than any lane's half width need their lane's measured.
-    far = offset > NARROWEST_HALF_WIDTH_M + LANE_LINE_M
-    half = np.maximum(half_widths(graph, nearest[far]), NARROWEST_HALF_WIDTH_M)
-    half = np.where(np.isfinite(half), half, lane_half_width_m)
-    return bool(np.all(offset[far] <= half + LANE_LINE_M))
+    far = np.flatnonzero(offset > NARROWEST_HALF_WIDTH_M + LANE_LINE_M)
+    half = half_widths(graph, nearest[far])
+    lined = np.isfinite(half)
+    limit = np.where(lined, np.maximum(half, NARROWEST_HALF_WIDTH_M), surface.lane_half_width_m)
+    beyond = offset[far] > limit + LANE_LINE_M
+    out[far[beyond & lined]] = OnSurface.OFF_LANE
+    corner = far[beyond & ~lined]  # unlined, past the default half width
+    cut = offset[corner] <= surface.junction_offset_m + LANE_LINE_M
+    cut[cut] = ~_crosses(foot[corner[cut]], xy[corner[cut]], graph.edges)
+    cut[cut] = ~_oncoming(graph, xy[corner[cut]], heading[corner[cut]], surface)
+    out[corner[~cut]] = OnSurface.OFF_ROAD
+    return out
+
+
+def _oncoming(
+    graph: LaneGraph, xy: np.ndarray, heading: np.ndarray, surface: Surface
+) -> np.ndarray:
+    """``(n,)`` whether each position lies on a lane that runs against the route's
+    ``heading`` there (within ``lane_half_width_m`` of a point heading more than
+    :data:`ONCOMING_RAD` away): a corner cut inside the kerbs, but into oncoming traffic."""
+    if len(xy) == 0:
+        return np.zeros(0, bool)
+    d = np.hypot(
+        xy[:, None, 0] - graph.points[None, :, 0], xy[:, None, 1] - graph.points[None, :, 1]
+    )
+    against = np.abs(wrap_angle(graph.heading[None, :] - heading[:, None])) > ONCOMING_RAD
+    return np.asarray(((d <= surface.lane_half_width_m) & against).any(axis=1))
+
+
+def _crosses(a: np.ndarray, b: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """``(n,)`` whether the segment from ``a[i]`` to ``b[i]`` crosses one of ``edges``
+    ``(E, 2, 2)`` (touching counts)."""
+    if len(a) == 0 or len(edges) == 0:
+        return np.zeros(len(a), bool)
+    p, q = edges[None, :, 0], edges[None, :, 1]  # (1, E, 2)
+    a, b = a[:, None], b[:, None]  # (n, 1, 2)
+
+    def side(o: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        cross: np.ndarray = (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (
+            u[..., 1] - o[..., 1]
+        ) * (v[..., 0] - o[..., 0])
+        return cross
+
+    d1, d2 = side(a, b, p), side(a, b, q)  # the edge's ends against the driver's segment
+    d3, d4 = side(p, q, a), side(p, q, b)  # the driver's ends against the edge
+    crossing = (d1 * d2 <= 0) & (d3 * d4 <= 0)
+    return np.asarray(crossing.any(axis=1))
+
+
+def _first_run(mask: np.ndarray, length: int) -> np.ndarray | None:
+    """Indices of the first run of at least ``length`` consecutive True in ``mask``."""
+    count = 0
+    for i, value in enumerate(mask.tolist()):
+        count = count + 1 if value else 0
+        if count == length:
+            end = i + 1
+            while end < len(mask) and mask[end]:
+                end += 1
+            return np.arange(i + 1 - length, end)
+    return None
 
 
 def _lateral_offsets(
     xy: np.ndarray, batch: RouteBatch, rows: list[int]
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per position: the distance to the nearest of the routes' polylines (ends extended),
-    and the lane point of that route's waypoint nearest to it."""
+    the lane point of that route's waypoint nearest to it, and the nearest point on it."""
     starts, ends, opens, closes, points = [], [], [], [], []
     for row in rows:
         line, at = batch.xy[row][batch.valid[row]], batch.point[row][batch.valid[row]]
@@ -137,7 +236,9 @@ def _lateral_offsets(
         open_end=np.concatenate(closes),  # the last forwards
     )
     lane_point = np.vstack(points)[segment, (along > 0.5).astype(np.int64)]
-    return distance, lane_point
+    start, end = np.concatenate(starts)[segment], np.concatenate(ends)[segment]
+    foot = start + along[:, None] * (end - start)
+    return distance, lane_point, foot
 
 
 def _mean_distances(xy: np.ndarray, batch: RouteBatch, rows: list[int]) -> np.ndarray:
@@ -185,7 +286,7 @@ def av_filters(
     spacing_m: float,
     route_length_m: float,
     lane_change_horizon_m: float,
-    lane_half_width_m: float,
+    surface: Surface,
     min_speed_mps: float,
     keep_share: float,
 ) -> dict[str, np.ndarray]:
@@ -210,9 +311,7 @@ def av_filters(
         window_future = track_valid[step + 1 : step + 1 + future_steps]
         future_xy = track_xy[step + 1 : step + 1 + future_steps][window_future]
         kinds = [plans[i].start_kind for i in rows]
-        ref, reason = reference_route(
-            graph, batch, rows, kinds, driven_xy, future_xy, lane_half_width_m
-        )
+        ref, reason = reference_route(graph, batch, rows, kinds, driven_xy, future_xy, surface)
         out["av_reference_route"][k] = ref
         out["av_reference_reason"][k] = reason
         if ref >= 0:

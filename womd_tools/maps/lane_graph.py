@@ -37,6 +37,7 @@ class LaneGraph:
     left_line: np.ndarray  # (P,) int64 feature id of the left boundary's line, -1 none
     right_line: np.ndarray  # (P,) int64
     lines: dict[int, np.ndarray]  # road line and road edge feature id -> (n, 2) points
+    edges: np.ndarray  # (E, 2, 2) the road edges' segments: where the drivable surface ends
     exits: list[list[int]]  # exit lane positions per lane (dangling ids dropped)
     left: list[np.ndarray]  # per lane, NeighborField rows, FEATURE_ID as a position
     right: list[np.ndarray]
@@ -104,6 +105,16 @@ def _exits(table: Ragged, index_of: dict[int, int]) -> list[list[int]]:
     return _per_lane(table, known, positions[known].tolist())
 
 
+def segments_of(polylines: Ragged) -> np.ndarray:
+    """``(E, 2, 2)`` the segments between consecutive points of each polyline (x, y)."""
+    xy = polylines.values[:, :2].astype(np.float64)
+    first = np.zeros(len(xy), bool)
+    first[polylines.offsets[:-1][np.diff(polylines.offsets) > 0]] = True
+    joined = ~first[1:]  # a point and the one after it lie on the same polyline
+    segments: np.ndarray = np.stack([xy[:-1][joined], xy[1:][joined]], axis=1)
+    return segments
+
+
 def half_widths(graph: LaneGraph, points: np.ndarray) -> np.ndarray:
     """Half the lane's width at each of the lane ``points`` (flat indices): the mean of the
     point's distances to its left and right boundary lines, the one side's where only one is
@@ -152,6 +163,7 @@ def graph_of_polylines(
         left_line=np.full(size, -1, np.int64),
         right_line=np.full(size, -1, np.int64),
         lines={},
+        edges=np.zeros((0, 2, 2)),
         exits=[list(e) for e in exits],
         left=[no_rows] * n,
         right=[no_rows] * n,
@@ -209,6 +221,7 @@ def lane_graph(scenario: Scenario) -> LaneGraph:
         lines={
             int(i): kind.points[k][:, :2] for kind in drawn for k, i in enumerate(kind.ids.tolist())
         },
+        edges=segments_of(scenario.map.road_edges.points),
         exits=_exits(lanes.exit_lanes, index_of),
         left=_neighbours(lanes.left_neighbors, index_of),
         right=_neighbours(lanes.right_neighbors, index_of),

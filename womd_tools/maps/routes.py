@@ -39,6 +39,7 @@ class NoRouteReason(IntEnum):
     PEDESTRIAN = 2
     NO_LANE_NEAR = 3  # no lane of a usable type within the distance tolerance
     NO_LANE_ALIGNED = 4  # lanes near, none within the heading tolerance
+    PAST_LANE_END = 5  # its lanes end behind it (past a dead end): no road ahead to follow
 
 
 class StartKind(IntEnum):
@@ -329,6 +330,13 @@ def candidate_plans(
                 taken.add(tuple(sequences[depth]))
                 candidates.append(RoutePlan(tuple(sequences[depth]), index, kind))
     return candidates
+
+
+def reaching(batch: RouteBatch, rows: list[int]) -> list[int]:
+    """The rows of ``batch`` that reach ahead (two waypoints or more): a start at the end of
+    a dead-end lane, the agent past it, leaves a route of one waypoint, no road to follow
+    (the agent gets no route from it, :attr:`NoRouteReason.PAST_LANE_END` if none is left)."""
+    return [row for row in rows if int(batch.valid[row].sum()) >= 2]
 
 
 def distinct_rows(

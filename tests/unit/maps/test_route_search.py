@@ -18,6 +18,7 @@ from womd_tools.maps.routes import (
     lane_sequences,
     match_lanes,
     plan_routes,
+    reaching,
     resample,
 )
 from womd_tools.scenario.enums import ObjectType
@@ -250,3 +251,17 @@ def test_a_route_on_a_longer_routes_road_is_dropped_and_counted(order):
         resample(beside, both, cfg), [0, 1], cfg.max_routes, cfg.spacing_m
     )
     assert (len(kept), same_road) == (2, 0)
+
+
+def test_an_agent_past_the_end_of_a_dead_end_lane_gets_no_route_not_a_point():
+    """Its nearest lane point is the dead end's last, within the matching tolerance: the
+    route from there is one waypoint long. No route is kept of it (the maps stage gives
+    the agent NoRouteReason.PAST_LANE_END); one behind the end keeps its road."""
+    graph = graph_of_polylines([straight((0.0, 0.0), 0.0, 40.0)], [[]])
+    cfg = RouteConfig()
+    xy = np.array([[42.3, 0.0], [35.0, 0.0]])  # 2.3 m past the end; 5 m before it
+    matches = match_lanes(graph, xy, np.zeros(2), np.full(2, ObjectType.VEHICLE), cfg)
+    past, before = (plan_routes(graph, starts, cfg) for starts, _ in matches)
+    batch = resample(graph, [*past, *before], cfg)
+    assert batch.valid[0].sum() == 1  # the point the agent has driven past
+    assert reaching(batch, list(range(len(past) + len(before)))) == [len(past)]
