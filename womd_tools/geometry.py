@@ -214,6 +214,26 @@ def nearest_on_segments(
     return distance[best], k[best], u[best]
 
 
+def segments_cross(a: np.ndarray, b: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """``(n,)`` whether the segment from ``a[i]`` to ``b[i]`` (``(n, 2)`` each) crosses one
+    of ``segments`` ``(E, 2, 2)``; touching counts."""
+    if len(a) == 0 or len(segments) == 0:
+        return np.zeros(len(a), bool)
+    p, q = segments[None, :, 0], segments[None, :, 1]  # (1, E, 2)
+    a, b = a[:, None], b[:, None]  # (n, 1, 2)
+
+    def side(o: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The sign of (u - o) x (v - o): which side of the line o -> u ``v`` lies on."""
+        turn: np.ndarray = (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (
+            u[..., 1] - o[..., 1]
+        ) * (v[..., 0] - o[..., 0])
+        return turn
+
+    ends_apart = side(a, b, p) * side(a, b, q) <= 0  # the segment's ends either side of a-b
+    ours_apart = side(p, q, a) * side(p, q, b) <= 0  # and a, b either side of the segment
+    return np.asarray((ends_apart & ours_apart).any(axis=1))
+
+
 def squared_distances(points: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """``(n, m)`` squared distances between ``points`` ``(n, 2)`` and ``targets`` ``(m, 2)``."""
     dx = points[:, None, 0] - targets[None, :, 0]

@@ -29,4 +29,5 @@ animate: [intersection]  # layouts whose first start is drawn as a GIF, planted 
 # world=logs
 split: test              # the prepared folder's windows of this split are the starts
 max_starts: 200          # at most this many, in scenario and step order
-agents: log              # log: replayed from the log; idm: IDM along their logged paths
+agents: [log, idm]       # a table each: log, replayed from the log (they drive into an AV
+                         # that brakes); idm, IDM along their logged paths

@@ -41,18 +41,25 @@ from __future__ import annotations
 
 import numpy as np
 
+from cpbp.closed_loop.fault import (
+    TTC_BOUND_S,
+    Collision,
+    collisions,
+    least_time_to_collision,
+    off_drivable,
+)
 from cpbp.closed_loop.idm import logged_path
 from cpbp.closed_loop.logs import LogWorld
 from cpbp.closed_loop.synthetic import SyntheticWorld
 from womd_tools.behaviour.features import FeatureConfig, Plans, Traffic, features
 from womd_tools.geometry import (
     arc_at_nearest,
-    boxes_overlap,
     crossing,
     distance_to_segments,
     to_frame,
     wrap_angle,
 )
+from womd_tools.maps.lane_graph import segments_of
 from womd_tools.scenario.enums import LaneType, SignalState
 from womd_tools.synth.roads import LANE_WIDTH
 from womd_tools.timing import STEP_S, steps
@@ -185,31 +192,9 @@ def synthetic_metrics(loop: SyntheticWorld, reference: SyntheticWorld | None) ->
 # --- logged scenes -----------------------------------------------------------------------
 
 LANE_HALF_WIDTH_M = 2.0  # half a 4 m lane: WOMD gives lane centres, not widths
-STOP_STATES = (
-    SignalState.STOP,
-    SignalState.ARROW_STOP,
-    SignalState.FLASHING_STOP,
-    SignalState.CAUTION,
-    SignalState.ARROW_CAUTION,
-)
+RED = (SignalState.STOP, SignalState.ARROW_STOP, SignalState.FLASHING_STOP)
+AMBER = (SignalState.CAUTION, SignalState.ARROW_CAUTION)
 SAME_DIRECTION_RAD = np.pi / 4  # a stop point binds an AV heading within this of its lane
-
-
-def overlap_steps(run: LogWorld) -> int:
-    """Driven steps at which the AV's box overlaps another valid agent's."""
-    av, size = run.av, run.size
-    others = np.flatnonzero(np.arange(len(size)) != av)
-    count = 0
-    for t in range(run.start_step + 1, run.end_step + 1):
-        seen = others[run.valid[others, t]]
-        if not run.valid[av, t] or not len(seen):
-            continue
-        hit = boxes_overlap(
-            run.xy[av, t], float(run.heading[av, t]), size[av],
-            run.xy[seen, t], run.heading[seen, t], size[seen],
-        )  # fmt: skip
-        count += int(hit.any())
-    return count
 
 
 def _lane_segments(run: LogWorld) -> tuple[np.ndarray, np.ndarray]:
@@ -239,8 +224,8 @@ def edge_crossings(run: LogWorld) -> int:
     return sum(crossing(path, edge[:, :2]) is not None for edge in edges if len(edge) > 1)
 
 
-def red_crossings(run: LogWorld) -> int:
-    """Stop points passed while their lane was red or amber (see the module docstring)."""
+def stop_crossings(run: LogWorld, states: tuple[SignalState, ...]) -> int:
+    """Stop points passed while their lane showed one of ``states`` (the docstring above)."""
     signals, lanes = run.scenario.signals, run.scenario.map.lanes
     front = run.size[run.av, 0] / 2
     lane_row = {int(i): k for k, i in enumerate(lanes.ids)}
@@ -256,21 +241,17 @@ def red_crossings(run: LogWorld) -> int:
         step = line[min(nearest + 1, len(line) - 1)] - line[max(nearest - 1, 0)]
         lane_heading = np.arctan2(step[1], step[0])
         for t in range(run.start_step, run.end_step):
-            if signals.states[t, column] not in STOP_STATES:
+            if signals.states[t, column] not in states:
                 continue
             h = run.heading[run.av, t]
             if abs(wrap_angle(np.asarray(h - lane_heading))) > SAME_DIRECTION_RAD:
                 continue
-            (lon0, lat0), (lon1, _) = (
-                to_frame(
-                    stop_x,
-                    stop_y,
-                    run.xy[run.av, when, 0],
-                    run.xy[run.av, when, 1],
-                    run.heading[run.av, when],
-                )
-                for when in (t, t + 1)
+            x, y, h = (
+                run.xy[run.av, t : t + 2, 0],
+                run.xy[run.av, t : t + 2, 1],
+                run.heading[run.av, t : t + 2],
             )
+            (lon0, lon1), (lat0, _) = to_frame(stop_x, stop_y, x, y, h)
             crossings += int(lon0 >= front > lon1 and abs(lat0) < LANE_HALF_WIDTH_M)
     return crossings
 
@@ -286,14 +267,30 @@ def replay_metrics(run: LogWorld, reference: LogWorld | None) -> dict[str, float
     log_gained = (
         arc_at_nearest(path, log_xy[-1]) - arc_at_nearest(path, log_xy[0]) if len(log_xy) else 0.0
     )
-    steps_overlapping = overlap_steps(run)
+    states, steps = (
+        (run.xy, run.heading, run.speed, run.valid),
+        range(driven.start + 1, driven.stop),
+    )
+    lanes = _lane_segments(run)
+    overlapping, judged = collisions(states, run.size, av, steps, lanes, LANE_HALF_WIDTH_M)
+    at_fault = sum(fault for _, fault in judged)
+    edges = segments_of(run.scenario.map.road_edges.points)
+    outside = off_drivable(xy[1:], heading[1:], run.size[av], edges)
+    ttc = least_time_to_collision(states, run.size, av, steps)
     return {
-        "overlap": float(steps_overlapping > 0),
-        "overlap_steps": float(steps_overlapping),
+        "overlap": float(overlapping > 0),
+        "overlap_steps": float(overlapping),
+        "at_fault": float(at_fault > 0),
+        "at_fault_collisions": float(at_fault),
+        "rear_ended": float(any(kind == Collision.ACTIVE_REAR for kind, _ in judged)),
         "off_lanes": off_lanes(run),
+        "off_drivable": float(outside.any()),
         "edge_crossings": float(edge_crossings(run)),
+        "ttc_s": ttc,
+        "ttc_short": float(ttc < TTC_BOUND_S),
         **comfort(xy, speed, heading),
         "progress_ratio": gained / log_gained if log_gained > 1.0 else float("nan"),
-        "red_crossings": float(red_crossings(run)),
+        "red_crossings": float(stop_crossings(run, RED)),
+        "amber_crossings": float(stop_crossings(run, AMBER)),
         **displacement(xy, None if reference is None else reference.xy[av, driven]),
     }

@@ -44,8 +44,12 @@ class Start:
     drawn: bool  # its runs are kept for the GIF
 
 
-def drive_start(start: Start) -> tuple[int, dict[str, dict[str, float]], dict[str, Any] | None]:
-    """Every driver from one start, and each run's metrics against the reference's."""
+Metrics = dict[str, dict[str, dict[str, float]]]  # table -> driver -> metric -> value
+
+
+def drive_start(start: Start) -> tuple[int, Metrics, dict[str, Any] | None]:
+    """Every driver from one start, and each run's metrics against the reference's: one
+    table of the synthetic world, or one per way the logged scene's agents drive."""
     s, window = start.settings, start.window
     runs: dict[str, Any]
     if s.world == "synthetic":
@@ -57,16 +61,19 @@ def drive_start(start: Start) -> tuple[int, dict[str, dict[str, float]], dict[st
             )
             for name, driver in start.drivers.items()
         }
-        metrics = {name: synthetic_metrics(run, runs[REFERENCE]) for name, run in runs.items()}
-    else:
-        path, record, scenario_id, step = start.scene
-        scenario = _scenario(path, record, scenario_id)
+        tables = {"": {name: synthetic_metrics(run, runs[REFERENCE]) for name, run in runs.items()}}
+        return start.number, tables, (runs if start.drawn else None)
+    path, record, scenario_id, step = start.scene
+    scenario = _scenario(path, record, scenario_id)
+    tables, drawn = {}, None
+    for agents in s.agents:
         runs = {
-            name: replay(scenario, step, driver, window, s.loop, s.agents)
+            name: replay(scenario, step, driver, window, s.loop, agents)
             for name, driver in start.drivers.items()
         }
-        metrics = {name: replay_metrics(run, runs[LOG]) for name, run in runs.items()}
-    return start.number, metrics, (runs if start.drawn else None)
+        tables[agents] = {name: replay_metrics(run, runs[LOG]) for name, run in runs.items()}
+        drawn = drawn or (runs if start.drawn else None)  # the first agents' runs drawn
+    return start.number, tables, drawn
 
 
 def page(s: Settings, starts: list[Start], out: Path, root: str) -> list[str]:
@@ -81,11 +88,12 @@ def page(s: Settings, starts: list[Start], out: Path, root: str) -> list[str]:
         results[number] = (metrics, runs)
         print(f"closed loop{'' if synthetic else ' on logs'}: {done} of {len(starts)} starts")
     seconds = time.perf_counter() - started
-    per_driver: dict[str, list[dict[str, float]]] = {}
+    per_table: dict[str, dict[str, list[dict[str, float]]]] = {}
     pictures = []
-    for start, (metrics, runs) in zip(starts, results, strict=True):
-        for name, values in metrics.items():
-            per_driver.setdefault(name, []).append(values)
+    for start, (tables, runs) in zip(starts, results, strict=True):
+        for table, metrics in tables.items():
+            for name, values in metrics.items():
+                per_table.setdefault(table, {}).setdefault(name, []).append(values)
         if runs is not None:
             gif = f"closed_loop_{start.scene[0]}.gif" if synthetic else "closed_loop_logs.gif"
             pictures.append(_picture(out, gif, runs, reference))
@@ -111,21 +119,21 @@ def page(s: Settings, starts: list[Start], out: Path, root: str) -> list[str]:
             "# Closed loop on logged scenes",
             "",
             f"{len(starts)} starts: the windows of split {s.split} of {root} "
-            f"({len(set(scenarios.tolist()))} scenarios); the other agents "
-            f"{AGENTS_SAID[s.agents]}; up to {s.duration_s} s driven per run (cut where the "
-            f"log ends), a decision every {s.replan_s} s; {seconds:.0f} s on {s.workers} "
-            "processes. Means with 95 % intervals (scenarios resampled); ADE/FDE and "
-            "progress against the logged AV (see cpbp/closed_loop/metrics.py for every "
-            "definition).",
+            f"({len(set(scenarios.tolist()))} scenarios), a table for each way the other "
+            f"agents drive; up to {s.duration_s} s driven per run (cut where the log ends), "
+            f"a decision every {s.replan_s} s; {seconds:.0f} s on {s.workers} processes. "
+            "Means with 95 % intervals (scenarios resampled); ADE/FDE and progress against "
+            "the logged AV. Collisions at fault, the drivable area and the time to "
+            "collision are judged as nuPlan does (cpbp/closed_loop/fault.py; every "
+            "definition in cpbp/closed_loop/metrics.py).",
         ]
     shown = SHOWN if synthetic else SHOWN_LOGS
-    return [
-        *head,
-        "",
-        _table(per_driver, scenarios, shown),
-        "",
-        *[f"![{p}]({p})" for p in pictures],
-    ]
+    body = []
+    for table, per_driver in per_table.items():
+        if table:
+            body += [f"**The other agents {AGENTS_SAID[table]}** (`report.agents`: {table})", ""]
+        body += [_table(per_driver, scenarios, shown), ""]
+    return [*head, "", *body, *[f"![{p}]({p})" for p in pictures]]
 
 
 def _picture(out: Path, name: str, runs: dict[str, Any], reference: str) -> str:
@@ -153,13 +161,17 @@ SHOWN = {
     "cost_gap": ("planted-cost gap", "{:.2f}"),
 }
 SHOWN_LOGS = {
-    "overlap": ("overlap rate", "{:.2f}"),
-    "off_lanes": ("off lanes", "{:.2f}"),
+    "at_fault": ("at-fault collision", "{:.2f}"),
+    "overlap": ("any overlap", "{:.2f}"),
+    "rear_ended": ("rear-ended", "{:.2f}"),
+    "off_drivable": ("off drivable area", "{:.2f}"),
     "edge_crossings": ("road edges crossed", "{:.2f}"),
+    "ttc_short": ("TTC < 0.95 s", "{:.2f}"),
     "progress_m": ("progress (m)", "{:.1f}"),
     "progress_ratio": ("progress / log's", "{:.2f}"),
     "stalled": ("stalled", "{:.2f}"),
-    "red_crossings": ("red/amber crossings", "{:.2f}"),
+    "red_crossings": ("reds passed", "{:.2f}"),
+    "amber_crossings": ("ambers passed", "{:.2f}"),
     "max_accel": ("max abs a (m/s2)", "{:.2f}"),
     "max_jerk": ("max abs jerk (m/s3)", "{:.2f}"),
     "ade_5s": ("ADE 5 s (m)", "{:.2f}"),

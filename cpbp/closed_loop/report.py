@@ -71,14 +71,14 @@ class Settings:
     animate: tuple[str, ...] = ("intersection",)
     split: str = "test"
     max_starts: int = within(1, 1_000_000, default=200)
-    agents: str = "log"
+    agents: tuple[str, ...] = ("log", "idm")
 
     def __post_init__(self) -> None:
         check_ranges(self)
         if self.world not in WORLDS:
             raise ValueError(f"world={self.world}: one of {list(WORLDS)}")
-        if self.agents not in AGENTS_SAID:
-            raise ValueError(f"agents={self.agents}: one of {list(AGENTS_SAID)}")
+        if not self.agents or set(self.agents) - set(AGENTS_SAID):
+            raise ValueError(f"agents={list(self.agents)}: some of {list(AGENTS_SAID)}")
 
     @property
     def loop(self) -> LoopConfig:

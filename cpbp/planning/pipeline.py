@@ -43,6 +43,7 @@ from womd_tools.cache.layout import (
 )
 
 LANE_OFFSET_M = 3.5  # no neighbour-lane offsets in the cache: a typical lane width (the world's)
+STANDSTILL_MPS = 0.2  # an AV slower than this stands (its speed and acceleration: noise)
 
 
 def proposals(batch: dict[str, torch.Tensor], cfg: ProposalConfig | None = None) -> Proposals:
@@ -66,6 +67,11 @@ def proposals(batch: dict[str, torch.Tensor], cfg: ProposalConfig | None = None)
     history = _np(batch, "agent_history")[:, 0]  # (B, T_h, 5) the AV
     speed = np.hypot(history[..., AgentChannel.VX], history[..., AgentChannel.VY])
     accel = (speed[:, -1] - speed[:, -2]) / cfg.dt
+    # A standing AV's logged speed and its step-to-step change are sensor noise (WOMD's
+    # standstills read up to a few tenths of a m/s): taken as motion, they made even the
+    # stopping proposal creep forward, a metre over a few replans, over a red stop line.
+    standing = speed[:, -1] < STANDSTILL_MPS
+    speed[standing, -1], accel[standing] = 0.0, 0.0
     path_heading = paths.heading[
         b, np.clip(np.rint(s0).astype(np.int64), 0, paths.heading.shape[1] - 1)
     ]

@@ -78,6 +78,7 @@ class ProposalConfig:
 
 
 SMOOTHING_M = 5.0  # the path's heading and curvature are averaged over this length
+HEADING_MIN_SPEED_MPS = 1.0  # below this forward speed lateral motion turns the heading less
 
 
 def _box(values: np.ndarray, width: int) -> np.ndarray:
@@ -282,7 +283,11 @@ def generate(
     x = x_r - d * np.sin(h_r)
     y = y_r + d * np.cos(h_r)
     along = s_rate * np.clip(1 - k_r * d, 0.1, None)
-    heading = h_r + np.arctan2(d_rate, along)
+    # The heading turns towards the lateral motion only as far as the forward motion lets
+    # it: a proposal that stands while its offset settles (a stopped AV a little off its
+    # lane's centre) keeps the lane's heading, not one turned 90 degrees that put its box
+    # across the neighbour lane, "in collision" with the car standing there.
+    heading = h_r + np.arctan2(d_rate, np.maximum(along, HEADING_MIN_SPEED_MPS))
     speed = np.hypot(along, d_rate)
     # Longitudinal acceleration and jerk of the arc-length profile itself: the same whatever
     # the path's sampling (the Cartesian speed's second derivative amplifies curvature noise).

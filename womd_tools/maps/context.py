@@ -112,14 +112,23 @@ def _stop_positions(scenario: Scenario, graph: LaneGraph, step: int) -> dict[int
     return out
 
 
+# A signal reads UNKNOWN now and then between known states (the sample's red arrow for one
+# step in 30): the last state seen within this many steps (1 s of the history) holds.
+SIGNAL_HOLD_STEPS = 10
+
+
 def _signal_by_lane(scenario: Scenario, graph: LaneGraph, step: int) -> np.ndarray:
-    """``(F,)`` int8 signal state of every lane at ``step`` (UNKNOWN where none)."""
+    """``(F,)`` int8 signal state of every lane at ``step``: the latest known (not UNKNOWN)
+    state observed within :data:`SIGNAL_HOLD_STEPS` steps up to it, UNKNOWN where none."""
     states = np.zeros(graph.num_lanes, dtype=np.int8)
     signals = scenario.signals
-    for j in np.flatnonzero(signals.observed[step]).tolist():
+    first = max(step - SIGNAL_HOLD_STEPS, 0)
+    seen = signals.observed[first : step + 1] & (signals.states[first : step + 1] != 0)
+    for j in np.flatnonzero(seen.any(axis=0)).tolist():
         lane = graph.index_of.get(int(signals.lane_ids[j]))
         if lane is not None:
-            states[lane] = signals.states[step, j]
+            latest = first + int(np.flatnonzero(seen[:, j])[-1])
+            states[lane] = signals.states[latest, j]
     return states
 
 

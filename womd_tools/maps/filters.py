@@ -35,7 +35,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from womd_tools.geometry import nearest_on_segments, wrap_angle
+from womd_tools.geometry import nearest_on_segments, segments_cross, wrap_angle
 from womd_tools.maps.lane_graph import LaneGraph, half_widths
 from womd_tools.maps.routes import RouteBatch, RoutePlan, StartKind
 from womd_tools.scenario.enums import RoadLineType
@@ -159,7 +159,7 @@ def off_surface(
     out[far[beyond & lined]] = OnSurface.OFF_LANE
     corner = far[beyond & ~lined]  # unlined, past the default half width
     cut = offset[corner] <= surface.junction_offset_m + LANE_LINE_M
-    cut[cut] = ~_crosses(foot[corner[cut]], xy[corner[cut]], graph.edges)
+    cut[cut] = ~segments_cross(foot[corner[cut]], xy[corner[cut]], graph.edges)
     cut[cut] = ~_oncoming(graph, xy[corner[cut]], heading[corner[cut]], surface)
     out[corner[~cut]] = OnSurface.OFF_ROAD
     return out
@@ -178,26 +178,6 @@ def _oncoming(
     )
     against = np.abs(wrap_angle(graph.heading[None, :] - heading[:, None])) > ONCOMING_RAD
     return np.asarray(((d <= surface.lane_half_width_m) & against).any(axis=1))
-
-
-def _crosses(a: np.ndarray, b: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """``(n,)`` whether the segment from ``a[i]`` to ``b[i]`` crosses one of ``edges``
-    ``(E, 2, 2)`` (touching counts)."""
-    if len(a) == 0 or len(edges) == 0:
-        return np.zeros(len(a), bool)
-    p, q = edges[None, :, 0], edges[None, :, 1]  # (1, E, 2)
-    a, b = a[:, None], b[:, None]  # (n, 1, 2)
-
-    def side(o: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        cross: np.ndarray = (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (
-            u[..., 1] - o[..., 1]
-        ) * (v[..., 0] - o[..., 0])
-        return cross
-
-    d1, d2 = side(a, b, p), side(a, b, q)  # the edge's ends against the driver's segment
-    d3, d4 = side(p, q, a), side(p, q, b)  # the driver's ends against the edge
-    crossing = (d1 * d2 <= 0) & (d3 * d4 <= 0)
-    return np.asarray(crossing.any(axis=1))
 
 
 def _first_run(mask: np.ndarray, length: int) -> np.ndarray | None:

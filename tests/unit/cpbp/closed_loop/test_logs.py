@@ -13,11 +13,12 @@ from cpbp.closed_loop.drivers import AlwaysBrake, Oracle, PlannerDriver
 from cpbp.closed_loop.logs import replay
 from cpbp.closed_loop.loop import LoopConfig, window_now
 from cpbp.closed_loop.metrics import (
+    AMBER,
+    RED,
     edge_crossings,
     off_lanes,
-    overlap_steps,
-    red_crossings,
     replay_metrics,
+    stop_crossings,
 )
 from cpbp.planning.rankers import ManualCost
 from womd_tools.cache.window import WindowSettings, build_windows
@@ -126,10 +127,15 @@ def test_the_log_itself_is_the_reference_and_scores_clean():
     m = replay_metrics(run, run)
     assert (run.start_step, run.end_step) == (START, START + 50)
     assert m["overlap"] == m["off_lanes"] == m["edge_crossings"] == m["red_crossings"] == 0.0
+    assert m["at_fault"] == m["off_drivable"] == m["amber_crossings"] == m["ttc_short"] == 0.0
     assert m["progress_m"] == pytest.approx(50.0)
     assert m["progress_ratio"] == pytest.approx(1.0)
     assert m["ade_run"] == m["fde_run"] == 0.0
     assert m["max_accel"] == pytest.approx(0.0, abs=1e-9)
+
+
+def overlap_steps(run):
+    return replay_metrics(run, run)["overlap_steps"]
 
 
 def test_boxes_overlap_only_when_they_touch():
@@ -181,13 +187,14 @@ def test_comfort_from_a_known_speed_profile():
     assert m["stalled"] == 0.0
 
 
-def test_a_red_stop_point_counts_once_when_the_front_passes_it():
+def test_a_red_stop_point_counts_once_when_the_front_passes_it_and_amber_apart():
     # from x = 19 the AV drives to x = 69: a stop point at x = 50 is passed, at 90 not
-    assert red_crossings(_log(hand_scene(stop_x=50.0))) == 1
-    assert red_crossings(_log(hand_scene(stop_x=50.0, state=SignalState.CAUTION))) == 1
-    assert red_crossings(_log(hand_scene(stop_x=50.0, state=SignalState.GO))) == 0
-    assert red_crossings(_log(hand_scene(stop_x=90.0))) == 0
-    assert red_crossings(_log(hand_scene(stop_x=10.0))) == 0  # behind the start
+    assert stop_crossings(_log(hand_scene(stop_x=50.0)), RED) == 1
+    amber = _log(hand_scene(stop_x=50.0, state=SignalState.CAUTION))
+    assert (stop_crossings(amber, RED), stop_crossings(amber, AMBER)) == (0, 1)
+    assert stop_crossings(_log(hand_scene(stop_x=50.0, state=SignalState.GO)), RED + AMBER) == 0
+    assert stop_crossings(_log(hand_scene(stop_x=90.0)), RED) == 0
+    assert stop_crossings(_log(hand_scene(stop_x=10.0)), RED) == 0  # behind the start
 
 
 def test_idm_agents_stop_behind_an_av_that_brakes_where_playback_runs_into_it():
@@ -248,7 +255,8 @@ def test_the_planner_drives_a_real_scene(sample):
                    y0 + np.sin(h) * local[0] + np.cos(h) * local[1]]  # fmt: skip
         assert np.linalg.norm(driven.xy[av, t + 10] - planned) < 0.5
     metrics = replay_metrics(driven, reference)
-    assert all(np.isfinite(v) or k == "progress_ratio" for k, v in metrics.items())
+    # no progress ratio where the log stands; no time to collision where none is in reach
+    assert all(np.isfinite(v) or k in ("progress_ratio", "ttc_s") for k, v in metrics.items())
 
 
 def test_the_report_replays_the_prepared_samples(
@@ -303,3 +311,17 @@ def test_an_av_waiting_at_the_light_that_keeps_waiting_keeps_its_pose(sample):
     driven = slice(START, START + 31)
     assert np.linalg.norm(run.xy[av, driven] - run.xy[av, START], axis=-1).max() < 0.5
     assert np.abs(run.heading[av, driven] - run.heading[av, START]).max() < 0.05
+
+
+def test_an_av_standing_at_a_red_stop_line_stays_behind_it(sample):
+    """The Scenario sample's AV stands 1 m before its lane's stop point with the arrow red
+    (the log stands 8 s): an AV that brakes keeps standing. When the standstill's speed
+    noise was taken as motion, even the stopping proposal crept forward, over the line."""
+    loop = LoopConfig(duration_s=8.0)
+    braking = replay(sample, START, AlwaysBrake(), SETTINGS, loop)
+    av = braking.av
+    assert braking.speed[av, START] < 0.2
+    assert stop_crossings(braking, RED) == 0
+    assert np.linalg.norm(braking.xy[av, braking.end_step] - braking.xy[av, START]) < 0.5
+    planner = replay(sample, START, PlannerDriver(ManualCost().weights, Oracle()), SETTINGS, loop)
+    assert stop_crossings(planner, RED) == 0
