@@ -75,6 +75,7 @@ nav:
       - Planning (demo world): planning/planning.md
       - Closed loop, synthetic: closed_loop/closed_loop.md
       - Closed loop, logs: closed_loop/closed_loop_logs.md
+      - Closed loop, a synthetic world's logs: closed_loop/synthetic_logs/closed_loop_logs.md
   - Benchmarks: benchmarks.md
   - Development: development.md
   - API reference:

@@ -100,7 +100,11 @@ def _bar(
     path: Path, labels: Sequence[str], values: Sequence[float], title: str, ylabel: str
 ) -> None:
     fig, ax = plt.subplots(figsize=(5, 3.2))
-    ax.bar(labels, values, color="#3b6ea8")
+    # at positions, labelled: labels that read as numbers ("0", "1") on a categorical axis
+    # make matplotlib log a line per chart that nobody can act on
+    positions = list(range(len(labels)))
+    ax.bar(positions, values, color="#3b6ea8")
+    ax.set_xticks(positions, list(labels))
     ax.set_title(title)
     ax.set_ylabel(ylabel)
     for i, v in enumerate(values):

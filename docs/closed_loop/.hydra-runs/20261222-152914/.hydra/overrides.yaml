@@ -1,6 +1,0 @@
-- report=closed_loop
-- report.world=logs
-- data=sample
-- report.fit_data=synth_small
-- report.weights=outputs/train/demo_irl/weights.json
-- out=docs/closed_loop
