@@ -44,6 +44,9 @@ from womd_tools.cache.layout import (
 
 LANE_OFFSET_M = 3.5  # no neighbour-lane offsets in the cache: a typical lane width (the world's)
 STANDSTILL_MPS = 0.2  # an AV slower than this stands (its speed and acceleration: noise)
+# Below this forward speed a proposal's lateral motion turns its heading less (a standing
+# proposal keeps its lane's heading: womd_tools.behaviour.frenet.generate).
+HEADING_MIN_SPEED_MPS = 1.0
 
 
 def proposals(batch: dict[str, torch.Tensor], cfg: ProposalConfig | None = None) -> Proposals:
@@ -91,6 +94,7 @@ def proposals(batch: dict[str, torch.Tensor], cfg: ProposalConfig | None = None)
         left_offset=left,
         right_offset=right,
         cfg=cfg,
+        heading_min_speed_mps=HEADING_MIN_SPEED_MPS,
     )
 
 
@@ -145,12 +149,17 @@ def proposal_features(
         line = lines[k]
         if line is not None:
             centre, heading = line
+            # The line as a box lying across the lane (its length the lane's width): the
+            # features cover a box with circles along its length, radius half its width, and
+            # along the lane they made three discs as wide as the lane, reaching 1.35 m
+            # towards an AV standing at the line, "in collision" with it.
+            across, along = STOP_LINE_SIZE_M[1], STOP_LINE_SIZE_M[0]
             traffic = with_obstacles(
                 traffic,
                 np.tile(centre, (1, t, 1)),
-                np.full((1, t), heading),
+                np.full((1, t), heading + np.pi / 2),
                 np.ones((1, t), bool),
-                np.array([STOP_LINE_SIZE_M]),
+                np.array([[across, along]]),
             )
         f = features(Plans.each_its_own_row(plans, k, footprint[k, 0]), traffic)
         out.append(f[:, 0])

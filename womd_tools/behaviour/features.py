@@ -14,9 +14,8 @@ Decisions the paper leaves open, taken here:
   minimum over steps and leaders of gap / AV speed (speed floored at 1 m/s).
 - An agent is *beside* when the boxes overlap longitudinally and it is within
   ``beside_m`` laterally; LD is the minimum lateral clearance (gap between the box sides).
-- Boxes are covered by three circles each along their longer side (radius half the
-  shorter side: a stop line lies across the lane); a step is in collision when any pair of
-  circles overlaps.
+- Boxes are covered by three circles each along their length (radius half the width);
+  a step is in collision when any pair of circles overlaps.
 - Every agent is charged, as the paper's features count every agent: a follower that a
   non-reactive prediction drives into a braking or merging proposal costs that proposal,
   as it would cost a real planner; that followers brake for the AV is what conditional
@@ -159,23 +158,13 @@ class Interaction:
         return expectation
 
 
-def _circles(
-    xy: np.ndarray, heading: np.ndarray, size: np.ndarray, count: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Circles covering boxes (length, width ``size``): ``count`` centres ``(..., count, 2)``
-    spread along the box's longer side and their radius, half its shorter side. A vehicle
-    is covered along its length; a stop line, a thin box lying across the lane (1 m along
-    it, a lane wide), across the lane: as three discs as wide as the lane it reached 1.35 m
-    towards an AV standing at it, which then stood "in collision" with its own stop line."""
-    length, width = size[..., 0], size[..., 1]
-    along = length >= width
-    long, short = np.where(along, length, width), np.where(along, width, length)
-    angle = np.where(along, heading, heading + np.pi / 2)
+def _circles(xy: np.ndarray, heading: np.ndarray, length: np.ndarray, count: int) -> np.ndarray:
+    """Circle centres ``(..., count, 2)`` spread along a box's length."""
     spread = (np.arange(count) - (count - 1) / 2) / max(count, 1)
-    offset = long[..., None] * spread  # (..., count)
-    direction = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    offset = length[..., None] * spread  # (..., count)
+    direction = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
     centres: np.ndarray = xy[..., None, :] + offset[..., None] * direction[..., None, :]
-    return centres, short / 2
+    return centres
 
 
 # The seven features, each ``(B, M)`` of an Interaction.
@@ -230,14 +219,14 @@ def safety(c: Interaction) -> np.ndarray:
     reach = (c.length + c.av_length + c.width + c.av_width) / 2
     near = c.valid & c.ahead & (lon**2 + lat**2 < reach**2)  # (B, M, K, N, T)
     b, m, k, n, t = np.nonzero(near)
-    av, av_radius = _circles(
-        plans.xy[b, m, t], plans.heading[b, m, t], plans.av_size[b], cfg.circles
-    )  # (P, circles, 2), (P,)
-    other, other_radius = _circles(
-        traffic.xy[b, k, n, t], traffic.heading[b, k, n, t], traffic.size[b, n], cfg.circles
+    av = _circles(
+        plans.xy[b, m, t], plans.heading[b, m, t], plans.av_size[b, 0], cfg.circles
+    )  # (P, circles, 2)
+    other = _circles(
+        traffic.xy[b, k, n, t], traffic.heading[b, k, n, t], traffic.size[b, n, 0], cfg.circles
     )
     diff = other[:, None, :, :] - av[:, :, None, :]  # (P, circles, circles, 2)
-    radius = av_radius + other_radius
+    radius = (traffic.size[b, n, 1] + plans.av_size[b, 1]) / 2
     distance = np.sqrt(np.sum(diff**2, axis=-1))
     touching = np.any(distance < radius[:, None, None], axis=(-1, -2))
     colliding = np.zeros(near.shape, bool)

@@ -78,7 +78,6 @@ class ProposalConfig:
 
 
 SMOOTHING_M = 5.0  # the path's heading and curvature are averaged over this length
-HEADING_MIN_SPEED_MPS = 1.0  # below this forward speed lateral motion turns the heading less
 
 
 def _box(values: np.ndarray, width: int) -> np.ndarray:
@@ -247,6 +246,7 @@ def generate(
     left_offset: np.ndarray,
     right_offset: np.ndarray,
     cfg: ProposalConfig,
+    heading_min_speed_mps: float = 0.0,
 ) -> Proposals:
     """Proposals for every start ``b``: all arguments ``(B,)``; an offset of NaN marks a
     neighbour lane that does not exist (the proposals towards it are masked)."""
@@ -283,11 +283,13 @@ def generate(
     x = x_r - d * np.sin(h_r)
     y = y_r + d * np.cos(h_r)
     along = s_rate * np.clip(1 - k_r * d, 0.1, None)
-    # The heading turns towards the lateral motion only as far as the forward motion lets
-    # it: a proposal that stands while its offset settles (a stopped AV a little off its
-    # lane's centre) keeps the lane's heading, not one turned 90 degrees that put its box
-    # across the neighbour lane, "in collision" with the car standing there.
-    heading = h_r + np.arctan2(d_rate, np.maximum(along, HEADING_MIN_SPEED_MPS))
+    # With heading_min_speed_mps the heading turns towards the lateral motion only as far as
+    # that forward speed lets it: a proposal that stands while its offset settles (a stopped
+    # AV a little off its lane's centre) keeps the lane's heading, not one turned 90 degrees
+    # that puts its box across the neighbour lane (the planner's; 0, the synthetic world's
+    # own AV, keeps the world's bytes).
+    forward = np.maximum(along, heading_min_speed_mps) if heading_min_speed_mps > 0 else along
+    heading = h_r + np.arctan2(d_rate, forward)
     speed = np.hypot(along, d_rate)
     # Longitudinal acceleration and jerk of the arc-length profile itself: the same whatever
     # the path's sampling (the Cartesian speed's second derivative amplifies curvature noise).

@@ -36,10 +36,8 @@ from womd_tools.windows.extract import WindowConfig
 # agent, followers too (other features where a follower meets a proposal, other draws), and
 # decisions carry the features against the logged futures and a reference rollout (the
 # reaction headroom); drivers may differ (rules.driver_spread, rules.closing_share) and a
-# slow leader may block the AV's lane (traffic.slow_leader_share), all off by default;
-# 7: a proposal that stands keeps its lane's heading while its lateral offset settles (the
-# stored features and plans of standing lane changes differ; the scenes do not)
-FORMAT_VERSION = 7
+# slow leader may block the AV's lane (traffic.slow_leader_share), all off by default
+FORMAT_VERSION = 6
 WORLD_FILE = "world.json"
 DECISIONS_FILE = "av_decisions.parquet"
 COUNTERFACTUALS_FILE = "counterfactuals.parquet"
