@@ -88,11 +88,7 @@ class Settings:
 def closed_loop_report(cfg: DictConfig) -> Path:
     check_common(cfg)
     raw = cfg.report
-    given = {
-        "world_settings": synthetic_world(raw.get("world_settings")),
-        "fit_data": raw.get("fit_data"),  # a name or a data group, which fit_data reads
-    }
-    s = settings_of(Settings, raw, "report", **given)
+    s = report_settings(raw)
     window = Layout.read(ensure_cache(cfg.data)).settings
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -130,6 +126,15 @@ def closed_loop_report(cfg: DictConfig) -> Path:
     report.write_text("\n".join(lines) + "\n")
     print(f"closed-loop report: {report}")
     return report
+
+
+def report_settings(raw: Any) -> Settings:
+    """``report``'s typed settings, every key checked (``world_settings`` as a world)."""
+    given = {
+        "world_settings": synthetic_world(raw.get("world_settings")),
+        "fit_data": raw.get("fit_data"),  # a name or a data group, which fit_data reads
+    }
+    return settings_of(Settings, raw, "report", **given)
 
 
 def synthetic_world(settings: Any) -> WorldConfig:

@@ -127,10 +127,6 @@ def _parse_researcher(config: str, args: list[str]) -> None:
     check_common(cfg)
     module = importlib.import_module(str(cfg.report._target_).rsplit(".", 1)[0])
     if module.__name__ == "cpbp.closed_loop.report":
-        given = {
-            "world_settings": module.synthetic_world(cfg.report.get("world_settings")),
-            "fit_data": cfg.report.get("fit_data"),
-        }
-        settings_of(module.Settings, cfg.report, "report", **given)
+        module.report_settings(cfg.report)  # the report's own reading of its settings
     elif hasattr(module, "Settings"):
         settings_of(module.Settings, cfg.report, "report")
